@@ -1,0 +1,74 @@
+"""File formats of cine3d, one module per format family.
+
+* :mod:`~tracker.formats.atomic` — write whole or not at all.
+* :mod:`~tracker.formats.tables` — ``timestamps.csv``, ``tracks2d.csv``,
+  ``points3d.csv``, ``angles.csv``.
+* :mod:`~tracker.formats.calibration_json` — ``calibration.json``.
+* :mod:`~tracker.formats.c3d` — ``points3d.c3d`` (through ezc3d).
+* :mod:`~tracker.formats.structure_csv` — a structure's ``name,x,y,z``.
+* :mod:`~tracker.formats.jca_toml` — the JCA file.
+
+The user-facing description of every file is ``docs/files.md``. Importing
+this package imports only the light modules; the C3D writer loads ezc3d
+when it is called.
+"""
+
+from tracker.formats.atomic import atomic_open, atomic_path, atomic_write_bytes, atomic_write_text
+from tracker.formats.c3d import write_points_c3d
+from tracker.formats.calibration_json import (
+    Calibration,
+    CameraCalibration,
+    calibration_from_json,
+    calibration_to_json,
+    read_calibration_json,
+    write_calibration_json,
+)
+from tracker.formats.jca_toml import JCAConfig, parse_jca_toml, read_jca_toml
+from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
+from tracker.formats.tables import (
+    ANGLE_NAMES,
+    AnglesTable,
+    Points3DTable,
+    TimestampsTable,
+    Tracks2DTable,
+    read_angles_csv,
+    read_points3d_csv,
+    read_timestamps_csv,
+    read_tracks2d_csv,
+    write_angles_csv,
+    write_points3d_csv,
+    write_timestamps_csv,
+    write_tracks2d_csv,
+)
+
+__all__ = [
+    "atomic_open",
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "write_points_c3d",
+    "Calibration",
+    "CameraCalibration",
+    "calibration_from_json",
+    "calibration_to_json",
+    "read_calibration_json",
+    "write_calibration_json",
+    "JCAConfig",
+    "parse_jca_toml",
+    "read_jca_toml",
+    "read_structure_csv",
+    "write_structure_csv",
+    "ANGLE_NAMES",
+    "AnglesTable",
+    "Points3DTable",
+    "TimestampsTable",
+    "Tracks2DTable",
+    "read_angles_csv",
+    "read_points3d_csv",
+    "read_timestamps_csv",
+    "read_tracks2d_csv",
+    "write_angles_csv",
+    "write_points3d_csv",
+    "write_timestamps_csv",
+    "write_tracks2d_csv",
+]

@@ -1,0 +1,326 @@
+"""Zero-lag Butterworth low-pass filtering and Winter's residual analysis.
+
+The thesis filtered its angle curves (Figures 17-19) without saying how; this
+module uses the biomechanics standard (Winter, *Biomechanics and Motor Control
+of Human Movement*): a Butterworth low-pass run forward and backward
+(:func:`scipy.signal.sosfiltfilt`, second-order sections), so the result has
+no phase lag.
+
+Decisions
+---------
+Double-pass correction
+    Running a filter twice squares its gain, so a filter designed at ``fc``
+    passes only 1/2 (-6 dB) at ``fc`` and its -3 dB point moves down (to
+    0.802 ``fc`` for a second-order filter). By default (``double_pass_correction=True``)
+    the single pass is designed at a higher cutoff so that the **overall**
+    forward-backward filter is -3 dB at the cutoff the caller asked for
+    (Winter's correction, generalised to order ``n`` by the factor
+    ``C = (sqrt(2) - 1) ** (1 / (2 n))``, applied to the pre-warped analogue
+    frequency: ``fc_single = fs / pi * arctan(tan(pi fc / fs) / C)``). The
+    number a user types after ``--cutoff`` therefore means what it says on the
+    filtered curve.
+Gaps
+    The filter runs separately on every contiguous run of finite samples of
+    each column; NaN samples stay NaN and nothing leaks across a gap.
+Short runs
+    scipy pads a run by ``padlen`` samples (9 for order 2) and needs runs
+    longer than that. Runs of :data:`MIN_FILTER_RUN` samples up to the default
+    ``padlen`` are filtered with ``padlen = length - 1``; shorter runs are left
+    unfiltered and reported (``return_unfiltered=True``, and a log record).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from solver.errors import InputError
+
+__all__ = [
+    "butterworth_filter",
+    "residual_analysis_cutoff",
+    "ResidualAnalysis",
+    "residual_analysis",
+    "contiguous_runs",
+    "single_pass_cutoff",
+    "MIN_FILTER_RUN",
+]
+
+logger = logging.getLogger(__name__)
+
+MIN_FILTER_RUN = 3
+"""Runs of fewer finite samples than this are left unfiltered."""
+
+
+def single_pass_cutoff(cutoff_hz: float, rate_hz: float, order: int = 2) -> float:
+    """Cutoff of one pass such that the forward-backward filter is -3 dB at `cutoff_hz`.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        Wanted -3 dB frequency of the double-pass filter, Hz (0 < f < rate/2).
+    rate_hz : float
+        Sampling rate, Hz.
+    order : int, optional
+        Order of the single-pass Butterworth filter.
+
+    Returns
+    -------
+    float
+        Cutoff to design the single pass with, Hz (< rate/2). For order 2 at
+        low cutoffs this is ``cutoff_hz / 0.802``.
+    """
+    correction = (np.sqrt(2.0) - 1.0) ** (1.0 / (2.0 * order))
+    warped = np.tan(np.pi * cutoff_hz / rate_hz) / correction
+    return float(rate_hz / np.pi * np.arctan(warped))
+
+
+def contiguous_runs(finite: np.ndarray) -> np.ndarray:
+    """Start and stop indices of the runs of True in a boolean vector.
+
+    Parameters
+    ----------
+    finite : ndarray of bool, shape (T,)
+
+    Returns
+    -------
+    ndarray of int, shape (R, 2)
+        ``[start, stop)`` of each run of consecutive True values, in order.
+    """
+    padded = np.concatenate(([False], np.asarray(finite, dtype=bool), [False]))
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return edges.reshape(-1, 2)
+
+
+def butterworth_filter(
+    data: np.ndarray,
+    rate_hz: float,
+    cutoff_hz: float,
+    order: int = 2,
+    *,
+    double_pass_correction: bool = True,
+    return_unfiltered: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Zero-lag Butterworth low-pass, applied per contiguous run of finite samples.
+
+    Parameters
+    ----------
+    data : ndarray of shape (T, K) or (T,)
+        Samples on an even time base (axis 0 is time), any unit; NaN = missing.
+    rate_hz : float
+        Sampling rate of the base, Hz (> 0).
+    cutoff_hz : float
+        -3 dB frequency, Hz, with ``0 < cutoff_hz < rate_hz / 2``. With
+        `double_pass_correction` it is the cutoff of the whole forward-backward
+        filter; without it, the cutoff of each single pass (scipy's meaning).
+    order : int, optional
+        Order of the single-pass Butterworth filter (the overall filter has
+        twice this order). Default 2, the biomechanics standard.
+    double_pass_correction : bool, optional
+        Design the single pass so that the double pass is -3 dB at `cutoff_hz`
+        (Winter's correction, see :func:`single_pass_cutoff`). Default True.
+    return_unfiltered : bool, optional
+        Also return which samples were left as they were (runs shorter than
+        :data:`MIN_FILTER_RUN`).
+
+    Returns
+    -------
+    filtered : ndarray, same shape as `data`
+        Filtered samples; NaN exactly where `data` is NaN.
+    unfiltered : ndarray of bool, same shape as `data`
+        Only with `return_unfiltered`: True for finite samples copied unfiltered.
+
+    Raises
+    ------
+    InputError
+        If `data` is not 1-D or 2-D or contains inf, or `rate_hz`, `cutoff_hz`
+        or `order` is out of range (the message gives the allowed range).
+    """
+    values = np.asarray(data, dtype=float)
+    if values.ndim not in (1, 2):
+        raise InputError(f"butterworth_filter: data must have shape (T,) or (T, K), got {values.shape}")
+    if np.any(np.isinf(values)):
+        raise InputError("butterworth_filter: data contains inf; mark missing samples with NaN")
+    sos = _design(rate_hz, cutoff_hz, order, double_pass_correction, "butterworth_filter")
+    squeeze = values.ndim == 1
+    values_2d = values[:, None] if squeeze else values
+    filtered = values_2d.copy()
+    unfiltered = np.zeros(values_2d.shape, dtype=bool)
+    finite = np.isfinite(values_2d)
+    if values_2d.size:
+        patterns, column_pattern = np.unique(finite.T, axis=0, return_inverse=True)
+        column_pattern = np.asarray(column_pattern).reshape(-1)
+        default_padlen = _default_padlen(sos)
+        for pattern_index, pattern in enumerate(patterns):
+            columns = np.flatnonzero(column_pattern == pattern_index)
+            for start, stop in contiguous_runs(pattern):
+                length = stop - start
+                if length < MIN_FILTER_RUN:
+                    unfiltered[start:stop, columns] = True
+                    continue
+                padlen = default_padlen if length > default_padlen else length - 1
+                filtered[start:stop, columns] = sosfiltfilt(sos, values_2d[start:stop, columns], axis=0, padlen=padlen)
+    if unfiltered.any():
+        logger.info("butterworth_filter: %d samples in runs shorter than %d left unfiltered",
+                    int(unfiltered.sum()), MIN_FILTER_RUN)
+    if squeeze:
+        filtered, unfiltered = filtered[:, 0], unfiltered[:, 0]
+    return (filtered, unfiltered) if return_unfiltered else filtered
+
+
+def _design(rate_hz: float, cutoff_hz: float, order: int, correction: bool, where: str) -> np.ndarray:
+    """Validate the filter parameters and return the single-pass SOS, shape (S, 6)."""
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise InputError(f"{where}: rate_hz must be a positive number of Hz, got {rate_hz!r}")
+    nyquist = rate_hz / 2.0
+    if not (np.isfinite(cutoff_hz) and 0.0 < cutoff_hz < nyquist):
+        raise InputError(
+            f"{where}: cutoff {cutoff_hz!r} Hz is outside (0, {nyquist:g}) Hz, the range allowed at {rate_hz:g} Hz sampling"
+        )
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 10:
+        raise InputError(f"{where}: order must be an integer from 1 to 10, got {order!r}")
+    design_hz = single_pass_cutoff(cutoff_hz, rate_hz, int(order)) if correction else float(cutoff_hz)
+    return butter(int(order), design_hz / nyquist, btype="low", output="sos")
+
+
+def _default_padlen(sos: np.ndarray) -> int:
+    """The padding :func:`scipy.signal.sosfiltfilt` uses by default for `sos`."""
+    taps = 2 * sos.shape[0] + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    return 3 * taps
+
+
+@dataclass(frozen=True)
+class ResidualAnalysis:
+    """Winter's residual analysis of one signal.
+
+    Attributes
+    ----------
+    cutoffs : ndarray of shape (F,)
+        Trial cutoffs, Hz.
+    residuals : ndarray of shape (F,)
+        RMS of (signal - filtered signal) at each trial cutoff, signal units.
+    slope, intercept : float
+        Straight line ``intercept + slope * f`` fitted to the noise tail
+        (residual per Hz, and the residual's unit): the intercept estimates the
+        RMS of the noise.
+    tail : tuple of float
+        Frequency range of the fitted tail, Hz.
+    cutoff : float
+        Chosen cutoff, Hz: the lowest trial cutoff at which the residual falls to
+        the intercept (linearly interpolated between trial cutoffs).
+    """
+
+    cutoffs: np.ndarray
+    residuals: np.ndarray
+    slope: float
+    intercept: float
+    tail: tuple[float, float]
+    cutoff: float
+
+
+def residual_analysis(
+    data: np.ndarray,
+    rate_hz: float,
+    *,
+    cutoffs: np.ndarray | None = None,
+    tail: tuple[float, float] = (0.4, 0.8),
+    order: int = 2,
+    double_pass_correction: bool = True,
+) -> ResidualAnalysis:
+    """Winter's residual analysis: RMS residual against cutoff, and the cutoff it picks.
+
+    Parameters
+    ----------
+    data : ndarray of shape (T,)
+        One coordinate on an even time base, NaN = missing (gaps are respected).
+    rate_hz : float
+        Sampling rate, Hz.
+    cutoffs : ndarray of shape (F,), optional
+        Trial cutoffs, Hz, increasing, inside (0, rate/2). Default: 0.5 % to
+        90 % of the Nyquist frequency in 180 steps.
+    tail : (float, float), optional
+        The noise tail to fit the straight line to, as fractions of the Nyquist
+        frequency. Above the signal's bandwidth the residual is almost pure
+        noise and falls roughly linearly to zero at Nyquist; the default
+        (0.4, 0.8) suits signals whose bandwidth is below 40 % of Nyquist
+        (e.g. human movement under 20 Hz sampled at 100 Hz).
+    order, double_pass_correction
+        As in :func:`butterworth_filter`.
+
+    Returns
+    -------
+    ResidualAnalysis
+        The curve, the fitted line and the chosen cutoff.
+
+    Raises
+    ------
+    InputError
+        If `data` is not 1-D, has fewer than 30 finite samples, or the trial
+        cutoffs or tail are outside (0, Nyquist).
+    """
+    values = np.asarray(data, dtype=float)
+    if values.ndim != 1:
+        raise InputError(f"residual_analysis: data must have shape (T,), got {values.shape}; analyse one coordinate")
+    finite = np.isfinite(values)
+    if finite.sum() < 30:
+        raise InputError(
+            f"residual_analysis: needs at least 30 finite samples, got {int(finite.sum())}; give a longer recording"
+        )
+    _design(rate_hz, rate_hz / 4.0, order, double_pass_correction, "residual_analysis")
+    nyquist = rate_hz / 2.0
+    trial = np.linspace(0.005, 0.9, 180) * nyquist if cutoffs is None else np.asarray(cutoffs, dtype=float)
+    if trial.ndim != 1 or trial.size < 4 or np.any(np.diff(trial) <= 0):
+        raise InputError("residual_analysis: cutoffs must be at least 4 increasing frequencies in Hz")
+    low, high = tail
+    if not 0.0 < low < high < 1.0:
+        raise InputError(f"residual_analysis: tail {tail!r} must be fractions of Nyquist with 0 < low < high < 1")
+    residuals = np.array([
+        np.sqrt(np.mean((values[finite] - butterworth_filter(
+            values, rate_hz, f, order, double_pass_correction=double_pass_correction)[finite]) ** 2))
+        for f in trial
+    ])
+    in_tail = (trial >= low * nyquist) & (trial <= high * nyquist)
+    if in_tail.sum() < 2:
+        raise InputError(f"residual_analysis: fewer than 2 trial cutoffs inside the tail {tail!r}; widen it")
+    slope, intercept = np.polyfit(trial[in_tail], residuals[in_tail], 1)
+    cutoff = _first_crossing(trial, residuals, intercept)
+    return ResidualAnalysis(trial, residuals, float(slope), float(intercept),
+                            (float(low * nyquist), float(high * nyquist)), cutoff)
+
+
+def residual_analysis_cutoff(data: np.ndarray, rate_hz: float, **options) -> float:
+    """Cutoff frequency chosen by Winter's residual analysis, Hz.
+
+    Parameters
+    ----------
+    data : ndarray of shape (T,)
+        One coordinate on an even time base, NaN = missing.
+    rate_hz : float
+        Sampling rate, Hz.
+    **options
+        Passed to :func:`residual_analysis` (``cutoffs``, ``tail``, ``order``,
+        ``double_pass_correction``).
+
+    Returns
+    -------
+    float
+        The cutoff, Hz, to pass to :func:`butterworth_filter` with the same
+        `order` and `double_pass_correction`.
+    """
+    return residual_analysis(data, rate_hz, **options).cutoff
+
+
+def _first_crossing(cutoffs: np.ndarray, residuals: np.ndarray, level: float) -> float:
+    """Lowest frequency where the residual curve falls to `level`, Hz (interpolated)."""
+    below = np.flatnonzero(residuals <= level)
+    if below.size == 0:
+        return float(cutoffs[-1])
+    index = int(below[0])
+    if index == 0:
+        return float(cutoffs[0])
+    r0, r1 = residuals[index - 1], residuals[index]
+    f0, f1 = cutoffs[index - 1], cutoffs[index]
+    return float(f0 + (r0 - level) / (r0 - r1) * (f1 - f0))

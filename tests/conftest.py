@@ -1,0 +1,76 @@
+"""Shared test helpers: random pinhole cameras looking at a control volume."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver import DLTCamera
+
+
+def look_at_rotation(centre, target, roll):
+    """Rotation (3, 3) of a camera at ``centre`` looking at ``target``, rolled."""
+    forward = np.asarray(target, float) - np.asarray(centre, float)
+    forward /= np.linalg.norm(forward)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(forward[2]) < 0.9 else np.array([1.0, 0, 0])
+    right = np.cross(forward, helper)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    cos, sin = np.cos(roll), np.sin(roll)
+    return np.stack([cos * right + sin * down, -sin * right + cos * down, forward])
+
+
+def random_camera(rng, azimuth, volume_centre=(0.0, 0.0, 0.0)):
+    """A random pinhole camera ~150-600 units away, looking at the volume.
+
+    Principal distance 400-3000 px, aspect 0.8-1.25, skew up to 3 % of fx,
+    principal point anywhere in a 1000 x 800 px image, elevation -30..60 deg.
+    """
+    fx = rng.uniform(400.0, 3000.0)
+    fy = fx * rng.uniform(0.8, 1.25)
+    skew = fx * rng.uniform(-0.03, 0.03)
+    k = np.array([[fx, skew, rng.uniform(0, 1000)], [0, fy, rng.uniform(0, 800)],
+                  [0, 0, 1.0]])
+    elevation = np.radians(rng.uniform(-30, 60))
+    distance = rng.uniform(150.0, 600.0)
+    centre = np.asarray(volume_centre) + distance * np.array(
+        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+         np.sin(elevation)])
+    target = np.asarray(volume_centre) + rng.uniform(-10, 10, size=3)
+    rotation = look_at_rotation(centre, target, rng.uniform(-np.pi, np.pi))
+    return DLTCamera.from_pinhole(k, rotation, -rotation @ centre)
+
+
+def random_rig(rng, n_cameras, volume_centre=(0.0, 0.0, 0.0)):
+    """``n_cameras`` random cameras spread in azimuth (at least ~40 deg apart)."""
+    base = rng.uniform(0, 2 * np.pi)
+    step = 2 * np.pi / max(n_cameras, 3)
+    return [random_camera(rng, base + i * step + rng.uniform(-0.3, 0.3) * step,
+                          volume_centre) for i in range(n_cameras)]
+
+
+@pytest.fixture(scope="session")
+def make_rig():
+    """Factory ``make_rig(rng, n_cameras)`` -> list of DLTCamera."""
+    return random_rig
+
+
+@pytest.fixture(scope="session")
+def make_camera():
+    """Factory ``make_camera(rng, azimuth)`` -> DLTCamera."""
+    return random_camera
+
+
+THESIS_FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "thesis"
+
+
+def read_table(name):
+    """A fixtures/thesis CSV as a numpy structured array (empty cells -> NaN)."""
+    return np.genfromtxt(THESIS_FIXTURES / name, delimiter=",", names=True, dtype=None,
+                         encoding="utf-8", autostrip=True)
+
+
+@pytest.fixture(scope="session")
+def thesis_table():
+    """Reader ``thesis_table("table1_lab_coordinates.csv")`` -> structured array."""
+    return read_table

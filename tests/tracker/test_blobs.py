@@ -1,0 +1,212 @@
+"""detect_blobs against exact synthetic truth (spots drawn with draw_spots)."""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+from tracker.blobs import BlobParams, Blobs, detect_blobs
+from tracker.errors import ConfigError, InputError
+from tracker.render.spots import draw_spots
+
+SHAPE = (256, 320)
+
+
+def textured_background(shape, rng, level=50.0, texture=3.0, scale=6.0):
+    """Dark background: a level, a gentle gradient and Gaussian-smoothed texture (std ``texture``)."""
+    h, w = shape
+    tex = cv2.GaussianBlur(rng.normal(0, 1, shape).astype(np.float32), (0, 0), scale)
+    tex *= texture / tex.std()
+    yy, xx = np.mgrid[0:h, 0:w]
+    return (level + tex + 10 * xx / w + 5 * yy / h).astype(np.float32)
+
+
+def spread_points(n, rng, shape, margin=25, spacing=30, avoid=()):
+    h, w = shape
+    pts = list(avoid)
+    out = []
+    while len(out) < n:
+        p = rng.uniform([margin, margin], [w - margin, h - margin])
+        if all(np.hypot(*(p - q)) > spacing for q in pts):
+            pts.append(p)
+            out.append(p)
+    return np.array(out).reshape(-1, 2)
+
+
+def render(rng, sigma, n=10, shape=SHAPE, blur_frac=0.0, distractors=2, dmin=3.0, dmax=20.0):
+    """A frame with ``n`` targets (truth centroids returned) and static distractor spots."""
+    img = textured_background(shape, rng)
+    centres = spread_points(n, rng, shape)
+    diam = rng.uniform(dmin, dmax, n)
+    peak = rng.uniform(60, 180, n)
+    if blur_frac:
+        ang = rng.uniform(0, np.pi, n)
+        length = blur_frac * diam
+        s = np.linspace(-0.5, 0.5, 9)
+        direction = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        samples = centres[:, None, :] + (length[:, None, None] * s[None, :, None]) * direction[:, None, :]
+        draw_spots(img, samples, diam, peak)
+        truth = samples.mean(axis=1)
+    else:
+        draw_spots(img, centres, diam, peak)
+        truth = centres
+    spots = spread_points(distractors, rng, shape, avoid=list(centres))
+    draw_spots(img, spots, 6.0, 150.0)
+    img += rng.normal(0, sigma, shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8), truth, diam, spots
+
+
+def score(sigma, frames, seed, **kw):
+    rng = np.random.default_rng(seed)
+    errors, found, total, false = [], 0, 0, 0
+    for _ in range(frames):
+        img, truth, _, spots = render(rng, sigma, **kw)
+        blobs = detect_blobs(img)
+        d, _ = cKDTree(blobs.uv).query(truth) if len(blobs) else (np.full(len(truth), np.inf), None)
+        hit = d < 1.5
+        found += hit.sum()
+        total += truth.shape[0]
+        errors.append(d[hit])
+        if len(blobs):
+            d_all, _ = cKDTree(np.vstack([truth, spots])).query(blobs.uv)
+            false += int((d_all > 3.0).sum())
+    e = np.concatenate(errors)
+    return float(np.sqrt(np.mean(e**2))), found / total, false / frames
+
+
+@pytest.mark.parametrize("sigma, bound", [(2.0, 0.1), (5.0, 0.25)])
+def test_accuracy_completeness_and_false_detections(sigma, bound):
+    rms, found, false_per_frame = score(sigma, frames=12, seed=11)
+    assert rms <= bound
+    assert found >= 0.995
+    assert false_per_frame <= 0.1
+
+
+def test_motion_blurred_targets_centroid_is_mean_of_exposure():
+    rms, found, false_per_frame = score(2.0, frames=8, seed=12, blur_frac=1.0)
+    assert rms <= 0.15
+    assert found >= 0.995
+    assert false_per_frame <= 0.1
+
+
+def test_elongation_measures_the_streak():
+    img = np.full(SHAPE, 40, np.float32)
+    s = np.linspace(-0.5, 0.5, 15)
+    streak = np.array([160.0, 128.0]) + (24 * s)[:, None] * np.array([1.0, 0.0])
+    draw_spots(img, np.vstack([streak[None], np.tile([[60.0, 60.0]], (15, 1))[None]]), 6.0, 150.0)
+    blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    assert len(blobs) == 2
+    still = np.argmin(np.hypot(*(blobs.uv - [60, 60]).T))
+    moving = 1 - still
+    assert blobs.elongation[still] < 1.1
+    assert blobs.elongation[moving] > 2.5
+    np.testing.assert_allclose(blobs.uv[moving], [160.0, 128.0], atol=0.05)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    u=st.floats(20, 300),
+    v=st.floats(20, 236),
+    diameter=st.floats(3.0, 16.0),
+    profile=st.sampled_from(["disc", "gaussian"]),
+)
+def test_noise_free_spot_is_found_where_it_was_drawn(u, v, diameter, profile):
+    img = np.full(SHAPE, 40.0, np.float32)
+    draw_spots(img, np.array([[u, v]]), diameter, 120.0, profile=profile)
+    blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.uv[0] - [u, v])) < 0.05
+    assert abs(blobs.diameter[0] - diameter) < 0.2 * diameter + 1.0
+
+
+def test_saturated_flat_top_is_one_blob_at_its_centre():
+    img = np.full(SHAPE, 60.0, np.float32)
+    draw_spots(img, np.array([[150.3, 120.7]]), 18.0, 400.0)  # clipped to 255: a plateau
+    img += np.random.default_rng(3).normal(0, 2.0, SHAPE)
+    blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.uv[0] - [150.3, 120.7])) < 0.1
+
+
+def test_close_pair_stays_two_blobs():
+    img = np.full(SHAPE, 50.0, np.float32)
+    truth = np.array([[150.0, 128.0], [162.0, 128.5]])
+    draw_spots(img, truth, 8.0, 120.0)
+    img += np.random.default_rng(4).normal(0, 2.0, SHAPE)
+    blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    assert len(blobs) == 2
+    d, _ = cKDTree(blobs.uv).query(truth)
+    assert d.max() < 0.3
+
+
+def test_mask_hides_what_is_under_it():
+    img = np.full(SHAPE, 50.0, np.float32)
+    draw_spots(img, np.array([[60.0, 60.0], [200.0, 150.0]]), 7.0, 120.0)
+    grey = np.clip(np.rint(img + np.random.default_rng(5).normal(0, 2.0, SHAPE)), 0, 255).astype(np.uint8)
+    mask = np.zeros(SHAPE, bool)
+    mask[40:80, 40:80] = True
+    blobs = detect_blobs(grey, mask=mask)
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.uv[0] - [200.0, 150.0])) < 0.1
+
+
+def test_pure_noise_gives_no_blobs():
+    rng = np.random.default_rng(6)
+    for sigma in (2.0, 5.0):
+        img = textured_background(SHAPE, rng) + rng.normal(0, sigma, SHAPE)
+        blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+        assert len(blobs) == 0
+        assert blobs.noise_sigma == pytest.approx(np.hypot(sigma, 3.0), rel=0.35)
+
+
+def test_blob_cut_by_the_border_does_not_break_detection():
+    img = np.full(SHAPE, 50.0, np.float32)
+    draw_spots(img, np.array([[1.0, 100.0], [318.5, 255.0], [160.0, 128.0]]), 8.0, 120.0)
+    blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    assert isinstance(blobs, Blobs)
+    assert np.all((blobs.uv >= -0.5) & (blobs.uv <= np.array(SHAPE[::-1]) - 0.5))
+    assert np.min(np.hypot(*(blobs.uv - [160.0, 128.0]).T)) < 0.05
+
+
+def test_gaussian_refinement_agrees_on_a_gaussian_spot():
+    img = np.full(SHAPE, 40.0, np.float32)
+    draw_spots(img, np.array([[100.37, 80.81]]), 6.0, 150.0, profile="gaussian")
+    grey = np.clip(np.rint(img + np.random.default_rng(7).normal(0, 2.0, SHAPE)), 0, 255).astype(np.uint8)
+    blobs = detect_blobs(grey, BlobParams(refine="gaussian"))
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.uv[0] - [100.37, 80.81])) < 0.1
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"min_diameter_px": 0},
+        {"max_diameter_px": -1},
+        {"min_diameter_px": 10, "max_diameter_px": 5},
+        {"threshold_sigma": float("nan")},
+        {"max_elongation": 0.5},
+        {"background_cells": 4},
+        {"background_cell_px": 2},
+        {"refine": "fourier"},
+        {"max_iterations": 2.5},
+    ],
+)
+def test_bad_params_are_rejected(kwargs):
+    with pytest.raises(ConfigError):
+        BlobParams(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "grey, mask",
+    [
+        (np.zeros((20, 20), np.float32), None),
+        (np.zeros((20, 20, 3), np.uint8), None),
+        (np.zeros((4, 20), np.uint8), None),
+        (np.zeros((20, 20), np.uint8), np.zeros((10, 10), bool)),
+    ],
+)
+def test_bad_inputs_are_rejected(grey, mask):
+    with pytest.raises(InputError):
+        detect_blobs(grey, mask=mask)

@@ -1,0 +1,68 @@
+"""Ankle angles from the 3D trajectories (the thesis's program JCA).
+
+The JCA file names which targets play the roles A, B, C (foot) and D, E, F
+(shank) of the thesis's Figure 8. Angles are computed twice: from the
+unfiltered trajectories, and from the filtered ones (the thesis's Figures
+17–19 show both).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver.errors import GeometryError
+from solver.jca import AnkleAngles, ankle_angles
+from tracker.errors import ConfigError
+from tracker.stages.reconstruct import Points3D
+
+__all__ = ["AnglesResult", "FOOT_ROLES", "SHANK_ROLES", "compute_angles"]
+
+FOOT_ROLES = ("A", "B", "C")
+SHANK_ROLES = ("D", "E", "F")
+
+
+@dataclass(frozen=True)
+class AnglesResult:
+    """Ankle angles on the common time base, degrees.
+
+    Attributes
+    ----------
+    times : ndarray of shape (T,)
+        Seconds.
+    unfiltered, filtered : AnkleAngles
+        From the unfiltered and the filtered trajectories.
+    """
+
+    times: np.ndarray
+    unfiltered: AnkleAngles
+    filtered: AnkleAngles
+
+
+def _body(points: np.ndarray, names: tuple[str, ...], roles, mapping, where: str) -> np.ndarray:
+    """(T, 3, 3) positions of one body's three targets, rows in role order."""
+    index = []
+    for role in roles:
+        target = mapping[role]
+        if target not in names:
+            raise ConfigError(
+                f"{where}: role {role} names target {target!r}, which was not tracked "
+                f"(targets: {', '.join(names) or 'none'}); use one of those names"
+            )
+        index.append(names.index(target))
+    return points[:, index, :]
+
+
+def compute_angles(points: Points3D, jca) -> AnglesResult:
+    """Ankle angles of the JCA configuration ``jca`` (``tracker.formats.jca_toml.JCAConfig``)."""
+    where = str(getattr(jca, "source", "the JCA file"))
+    results = []
+    for trajectory in (points.points, points.filtered):
+        foot = _body(trajectory, points.names, FOOT_ROLES, jca.roles, where)
+        shank = _body(trajectory, points.names, SHANK_ROLES, jca.roles, where)
+        try:
+            results.append(ankle_angles(foot, shank, jca.params))
+        except GeometryError as error:
+            raise GeometryError(f"{where}: {error}") from None
+    return AnglesResult(points.times, results[0], results[1])

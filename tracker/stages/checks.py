@@ -1,0 +1,155 @@
+"""What is doubtful about a run: the report's ``WARNING`` lines, and the validation.
+
+Every check returns plain sentences; the report stage prefixes them with
+``WARNING``. Thresholds are module constants so the report can state them.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from solver.dlt import DLTCamera
+from solver.structure import Structure
+from solver.validation import leave_out_summary
+
+__all__ = [
+    "MAX_CALIBRATION_RMS_PX",
+    "MAX_RESIDUAL_PX",
+    "MIN_IDENTIFICATION_MARGIN",
+    "validate_calibration",
+    "gaps",
+    "outside_volume",
+    "timing_warnings",
+    "calibration_warnings",
+    "point_warnings",
+]
+
+MAX_CALIBRATION_RMS_PX = 1.0
+"""A camera whose control points reproject worse than this (RMS px) is doubtful."""
+MAX_RESIDUAL_PX = 2.0
+"""A 3D sample whose rays miss by more than this (RMS px) is doubtful."""
+MIN_IDENTIFICATION_MARGIN = 3.0
+"""Runner-up / best identification RMS below this: the control points were nearly ambiguous."""
+
+
+def validate_calibration(identifications, structure: Structure) -> dict:
+    """Leave-out validation of the control points (thesis section VI, Figure 13).
+
+    Returns the summary of :func:`solver.validation.leave_out_summary` on the
+    identified control points of all cameras, or an explanation when fewer
+    than 8 control points were seen by every camera.
+    """
+    image_points = np.stack([i.uv for i in identifications])  # (C, M, 2)
+    seen = np.all(np.isfinite(image_points).all(axis=2), axis=0)
+    if seen.sum() < 8:
+        return {"skipped": f"only {int(seen.sum())} control points seen by every camera; 8 needed"}
+    return leave_out_summary(image_points[:, seen], structure.points[seen], names=[
+        n for n, s in zip(structure.names, seen) if s
+    ])
+
+
+def gaps(times: np.ndarray, present: np.ndarray) -> list[tuple[float, float, int]]:
+    """Runs of missing samples strictly inside the trajectory.
+
+    Parameters
+    ----------
+    times : ndarray of shape (T,)
+    present : ndarray of shape (T,), bool
+
+    Returns
+    -------
+    list of (start s, stop s, samples)
+        Leading and trailing missing samples are not gaps (the target was
+        not yet / no longer in view).
+    """
+    idx = np.flatnonzero(present)
+    if len(idx) < 2:
+        return []
+    inner = ~present[idx[0] : idx[-1] + 1]
+    out = []
+    edges = np.diff(np.concatenate([[0], inner.astype(np.int8), [0]]))
+    for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        a, b = idx[0] + s, idx[0] + e - 1
+        out.append((float(times[a]), float(times[b]), int(e - s)))
+    return out
+
+
+def outside_volume(points: np.ndarray, structure: Structure) -> np.ndarray:
+    """Distance (structure unit) of each point outside the control points' bounding box.
+
+    Parameters
+    ----------
+    points : ndarray of shape (..., 3)
+
+    Returns
+    -------
+    ndarray of shape (...)
+        0 inside the box, NaN where the point is NaN.
+    """
+    low, high = structure.points.min(axis=0), structure.points.max(axis=0)
+    excess = np.maximum(low - points, 0) + np.maximum(points - high, 0)
+    return np.linalg.norm(excess, axis=-1)
+
+
+def timing_warnings(camera: str, scans) -> list[str]:
+    """Frames of a camera's scans whose lights were doubtful (misread, unreadable, duplicate …)."""
+    out = []
+    for scan in scans:
+        flags = scan.timeline.flag
+        bad = flags != ""
+        if bad.any():
+            kinds, counts = np.unique(flags[bad], return_counts=True)
+            listing = ", ".join(f"{c} {k}" for k, c in zip(kinds, counts))
+            frames = np.flatnonzero(bad)
+            shown = ", ".join(str(f) for f in frames[:8]) + (" …" if len(frames) > 8 else "")
+            out.append(
+                f"{camera}: timing lights doubtful in {int(bad.sum())} of {len(flags)} frames of "
+                f"{scan.path} ({listing}; frames {shown}); their times come from the camera's fitted rate"
+            )
+    return out
+
+
+def calibration_warnings(names, calibrated, dlt) -> list[str]:
+    """Cameras whose calibration is doubtful: large residuals, missing points, a thin margin."""
+    out = []
+    for name, cal, camera in zip(names, calibrated, dlt):
+        ident = cal.identification
+        if camera.rms > MAX_CALIBRATION_RMS_PX:
+            out.append(f"{name}: control points reproject with {camera.rms:.2f} px RMS "
+                       f"(> {MAX_CALIBRATION_RMS_PX} px): check the calibration frames")
+        missing = np.flatnonzero(~np.isfinite(ident.uv).all(axis=1))
+        if len(missing):
+            out.append(f"{name}: {len(missing)} control point(s) not found in the calibration frames")
+        margin = ident.runner_up_rms / max(ident.rms, 1e-9)
+        if np.isfinite(margin) and margin < MIN_IDENTIFICATION_MARGIN:
+            out.append(f"{name}: control-point identification nearly ambiguous "
+                       f"(best {ident.rms:.2f} px, runner-up {ident.runner_up_rms:.2f} px)")
+    return out
+
+
+def point_warnings(points, structure: Structure) -> list[str]:
+    """Targets with gaps, large residuals, or outside the control volume."""
+    out = []
+    if points is None or len(points.times) == 0:
+        return out
+    for p, name in enumerate(points.names):
+        present = np.isfinite(points.points[:, p, 0])
+        if not present.any():
+            out.append(f"target {name}: no 3D sample (seen by fewer than two cameras at every time)")
+            continue
+        for start, stop, n in gaps(points.times, present):
+            out.append(f"target {name}: 3D missing for {n} sample(s), {start:.3f}–{stop:.3f} s "
+                       "(fewer than two cameras saw it)")
+        residual = points.residual[:, p]
+        big = residual > MAX_RESIDUAL_PX
+        if big.any():
+            out.append(f"target {name}: {int(big.sum())} sample(s) with ray residual above "
+                       f"{MAX_RESIDUAL_PX} px (max {np.nanmax(residual):.2f} px): cameras disagree there")
+        distance = outside_volume(points.points[:, p], structure)
+        far = distance > 0
+        if far.any():
+            out.append(f"target {name}: outside the control volume in {int(far.sum())} sample(s), by up to "
+                       f"{np.nanmax(distance):.1f} (structure units); accuracy falls off outside it")
+    return out

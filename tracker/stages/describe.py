@@ -1,0 +1,103 @@
+"""Fill each stage's :class:`~tracker.stages.report.StageReport`: figures and warnings.
+
+One function per stage of :mod:`tracker.stages.process`; the sentences of the
+warnings come from :mod:`tracker.stages.checks`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tracker.stages import checks
+
+__all__ = ["scans", "calibration", "tracking", "naming", "points", "angles"]
+
+
+def _timeline_figures(scan) -> dict:
+    timeline = scan.timeline
+    return {
+        "frames": int(len(timeline.time)),
+        "segments": int(len(np.unique(timeline.segment))),
+        "flagged_frames": int((timeline.flag != "").sum()),
+        "time_span_s": f"{np.nanmin(timeline.time):.4f}–{np.nanmax(timeline.time):.4f}",
+        "blobs_per_frame": round(float(len(scan.uv) / max(scan.n_frames, 1)), 2),
+    }
+
+
+def scans(stage, motion, calibration) -> None:
+    """Per camera: frames, timeline segments and flags."""
+    for scan in motion:
+        stage.figure(scan.camera, _timeline_figures(scan))
+    for scan in calibration or []:
+        stage.figure(f"{scan.camera} (calibration video)", _timeline_figures(scan))
+
+    for i, scan in enumerate(motion):
+        own = [calibration[i], scan] if calibration else [scan]
+        for text in checks.timing_warnings(scan.camera, own):
+            stage.warn(text)
+
+
+def calibration(stage, names, calibrated, dlt, validation) -> None:
+    """Per camera: control points found, RMS residual, identification margin."""
+    for name, cal, camera in zip(names, calibrated, dlt):
+        ident = cal.identification
+        stage.figure(name, {
+            "calibration_frames": int(len(cal.frames)),
+            "control_points": int(np.isfinite(ident.uv).all(axis=1).sum()),
+            "rms_px": round(float(camera.rms), 4),
+            "max_residual_px": round(float(np.nanmax(camera.residuals)), 4),
+            "runner_up_rms_px": round(float(ident.runner_up_rms), 3),
+        })
+    stage.figure("validation", validation)
+    for text in checks.calibration_warnings(names, calibrated, dlt):
+        stage.warn(text)
+
+
+def tracking(stage, results) -> None:
+    """Per camera: targets tracked and where their samples came from."""
+    for r in results:
+        sources, counts = np.unique(r.tracks.source, return_counts=True)
+        stage.figure(r.camera, {
+            "motion_frames": int(len(r.motion_frames)),
+            "tracks": int(len(np.unique(r.tracks.target))),
+            **{f"{s}_samples": int(c) for s, c in zip(sources, counts)},
+        })
+
+
+def naming(stage, result) -> None:
+    """Cross-camera names and how well each camera's rays met."""
+    stage.figure("cameras_per_target", dict(result.cameras_per_target))
+    if result.costs:
+        stage.figure("median_join_residual_px", round(float(np.median(list(result.costs.values()))), 3))
+    for text in result.warnings:
+        stage.warn(text)
+
+
+def points(stage, result, structure, cutoff_hz: float | None = None) -> None:
+    """Samples, coverage, residuals and cutoffs of the 3D trajectories."""
+    seen2 = result.n_cameras >= 2
+    with_3d = np.isfinite(result.points[..., 0])
+    stage.figure("samples", int(len(result.times)))
+    stage.figure("rate_hz", round(result.rate_hz, 3))
+    stage.figure("targets", list(result.names))
+    if seen2.any():
+        stage.figure("coverage_pct", round(100.0 * float(with_3d[seen2].mean()), 2))
+        stage.figure("median_residual_px", round(float(np.nanmedian(result.residual)), 4))
+    stage.figure("cutoff_hz", {n: round(float(c), 2) for n, c in zip(result.names, result.cutoff_hz)})
+    unfiltered = [n for n, c, ok in zip(result.names, result.cutoff_hz, np.isfinite(result.points[..., 0]).any(axis=0))
+                  if ok and not np.isfinite(c)]
+    if unfiltered and cutoff_hz != 0:
+        stage.warn(f"targets {', '.join(unfiltered)} left unfiltered (too few samples to choose a cutoff); "
+                   "give --cutoff HZ to filter them")
+    for text in checks.point_warnings(result, structure):
+        stage.warn(text)
+
+
+def angles(stage, result) -> None:
+    """Range of each ankle angle."""
+    for name in ("dorsi_plantar", "inversion_eversion", "medial_lateral"):
+        values = getattr(result.filtered, name)
+        if np.isfinite(values).any():
+            stage.figure(f"{name}_deg", f"{np.nanmin(values):.2f} to {np.nanmax(values):.2f}")
+    if not np.isfinite(result.unfiltered.dorsi_plantar).any():
+        stage.warn("no sample has all six JCA targets in 3D: no angles")

@@ -1,0 +1,103 @@
+"""Write a run's results into the trial folder (SPEC §5).
+
+Converts the stages' values into the file tables of :mod:`tracker.formats`
+and hands them to the trial folder, which writes each file whole or not at
+all. Nothing here computes anything new.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from solver.structure import Structure
+from tracker.formats.calibration_json import Calibration, CameraCalibration
+from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
+from tracker.stages.plots import render_angles, render_trajectories
+from tracker.stages.track import CameraResult, control_point_rows
+
+__all__ = ["timestamps_table", "tracks2d_table", "write_2d", "write_all"]
+
+
+def timestamps_table(results: Sequence[CameraResult]) -> TimestampsTable:
+    """Every frame of every camera's motion video with its time from the lights."""
+    tables = []
+    for r in results:
+        t = r.motion.timeline
+        tables.append(TimestampsTable.for_camera(r.camera, t.time, t.confidence, t.segment, t.flag))
+    return TimestampsTable.concatenate(tables)
+
+
+def tracks2d_table(results: Sequence[CameraResult], named_tracks, structure: Structure) -> Tracks2DTable:
+    """Control points in the calibration frames, then the named targets, per camera.
+
+    With separate calibration videos the control points' frames are those of
+    the calibration video (see docs/decisions.md).
+    """
+    tables = []
+    for r, tracks in zip(results, named_tracks):
+        rows = control_point_rows(r.calibration, r.calibration_frames, r.identification, structure, r.fixed)
+        if rows:
+            frame, time, target, u, v, source = (np.array(c, dtype=object) for c in zip(*rows))
+            tables.append(Tracks2DTable(np.full(len(rows), r.camera, dtype=object), frame.astype(int),
+                                        time.astype(float), target, u.astype(float), v.astype(float), source))
+        n = len(tracks.frame)
+        tables.append(Tracks2DTable(np.full(n, r.camera, dtype=object), tracks.frame, tracks.time,
+                                    tracks.target, tracks.u, tracks.v, tracks.source))
+    return Tracks2DTable.concatenate(tables)
+
+
+def write_2d(trial, results, named_tracks, structure: Structure) -> None:
+    """``timestamps.csv`` and ``tracks2d.csv`` (all that ``cine3d track`` writes)."""
+    trial.save_timestamps(timestamps_table(results))
+    trial.save_tracks2d(tracks2d_table(results, named_tracks, structure))
+
+
+def _calibration(result, structure: Structure) -> Calibration:
+    sections = []
+    for r, camera in zip(result.camera_results, result.dlt):
+        ident = r.identification
+        sections.append(CameraCalibration(
+            name=r.camera,
+            camera=camera,
+            image_points=ident.uv,
+            calibration_frames=int(len(r.calibration_frames)),
+            runner_up_rms=float(ident.runner_up_rms),
+            validation={"leave_out": result.validation},
+        ))
+    return Calibration(structure=structure, cameras=tuple(sections))
+
+
+def _points_table(points) -> Points3DTable:
+    return Points3DTable(time=points.times, names=points.names, points=points.points,
+                         residual=points.residual, n_cameras=points.n_cameras, filtered=points.filtered)
+
+
+def _angles_table(angles) -> AnglesTable:
+    def stack(a):
+        return np.column_stack([a.dorsi_plantar, a.inversion_eversion, a.medial_lateral])
+
+    return AnglesTable(time=angles.times, unfiltered=stack(angles.unfiltered), filtered=stack(angles.filtered))
+
+
+def write_all(trial, result, named_tracks, options) -> None:
+    """Every output file of ``cine3d process``."""
+    structure = options.structure
+    write_2d(trial, result.camera_results, named_tracks, structure)
+    trial.save_calibration(_calibration(result, structure))
+    points = result.points
+    trial.save_points3d(_points_table(points), unit=structure.unit)
+    if len(points.times):
+        views = render_trajectories(points.times, points.names, points.filtered, structure_points=structure.points)
+        for view, png in views.items():
+            trial.save_plot(f"trajectories_{view}", png)
+    if result.angles is not None:
+        angles = _angles_table(result.angles)
+        trial.save_angles(angles)
+        trial.save_plot("angles", render_angles(angles.time, angles.unfiltered, angles.filtered))
+    trial.save_report(result.report.render(header={
+        "cameras": ", ".join(result.cameras),
+        "videos": ", ".join(str(v) for v in options.videos),
+        "structure": f"{len(structure.names)} control points",
+    }))

@@ -1,0 +1,300 @@
+"""``cine3d process``: the whole chain, GO2 → TMAT01 → COPY3D.01 → JCA.
+
+Stages, each writing its result into the output folder:
+
+1. scan every video once (lights + blobs; cached) — :mod:`tracker.stages.scanning`;
+2. per camera: calibration frames, control-point identification, DLT
+   calibration, target tracking — :mod:`tracker.stages.track`;
+3. leave-out validation of the control points — :mod:`solver.validation`;
+4. cross-camera naming — :mod:`tracker.stages.naming`;
+5. time matching, intersection, filtering — :mod:`tracker.stages.reconstruct`;
+6. ankle angles (with a JCA file) — :mod:`tracker.stages.angles`;
+7. report and plots.
+
+Only stage 1 is slow; everything after it runs from the cached scans, so
+editing the corrections file and re-running never decodes again.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from solver.dlt import DLTCamera, calibrate_dlt
+from solver.errors import CalibrationError
+from solver.structure import THESIS_STRUCTURE, Structure
+from tracker.corrections import Corrections
+from tracker.errors import ConfigError, TimingError
+from tracker.stages import checks, describe
+from tracker.stages.angles import AnglesResult, compute_angles
+from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
+from tracker.stages.report import Report, timed_stage
+from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
+from tracker.stages.scanning import scan_cameras
+from tracker.stages.track import (
+    CameraResult,
+    Scan,
+    TrackParams,
+    calibration_split,
+    control_point_rows,
+    identify_structure,
+    track_targets,
+)
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ProcessOptions",
+    "ProcessResult",
+    "camera_names",
+    "identify_cameras",
+    "track_cameras",
+    "run_cameras",
+    "run_process",
+]
+
+
+@dataclass(frozen=True)
+class ProcessOptions:
+    """Everything ``cine3d process`` was asked to do.
+
+    Attributes
+    ----------
+    videos : tuple of Path
+        One video per camera, ≥ 2 (1 for ``track``).
+    out : Path
+        Output folder.
+    structure : Structure
+        Control points (default: the thesis's Table 3, cm).
+    calibration_videos : tuple of Path or None
+        A separate calibration video per camera.
+    corrections : Corrections or None
+    jca : JCAConfig or None
+    track : TrackParams
+    naming : NamingParams
+    reconstruct : ReconstructParams
+    show_progress : bool
+    """
+
+    videos: tuple[Path, ...]
+    out: Path
+    structure: Structure = THESIS_STRUCTURE
+    calibration_videos: tuple[Path, ...] | None = None
+    corrections: Corrections | None = None
+    jca: object | None = None
+    track: TrackParams = field(default_factory=TrackParams)
+    naming: NamingParams = field(default_factory=NamingParams)
+    reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
+    show_progress: bool = True
+
+
+@dataclass(frozen=True)
+class ProcessResult:
+    """What a run produced (all of it is also in the output folder)."""
+
+    cameras: tuple[str, ...]
+    camera_results: tuple[CameraResult, ...]
+    dlt: tuple[DLTCamera, ...]
+    validation: dict
+    naming: TargetNaming | None
+    points: Points3D | None
+    angles: AnglesResult | None
+    report: Report
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.report.warnings
+
+
+def camera_names(videos: Sequence[Path]) -> tuple[str, ...]:
+    """Camera names: the videos' file stems (SPEC §2), which must differ."""
+    names = tuple(Path(v).stem for v in videos)
+    seen = {}
+    for i, name in enumerate(names):
+        if name in seen:
+            raise ConfigError(
+                f"videos {videos[seen[name]]} and {videos[i]} both give the camera name {name!r}; "
+                "rename one file so every camera has its own name"
+            )
+        seen[name] = i
+    return names
+
+
+def _manual_for(corrections: Corrections | None, camera: str, index: int):
+    if corrections is None:
+        return []
+    return corrections.for_camera(camera, index)
+
+
+def _fixed_control_points(manual, structure: Structure, frames: np.ndarray) -> dict | None:
+    """A person's control-point placements in calibration frames: {name: (u, v)}.
+
+    Several rows for one point (different frames) are averaged.
+    """
+    frame_set = {int(f) for f in frames}
+    placed: dict[str, list] = {}
+    for m in manual:
+        if m.target in structure.names and m.frame in frame_set and m.uv is not None:
+            placed.setdefault(m.target, []).append(np.asarray(m.uv, float))
+    return {k: tuple(np.mean(v, axis=0)) for k, v in placed.items()} or None
+
+
+def _target_manual(manual, structure: Structure):
+    return [m for m in manual if m.target not in structure.names]
+
+
+@dataclass(frozen=True)
+class _Calibrated:
+    scan: Scan
+    frames: np.ndarray
+    identification: object
+    fixed: dict | None
+
+
+def identify_cameras(
+    scans_motion: Sequence[Scan],
+    scans_calibration: Sequence[Scan] | None,
+    options: ProcessOptions,
+    names: Sequence[str],
+) -> list[_Calibrated]:
+    """Per camera: the calibration frames and the identified control points."""
+    out = []
+    for index, scan in enumerate(scans_motion):
+        manual = _manual_for(options.corrections, names[index], index + 1)
+        separate = scans_calibration is not None
+        cal_scan = scans_calibration[index] if separate else scan
+        cal_frames = calibration_split(cal_scan, options.track, whole=separate)
+        fixed = _fixed_control_points(manual, options.structure, cal_frames)
+        identification = identify_structure(cal_scan, cal_frames, options.structure, fixed, options.track)
+        out.append(_Calibrated(cal_scan, np.asarray(cal_frames), identification, fixed))
+    return out
+
+
+def track_cameras(
+    scans_motion: Sequence[Scan],
+    calibrated: Sequence[_Calibrated],
+    options: ProcessOptions,
+    names: Sequence[str],
+) -> list[CameraResult]:
+    """Per camera: Kalman-track the targets through the motion frames."""
+    results = []
+    for index, (scan, cal) in enumerate(zip(scans_motion, calibrated)):
+        manual = _manual_for(options.corrections, names[index], index + 1)
+        if cal.scan is scan:
+            frames = np.arange(int(cal.frames[-1]) + 1, scan.n_frames)
+        else:
+            frames = np.arange(scan.n_frames)
+        frames = frames[scan.timeline.flag[frames] != "duplicate"]
+        tracks = track_targets(scan, frames, _target_manual(manual, options.structure), options.track)
+        results.append(
+            CameraResult(names[index], cal.scan, scan, cal.frames, frames, cal.identification, tracks, cal.fixed)
+        )
+    return results
+
+
+def run_cameras(scans_motion, scans_calibration, options: ProcessOptions, names) -> list[CameraResult]:
+    """Identification and tracking of every camera (``cine3d track``'s whole job)."""
+    calibrated = identify_cameras(scans_motion, scans_calibration, options, names)
+    return track_cameras(scans_motion, calibrated, options, names)
+
+
+def _calibrate(calibrated: Sequence[_Calibrated], names, structure: Structure) -> list[DLTCamera]:
+    """The DLT of every camera from its identified (averaged) control points."""
+    cameras = []
+    for name, cal in zip(names, calibrated):
+        try:
+            cameras.append(calibrate_dlt(structure.points, cal.identification.uv))
+        except CalibrationError as error:
+            raise CalibrationError(f"{name}: {error}") from None
+    return cameras
+
+
+def run_process(options: ProcessOptions, trial) -> ProcessResult:
+    """Run the whole chain and write every output into ``trial``'s folder.
+
+    Parameters
+    ----------
+    options : ProcessOptions
+    trial : TrialFolder or MemoryTrial
+        The output folder (:mod:`tracker.trial`).
+
+    Raises
+    ------
+    Cine3dError
+        For any user-caused problem, with a one-line message.
+    """
+    from tracker.stages import outputs
+
+    if len(options.videos) < 2:
+        raise ConfigError("cine3d process needs videos of at least two cameras; for one camera use cine3d track")
+    if options.calibration_videos is not None and len(options.calibration_videos) != len(options.videos):
+        raise ConfigError(
+            f"--calibration-videos got {len(options.calibration_videos)} files for {len(options.videos)} "
+            "cameras; give one calibration video per camera, in the same order"
+        )
+    names = camera_names(options.videos)
+    if options.corrections is not None:
+        options.corrections.check_cameras(names)
+    report = Report()
+    with timed_stage("scan", report) as stage:
+        motion, calibration = scan_cameras(
+            options.videos, options.calibration_videos, names, options.track, trial,
+            show_progress=options.show_progress,
+        )
+        describe.scans(stage, motion, calibration)
+    with timed_stage("calibrate", report) as stage:
+        calibrated = identify_cameras(motion, calibration, options, names)
+        dlt = _calibrate(calibrated, names, options.structure)
+        validation = checks.validate_calibration([c.identification for c in calibrated], options.structure)
+        describe.calibration(stage, names, calibrated, dlt, validation)
+    with timed_stage("track", report) as stage:
+        results = track_cameras(motion, calibrated, options, names)
+        describe.tracking(stage, results)
+    with timed_stage("name", report) as stage:
+        naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
+        named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
+        describe.naming(stage, naming)
+    with timed_stage("reconstruct", report) as stage:
+        _check_shared_time(results, names)
+        points = reconstruct(dlt, named, options.reconstruct)
+        describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
+    angles = None
+    if options.jca is not None:
+        with timed_stage("angles", report) as stage:
+            angles = compute_angles(points, options.jca)
+            describe.angles(stage, angles)
+    result = ProcessResult(
+        cameras=names,
+        camera_results=tuple(results),
+        dlt=tuple(dlt),
+        validation=validation,
+        naming=naming,
+        points=points,
+        angles=angles,
+        report=report,
+    )
+    with timed_stage("write", report):
+        outputs.write_all(trial, result, named, options)
+    return result
+
+
+def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str]) -> None:
+    """Raise when no two cameras' motion frames share any time on the lights."""
+    spans = []
+    for r in results:
+        t = r.motion.timeline.time[r.motion_frames]
+        t = t[np.isfinite(t)]
+        if len(t):
+            spans.append((t.min(), t.max()))
+    starts = sorted(s for s, _ in spans)
+    stops = sorted(e for _, e in spans)
+    if len(spans) < 2 or starts[1] > stops[-2]:
+        listing = ", ".join(f"{n} {s:.3f}–{e:.3f} s" for n, (s, e) in zip(names, spans))
+        raise TimingError(
+            f"the videos share no time on the timing lights ({listing}); "
+            "give videos of the same trial, filmed at the same time"
+        )

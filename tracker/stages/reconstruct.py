@@ -1,0 +1,219 @@
+"""Time-match, intersect and filter: 2D tracks of every camera → 3D trajectories.
+
+The thesis's TMAT01 → COPY3D.01 steps. Each camera's observed samples of a
+target (``detected`` and ``manual``, never the tracker's ``predicted``
+estimates) are resampled onto one common time base, the rays of all cameras
+are intersected by equation (5), and each coordinate is low-pass filtered per
+contiguous run.
+
+Decisions (see ``docs/decisions.md``):
+
+- The common time base starts at the first instant at least two cameras are
+  filming the motion and ends at the last; its default step is the frame
+  interval of the slowest camera, so no camera is upsampled past its own rate.
+- A gap in a camera's samples longer than ``max_gap_frames`` frame intervals
+  of that camera is never bridged; a sample no two cameras saw stays NaN.
+- Filtering is zero-lag Butterworth; with no ``cutoff_hz`` the cutoff of each
+  target is chosen by Winter's residual analysis (median over its x, y, z).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from solver.dlt import DLTCamera
+from solver.errors import InputError
+from solver.filtering import butterworth_filter, residual_analysis_cutoff
+from solver.intersection import intersect
+from solver.timematch import common_time_base, time_match
+from tracker.tracking import Tracks2D
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ReconstructParams", "Points3D", "default_time_base", "reconstruct"]
+
+
+@dataclass(frozen=True)
+class ReconstructParams:
+    """Options of time matching, intersection and filtering.
+
+    Attributes
+    ----------
+    time_step_s : float or None
+        Step of the common time base (s); None: the slowest camera's interval.
+    cutoff_hz : float or None
+        Low-pass cutoff (Hz); None: Winter's residual analysis per target;
+        0: no filtering.
+    method : str
+        Time-matching interpolation, ``"cubic"`` (default) or ``"linear"`` (the thesis's).
+    max_gap_frames : float
+        Longest gap bridged, in frame intervals of the camera.
+    """
+
+    time_step_s: float | None = None
+    cutoff_hz: float | None = None
+    method: str = "cubic"
+    max_gap_frames: float = 1.5
+
+    def __post_init__(self):
+        if self.time_step_s is not None and not self.time_step_s > 0:
+            raise ValueError("--time-step must be a positive number of seconds")
+        if self.cutoff_hz is not None and self.cutoff_hz < 0:
+            raise ValueError("--cutoff must be positive (Hz), or 0 for no filtering")
+        if self.method not in ("cubic", "linear"):
+            raise ValueError("time-matching method must be 'cubic' or 'linear'")
+
+
+@dataclass(frozen=True)
+class Points3D:
+    """3D trajectories on the common time base.
+
+    Attributes
+    ----------
+    times : ndarray of shape (T,)
+        Seconds on the timing-light clock.
+    names : tuple of str
+        Target names, P of them.
+    points : ndarray of shape (T, P, 3)
+        Unfiltered positions in the structure's frame and unit; NaN where
+        fewer than two cameras saw the target.
+    residual : ndarray of shape (T, P)
+        RMS reprojection residual, pixels.
+    n_cameras : ndarray of shape (T, P)
+        Cameras that saw the target at that time.
+    filtered : ndarray of shape (T, P, 3)
+        Low-pass filtered positions (NaN where ``points`` is).
+    cutoff_hz : ndarray of shape (P,)
+        The cutoff used per target (NaN: not filtered).
+    """
+
+    times: np.ndarray
+    names: tuple[str, ...]
+    points: np.ndarray
+    residual: np.ndarray
+    n_cameras: np.ndarray
+    filtered: np.ndarray
+    cutoff_hz: np.ndarray
+
+    @property
+    def rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.times))) if len(self.times) > 1 else float("nan")
+
+
+def _frame_interval(tracks: Tracks2D) -> float:
+    """Median frame interval (s) of a camera, from its tracked frames' times."""
+    frames, first = np.unique(tracks.frame, return_index=True)
+    times = tracks.time[first]
+    if len(times) < 2:
+        return float("nan")
+    steps = np.diff(times) / np.maximum(np.diff(frames), 1)
+    return float(np.median(steps))
+
+
+def default_time_base(
+    spans: Sequence[tuple[float, float]], intervals: Sequence[float], step: float | None
+) -> np.ndarray:
+    """The common time base where at least two cameras film.
+
+    Parameters
+    ----------
+    spans : sequence of (start, stop)
+        Each camera's motion time span, seconds.
+    intervals : sequence of float
+        Each camera's frame interval, seconds.
+    step : float or None
+        Base step; None: the longest interval (slowest camera), rounded to 0.1 ms.
+
+    Returns
+    -------
+    ndarray of shape (T,)
+        Empty when no two cameras share any time.
+    """
+    if step is None:
+        step = round(max(intervals), 4)
+    starts = np.sort([s for s, _ in spans])
+    stops = np.sort([e for _, e in spans])
+    start, stop = starts[1], stops[-2]  # second-earliest start, second-latest stop
+    if stop <= start:
+        return np.empty(0)
+    first = np.ceil(start / step - 1e-9) * step
+    return common_time_base(first, stop + 1e-9, step)
+
+
+def _camera_samples(tracks: Tracks2D, names: Sequence[str], base: np.ndarray, params, interval):
+    """One camera's (P, T, 2) image positions on the base; NaN where unseen."""
+    out = np.full((len(names), len(base), 2), np.nan)
+    observed = tracks.source != "predicted"
+    for p, name in enumerate(names):
+        keep = observed & (tracks.target == name)
+        if keep.sum() < 2:
+            continue
+        uv = np.column_stack([tracks.u[keep], tracks.v[keep]])
+        out[p] = time_match(
+            tracks.time[keep], uv, base, method=params.method, max_gap=params.max_gap_frames * interval
+        )
+    return out
+
+
+def _filter(points: np.ndarray, rate_hz: float, cutoff_hz: float | None):
+    """Low-pass every target's x, y, z; returns filtered (T, P, 3) and cutoffs (P,)."""
+    filtered = points.copy()
+    cutoffs = np.full(points.shape[1], np.nan)
+    if cutoff_hz == 0 or len(points) < 4:
+        return filtered, cutoffs
+    for p in range(points.shape[1]):
+        if np.isfinite(points[:, p, 0]).sum() < 4:
+            continue
+        cutoff = cutoff_hz
+        if cutoff is None:
+            try:
+                cutoff = float(np.median([residual_analysis_cutoff(points[:, p, k], rate_hz) for k in range(3)]))
+            except InputError:  # too short for Winter's analysis: left unfiltered (cutoff NaN, reported)
+                continue
+        cutoffs[p] = cutoff
+        filtered[:, p] = butterworth_filter(points[:, p], rate_hz, cutoff)
+    return filtered, cutoffs
+
+
+def reconstruct(
+    cameras: Sequence[DLTCamera],
+    tracks: Sequence[Tracks2D],
+    params: ReconstructParams = ReconstructParams(),
+) -> Points3D:
+    """3D trajectories of every commonly named target.
+
+    Parameters
+    ----------
+    cameras : sequence of DLTCamera
+        Calibrated cameras, C ≥ 2.
+    tracks : sequence of Tracks2D
+        Each camera's motion tracks, already named across cameras.
+    params : ReconstructParams
+
+    Returns
+    -------
+    Points3D
+    """
+    names = tuple(sorted({str(n) for t in tracks for n in np.unique(t.target)}))
+    intervals = [_frame_interval(t) for t in tracks]
+    spans = [(float(t.time.min()), float(t.time.max())) for t in tracks if len(t.time)]
+    if len(spans) < 2:
+        base = np.empty(0)
+    else:
+        base = default_time_base(spans, intervals, params.time_step_s)
+    image_points = np.stack(
+        [_camera_samples(t, names, base, params, dt) for t, dt in zip(tracks, intervals)]
+    )  # (C, P, T, 2)
+    n_cams, n_targets, n_times = image_points.shape[:3]
+    flat = image_points.transpose(0, 2, 1, 3).reshape(n_cams, n_times * n_targets, 2)
+    result = intersect(list(cameras), flat)
+    points = result.points.reshape(n_times, n_targets, 3)
+    residual = result.residual.reshape(n_times, n_targets)
+    n_seen = result.n_cameras.reshape(n_times, n_targets)
+    rate = 1.0 / np.median(np.diff(base)) if n_times > 1 else float("nan")
+    filtered, cutoffs = _filter(points, rate, params.cutoff_hz)
+    return Points3D(base, names, points, residual, n_seen, filtered, cutoffs)

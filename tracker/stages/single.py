@@ -1,0 +1,41 @@
+"""``cine3d track``: one camera's part alone (the thesis's GO2, automated).
+
+Reads the lights, finds and identifies the control points in the
+calibration frames and tracks the targets of one video, writing
+``timestamps.csv`` and ``tracks2d.csv`` (control points under their structure
+names in the calibration frames).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from solver.structure import THESIS_STRUCTURE, Structure
+from tracker.stages.process import ProcessOptions, camera_names, run_cameras
+from tracker.stages.scanning import scan_cameras
+from tracker.stages.track import CameraResult
+
+__all__ = ["run_track"]
+
+
+def run_track(
+    video: Path,
+    trial,
+    *,
+    structure: Structure = THESIS_STRUCTURE,
+    corrections=None,
+    show_progress: bool = True,
+) -> CameraResult:
+    """Track one video and write its timestamps.csv and tracks2d.csv into ``trial``."""
+    from tracker.stages import outputs
+
+    options = ProcessOptions(videos=(video,), out=trial.path, structure=structure, corrections=corrections,
+                             show_progress=show_progress)
+    names = camera_names([video])
+    if corrections is not None:
+        corrections.check_cameras(names)
+    (scan,), _ = scan_cameras([video], None, names, options.track, trial,
+                              show_progress=show_progress, workers=1)
+    (result,) = run_cameras([scan], None, options, names)
+    outputs.write_2d(trial, [result], [result.tracks], structure)
+    return result

@@ -1,0 +1,347 @@
+"""One camera's part: the thesis's GO2 step, automated.
+
+``scan_video`` decodes the video once, streaming, and per frame reads the
+timing lights and detects the bright blobs (the panel masked out). Everything
+after that works on the scan, which is small (a few numbers per blob) and is
+cached in the trial folder, so a re-run with new corrections never decodes
+again:
+
+1. the timeline: every frame's time from the lights (:mod:`tracker.timeline`);
+2. the calibration frames: the leading run of frames that show the same still
+   constellation of beads (within the first timeline segment), or the whole
+   separate calibration video;
+3. the control points: averaged over those frames and identified
+   (:mod:`tracker.controlpoints`), a person's ``CP…`` rows winning;
+4. the targets: Kalman-tracked through the motion frames (:mod:`tracker.tracking`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from solver.structure import Structure
+from tracker.blobs import BlobParams, detect_blobs
+from tracker.controlpoints import (
+    Identification,
+    count_static_frames,
+    identify_control_points,
+    static_constellation,
+)
+from tracker.errors import CalibrationError, TimingError
+from tracker.lights import find_panel, panel_mask, read_frame_time
+from tracker.timeline import Timeline, build_timeline
+from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link
+from tracker.video import VideoReader
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "TrackParams",
+    "Scan",
+    "CameraResult",
+    "scan_video",
+    "calibration_split",
+    "identify_structure",
+    "track_targets",
+    "control_point_rows",
+]
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    """Options of one camera's tracking.
+
+    Attributes
+    ----------
+    blobs : BlobParams
+        Detection options.
+    tracking : TrackingParams
+        Kalman tracking options.
+    static_tolerance_px : float
+        How far (px) a bead may move between calibration frames and still
+        count as standing still.
+    min_calibration_frames : int
+        Fewest still frames accepted as a calibration sequence (SPEC: 5).
+    """
+
+    blobs: BlobParams = field(default_factory=BlobParams)
+    tracking: TrackingParams = field(default_factory=TrackingParams)
+    static_tolerance_px: float = 1.0
+    min_calibration_frames: int = 5
+
+
+@dataclass(frozen=True)
+class Scan:
+    """What one decoding pass over a video found, frame by frame.
+
+    Attributes
+    ----------
+    camera : str
+        Camera name (the video's file stem).
+    path : str
+        The video file.
+    shape : tuple of int
+        Frame (height, width), pixels.
+    panel_corners : ndarray of shape (4, 2)
+        The timing-light board's corners, px.
+    timeline : Timeline
+        Every frame's time, confidence, segment and flag.
+    offsets : ndarray of shape (F + 1,)
+        Blobs of frame ``i`` are rows ``offsets[i]:offsets[i+1]`` of the arrays below.
+    uv : ndarray of shape (B, 2)
+        Blob centroids, px.
+    diameter : ndarray of shape (B,)
+        Blob diameters, px.
+    peak : ndarray of shape (B,)
+        Background-subtracted peak grey level.
+    """
+
+    camera: str
+    path: str
+    shape: tuple[int, int]
+    panel_corners: np.ndarray
+    timeline: Timeline
+    offsets: np.ndarray
+    uv: np.ndarray
+    diameter: np.ndarray
+    peak: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.offsets) - 1
+
+    def frame_uv(self, frame: int) -> np.ndarray:
+        """Blob centroids (n, 2) of one frame."""
+        return self.uv[self.offsets[frame] : self.offsets[frame + 1]]
+
+
+@dataclass(frozen=True)
+class CameraResult:
+    """One camera's finished 2D part.
+
+    Attributes
+    ----------
+    camera : str
+    calibration : Scan
+        The scan holding the calibration frames (the motion scan itself
+        unless a separate calibration video was given).
+    motion : Scan
+    calibration_frames : ndarray of int
+        Frame indices (of ``calibration``) averaged for the control points.
+    motion_frames : ndarray of int
+        Frame indices (of ``motion``) tracked for targets.
+    identification : Identification
+    tracks : Tracks2D
+        Targets in the motion frames.
+    fixed : dict or None
+        Control points a person placed (corrections file): {name: (u, v)} px.
+    """
+
+    camera: str
+    calibration: Scan
+    motion: Scan
+    calibration_frames: np.ndarray
+    motion_frames: np.ndarray
+    identification: Identification
+    tracks: Tracks2D
+    fixed: dict[str, tuple[float, float]] | None = None
+
+
+def scan_video(
+    path: str | Path,
+    camera: str,
+    params: TrackParams = TrackParams(),
+    progress: Callable[[int], None] | None = None,
+) -> Scan:
+    """Decode a video once and read its lights and blobs, frame by frame.
+
+    Memory holds only the current frame and the per-frame results, so it
+    does not grow with video length beyond a few numbers per blob.
+
+    Parameters
+    ----------
+    path : str or Path
+        The video.
+    camera : str
+        Its name, for messages.
+    params : TrackParams
+    progress : callable, optional
+        Called with the number of frames done since the last call.
+
+    Raises
+    ------
+    VideoError
+        The video cannot be opened or decoded (file and frame named).
+    TimingError
+        The timing-light panel cannot be found or read.
+    """
+    panel = mask = None
+    readings, offsets, uv, diameter, peak = [], [0], [], [], []
+    shape = (0, 0)
+    pending = 0
+    with VideoReader(path) as reader:
+        for index, grey in reader.frames():
+            if panel is None:
+                shape = grey.shape
+                panel = _find_panel(grey, path)
+                mask = panel_mask(grey.shape, panel)
+            readings.append(read_frame_time(grey, panel))
+            blobs = detect_blobs(grey, params.blobs, mask)
+            uv.append(blobs.uv)
+            diameter.append(blobs.diameter)
+            peak.append(blobs.peak)
+            offsets.append(offsets[-1] + len(blobs.uv))
+            pending += 1
+            if progress is not None and pending == 25:
+                progress(pending)
+                pending = 0
+    if progress is not None and pending:
+        progress(pending)
+    timeline = _build_timeline(readings, path)
+    return Scan(
+        camera=camera,
+        path=str(path),
+        shape=tuple(shape),
+        panel_corners=np.asarray(panel.corners, dtype=float),
+        timeline=timeline,
+        offsets=np.asarray(offsets, dtype=np.int64),
+        uv=np.concatenate(uv).reshape(-1, 2) if uv else np.empty((0, 2)),
+        diameter=np.concatenate(diameter) if diameter else np.empty(0),
+        peak=np.concatenate(peak) if peak else np.empty(0),
+    )
+
+
+def _find_panel(grey: np.ndarray, path) -> object:
+    try:
+        return find_panel(grey)
+    except TimingError as error:
+        raise TimingError(f"{path}: frame 0: {error}") from None
+
+
+def _build_timeline(readings, path) -> Timeline:
+    try:
+        return build_timeline(readings)
+    except TimingError as error:
+        raise TimingError(f"{path}: {error}") from None
+
+
+def calibration_split(scan: Scan, params: TrackParams, *, whole: bool = False) -> np.ndarray:
+    """Frame indices of the calibration sequence at the start of ``scan``.
+
+    Parameters
+    ----------
+    scan : Scan
+    params : TrackParams
+    whole : bool
+        True for a separate calibration video: every readable frame counts.
+
+    Returns
+    -------
+    ndarray of int
+        The leading still frames of the first timeline segment.
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than ``params.min_calibration_frames`` still frames.
+    """
+    good = np.flatnonzero(scan.timeline.flag == "")
+    first_segment = good[scan.timeline.segment[good] == scan.timeline.segment[good[0]]] if len(good) else good
+    if whole:
+        return good
+    frames_uv = [scan.frame_uv(i) for i in first_segment]
+    n_still = count_static_frames(
+        frames_uv, tolerance_px=params.static_tolerance_px, min_frames=params.min_calibration_frames
+    )
+    if n_still < params.min_calibration_frames:
+        raise CalibrationError(
+            f"{scan.path}: the calibration structure was not seen standing still in the first "
+            f"{params.min_calibration_frames} frames (found {n_still}); film it still for at "
+            "least 5 frames at the start, or give the calibration as --calibration-videos"
+        )
+    return first_segment[:n_still]
+
+
+def identify_structure(
+    scan: Scan,
+    frames: np.ndarray,
+    structure: Structure,
+    fixed: dict[str, tuple[float, float]] | None,
+    params: TrackParams,
+) -> Identification:
+    """Average the still frames and decide which blob is which control point."""
+    constellation = static_constellation(
+        [scan.frame_uv(i) for i in frames], tolerance_px=params.static_tolerance_px
+    )
+    try:
+        return identify_control_points(constellation.uv, structure, fixed=fixed)
+    except CalibrationError as error:
+        raise CalibrationError(f"{scan.camera}: {error}") from None
+
+
+def track_targets(
+    scan: Scan,
+    frames: np.ndarray,
+    manual: Sequence[ManualPoint],
+    params: TrackParams,
+    exclude: np.ndarray | None = None,
+    exclude_radius_px: float = 3.0,
+) -> Tracks2D:
+    """Kalman-track the blobs of ``frames``.
+
+    ``exclude`` (n, 2) px are positions of still things known not to be
+    targets (e.g. the control points when a calibration frame is tracked).
+    """
+    timeline = scan.timeline
+    detections = []
+    for i in frames:
+        uv = scan.frame_uv(int(i))
+        if exclude is not None and len(uv) and len(exclude):
+            near = np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1)
+            uv = uv[near > exclude_radius_px]
+        detections.append(FrameDetections(frame=int(i), time=float(timeline.time[i]), uv=uv))
+    frame_set = {int(i) for i in frames}
+    manual = [m for m in manual if m.frame in frame_set]
+    return link(detections, params.tracking, manual=manual)
+
+
+def control_point_rows(
+    scan: Scan,
+    frames: np.ndarray,
+    identification: Identification,
+    structure: Structure,
+    fixed: dict[str, tuple[float, float]] | None,
+    tolerance_px: float = 2.0,
+) -> list[tuple[int, float, str, float, float, str]]:
+    """tracks2d rows of the control points in each calibration frame.
+
+    Each identified point's blob in every still frame (nearest within
+    ``tolerance_px`` of its averaged position) as ``detected``; points a
+    person placed as ``manual``.
+
+    Returns
+    -------
+    list of (frame, time, name, u, v, source)
+    """
+    rows = []
+    fixed = fixed or {}
+    for i in frames:
+        uv = scan.frame_uv(int(i))
+        t = float(scan.timeline.time[i])
+        for m, name in enumerate(structure.names):
+            if name in fixed:
+                rows.append((int(i), t, name, float(fixed[name][0]), float(fixed[name][1]), "manual"))
+                continue
+            target = identification.uv[m]
+            if not np.all(np.isfinite(target)) or len(uv) == 0:
+                continue
+            d = np.linalg.norm(uv - target, axis=1)
+            j = int(np.argmin(d))
+            if d[j] <= tolerance_px:
+                rows.append((int(i), t, name, float(uv[j, 0]), float(uv[j, 1]), "detected"))
+    return rows

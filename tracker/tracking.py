@@ -1,0 +1,652 @@
+"""Kalman tracking of targets in one camera's image: ``link_iter`` and ``link``.
+
+Shape (after trackpy's ``link_iter`` / ``link``): :func:`link_iter` is the
+frame-by-frame core — a generator that takes one frame's detections at a time
+and yields that frame's assignments; :func:`link` builds the
+:class:`Tracks2D` table from it and never mutates its input.
+
+Per track, a filterpy ``KalmanFilter`` holds a constant-velocity (state
+``u, u', v, v'``) or constant-acceleration (``u, u', u'', v, v', v''``) model.
+The time step is the difference of the frames' times in seconds (never of
+their indices, so dropped frames are handled), the process noise is the
+discretised continuous white-noise model (``Q_continuous_white_noise``) of the
+highest derivative with spectral density ``process_noise``.
+
+Each frame:
+
+1. Manual corrections of the frame (``ManualPoint``) are applied first: a
+   placed point re-seeds the track of that name (or names the nearest
+   program-named track, or starts a new one) as a hard measurement and is
+   emitted with source ``manual``; the detection it replaces is consumed.
+2. Confirmed tracks are predicted to the frame's time and assigned to
+   detections by the Hungarian method (``scipy.optimize.linear_sum_assignment``)
+   on the cost ``d² + ln det S`` (``d`` the Mahalanobis distance of the
+   innovation, ``S`` its covariance), pairs outside the chi-square gate
+   excluded.
+3. A detection assigned to one track but also inside the gate of a second,
+   unassigned track whose prediction is within ``merge_distance_px`` is
+   ambiguous (two targets imaged as one blob while they pass each other):
+   neither track takes it, both coast.
+4. Tentative tracks are assigned to what is left in the same way; a track is
+   confirmed after ``confirm_hits`` consecutive hits, a tentative track that
+   misses is dropped, remaining detections start tentative tracks.
+5. A manual "not visible" point removes its target's assignment (the
+   detection is consumed, the track coasts).
+6. Confirmed tracks without a detection coast: they emit their prediction
+   with source ``predicted``; a track unseen for more than ``max_coast_s``
+   ends.
+
+Decisions where the specification is silent:
+
+- Tentative tracks are not reported as such; when a track is confirmed, the
+  rows of its tentative hits are yielded with the confirming frame (they carry
+  their own frame numbers and times), so no data is lost.
+- Static spots (reflections, beads, lamps): a track whose detected and
+  manual positions all stay within ``static_max_px`` of their mean over at
+  least ``static_min_rows`` rows is not a target; :func:`link` drops it and
+  lists it in :attr:`Tracks2D.static_spots`. Manually named tracks are never
+  dropped. The decision needs a track's whole life, so it is made by the table
+  builder, not by the online core.
+- Program-chosen names are ``T1``, ``T2``, … in order of first appearance in
+  the final table (renumbered after static spots are dropped, skipping names
+  used by manual points); names yielded by :func:`link_iter` are provisional
+  for program-named tracks. A program-named track given a name by a manual
+  point carries that name for its whole life.
+- A manual point with no track of its name takes the nearest
+  program-named track within ``manual_match_px`` of it; otherwise it starts a
+  new confirmed track.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Literal
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+from tracker.errors import ConfigError, InputError
+
+__all__ = [
+    "FrameDetections",
+    "ManualPoint",
+    "TrackingParams",
+    "Assignment",
+    "Tracks2D",
+    "link_iter",
+    "link",
+]
+
+log = logging.getLogger(__name__)
+
+SOURCES = ("detected", "predicted", "manual")
+
+_INFEASIBLE = 1e12
+
+
+@dataclass(frozen=True)
+class FrameDetections:
+    """One frame's detections in one camera.
+
+    Attributes
+    ----------
+    frame : int
+        Frame index in the video (SPEC §2).
+    time : float
+        Mid-exposure time of the frame, s (timing-light clock, unwrapped).
+    uv : ndarray of shape (N, 2)
+        Detected positions, px; rows with NaN are ignored.
+    """
+
+    frame: int
+    time: float
+    uv: np.ndarray
+
+
+@dataclass(frozen=True)
+class ManualPoint:
+    """A person's correction (SPEC §4): a target placed at ``uv``, or not visible.
+
+    Attributes
+    ----------
+    frame : int
+        Frame index.
+    target : str
+        Target name.
+    uv : ndarray of shape (2,) or None
+        Position, px; None (or NaN) says the target is not visible.
+    """
+
+    frame: int
+    target: str
+    uv: np.ndarray | None = None
+
+    @property
+    def visible(self) -> bool:
+        """True when the point places the target (finite ``uv``)."""
+        return self.uv is not None and bool(np.all(np.isfinite(np.asarray(self.uv, float))))
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """Options of :func:`link_iter` / :func:`link`, checked on construction.
+
+    Attributes
+    ----------
+    model : {"velocity", "acceleration"}
+        Constant-velocity or constant-acceleration motion model.
+    process_noise : float
+        Spectral density of the white noise driving the highest derivative:
+        px²/s³ (velocity model) or px²/s⁵ (acceleration model).
+    measurement_sigma_px : float
+        Standard deviation of a detected position, px.
+    manual_sigma_px : float
+        Standard deviation of a manual position (a hard measurement), px.
+    initial_speed_px_s : float
+        Standard deviation of a new track's unknown speed, px/s.
+    gate_probability : float
+        Probability mass of the chi-square (2 dof) gate on the innovation.
+    min_gate_px : float
+        The gate is never smaller than this radius, px (a well-settled track
+        must still accept a detection a fraction of a pixel off).
+    merge_distance_px : float
+        Two tracks whose predictions are closer than this may be imaged as one
+        blob; a detection both could take is then withheld from both, px.
+    confirm_hits : int
+        Consecutive hits that make a tentative track a target.
+    max_coast_s : float
+        A confirmed track unseen for longer than this ends, s.
+    manual_match_px : float
+        A manual point names the nearest program-named track within this, px.
+    drop_static : bool
+        Drop tracks that never move (see ``static_max_px``).
+    static_max_px : float
+        A track whose positions all stay within this of their mean is static, px.
+    static_min_rows : int
+        Only tracks with at least this many measured rows are judged static.
+    """
+
+    model: Literal["velocity", "acceleration"] = "velocity"
+    process_noise: float = 2.0e6
+    measurement_sigma_px: float = 0.3
+    manual_sigma_px: float = 0.05
+    initial_speed_px_s: float = 1000.0
+    gate_probability: float = 0.9999
+    min_gate_px: float = 1.5
+    merge_distance_px: float = 10.0
+    confirm_hits: int = 3
+    max_coast_s: float = 0.1
+    manual_match_px: float = 10.0
+    drop_static: bool = True
+    static_max_px: float = 0.5
+    static_min_rows: int = 5
+
+    def __post_init__(self) -> None:
+        if self.model not in ("velocity", "acceleration"):
+            raise ConfigError(f"TrackingParams.model is {self.model!r}; use 'velocity' or 'acceleration'.")
+        if not isinstance(self.drop_static, bool):
+            raise ConfigError(f"TrackingParams.drop_static is {self.drop_static!r}; give True or False.")
+        for f in fields(self):
+            if f.name in ("model", "drop_static"):
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise ConfigError(f"TrackingParams.{f.name} is {value!r}; give a finite number.")
+            if value <= 0:
+                raise ConfigError(f"TrackingParams.{f.name} is {value}; it must be positive.")
+        for name in ("confirm_hits", "static_min_rows"):
+            if int(getattr(self, name)) != getattr(self, name):
+                raise ConfigError(f"TrackingParams.{name} is {getattr(self, name)}; give an integer.")
+        if not 0 < self.gate_probability < 1:
+            raise ConfigError(
+                f"TrackingParams.gate_probability is {self.gate_probability}; give a value in (0, 1)."
+            )
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """One row yielded by :func:`link_iter`.
+
+    Attributes
+    ----------
+    frame : int
+    time : float
+        s.
+    track : int
+        Track number, unique within one run.
+    target : str
+        Target name (provisional for program-named tracks, see module notes).
+    u, v : float
+        Position, px.
+    source : str
+        ``detected``, ``predicted`` or ``manual``.
+    """
+
+    frame: int
+    time: float
+    track: int
+    target: str
+    u: float
+    v: float
+    source: str
+
+
+@dataclass(frozen=True)
+class Tracks2D:
+    """One camera's tracks as columns, rows sorted by frame then target.
+
+    Attributes
+    ----------
+    frame : ndarray of shape (R,), int
+    time : ndarray of shape (R,), float
+        s.
+    target : ndarray of shape (R,), str
+    u, v : ndarray of shape (R,), float
+        px (SPEC §2 convention).
+    source : ndarray of shape (R,), str
+        ``detected``, ``predicted`` or ``manual``.
+    static_spots : ndarray of shape (K, 2)
+        Mean positions of tracks dropped as static spots, px.
+    """
+
+    frame: np.ndarray
+    time: np.ndarray
+    target: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    source: np.ndarray
+    static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """Target names in order of first appearance."""
+        names, first = np.unique(self.target, return_index=True)
+        return tuple(str(n) for n in names[np.argsort(first, kind="stable")])
+
+    def for_target(self, name: str) -> Tracks2D:
+        """The rows of one target (a new table; this one is unchanged)."""
+        sel = self.target == name
+        return Tracks2D(
+            self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
+            self.source[sel], self.static_spots,
+        )
+
+    @property
+    def uv(self) -> np.ndarray:
+        """Positions as an (R, 2) array, px."""
+        return np.stack([self.u, self.v], axis=1)
+
+
+class _Track:
+    """A Kalman filter with a name, a life and its rows."""
+
+    def __init__(self, number: int, name: str, manual: bool, uv: np.ndarray, time: float,
+                 params: TrackingParams, sigma_px: float) -> None:
+        self.number = number
+        self.name = name
+        self.manual = manual
+        self.confirmed = manual
+        self.hits = 1
+        self.last_seen = time
+        self.time = time
+        self.order = 3 if params.model == "acceleration" else 2
+        self.kf = KalmanFilter(dim_x=2 * self.order, dim_z=2)
+        self.kf.H = np.zeros((2, 2 * self.order))
+        self.kf.H[0, 0] = self.kf.H[1, self.order] = 1.0
+        self.kf.R = np.eye(2) * params.measurement_sigma_px**2
+        self.backlog: list[Assignment] = []
+        self.seed(uv, sigma_px, params, keep_motion=False)
+
+    def seed(self, uv: np.ndarray, sigma_px: float, params: TrackingParams, keep_motion: bool) -> None:
+        """Put the track at ``uv`` (hard measurement); keep or reset its motion."""
+        n = self.order
+        if not keep_motion:
+            self.kf.x = np.zeros((2 * n, 1))
+            var = [sigma_px**2, params.initial_speed_px_s**2, (10 * params.initial_speed_px_s) ** 2][:n]
+            self.kf.P = np.diag(var + var)
+        self.kf.update(np.asarray(uv, float).reshape(2, 1), R=np.eye(2) * sigma_px**2)
+        self.kf.x[0, 0], self.kf.x[n, 0] = float(uv[0]), float(uv[1])
+
+    def predict(self, time: float, params: TrackingParams) -> None:
+        """Move the filter to ``time`` (s)."""
+        dt = time - self.time
+        n = self.order
+        f1 = np.eye(n)
+        for k in range(1, n):
+            f1 += np.diag(np.full(n - k, dt**k / np.prod(np.arange(1, k + 1))), k)
+        F = np.kron(np.eye(2), f1)
+        Q = Q_continuous_white_noise(dim=n, dt=dt, spectral_density=params.process_noise, block_size=2)
+        self.kf.predict(F=F, Q=Q)
+        self.time = time
+
+    @property
+    def uv(self) -> np.ndarray:
+        return np.array([self.kf.x[0, 0], self.kf.x[self.order, 0]])
+
+    def innovation_cov(self) -> np.ndarray:
+        return self.kf.H @ self.kf.P @ self.kf.H.T + self.kf.R
+
+
+def _normalise_manual(manual) -> dict[int, list[ManualPoint]]:
+    if manual is None:
+        return {}
+    points = manual.values() if isinstance(manual, Mapping) else manual
+    flat: list[ManualPoint] = []
+    for p in points:
+        if isinstance(p, ManualPoint):
+            flat.append(p)
+        elif isinstance(p, Iterable):
+            flat.extend(p)
+        else:
+            raise InputError(f"manual correction {p!r} is not a ManualPoint; build ManualPoint(frame, target, uv).")
+    by_frame: dict[int, list[ManualPoint]] = {}
+    for p in flat:
+        if not isinstance(p, ManualPoint):
+            raise InputError(f"manual correction {p!r} is not a ManualPoint; build ManualPoint(frame, target, uv).")
+        if p.uv is not None and np.asarray(p.uv, float).shape != (2,):
+            raise InputError(
+                f"manual point for {p.target} in frame {p.frame} has uv of shape "
+                f"{np.asarray(p.uv).shape}; give (u, v) or None."
+            )
+        by_frame.setdefault(int(p.frame), []).append(p)
+    for frame, pts in by_frame.items():
+        names = [p.target for p in pts]
+        if len(set(names)) != len(names):
+            raise InputError(f"manual corrections name a target twice in frame {frame}; keep one row per target.")
+    return by_frame
+
+
+def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float
+            ) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
+    """Gated Hungarian assignment of ``tracks`` to detections ``dets`` (N, 2).
+
+    Returns
+    -------
+    pairs : list of (track index, detection index)
+    d2 : ndarray of shape (T, N)
+        Squared Mahalanobis distances.
+    in_gate : ndarray of shape (T, N), bool
+    """
+    if not tracks or dets.shape[0] == 0:
+        return [], np.zeros((len(tracks), dets.shape[0])), np.zeros((len(tracks), dets.shape[0]), bool)
+    pred = np.stack([t.uv for t in tracks])  # (T, 2)
+    S = np.stack([t.innovation_cov() for t in tracks])  # (T, 2, 2)
+    Si = np.linalg.inv(S)
+    y = dets[None, :, :] - pred[:, None, :]  # (T, N, 2)
+    d2 = np.einsum("tni,tij,tnj->tn", y, Si, y)
+    dist = np.hypot(y[..., 0], y[..., 1])
+    in_gate = (d2 <= gate) | (dist <= min_gate_px)
+    cost = np.where(in_gate, d2 + np.log(np.linalg.det(S))[:, None], _INFEASIBLE)
+    rows, cols = linear_sum_assignment(cost)
+    pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if in_gate[r, c]]
+    return pairs, d2, in_gate
+
+
+def link_iter(
+    frames: Iterable[FrameDetections],
+    params: TrackingParams = TrackingParams(),
+    manual: Mapping | Sequence[ManualPoint] | None = None,
+) -> Iterator[list[Assignment]]:
+    """Track targets frame by frame; yield each frame's assignments.
+
+    Parameters
+    ----------
+    frames : iterable of FrameDetections
+        One camera's frames in increasing time (frames may be missing).
+    params : TrackingParams
+        Tracking options.
+    manual : sequence of ManualPoint, or mapping whose values are ManualPoints
+        or sequences of them, optional
+        Corrections; they always win over the automation.
+
+    Yields
+    ------
+    list of Assignment
+        This frame's rows: one per confirmed track (``detected``,
+        ``predicted`` or ``manual``), plus the earlier rows of a track
+        confirmed in this frame.
+
+    Raises
+    ------
+    InputError
+        If frame times do not increase or detections are not (N, 2).
+    """
+    by_frame = _normalise_manual(manual)
+    reserved = {p.target for pts in by_frame.values() for p in pts}
+    program_names = (f"T{k}" for k in itertools.count(1) if f"T{k}" not in reserved)
+    numbers = itertools.count()
+    gate = float(chi2.ppf(params.gate_probability, df=2))
+    tracks: list[_Track] = []
+    last_time = -np.inf
+
+    for fd in frames:
+        t, frame = float(fd.time), int(fd.frame)
+        if not np.isfinite(t) or t <= last_time:
+            raise InputError(
+                f"frame {frame} has time {t} s, not after the previous frame's {last_time} s; "
+                "pass frames in increasing time."
+            )
+        last_time = t
+        dets = np.asarray(fd.uv, float).reshape(-1, 2) if np.size(fd.uv) else np.zeros((0, 2))
+        if np.asarray(fd.uv).ndim != 2 and np.size(fd.uv):
+            raise InputError(f"frame {frame}: detections must have shape (N, 2); got {np.shape(fd.uv)}.")
+        dets = dets[np.all(np.isfinite(dets), axis=1)]
+        free = np.ones(dets.shape[0], bool)
+        rows: list[Assignment] = []
+        for tr in tracks:
+            tr.predict(t, params)
+
+        # 1. Manual points of this frame.
+        fixed: set[int] = set()
+        hidden: set[str] = set()
+        for p in by_frame.get(frame, []):
+            if not p.visible:
+                hidden.add(p.target)
+                continue
+            uv = np.asarray(p.uv, float)
+            tr = _track_for_manual(tracks, p.target, uv, params)
+            if tr is None:
+                tr = _Track(next(numbers), p.target, True, uv, t, params, params.manual_sigma_px)
+                tracks.append(tr)
+            else:
+                tr.name, tr.manual, tr.confirmed = p.target, True, True
+                tr.backlog = []
+                tr.seed(uv, params.manual_sigma_px, params, keep_motion=True)
+            tr.last_seen = t
+            fixed.add(tr.number)
+            if dets.shape[0]:
+                d = np.hypot(*(dets - uv).T)
+                near = np.flatnonzero(free & (d <= params.manual_match_px))
+                if near.size:
+                    free[near[np.argmin(d[near])]] = False
+            rows.append(Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "manual"))
+
+        # 2-3. Confirmed tracks, with the merged-blob check.
+        confirmed = [tr for tr in tracks if tr.confirmed and tr.number not in fixed]
+        idx = np.flatnonzero(free)
+        pairs, d2, in_gate = _assign(confirmed, dets[idx], gate, params.min_gate_px)
+        taken = {a: b for a, b in pairs}
+        withheld = _ambiguous(confirmed, taken, in_gate, params.merge_distance_px)
+        for a, b in pairs:
+            free[idx[b]] = False
+        hit_tracks: dict[int, int] = {confirmed[a].number: idx[b] for a, b in pairs if a not in withheld}
+
+        # 4. Tentative tracks, then births.
+        tentative = [tr for tr in tracks if not tr.confirmed]
+        idx = np.flatnonzero(free)
+        pairs_t, _, _ = _assign(tentative, dets[idx], gate, params.min_gate_px)
+        for a, b in pairs_t:
+            free[idx[b]] = False
+            hit_tracks[tentative[a].number] = idx[b]
+
+        # 5. Manual "not visible": no detection for that target here.
+        for tr in tracks:
+            if tr.name in hidden and tr.number in hit_tracks:
+                del hit_tracks[tr.number]
+
+        survivors: list[_Track] = []
+        for tr in tracks:
+            if tr.number in fixed:
+                survivors.append(tr)
+                continue
+            if tr.number in hit_tracks:
+                uv = dets[hit_tracks[tr.number]]
+                tr.kf.update(uv.reshape(2, 1))
+                tr.last_seen = t
+                tr.hits += 1
+                row = Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "detected")
+                if tr.confirmed:
+                    rows.append(row)
+                else:
+                    tr.backlog.append(row)
+                    if tr.hits >= params.confirm_hits:
+                        tr.confirmed = True
+                        tr.name = next(program_names)
+                        rows.extend(
+                            Assignment(r.frame, r.time, r.track, tr.name, r.u, r.v, r.source)
+                            for r in tr.backlog
+                        )
+                        tr.backlog = []
+                survivors.append(tr)
+            elif tr.confirmed:
+                if t - tr.last_seen > params.max_coast_s:
+                    log.debug("track %s ends at frame %d (unseen %.3f s)", tr.name, frame, t - tr.last_seen)
+                    continue
+                uv = tr.uv
+                rows.append(Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "predicted"))
+                survivors.append(tr)
+            # an unconfirmed track that misses is dropped
+        for j in np.flatnonzero(free):
+            tr = _Track(next(numbers), "", False, dets[j], t, params, params.measurement_sigma_px)
+            tr.backlog.append(Assignment(frame, t, tr.number, "", float(dets[j, 0]), float(dets[j, 1]), "detected"))
+            if params.confirm_hits <= 1:
+                tr.confirmed = True
+                tr.name = next(program_names)
+                rows.append(Assignment(frame, t, tr.number, tr.name, *map(float, dets[j]), "detected"))
+                tr.backlog = []
+            survivors.append(tr)
+        tracks = survivors
+        yield rows
+
+
+def _track_for_manual(tracks: list[_Track], name: str, uv: np.ndarray, params: TrackingParams) -> _Track | None:
+    """The track a manual point re-seeds: its namesake, else the nearest program track."""
+    for tr in tracks:
+        if tr.name == name:
+            return tr
+    best, best_d = None, params.manual_match_px
+    for tr in tracks:
+        if tr.manual:
+            continue
+        d = float(np.hypot(*(tr.uv - uv)))
+        if d <= best_d:
+            best, best_d = tr, d
+    return best
+
+
+def _ambiguous(confirmed: list[_Track], taken: dict[int, int], in_gate: np.ndarray, merge_px: float) -> set[int]:
+    """Track indices whose detection a close, unassigned neighbour could equally own."""
+    withheld: set[int] = set()
+    if not taken:
+        return withheld
+    pred = np.stack([t.uv for t in confirmed])
+    unassigned = [b for b in range(len(confirmed)) if b not in taken]
+    for a, det in taken.items():
+        for b in unassigned:
+            if in_gate[b, det] and np.hypot(*(pred[a] - pred[b])) < merge_px:
+                withheld.add(a)
+    return withheld
+
+
+def link(
+    frames: Iterable[FrameDetections],
+    params: TrackingParams = TrackingParams(),
+    manual: Mapping | Sequence[ManualPoint] | None = None,
+) -> Tracks2D:
+    """Track one camera's targets and build the table (the input is not changed).
+
+    Parameters
+    ----------
+    frames : iterable of FrameDetections
+        One camera's frames in increasing time.
+    params : TrackingParams
+        Tracking options.
+    manual : sequence of ManualPoint, or mapping of them, optional
+        Corrections (see :func:`link_iter`).
+
+    Returns
+    -------
+    Tracks2D
+        Rows sorted by frame then target; static spots dropped (when
+        ``params.drop_static``) and listed in ``static_spots``.
+    """
+    rows = [r for frame_rows in link_iter(frames, params, manual) for r in frame_rows]
+    if not rows:
+        empty = np.zeros(0)
+        return Tracks2D(empty.astype(int), empty, empty.astype(str), empty, empty, empty.astype(str))
+    track = np.array([r.track for r in rows])
+    frame = np.array([r.frame for r in rows], dtype=np.int64)
+    time = np.array([r.time for r in rows])
+    u = np.array([r.u for r in rows])
+    v = np.array([r.v for r in rows])
+    source = np.array([r.source for r in rows])
+    names = np.array([r.target for r in rows], dtype=object)
+
+    # A track's final name holds for its whole life (a manual point may have
+    # named a program track part-way).
+    numbers, inverse = np.unique(track, return_inverse=True)
+    last = np.zeros(numbers.size, dtype=np.int64)
+    np.maximum.at(last, inverse, np.arange(track.size))
+    track_name = names[last].astype(str)
+    manual_named = np.zeros(numbers.size, bool)
+    manual_named[inverse[source == "manual"]] = True
+    reserved = {str(p.target) for pts in _normalise_manual(manual).values() for p in pts}
+
+    measured = source != "predicted"
+    keep_track = np.ones(numbers.size, bool)
+    static = []
+    if params.drop_static:
+        for k in range(numbers.size):
+            if manual_named[k]:
+                continue
+            sel = (inverse == k) & measured
+            if sel.sum() < params.static_min_rows:
+                continue
+            pts = np.stack([u[sel], v[sel]], axis=1)
+            centre = pts.mean(axis=0)
+            if np.hypot(*(pts - centre).T).max() <= params.static_max_px:
+                keep_track[k] = False
+                static.append(centre)
+    if static:
+        log.info("link: %d static spot(s) dropped at %s", len(static), np.round(static, 1).tolist())
+    keep = keep_track[inverse]
+
+    # Program names: T1, T2, ... by first appearance, skipping manual names.
+    first = np.full(numbers.size, np.iinfo(np.int64).max)
+    np.minimum.at(first, inverse, np.arange(track.size))
+    program = [k for k in np.argsort(first, kind="stable") if keep_track[k] and not manual_named[k]]
+    fresh = (f"T{n}" for n in itertools.count(1) if f"T{n}" not in reserved)
+    rename = {k: next(fresh) for k in sorted(program, key=lambda k: (frame[first[k]], first[k]))}
+    target_of = np.array([rename.get(k, track_name[k]) for k in range(numbers.size)], dtype=object)
+    target = target_of[inverse]
+
+    order = np.lexsort((target[keep].astype(str), frame[keep]))
+    sel = np.flatnonzero(keep)[order]
+    return Tracks2D(
+        frame=frame[sel],
+        time=time[sel],
+        target=target[sel].astype(str),
+        u=u[sel],
+        v=v[sel],
+        source=source[sel],
+        static_spots=np.array(static).reshape(-1, 2),
+    )

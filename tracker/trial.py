@@ -1,0 +1,456 @@
+"""The one place that knows the output folder (``--out DIR``).
+
+Every artefact a stage reads or writes has a ``save_…`` / ``load_…`` /
+``…_exists`` on :class:`TrialFolder`; :class:`MemoryTrial` is the in-memory
+twin with the same methods, for tests. Layout of a trial folder::
+
+    DIR/timestamps.csv       every camera's frame times (merged)
+    DIR/tracks2d.csv         every camera's 2D tracks (merged)
+    DIR/calibration.json     per-camera DLT calibration
+    DIR/points3d.csv         3D trajectories
+    DIR/points3d.c3d         the same for biomechanics software
+    DIR/angles.csv           ankle angles (with --jca)
+    DIR/report.txt           what was done, figures, WARNING lines
+    DIR/<name>.png           plots
+    DIR/stages/              per-camera intermediate files a re-run reuses:
+        <camera>.timestamps.csv, <camera>.tracks2d.csv, <name>.npz, ...
+        manifest.json        per stage: the fingerprint of its inputs
+
+The manifest makes re-runs cheap: a stage computes a fingerprint of its
+inputs (video identity, options, corrections digest: see
+:func:`file_fingerprint` and :func:`fingerprint`), asks
+:meth:`TrialFolder.is_fresh` and, after writing its output,
+:meth:`TrialFolder.record`. Every file is written whole or not at all
+(:mod:`tracker.formats.atomic`).
+"""
+
+from __future__ import annotations
+
+import abc
+import hashlib
+import io
+import json
+import logging
+import os
+import tempfile
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracker.errors import ConfigError, OutputError
+from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
+from tracker.formats.c3d import write_points_c3d
+from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
+from tracker.formats.tables import (
+    AnglesTable,
+    Points3DTable,
+    TimestampsTable,
+    Tracks2DTable,
+    read_angles_csv,
+    read_points3d_csv,
+    read_timestamps_csv,
+    read_tracks2d_csv,
+    write_angles_csv,
+    write_points3d_csv,
+    write_timestamps_csv,
+    write_tracks2d_csv,
+)
+
+__all__ = ["TrialFolder", "MemoryTrial", "FILE_NAMES", "file_fingerprint", "fingerprint"]
+
+logger = logging.getLogger(__name__)
+
+FILE_NAMES: dict[str, str] = {
+    "timestamps": "timestamps.csv",
+    "tracks2d": "tracks2d.csv",
+    "calibration": "calibration.json",
+    "points3d": "points3d.csv",
+    "points3d_c3d": "points3d.c3d",
+    "angles": "angles.csv",
+    "report": "report.txt",
+}
+"""Artefact -> file name in the trial folder (SPEC §5)."""
+
+STAGES_FOLDER = "stages"
+MANIFEST = "manifest.json"
+_MIB = 1 << 20
+
+
+def fingerprint(*parts: Any) -> str:
+    """SHA-256 hex digest of JSON-able ``parts`` (canonical: sorted keys).
+
+    Parameters
+    ----------
+    *parts
+        Strings, numbers, lists, dicts (e.g. :func:`file_fingerprint`
+        results, option dataclasses turned into dicts, a corrections digest).
+        Anything else is hashed through its ``repr``.
+    """
+    text = json.dumps(parts, sort_keys=True, default=repr, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def file_fingerprint(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A cheap identity of a (video) file: size, mtime and a hash of its ends.
+
+    Hashing the first and last MiB catches a replaced or re-encoded file
+    without reading a multi-gigabyte video.
+
+    Returns
+    -------
+    dict
+        ``{"path", "size", "mtime_ns", "sha256_ends"}``.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read.
+    """
+    path = Path(path)
+    try:
+        stat = path.stat()
+        digest = hashlib.sha256()
+        with open(path, "rb") as handle:
+            digest.update(handle.read(_MIB))
+            if stat.st_size > _MIB:
+                handle.seek(max(_MIB, stat.st_size - _MIB))
+                digest.update(handle.read(_MIB))
+    except OSError as err:
+        raise ConfigError(f"cannot read {path}: {err.strerror}; check the path") from err
+    return {
+        "path": str(path.resolve()),
+        "size": stat.st_size,
+        "mtime_ns": stat.st_mtime_ns,
+        "sha256_ends": digest.hexdigest(),
+    }
+
+
+def _digest(value: Any) -> str:
+    """A stored fingerprint: strings as given, anything else hashed."""
+    return value if isinstance(value, str) else fingerprint(value)
+
+
+def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+class _Artefacts(abc.ABC):
+    """The artefact methods, written once over a few storage primitives.
+
+    Subclasses say where bytes go (``_save``/``_load``/``_exists``) and
+    where the manifest lives; the formats are the format modules' own
+    writers and readers in both cases.
+    """
+
+    # --- storage primitives (subclasses) ---------------------------------
+    @abc.abstractmethod
+    def _save(self, key: str, writer, value) -> None:
+        """Store ``value`` under relative path ``key`` using ``writer(path, value)``."""
+
+    @abc.abstractmethod
+    def _load(self, key: str, reader):
+        """Return ``reader(path)`` of what is stored under ``key``."""
+
+    @abc.abstractmethod
+    def _exists(self, key: str) -> bool:
+        """Whether something is stored under ``key``."""
+
+    @abc.abstractmethod
+    def _manifest(self) -> dict[str, Any]:
+        """A copy of the manifest (stage -> entry)."""
+
+    @abc.abstractmethod
+    def _write_manifest(self, manifest: dict[str, Any]) -> None:
+        """Replace the manifest."""
+
+    # --- keys ------------------------------------------------------------
+    @staticmethod
+    def _key(artefact: str, camera: str | None = None) -> str:
+        name = FILE_NAMES[artefact]
+        return name if camera is None else f"{STAGES_FOLDER}/{camera}.{name}"
+
+    # --- timestamps ------------------------------------------------------
+    def save_timestamps(self, table: TimestampsTable, camera: str | None = None) -> None:
+        """Write ``timestamps.csv`` (merged) or one camera's ``stages/<camera>.timestamps.csv``."""
+        self._save(self._key("timestamps", camera), write_timestamps_csv, table)
+
+    def load_timestamps(self, camera: str | None = None) -> TimestampsTable:
+        """Read what :meth:`save_timestamps` wrote."""
+        return self._load(self._key("timestamps", camera), read_timestamps_csv)
+
+    def timestamps_exists(self, camera: str | None = None) -> bool:
+        return self._exists(self._key("timestamps", camera))
+
+    # --- tracks2d --------------------------------------------------------
+    def save_tracks2d(self, table: Tracks2DTable, camera: str | None = None) -> None:
+        """Write ``tracks2d.csv`` (merged) or one camera's ``stages/<camera>.tracks2d.csv``."""
+        self._save(self._key("tracks2d", camera), write_tracks2d_csv, table)
+
+    def load_tracks2d(self, camera: str | None = None) -> Tracks2DTable:
+        """Read what :meth:`save_tracks2d` wrote."""
+        return self._load(self._key("tracks2d", camera), read_tracks2d_csv)
+
+    def tracks2d_exists(self, camera: str | None = None) -> bool:
+        return self._exists(self._key("tracks2d", camera))
+
+    # --- calibration -----------------------------------------------------
+    def save_calibration(self, calibration: Calibration) -> None:
+        """Write ``calibration.json``."""
+        self._save(self._key("calibration"), write_calibration_json, calibration)
+
+    def load_calibration(self) -> Calibration:
+        """Read ``calibration.json`` back, rebuilding the DLT cameras."""
+        return self._load(self._key("calibration"), read_calibration_json)
+
+    def calibration_exists(self) -> bool:
+        return self._exists(self._key("calibration"))
+
+    # --- points3d --------------------------------------------------------
+    def save_points3d(self, table: Points3DTable, unit: str = "cm", *, c3d: bool = True) -> None:
+        """Write ``points3d.csv`` and, with ``c3d`` and at least 2 samples, ``points3d.c3d``.
+
+        Parameters
+        ----------
+        table : Points3DTable
+        unit : str
+            The structure's length unit (the C3D converts it to mm).
+        c3d : bool
+            Also write the C3D (its times must be uniform).
+        """
+        self._save(self._key("points3d"), write_points3d_csv, table)
+        if c3d and table.time.shape[0] >= 2:
+            self._save(
+                self._key("points3d_c3d"),
+                lambda path, t: write_points_c3d(path, t.time, t.names, t.points, t.residual, unit),
+                table,
+            )
+
+    def load_points3d(self) -> Points3DTable:
+        """Read ``points3d.csv``."""
+        return self._load(self._key("points3d"), read_points3d_csv)
+
+    def points3d_exists(self) -> bool:
+        return self._exists(self._key("points3d"))
+
+    def points3d_c3d_exists(self) -> bool:
+        return self._exists(self._key("points3d_c3d"))
+
+    # --- angles ----------------------------------------------------------
+    def save_angles(self, table: AnglesTable) -> None:
+        """Write ``angles.csv``."""
+        self._save(self._key("angles"), write_angles_csv, table)
+
+    def load_angles(self) -> AnglesTable:
+        """Read ``angles.csv``."""
+        return self._load(self._key("angles"), read_angles_csv)
+
+    def angles_exists(self) -> bool:
+        return self._exists(self._key("angles"))
+
+    # --- report ----------------------------------------------------------
+    def save_report(self, text: str) -> None:
+        """Write ``report.txt`` (see :func:`tracker.stages.report.render_report`)."""
+        self._save(self._key("report"), atomic_write_text, str(text))
+
+    def load_report(self) -> str:
+        """The text of ``report.txt``."""
+        return self._load(self._key("report"), lambda path: Path(path).read_text(encoding="utf-8"))
+
+    def report_exists(self) -> bool:
+        return self._exists(self._key("report"))
+
+    # --- plots -----------------------------------------------------------
+    @staticmethod
+    def _plot_key(name: str) -> str:
+        return name if name.endswith(".png") else f"{name}.png"
+
+    def save_plot(self, name: str, png: bytes) -> None:
+        """Write the PNG bytes ``png`` as ``<name>.png`` (see :mod:`tracker.stages.plots`)."""
+        self._save(self._plot_key(name), atomic_write_bytes, bytes(png))
+
+    def load_plot(self, name: str) -> bytes:
+        """The PNG bytes of plot ``name``."""
+        return self._load(self._plot_key(name), lambda path: Path(path).read_bytes())
+
+    def plot_exists(self, name: str) -> bool:
+        return self._exists(self._plot_key(name))
+
+    # --- intermediate stage arrays ----------------------------------------
+    @staticmethod
+    def _stage_key(name: str) -> str:
+        return f"{STAGES_FOLDER}/{name if name.endswith('.npz') else name + '.npz'}"
+
+    def save_stage_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None:
+        """Write named arrays as ``stages/<name>.npz`` (e.g. ``cam1.detections``)."""
+        self._save(self._stage_key(name), atomic_write_bytes, _npz_bytes(arrays))
+
+    def load_stage_arrays(self, name: str) -> dict[str, np.ndarray]:
+        """The arrays :meth:`save_stage_arrays` wrote (object arrays allowed)."""
+        def read(path):
+            with np.load(path, allow_pickle=True) as data:
+                return {key: data[key] for key in data.files}
+        return self._load(self._stage_key(name), read)
+
+    def stage_arrays_exists(self, name: str) -> bool:
+        return self._exists(self._stage_key(name))
+
+    # --- manifest --------------------------------------------------------
+    def is_fresh(self, stage: str, fingerprint_: Any) -> bool:
+        """Whether ``stage``'s recorded inputs equal ``fingerprint_``.
+
+        Parameters
+        ----------
+        stage : str
+            A stage output's name, e.g. ``scan.cam1``.
+        fingerprint_ : str or JSON-able
+            The fingerprint of the inputs this run would use.
+        """
+        entry = self._manifest().get(stage)
+        return isinstance(entry, dict) and entry.get("fingerprint") == _digest(fingerprint_)
+
+    def record(self, stage: str, fingerprint_: Any) -> None:
+        """Remember that ``stage`` was made from inputs ``fingerprint_``."""
+        manifest = self._manifest()
+        manifest[stage] = {
+            "fingerprint": _digest(fingerprint_),
+            "recorded": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        }
+        self._write_manifest(manifest)
+
+    def forget(self, stage: str) -> None:
+        """Drop ``stage`` from the manifest (its output will be re-made)."""
+        manifest = self._manifest()
+        if manifest.pop(stage, None) is not None:
+            self._write_manifest(manifest)
+
+
+class TrialFolder(_Artefacts):
+    """A trial's output folder on disk.
+
+    Parameters
+    ----------
+    path : path-like
+        The folder (``--out DIR``); created with its ``stages/`` sub-folder.
+
+    Raises
+    ------
+    OutputError
+        If the folder cannot be created or written.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.stages = self.path / STAGES_FOLDER
+        try:
+            self.stages.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputError(
+                f"cannot create output folder {self.path}: {err.strerror}; "
+                "choose an --out folder you can write"
+            ) from err
+        if not os.access(self.stages, os.W_OK | os.X_OK):
+            raise OutputError(f"output folder {self.path} is not writable; choose an --out folder you can write")
+
+    def __repr__(self) -> str:
+        return f"TrialFolder({str(self.path)!r})"
+
+    def file_path(self, artefact: str, camera: str | None = None) -> Path:
+        """Where an artefact of :data:`FILE_NAMES` lives (merged or one camera's)."""
+        return self.path / self._key(artefact, camera)
+
+    def stage_path(self, name: str) -> Path:
+        """A path in ``stages/`` for a stage's own intermediate file."""
+        return self.stages / name
+
+    def plot_path(self, name: str) -> Path:
+        """Where plot ``name`` lives (``.png`` added when missing)."""
+        return self.path / self._plot_key(name)
+
+    def _save(self, key: str, writer, value) -> None:
+        writer(self.path / key, value)
+
+    def _load(self, key: str, reader):
+        path = self.path / key
+        if not path.exists():
+            raise ConfigError(f"{path} does not exist; run the stage that makes it first")
+        return reader(path)
+
+    def _exists(self, key: str) -> bool:
+        return (self.path / key).is_file()
+
+    def _manifest(self) -> dict[str, Any]:
+        path = self.stages / MANIFEST
+        if not path.exists():
+            return {}
+        try:
+            manifest = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as err:
+            logger.warning("ignoring unreadable %s (%s): every stage will run again", path, err)
+            return {}
+        return manifest if isinstance(manifest, dict) else {}
+
+    def _write_manifest(self, manifest: dict[str, Any]) -> None:
+        atomic_write_text(self.stages / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+
+
+class MemoryTrial(_Artefacts):
+    """The in-memory twin of :class:`TrialFolder`, for tests.
+
+    Artefacts are kept as the bytes their writers produce (so a save/load
+    round trip exercises the real formats) in :attr:`files`, keyed by their
+    relative path in a trial folder. :meth:`stage_path` and
+    :meth:`plot_path` give paths in a private temporary folder for libraries
+    that must write to a path; it is removed with the object.
+    """
+
+    def __init__(self) -> None:
+        self.files: dict[str, bytes] = {}
+        self.manifest: dict[str, Any] = {}
+        self._scratch: tempfile.TemporaryDirectory | None = None
+
+    def __repr__(self) -> str:
+        return f"MemoryTrial({len(self.files)} files)"
+
+    @property
+    def path(self) -> Path:
+        """The private scratch folder (created on first use)."""
+        if self._scratch is None:
+            self._scratch = tempfile.TemporaryDirectory(prefix="cine3d-memorytrial-")
+            (Path(self._scratch.name) / STAGES_FOLDER).mkdir()
+        return Path(self._scratch.name)
+
+    def file_path(self, artefact: str, camera: str | None = None) -> Path:
+        return self.path / self._key(artefact, camera)
+
+    def stage_path(self, name: str) -> Path:
+        return self.path / STAGES_FOLDER / name
+
+    def plot_path(self, name: str) -> Path:
+        return self.path / self._plot_key(name)
+
+    def _save(self, key: str, writer, value) -> None:
+        with tempfile.TemporaryDirectory(prefix="cine3d-memorytrial-") as folder:
+            path = Path(folder) / Path(key).name
+            writer(path, value)
+            self.files[key] = path.read_bytes()
+
+    def _load(self, key: str, reader):
+        if key not in self.files:
+            raise ConfigError(f"{key} was not saved in this MemoryTrial; run the stage that makes it first")
+        with tempfile.TemporaryDirectory(prefix="cine3d-memorytrial-") as folder:
+            path = Path(folder) / Path(key).name
+            path.write_bytes(self.files[key])
+            return reader(path)
+
+    def _exists(self, key: str) -> bool:
+        return key in self.files
+
+    def _manifest(self) -> dict[str, Any]:
+        return json.loads(json.dumps(self.manifest))
+
+    def _write_manifest(self, manifest: dict[str, Any]) -> None:
+        self.manifest = json.loads(json.dumps(manifest))

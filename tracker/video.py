@@ -1,0 +1,258 @@
+"""Reading (and, for the renderer, writing) videos frame by frame as grey images.
+
+:class:`VideoReader` streams any file OpenCV's FFmpeg backend opens, one grey
+``uint8 (H, W)`` frame at a time, so memory does not grow with the video's
+length. The container's frame rate and frame count are *hints* only: a
+frame's time comes from the timing lights (SPEC §1), and frames are numbered
+from 0 as the decoder delivers them (SPEC §2).
+
+Failures are :class:`tracker.errors.VideoError` with the file's name and,
+for a decoding failure, the frame at which it happened:
+
+- missing path, a directory, or an empty file;
+- a file FFmpeg cannot open (e.g. text named ``.avi``) or that reports no
+  image size;
+- a file that stops decoding before the frame count its container announces
+  (truncated, or corrupt bytes that the decoder rejects);
+- a file in which no frame decodes at all.
+
+Corrupt bytes that the codec does not detect (no checksum) decode as wrong
+pixels; no reader can tell those apart from real content.
+
+:class:`VideoWriter` writes grey frames with ``cv2.VideoWriter`` (FFV1
+lossless by default, MJPG, XVID, mp4v), or — codec ``"H264"`` — through the
+ffmpeg binary bundled with the optional ``imageio-ffmpeg`` package (extra
+``bench``), never a system ffmpeg.
+"""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tracker.errors import VideoError
+
+__all__ = ["VideoInfo", "VideoReader", "VideoWriter", "read_all_frames"]
+
+log = logging.getLogger(__name__)
+
+#: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
+_CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What the container says about a video (hints: time comes from the lights).
+
+    Attributes
+    ----------
+    path : Path
+    width, height : int
+        Frame size, px.
+    fps_hint : float
+        Frame rate the container announces, frames/s (0 if none).
+    frame_count_hint : int
+        Frame count the container announces (0 if unknown).
+    """
+
+    path: Path
+    width: int
+    height: int
+    fps_hint: float
+    frame_count_hint: int
+
+
+class VideoReader:
+    """Stream a video's frames as grey ``uint8`` images.
+
+    Parameters
+    ----------
+    path : str or Path
+        Video file.
+    threads : int or None, optional
+        Decoder threads for FFmpeg (``CAP_PROP_N_THREADS``); None keeps
+        OpenCV's default (one per core).
+
+    Raises
+    ------
+    VideoError
+        If the file is missing, empty or cannot be opened as a video.
+
+    Examples
+    --------
+    >>> with VideoReader("cam1.mkv") as video:            # doctest: +SKIP
+    ...     for index, grey in video.frames():
+    ...         ...
+    """
+
+    def __init__(self, path, *, threads: int | None = None) -> None:
+        self.path = Path(path)
+        self.threads = threads
+        if not self.path.exists():
+            raise VideoError(f"{self.path}: video not found; check the path")
+        if not self.path.is_file():
+            raise VideoError(f"{self.path}: not a file; pass a video file")
+        if self.path.stat().st_size == 0:
+            raise VideoError(f"{self.path}: empty file (0 bytes); record or copy the video again")
+        capture = self._open()
+        try:
+            width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
+            height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            fps = float(capture.get(cv2.CAP_PROP_FPS))
+            count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        finally:
+            capture.release()
+        if width <= 0 or height <= 0:
+            raise VideoError(f"{self.path}: the container reports no image size; the file is not a readable video")
+        self.info = VideoInfo(self.path, width, height, fps if np.isfinite(fps) and fps > 0 else 0.0, max(count, 0))
+        self._closed = False
+
+    def _open(self) -> cv2.VideoCapture:
+        params = [] if self.threads is None else [cv2.CAP_PROP_N_THREADS, int(self.threads)]
+        capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, params)
+        if not capture.isOpened():
+            capture.release()
+            raise VideoError(f"{self.path}: OpenCV's FFmpeg backend cannot open it as a video; convert it (e.g. to FFV1 or MJPG) or check the file")
+        return capture
+
+    def __enter__(self) -> "VideoReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Mark the reader closed (each :meth:`frames` call owns its decoder)."""
+        self._closed = True
+
+    def frames(self) -> Iterator[tuple[int, np.ndarray]]:
+        """Decode the frames one at a time.
+
+        Yields
+        ------
+        index : int
+            Frame number from 0 in decoding order (SPEC §2).
+        grey : ndarray of shape (H, W), uint8
+            The frame in grey levels (BGR frames converted with ITU-R BT.601
+            weights; a grey-coded video's frames come out unchanged).
+
+        Raises
+        ------
+        VideoError
+            If no frame decodes, or decoding stops before the frame count the
+            container announces (names the first frame that failed), or a
+            frame has another size than the video.
+        """
+        if self._closed:
+            raise VideoError(f"{self.path}: reader is closed; open a new VideoReader")
+        capture = self._open()
+        index = 0
+        try:
+            while True:
+                ok, frame = capture.read()
+                if not ok or frame is None:
+                    break
+                if frame.ndim == 3:
+                    frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+                if frame.shape != (self.info.height, self.info.width):
+                    raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+                yield index, frame
+                index += 1
+        finally:
+            capture.release()
+        expected = self.info.frame_count_hint
+        if index == 0:
+            raise VideoError(f"{self.path}: no frame could be decoded (decoding failed at frame 0); the file is corrupt or truncated")
+        if expected and index < expected:
+            raise VideoError(f"{self.path}: decoding failed at frame {index} of {expected} announced; the file is truncated or corrupt from there on, re-copy or re-record it")
+
+
+def read_all_frames(path) -> np.ndarray:
+    """Every frame of a (short) video at once: ndarray (F, H, W) uint8. For tests and tools."""
+    with VideoReader(path) as video:
+        return np.stack([grey for _, grey in video.frames()])
+
+
+class VideoWriter:
+    """Write grey ``uint8 (H, W)`` frames to a video file, one at a time.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (its parent folder must exist).
+    width, height : int
+        Frame size, px.
+    fps : float
+        Frame rate stored in the container (a hint for readers).
+    codec : {"FFV1", "MJPG", "XVID", "mp4v", "H264"}, optional
+        "FFV1" (default) is lossless. "H264" needs the ``imageio-ffmpeg``
+        package (optional extra ``bench``).
+
+    Raises
+    ------
+    VideoError
+        If the codec is unknown or cannot be opened here.
+    """
+
+    def __init__(self, path, width: int, height: int, fps: float, codec: str = "FFV1") -> None:
+        self.path = Path(path)
+        self.size = (int(width), int(height))
+        self.frames_written = 0
+        self._pipe = None
+        self._writer = None
+        if codec == "H264":
+            self._pipe = self._open_ffmpeg(fps)
+        elif codec in _CV2_FOURCC:
+            writer = cv2.VideoWriter(str(self.path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*_CV2_FOURCC[codec]), float(fps), self.size, False)
+            if not writer.isOpened():
+                raise VideoError(f"{self.path}: OpenCV cannot open a {codec} writer here; choose FFV1 or MJPG")
+            self._writer = writer
+        else:
+            raise VideoError(f"{self.path}: unknown codec {codec!r}; choose one of FFV1, MJPG, XVID, mp4v, H264")
+
+    def _open_ffmpeg(self, fps: float):
+        try:
+            import imageio_ffmpeg
+        except ImportError:
+            raise VideoError(f"{self.path}: codec H264 needs the imageio-ffmpeg package (pip install 'cine3d[bench]'); or choose FFV1") from None
+        width, height = self.size
+        command = [
+            imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error",
+            "-f", "rawvideo", "-pix_fmt", "gray", "-s", f"{width}x{height}", "-r", f"{fps}", "-i", "-",
+            "-c:v", "libx264", "-preset", "veryfast", "-crf", "18", "-pix_fmt", "yuv420p", str(self.path),
+        ]
+        return subprocess.Popen(command, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def write(self, grey: np.ndarray) -> None:
+        """Append one frame: ndarray (H, W) uint8."""
+        width, height = self.size
+        if grey.shape != (height, width) or grey.dtype != np.uint8:
+            raise VideoError(f"{self.path}: frame {self.frames_written} is {grey.dtype} {grey.shape}, the writer takes uint8 ({height}, {width})")
+        if self._pipe is not None:
+            self._pipe.stdin.write(np.ascontiguousarray(grey).tobytes())
+        else:
+            self._writer.write(grey)
+        self.frames_written += 1
+
+    def close(self) -> None:
+        """Finish the file (idempotent)."""
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+        if self._pipe is not None:
+            pipe, self._pipe = self._pipe, None
+            _, err = pipe.communicate()
+            if pipe.returncode != 0:
+                raise VideoError(f"{self.path}: ffmpeg failed writing H264 ({err.decode(errors='replace').strip()[:200]}); choose FFV1")
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
