@@ -7,7 +7,8 @@ Run from the repository root (one BLAS/OpenMP thread, so "one core")::
 For each camera count (2 and 4) it intersects ``--points`` noisy point-times
 (0.5 px) and, in the same run, times ``numpy.linalg.solve`` on the *same* 3 x 3
 normal equations of eq. (5), already built (so the bare solve is only the
-solve), and the closed-form adjugate solve that ``intersect`` uses. The best
+solve), the closed-form adjugate solve that ``intersect`` uses alone, and
+``intersect(..., weighting="reprojection")`` (two solves). The best
 of ``--repeats`` runs is reported. ``OPENBLAS_CORETYPE`` is left as found and
 printed.
 """
@@ -28,10 +29,10 @@ from solver.intersection import _feature_weights, _features, _solve_symmetric  #
 
 
 def rig(n_cameras: int, rng: np.random.Generator) -> list[DLTCamera]:
-    """Cameras 300-400 cm from the origin, spread in azimuth, 1000 px focal length."""
+    """Cameras 300-400 cm from the origin, spread over 180 deg of azimuth, f = 1000 px."""
     cameras = []
     for index in range(n_cameras):
-        azimuth = 2 * np.pi * index / n_cameras + rng.uniform(-0.2, 0.2)
+        azimuth = np.pi * index / n_cameras + rng.uniform(-0.2, 0.2)
         centre = rng.uniform(300, 400) * np.array([np.cos(azimuth), np.sin(azimuth), 0.3])
         forward = -centre / np.linalg.norm(centre)
         right = np.cross(forward, [0.0, 0.0, 1.0])
@@ -78,7 +79,8 @@ def main() -> None:
           f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(unset)')}, "
           f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}")
     header = (f"{'cameras':>7} {'points':>9} {'intersect s':>12} {'points/s':>10} "
-              f"{'bare solve s':>13} {'ratio':>6} {'adjugate s':>11} {'max err cm':>10}")
+              f"{'bare solve s':>13} {'ratio':>6} {'adjugate s':>11} {'reweighted s':>13} "
+              f"{'max err cm':>10}")
     print(header)
     for n_cameras in (2, 4):
         cameras = rig(n_cameras, rng)
@@ -96,6 +98,8 @@ def main() -> None:
         stacked = _feature_weights(np.stack([c.coefficients for c in cameras])) @ _features(
             observed, np.ones(observed.shape[:2]))
         t_adjugate = best_time(lambda: _solve_symmetric(stacked), args.repeats)
+        t_reweighted = best_time(lambda: intersect(cameras, observed, weighting="reprojection"),
+                                 args.repeats)
 
         agreement = np.abs(result.points - bare).max()
         if agreement > 1e-6:
@@ -103,7 +107,8 @@ def main() -> None:
         error = np.abs(result.points - truth).max()
         print(f"{n_cameras:>7} {args.points:>9} {t_intersect:>12.3f} "
               f"{args.points / t_intersect:>10.3g} {t_solve:>13.3f} "
-              f"{t_intersect / t_solve:>6.2f} {t_adjugate:>11.3f} {error:>10.3f}")
+              f"{t_intersect / t_solve:>6.2f} {t_adjugate:>11.3f} {t_reweighted:>13.3f} "
+              f"{error:>10.3f}")
 
 
 if __name__ == "__main__":

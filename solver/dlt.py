@@ -70,6 +70,14 @@ class DLTCamera:
         Reprojection error (Euclidean distance, pixels) of every control point
         given to :func:`calibrate_dlt`, NaN for rows that were not used.
         Empty when the camera was built from coefficients alone.
+    conditioning : float, optional
+        Second-smallest over largest singular value of the normalised design
+        matrix of :func:`calibrate_dlt` (dimensionless, NaN when built from
+        coefficients). Small values mean weakly determined coefficients (few or
+        badly spread control points): with the thesis structure and 0.5 px
+        noise, the 6-point calibrations below 2.5e-3 extrapolated to unknown
+        points with errors of 1-770 cm, those above 0.14 below 1 cm
+        (docs/solver.md).
 
     Notes
     -----
@@ -80,6 +88,7 @@ class DLTCamera:
 
     coefficients: np.ndarray
     residuals: np.ndarray = field(default_factory=lambda: np.empty(0))
+    conditioning: float = float("nan")
 
     def __post_init__(self) -> None:
         coefficients = np.asarray(self.coefficients, dtype=np.float64)
@@ -100,6 +109,7 @@ class DLTCamera:
             )
         object.__setattr__(self, "coefficients", _readonly(coefficients))
         object.__setattr__(self, "residuals", _readonly(residuals))
+        object.__setattr__(self, "conditioning", float(self.conditioning))
 
     @classmethod
     def from_coefficients(cls, coefficients, residuals=None) -> "DLTCamera":
@@ -286,8 +296,8 @@ def calibrate_dlt(object_points, image_points) -> DLTCamera:
     -------
     DLTCamera
         Coefficients ``A..L`` of equation (1) with the denominator's constant
-        scaled to 1, and the per-point reprojection residual in pixels (NaN for
-        ignored rows).
+        scaled to 1, the per-point reprojection residual in pixels (NaN for
+        ignored rows) and the design matrix's ``conditioning``.
 
     Raises
     ------
@@ -381,7 +391,8 @@ def calibrate_dlt(object_points, image_points) -> DLTCamera:
     residuals[usable] = np.linalg.norm(project(camera, xyz) - uv, axis=1)
     logger.debug("calibrate_dlt: %d points, RMS %.4g px", count,
                  np.sqrt(np.mean(residuals[usable] ** 2)))
-    return DLTCamera(coefficients=camera.coefficients, residuals=residuals)
+    return DLTCamera(coefficients=camera.coefficients, residuals=residuals,
+                     conditioning=float(singular[-2] / singular[0]))
 
 
 def project(camera: DLTCamera, points) -> np.ndarray:

@@ -31,6 +31,7 @@ Short runs
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -183,7 +184,15 @@ def _design(rate_hz: float, cutoff_hz: float, order: int, correction: bool, wher
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 10:
         raise InputError(f"{where}: order must be an integer from 1 to 10, got {order!r}")
     design_hz = single_pass_cutoff(cutoff_hz, rate_hz, int(order)) if correction else float(cutoff_hz)
-    return butter(int(order), design_hz / nyquist, btype="low", output="sos")
+    return _butter_sos(int(order), float(design_hz / nyquist)).copy()
+
+
+@functools.lru_cache(maxsize=1024)
+def _butter_sos(order: int, normalised_cutoff: float) -> np.ndarray:
+    """The Butterworth low-pass SOS (designs repeat in residual analysis: cached, read-only)."""
+    sos = butter(order, normalised_cutoff, btype="low", output="sos")
+    sos.setflags(write=False)
+    return sos
 
 
 def _default_padlen(sos: np.ndarray) -> int:
@@ -234,8 +243,10 @@ def residual_analysis(
 
     Parameters
     ----------
-    data : ndarray of shape (T,)
-        One coordinate on an even time base, NaN = missing (gaps are respected).
+    data : ndarray of shape (T,) or (T, K)
+        One coordinate (or K coordinates, analysed each on its own but
+        filtered in one call) on an even time base, NaN = missing (gaps are
+        respected).
     rate_hz : float
         Sampling rate, Hz.
     cutoffs : ndarray of shape (F,), optional
@@ -253,7 +264,8 @@ def residual_analysis(
     Returns
     -------
     ResidualAnalysis
-        The curve, the fitted line and the chosen cutoff.
+        The curve, the fitted line and the chosen cutoff; for (T, K) data
+        ``residuals`` is (F, K) and ``slope``, ``intercept``, ``cutoff`` are (K,).
 
     Raises
     ------
@@ -262,12 +274,17 @@ def residual_analysis(
         cutoffs or tail are outside (0, Nyquist).
     """
     values = np.asarray(data, dtype=float)
-    if values.ndim != 1:
-        raise InputError(f"residual_analysis: data must have shape (T,), got {values.shape}; analyse one coordinate")
-    finite = np.isfinite(values)
-    if finite.sum() < 30:
+    if values.ndim not in (1, 2):
         raise InputError(
-            f"residual_analysis: needs at least 30 finite samples, got {int(finite.sum())}; give a longer recording"
+            f"residual_analysis: data must have shape (T,) or (T, K), got {values.shape}; analyse coordinates"
+        )
+    squeeze = values.ndim == 1
+    columns = values.reshape(values.shape[0], -1)
+    finite = np.isfinite(columns)
+    fewest = int(finite.sum(axis=0).min()) if columns.size else 0
+    if fewest < 30:
+        raise InputError(
+            f"residual_analysis: needs at least 30 finite samples, got {fewest}; give a longer recording"
         )
     _design(rate_hz, rate_hz / 4.0, order, double_pass_correction, "residual_analysis")
     nyquist = rate_hz / 2.0
@@ -277,18 +294,21 @@ def residual_analysis(
     low, high = tail
     if not 0.0 < low < high < 1.0:
         raise InputError(f"residual_analysis: tail {tail!r} must be fractions of Nyquist with 0 < low < high < 1")
-    residuals = np.array([
-        np.sqrt(np.mean((values[finite] - butterworth_filter(
-            values, rate_hz, f, order, double_pass_correction=double_pass_correction)[finite]) ** 2))
-        for f in trial
-    ])
+    counts = finite.sum(axis=0)
+    residuals = np.empty((trial.size, columns.shape[1]))
+    for i, f in enumerate(trial):  # one filter call per trial cutoff, all columns at once
+        filtered = butterworth_filter(columns, rate_hz, f, order, double_pass_correction=double_pass_correction)
+        difference = np.where(finite, columns - filtered, 0.0)
+        residuals[i] = np.sqrt((difference**2).sum(axis=0) / counts)
     in_tail = (trial >= low * nyquist) & (trial <= high * nyquist)
     if in_tail.sum() < 2:
         raise InputError(f"residual_analysis: fewer than 2 trial cutoffs inside the tail {tail!r}; widen it")
     slope, intercept = np.polyfit(trial[in_tail], residuals[in_tail], 1)
-    cutoff = _first_crossing(trial, residuals, intercept)
-    return ResidualAnalysis(trial, residuals, float(slope), float(intercept),
-                            (float(low * nyquist), float(high * nyquist)), cutoff)
+    chosen = np.array([_first_crossing(trial, residuals[:, k], intercept[k]) for k in range(columns.shape[1])])
+    if squeeze:
+        return ResidualAnalysis(trial, residuals[:, 0], float(slope[0]), float(intercept[0]),
+                                (float(low * nyquist), float(high * nyquist)), float(chosen[0]))
+    return ResidualAnalysis(trial, residuals, slope, intercept, (float(low * nyquist), float(high * nyquist)), chosen)
 
 
 def residual_analysis_cutoff(data: np.ndarray, rate_hz: float, **options) -> float:

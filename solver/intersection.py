@@ -9,12 +9,21 @@ point ``X = (x, y, z)``::
 
 Stacking them for every camera that saw the point is equation (5); its least
 squares solution solves the 3 x 3 normal equations ``N X = r`` with
-``N = sum_c (a1 a1^T + a2 a2^T)`` and ``r = sum_c (a1 b1 + a2 b2)``. Here all
-points are solved at once: the six distinct entries of the symmetric ``N``
-and the three of ``r`` are accumulated as flat arrays over the cameras (one
-Python loop over cameras, none over points), and ``N X = r`` is solved in
-closed form by the adjugate (Cramer's rule), which measured about 5-10 times
-faster than :func:`numpy.linalg.solve` on the stack (see docs/solver.md).
+``N = sum_c (a1 a1^T + a2 a2^T)`` and ``r = sum_c (a1 b1 + a2 b2)``.
+
+All points are solved at once, with no Python loop over points:
+
+* ``N`` and ``r`` are linear in the per-camera features ``(1, U, V, U^2 +
+  V^2)`` (see :func:`_feature_weights`), so the six distinct entries of the
+  symmetric ``N`` and the three of ``r`` for every point are one product of a
+  (9, 4C) matrix with the (4C, N) features; a camera that did not see a point
+  contributes zero features.
+* ``N X = r`` is solved in closed form by the adjugate (Cramer's rule), about
+  4 times faster than :func:`numpy.linalg.solve` on the stack of 3 x 3
+  systems (measured in ``benchmarks/bench_intersect.py``, docs/solver.md).
+* The work runs over blocks of :data:`DEFAULT_BLOCK_SIZE` points so that the
+  temporaries stay in the CPU cache; the result does not depend on the block
+  size.
 
 Row weights. The residual of a row is ``a1 . X - b1 = w (u(X) - U)`` with
 ``w = E x + F y + G z + 1`` the denominator of equation (1), so equal row
@@ -24,7 +33,7 @@ the structure origin, ``w`` is the ratio of the point's depth to the origin's
 depth along that camera's axis, close to 1 inside the control volume: equal
 weights then nearly minimise the image-space error. ``weighting="reprojection"``
 divides each row by ``w`` evaluated at the equal-weight solution and solves
-again (one Gauss-Newton-like reweighting), making the least squares an
+again (one step of iteratively reweighted least squares), making it an
 image-space (pixel) least squares to first order; it costs a second solve.
 """
 
@@ -50,12 +59,16 @@ DEFAULT_MIN_CONDITIONING = 1e-6
 
 _WEIGHTINGS = ("equal", "reprojection")
 
+#: Conditioning below which :func:`propagate_pixel_noise` calls a system singular.
+_SINGULAR_CONDITIONING = 1e-12
+
 #: Points per vectorised block in :func:`intersect` (temporaries stay in cache).
 DEFAULT_BLOCK_SIZE = 8192
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
-    out = np.asarray(array)
+    """A read-only view of ``array`` (the caller's array keeps its flags)."""
+    out = np.asarray(array).view()
     out.setflags(write=False)
     return out
 
@@ -108,7 +121,7 @@ def _check_inputs(cameras: Sequence[DLTCamera], image_points) -> tuple[np.ndarra
     for index, camera in enumerate(cameras):
         if not isinstance(camera, DLTCamera):
             raise InputError(
-                f"intersect: camera {index} is a {type(camera).__name__}, not a "
+                f"intersect: camera {index + 1} is a {type(camera).__name__}, not a "
                 "DLTCamera; build it with DLTCamera.from_coefficients."
             )
     uv = np.asarray(image_points, dtype=np.float64)
@@ -354,7 +367,7 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
     count = uv.shape[1]
     weights_matrix = _feature_weights(coefficients)
     matrices = np.concatenate([camera.matrix for camera in cameras])   # (3C, 4)
-    seen = np.isfinite(uv).all(axis=2)
+    seen = np.isfinite(uv[:, :, 0]) & np.isfinite(uv[:, :, 1])
     n_cameras = seen.sum(axis=0)
     points = np.empty((count, 3))
     conditioning = np.empty(count)
@@ -402,7 +415,8 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
     Returns
     -------
     ndarray of shape (N, 3, 3)
-        Covariance in object units squared, NaN where a point is NaN.
+        Covariance in object units squared, NaN where a point is NaN, fewer
+        than two cameras saw it, or its normal matrix is singular.
 
     Notes
     -----
@@ -418,9 +432,14 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
     not matter). Hence ``Cov(X) = sigma^2 G G^T`` and, for any realised
     noise vector, ``|dX| <= ||G||_2 |du|`` with ``||G||_2^2`` the largest
     eigenvalue of ``Cov / sigma^2``. Equal weights have ``s = 1``;
-    ``"reprojection"`` scales each row by ``1 / w``, i.e. ``s = 1 / w^2``. Second-order terms are of relative size ``|du| / (image
-    scale)`` and are negligible at sub-pixel noise.
+    ``"reprojection"`` scales each row by ``1 / w``, i.e. ``s = 1 / w^2``.
+    Second-order terms are of relative size ``|du| / (image scale)`` and are
+    negligible at sub-pixel noise.
     """
+    if not (np.isfinite(sigma_px) and sigma_px >= 0):
+        raise InputError(
+            f"propagate_pixel_noise: sigma_px must be a finite number >= 0 px, got {sigma_px!r}."
+        )
     if weighting not in _WEIGHTINGS:
         raise InputError(
             f"propagate_pixel_noise: weighting must be one of {_WEIGHTINGS}, "
@@ -450,6 +469,10 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
               + np.einsum("cn,cni,cnj->nij", gain_weight**2, rows_v, rows_v))
     covariance = np.full((xyz.shape[0], 3, 3), np.nan)
     valid = np.isfinite(xyz).all(axis=1) & (seen.sum(axis=0) >= 2)
+    trace = np.trace(normal, axis1=1, axis2=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        conditioning = 27.0 * np.linalg.det(normal) / trace**3
+    valid &= conditioning > _SINGULAR_CONDITIONING
     if valid.any():
         inverse = np.linalg.inv(normal[valid])
         covariance[valid] = sigma_px**2 * inverse @ middle[valid] @ inverse

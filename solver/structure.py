@@ -150,7 +150,7 @@ class Structure:
         finite, fewer than 6 points, or all points coplanar.
     """
 
-    names: tuple
+    names: tuple[str, ...]
     points: np.ndarray
     unit: str = "cm"
 

@@ -29,7 +29,7 @@ from math import comb
 
 import numpy as np
 
-from solver.dlt import MIN_CONTROL_POINTS, DLTCamera, calibrate_dlt
+from solver.dlt import MIN_CONTROL_POINTS, calibrate_dlt
 from solver.errors import CalibrationError, InputError
 from solver.intersection import intersect
 

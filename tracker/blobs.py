@@ -312,13 +312,13 @@ def _noise_sigma(
     (pixel ``(r, c)`` then reads background ``(r // 2, c // 2)``), 1 for the
     half frame.
     """
-    h, w = image.shape
-    step = max(1, int(np.sqrt(h * w / 5000)))
-    rows = np.arange(0, min(h, background.shape[0] * scale), step)
-    cols = np.arange(0, min(w, background.shape[1] * scale), step)
-    g = image[np.ix_(rows, cols)].astype(np.int16) - background[np.ix_(rows // scale, cols // scale)]
+    hb, wb = background.shape
+    step = 2 * max(1, int(np.sqrt(hb * wb * scale * scale / 5000) / 2))  # even, so it maps onto the half grid
+    img = image[: hb * scale : step, : wb * scale : step]
+    bg = background[:: step // scale, :: step // scale][: img.shape[0], : img.shape[1]]
+    g = img.astype(np.int16) - bg
     if mask is not None:
-        g = g[~mask[np.ix_(rows, cols)]]
+        g = g[~mask[: hb * scale : step, : wb * scale : step]]
     if g.size == 0:
         return float(params.min_noise_sigma)
     g = g.ravel()
@@ -411,10 +411,24 @@ def _measure(
     """Aperture centroids, merging and tests for all seeds at once (full resolution)."""
     h, w = grey.shape
     radius, centre = _aperture_radius(half, foreground, background, seeds, params)
+    # On a flat top (a saturated spot, a motion streak) the seed can sit at
+    # one end; once more from the own pixels' centroid.
+    hh, hw = half.shape
+    moved = np.stack(
+        [np.clip(np.rint((centre[:, 1] - 0.5) / 2), 0, hh - 1), np.clip(np.rint((centre[:, 0] - 0.5) / 2), 0, hw - 1)],
+        axis=1,
+    ).astype(np.int64)
+    far = np.flatnonzero(np.abs(moved - seeds).max(axis=1) > 1)
+    if far.size:
+        radius[far], centre[far] = _aperture_radius(half, foreground, background, moved[far], params)
+    if centre.shape[0] > 1:
+        # Close pairs: keep each aperture on its own side of the midline.
+        nn, _ = cKDTree(centre).query(centre, k=2)
+        radius = np.minimum(radius, np.maximum(0.5 * nn[:, 1] + 1.0, 2.0))
     # Windows are gathered at the start centre; seeds are grouped by window
     # size so that one large blob does not inflate every window.
     size = np.ceil(radius + 1.0 + params.ring_width_px + 2.5).astype(int)
-    size = np.where(size <= 8, 8, np.where(size <= 14, 14, size.max()))
+    size = np.where(size <= 14, min(14, size.max()), size.max())
     parts = []
     for s in np.unique(size):
         idx = np.flatnonzero(size == s)
@@ -567,20 +581,22 @@ XX
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     ui, vi = np.clip(u, 0, w - 1), np.clip(v, 0, h - 1)
     fg = foreground[vi, ui] & inside
-    crowded = np.zeros(seeds.shape[0], bool)
-    if seeds.shape[0] > 1:
-        pairs = cKDTree(seeds.astype(float)).query_pairs(2 * reach, output_type="ndarray")
+    n = seeds.shape[0]
+    crowded = np.zeros(n, bool)
+    if n > 1:
+        tree = cKDTree(seeds.astype(float))
+        pairs = tree.query_pairs(2 * reach, output_type="ndarray")
         crowded[pairs.ravel()] = True
     if crowded.any():
         rows, cols = np.nonzero(fg & crowded[:, None])
         pix = np.stack([v[rows, cols], u[rows, cols]], axis=1)
-        _, nearest = cKDTree(seeds).query(pix)
+        _, nearest = tree.query(pix)
         fg[rows[nearest != rows], cols[nearest != rows]] = False
     # Own pixels end at the first empty ring around the seed: foreground
     # beyond a gap belongs to something else (texture, another spot).
     ring = np.floor(np.hypot(du, dv)).astype(np.intp)  # (P,)
-    counts = np.zeros((seeds.shape[0], r + 2), np.int64)
-    np.add.at(counts, (np.nonzero(fg)[0], ring[np.nonzero(fg)[1]]), 1)
+    rows, cols = np.nonzero(fg)
+    counts = np.bincount(rows * (r + 2) + ring[cols], minlength=n * (r + 2)).reshape(n, r + 2)
     empty = counts[:, 1:] == 0
     first_gap = np.where(empty.any(axis=1), empty.argmax(axis=1) + 1, r + 2)
     fg &= ring[None, :] < first_gap[:, None]
@@ -593,8 +609,16 @@ XX
         np.stack([(weight * u).sum(axis=1) / safe, (weight * v).sum(axis=1) / safe], axis=1),
         seeds[:, ::-1].astype(float),
     )
-    dist = np.hypot(u - centre_half[:, :1], v - centre_half[:, 1:])
-    extent = 2.0 * np.where(fg, dist, 0.0).max(axis=1) + 1.0
+    # Extent from the own pixels' second moments (a stray pixel barely moves
+    # it): a uniform disc of radius a has variance a²/4 along every axis, a
+    # streak of half-length L about L²/3 along its length; 2·sqrt(λmax)
+    # covers both. The half pixel's own size adds one full pixel.
+    n_own = np.maximum(fg.sum(axis=1), 1)
+    x = np.where(fg, u - centre_half[:, :1], 0.0)
+    y = np.where(fg, v - centre_half[:, 1:], 0.0)
+    sxx, syy, sxy = (x * x).sum(axis=1) / n_own, (y * y).sum(axis=1) / n_own, (x * y).sum(axis=1) / n_own
+    lmax = (sxx + syy) / 2 + np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
+    extent = 2.0 * (2.0 * np.sqrt(lmax)) + 1.0
     radius = np.clip(extent + params.aperture_margin_px, 2.0, 2 * reach + params.aperture_margin_px)
     return radius, 2.0 * centre_half + 0.5
 

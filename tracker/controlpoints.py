@@ -78,7 +78,6 @@ _COPLANAR_TOL = 0.05
 
 #: Relative second-smallest singular value of the normalised DLT design
 #: matrix below which a refined assignment does not fix the 11 coefficients.
-_SINGULAR_TOL = 1e-6
 
 #: Hypotheses evaluated per numpy batch (bounds memory to ~100 MB).
 _BATCH = 20000
@@ -410,8 +409,9 @@ def _image_subsets(uv_n: np.ndarray, count: int) -> np.ndarray:
 
     Subsets are ranked by the smallest of their four triangles' areas (no
     three nearly collinear, far apart) and taken greedily, each sharing at
-    most two points with every subset already taken, so a spurious point at
-    the hull's edge cannot sit in all of them.
+    most two points with every subset already taken and no point used in
+    more than its share (``ceil(4 count / N)``) of them, so a spurious point
+    at the hull's edge cannot spoil most of them.
 
     Parameters
     ----------
@@ -432,19 +432,22 @@ def _image_subsets(uv_n: np.ndarray, count: int) -> np.ndarray:
         e2 = p[:, c] - p[:, a]
         areas.append(0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]))
     spread = np.min(areas, axis=0)
-    combos = combos[np.argsort(-spread, kind="stable")]
+    combos = combos[np.argsort(-spread, kind="stable")[:5000]]
     membership = np.zeros((len(combos), len(uv_n)), dtype=np.int8)
     np.put_along_axis(membership, combos, 1, axis=1)
+    cap = int(np.ceil(4 * count / len(uv_n)))
     chosen: list[int] = []
-    for max_shared in (2, 3):
+    usage = np.zeros(len(uv_n), dtype=int)
+    for max_shared, max_usage in ((2, cap), (3, cap), (3, cap + 1), (3, count)):
         for index in range(len(combos)):
             if len(chosen) >= count:
                 break
-            if index in chosen:
+            if index in chosen or usage[combos[index]].max() >= max_usage:
                 continue
             if chosen and (membership[chosen] @ membership[index]).max() > max_shared:
                 continue
             chosen.append(index)
+            usage[combos[index]] += 1
     return combos[np.array(chosen, dtype=np.intp)]
 
 
@@ -484,7 +487,8 @@ def _gated_assignment(
 
 
 def _gated_assignments(
-    distance2: np.ndarray, gate2: float, allowed: np.ndarray, forced: np.ndarray
+    distance2: np.ndarray, gate2: float, allowed: np.ndarray, forced: np.ndarray,
+    *, greedy: bool = False,
 ) -> np.ndarray:
     """:func:`_gated_assignment` for a batch, solving the easy cases at once.
 
@@ -498,6 +502,10 @@ def _gated_assignments(
     distance2 : ndarray of shape (C, M, N)
     gate2 : float
     allowed, forced : ndarray of shape (M, N), bool
+    greedy : bool, default False
+        Settle clashes by letting each image point keep its nearest claimant
+        (the others stay unmatched) instead of the Hungarian method: enough
+        for first guesses, which the refinement re-matches anyway.
 
     Returns
     -------
@@ -509,6 +517,15 @@ def _gated_assignments(
     nearest = cost.argmin(axis=2)
     found = np.take_along_axis(usable, nearest[..., None], axis=2)[..., 0]
     out = np.where(found, nearest, -1)
+    if greedy:
+        # Each image point keeps only its nearest claimant.
+        own = np.where(found, np.take_along_axis(cost, nearest[..., None], axis=2)[..., 0],
+                       np.inf)
+        claim = np.full((c, n), np.inf)
+        np.minimum.at(claim, (np.repeat(np.arange(c), m), np.maximum(out, 0).ravel()),
+                      np.where(found, own, np.inf).ravel())
+        keep = found & (own <= np.take_along_axis(claim, np.maximum(out, 0), axis=1))
+        return np.where(keep, out, -1)
     labels = np.sort(np.where(found, nearest, -1 - np.arange(m)), axis=1)
     clash = np.any(labels[:, 1:] == labels[:, :-1], axis=1)
     for index in np.flatnonzero(clash):
@@ -573,8 +590,9 @@ def _fit_dlt_batch(
     p : ndarray of shape (C, 3, 4)
         Normalised projection matrices with ``p[2, 3] = 1``.
     conditioned : ndarray of shape (C,), bool
-        False where fewer than 6 points are used or the normal matrix is
-        near-singular (e.g. the used points coplanar).
+        False where fewer than 6 points are used or they are (nearly)
+        coplanar in space (smallest scatter eigenvalue below
+        ``_COPLANAR_TOL**2`` of the largest).
     deleted2 : ndarray of shape (C, M)
         Squared residual of each used point under the fit *without* it
         (normalised units), NaN where not used.
@@ -606,23 +624,27 @@ def _fit_dlt_batch(
     design[:, :, 1, 4:8] = weighted
     design[:, :, 0, 8:11] = -uv[..., :1] * weighted[..., :3]
     design[:, :, 1, 8:11] = -uv[..., 1:] * weighted[..., :3]
-    rhs = uv * use[..., None]
+    rhs = (uv * use[..., None]).reshape(c, 2 * m, 1)
     flat = design.reshape(c, 2 * m, 11)
     normal = np.swapaxes(flat, 1, 2) @ flat
-    eigenvalues = np.linalg.eigvalsh(normal)
-    conditioned = (use.sum(axis=1) >= _MIN_DLT_POINTS) & (
-        eigenvalues[:, 0] > _SINGULAR_TOL**2 * eigenvalues[:, -1]
-    )
+    # Conditioning: at least 6 used points, not coplanar in space (the
+    # structure side decides; a 3 x 3 scatter per candidate is cheap).
+    count = use.sum(axis=1)
+    mean = (xyz_h[:, :3] * use[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
+    centred = (xyz_h[None, :, :3] - mean[:, None]) * use[..., None]
+    spread = np.linalg.eigvalsh(np.swapaxes(centred, 1, 2) @ centred)
+    conditioned = (count >= _MIN_DLT_POINTS) & (spread[:, 0] > _COPLANAR_TOL**2 * spread[:, -1])
     normal[~conditioned] = np.eye(11)
     inverse = np.linalg.inv(normal)
-    solution = (inverse @ (np.swapaxes(flat, 1, 2) @ rhs.reshape(c, 2 * m, 1)))[..., 0]
-    p = np.concatenate([solution, np.ones((c, 1))], axis=1).reshape(c, 3, 4)
+    solution = inverse @ (np.swapaxes(flat, 1, 2) @ rhs)  # (C, 11, 1)
+    p = np.concatenate([solution[..., 0], np.ones((c, 1))], axis=1).reshape(c, 3, 4)
 
-    error = rhs - np.einsum("cmkl,cl->cmk", design, solution)  # (C, M, 2)
-    hat = np.einsum("cmkl,cln,cmjn->cmkj", design, inverse, design)  # (C, M, 2, 2)
-    a = 1.0 - hat[..., 0, 0]
-    b = -hat[..., 0, 1]
-    d = 1.0 - hat[..., 1, 1]
+    error = (rhs - flat @ solution).reshape(c, m, 2)
+    lever = (flat @ inverse).reshape(c, m, 2, 11)
+    design = flat.reshape(c, m, 2, 11)
+    a = 1.0 - np.sum(lever[:, :, 0] * design[:, :, 0], axis=2)
+    b = -np.sum(lever[:, :, 0] * design[:, :, 1], axis=2)
+    d = 1.0 - np.sum(lever[:, :, 1] * design[:, :, 1], axis=2)
     det = a * d - b * b
     with np.errstate(divide="ignore", invalid="ignore"):
         du = (d * error[..., 0] - b * error[..., 1]) / det
@@ -826,9 +848,9 @@ class _NearestGrid:
         """Truncated squared distance for points ``uv`` of shape (..., 2)."""
         # The table's border cells lie a gate away from every point, so
         # clipping a far-off look-up onto the border returns gate^2.
-        index = np.rint((uv - self.lo) / self.cell)
-        rows = np.clip(index[..., 0], 0, self.table.shape[0] - 1).astype(np.intp)
-        cols = np.clip(index[..., 1], 0, self.table.shape[1] - 1).astype(np.intp)
+        index = ((uv - (self.lo - 0.5 * self.cell)) * (1.0 / self.cell)).astype(np.intp)
+        rows = np.clip(index[..., 0], 0, self.table.shape[0] - 1)
+        cols = np.clip(index[..., 1], 0, self.table.shape[1] - 1)
         return self.table[rows, cols]
 
 
@@ -900,13 +922,16 @@ def _hypotheses(
         for start in range(0, len(hyp_mixing), _BATCH):
             stop = start + _BATCH
             projected = hyp_mixing[start:stop] @ uv_n[subset]  # (H, M, 2)
-            scores[start:stop] += nearest(projected[:, generic_rows]).sum(axis=1)
-            offset = projected[:, manual_rows] - uv_n[manual_cols]
-            scores[start:stop] += np.minimum(np.sum(offset**2, axis=2), gate2).sum(axis=1)
+            if len(generic_rows) < m:
+                scores[start:stop] += nearest(projected[:, generic_rows]).sum(axis=1)
+                offset = projected[:, manual_rows] - uv_n[manual_cols]
+                scores[start:stop] += np.minimum(np.sum(offset**2, axis=2), gate2).sum(axis=1)
+            else:
+                scores[start:stop] += nearest(projected).sum(axis=1)
         best = np.argsort(scores, kind="stable")[:keep_per_subset]
         projected = hyp_mixing[best] @ uv_n[subset]
         d2 = np.sum((projected[:, :, None, :] - uv_n[None, None]) ** 2, axis=3)
-        assignments = _gated_assignments(d2, gate2, allowed, forced)
+        assignments = _gated_assignments(d2, gate2, allowed, forced, greedy=True)
         distinct = _distinct(d2, assignments) | forced.any(axis=1)
         for assignment, trusted in zip(assignments, distinct):
             found.setdefault(assignment.tobytes(), (assignment, trusted))
@@ -924,6 +949,7 @@ def _refine(
     allowed: np.ndarray,
     forced: np.ndarray,
     gates_n: Sequence[float],
+    max_candidates: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Iterate DLT fit -> project -> gated re-match over all candidates.
 
@@ -931,7 +957,8 @@ def _refine(
     (:func:`_distinct`) when at least 7 are, all matches otherwise, and of
     those leaves out the points whose deleted residual
     (:func:`_fit_dlt_batch`) exceeds 3 times the candidate's median (and
-    a quarter of the final gate).
+    a quarter of the final gate). After each re-match only the
+    ``max_candidates`` best by the gated cost ``sum_j min(r_j^2, g^2)`` go on.
 
     Returns
     -------
@@ -961,6 +988,12 @@ def _refine(
         assignment[conditioned] = _gated_assignments(
             d2[conditioned], gate_n**2, allowed, forced)
         trusted = _distinct(d2, assignment) | forced.any(axis=1)
+        own = np.take_along_axis(d2, np.maximum(assignment, 0)[..., None], axis=2)[..., 0]
+        cost = np.where(assignment >= 0, np.minimum(own, gate_n**2), gate_n**2).sum(axis=1)
+        cost[~conditioned] = np.inf
+        best = np.argsort(cost, kind="stable")[:max_candidates]
+        best = best[np.isfinite(cost[best])] if np.isfinite(cost[best]).any() else best
+        assignment, trusted = assignment[best], trusted[best]
         assignment, first = np.unique(assignment, axis=0, return_index=True)
         trusted = trusted[first]
     p, conditioned, _ = _fit_dlt_batch(xyz_h, uv_n, assignment)
@@ -1003,8 +1036,10 @@ def identify_control_points(
     noise_floor_px: float = 0.15,
     camera_name: str = "camera",
     frame: int = 0,
-    n_subsets: int = 12,
-    keep_per_subset: int = 40,
+    min_matched: int = 8,
+    n_subsets: int = 24,
+    keep_per_subset: int = 80,
+    max_candidates: int = 300,
     max_points: int = 40,
 ) -> Identification:
     """Decide which image point is which control point, with no help.
@@ -1038,10 +1073,17 @@ def identify_control_points(
         Used in error messages and the suggested corrections rows.
     frame : int, default 0
         Frame number for the suggested corrections rows.
+    min_matched : int, default 8
+        Fewest matched control points accepted. Each point beyond 6 adds two
+        equations of redundancy; with 6 or 7 almost any assignment fits, so
+        the residual cannot tell right from wrong (see the docs' figures).
+        Manual points count.
     n_subsets : int, default 12
         Image 4-subsets used to make hypotheses.
-    keep_per_subset : int, default 40
+    keep_per_subset : int, default 150
         Hypotheses per subset carried into DLT refinement.
+    max_candidates : int, default 300
+        Candidates kept between refinement iterations.
     max_points : int, default 40
         More image points than this is refused (clean the detections first).
 
@@ -1113,7 +1155,7 @@ def identify_control_points(
     )
     gates = [*np.geomspace(affine_gate_n, gate_n, 4), gate_n]
     assignment, residual2, valid, _ = _refine(
-        xyz_h, uv_n, initial, trusted, allowed, forced, gates)
+        xyz_h, uv_n, initial, trusted, allowed, forced, gates, max_candidates)
     if not valid.any():
         raise CalibrationError(
             f"{where}: no assignment of the {len(points)} points in frame {frame} to "
@@ -1163,7 +1205,7 @@ def identify_control_points(
         len(assignment),
     )
 
-    if n_w < _MIN_DLT_POINTS or rms > max_rms_px:
+    if n_w < max(min_matched, _MIN_DLT_POINTS) or rms > max_rms_px:
         raise CalibrationError(
             f"{where}: best assignment in frame {frame} matches {n_w} of {m} control "
             f"points with {rms:.2f} px RMS (limit {max_rms_px:g} px); check the beads' "

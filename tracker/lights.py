@@ -437,7 +437,7 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
         lo = ordered[frames, np.maximum(n_clean - 1, 0) // 2]
         hi = ordered[frames, np.minimum(n_clean // 2, N_COLUMNS - 1)]
         full = np.where(n_clean > 0, 0.5 * (lo + hi), np.nan)
-    threshold = np.maximum(np.maximum(5.0 * noise, 0.02 * _finite_or_zero(full)), 1.0)
+    threshold = np.maximum(np.maximum(5.0 * noise, 0.01 * _finite_or_zero(full)), 1.0)
     excess = np.where(excess > threshold[:, None, None], excess, 0.0)
     sums = excess.sum(axis=1)
     # Column fractions: by the column's sum, or, with a saturated lamp, by the
@@ -480,9 +480,25 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
     guessed = ~np.isfinite(given_ms) & (n_lit == 2)
     used_ms = np.where(np.isfinite(given_ms), given_ms, np.where(n_lit >= 3, estimate_ms, bound_ms))
     used_ms = np.where(n_lit == 1, _finite_or_zero(given_ms), used_ms)
-    phase_ms = np.where(
-        n_lit == 1, k0 + 0.5, k0 + n_lit / 2.0 + _finite_or_zero(used_ms) * (fn - f0) / 2.0
-    ) % 10.0
+    e_ms = _finite_or_zero(used_ms)
+    # With the exposure known, interior lamps must read 1 / E: rescale the ends
+    # by that (independent of the full level and of a lost faint end lamp).
+    interior = thou.sum(axis=1) - f0 - fn
+    with np.errstate(all="ignore"):
+        scale = np.where(
+            np.isfinite(given_ms) & (n_lit >= 3) & (interior > 0), (n_lit - 2) / (e_ms * interior), 1.0
+        )
+    f0s, fns = f0 * scale, fn * scale
+    # Mid-exposure from the start lamp and from the end lamp. An end lamp that
+    # reads like an interior one (lit 1 ms, within 0.03 ms) may have lost a
+    # faint neighbour below the threshold: then only the other end is used.
+    from_start = k0 + 1.0 - f0s * e_ms + e_ms / 2.0
+    from_end = k0 + n_lit - 1.0 + fns * e_ms - e_ms / 2.0
+    full_start = np.abs(f0s * e_ms - 1.0) < 0.03
+    full_end = np.abs(fns * e_ms - 1.0) < 0.03
+    both = full_start == full_end
+    phase_ms = np.where(both, 0.5 * (from_start + from_end), np.where(full_start, from_end, from_start))
+    phase_ms = np.where(n_lit == 1, k0 + 0.5, phase_ms) % 10.0
     readable = (n_lit >= 1) & (n_starts == 1)
 
     # Coarse columns: centroid around the brightest lamp places the finer phase.
@@ -662,6 +678,14 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     lit = (model > 0.2) & (levels < SATURATION_LEVEL)
     ratio = (levels - unlit[None]) / np.where(lit, model, 1.0)
     full = float(np.median(ratio[lit])) if lit.any() else float("nan")
+    if not np.isfinite(exposure) and np.isfinite(full):
+        # Short exposures saturate the interior thousandths lamps; with the
+        # full level known they read by complement and give the exposure.
+        every = np.stack([r.levels for r in readings])
+        again = decode_level_stack(every, calibration=LampCalibration(unlit, full, float("nan")))
+        estimates = np.array([r.exposure_estimate_s for r in again if r.confidence >= min_confidence])
+        estimates = estimates[np.isfinite(estimates)]
+        exposure = float(np.median(estimates)) if estimates.size else float("nan")
     logger.debug(
         "lamp calibration from %d frames: exposure %.4f ms, full level %.1f",
         len(good),
@@ -887,7 +911,7 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
                 continue  # the same panel again, grown from another seed
             grid = _orient(grid, uv)
             used |= set(members.values())
-            panels.append(_fit_panel(grid, uv))
+            panels.append(_fit_panel(grid, uv, image))
         if len(panels) > 1:
             raise TimingError(
                 f"found {len(panels)} timing-light panels at "
@@ -909,13 +933,53 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
     )
 
 
-def _fit_panel(grid: np.ndarray, uv: np.ndarray) -> PanelLocation:
-    """Fit the board-to-image homography to a (10, 4) grid of candidates."""
+def _refine_centres(grey: np.ndarray, centres: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """Lamp centres (N, 2) refined to the centroid of each lamp's light.
+
+    Within a disc of 0.45 pitch around each estimate (clear of the
+    neighbours, which are one pitch away and one third of a pitch in radius),
+    the weight of a pixel is its excess over the window's 20th percentile
+    (the board); the centre becomes the weighted centroid.
+    """
+    height, width = grey.shape
+    reach = int(np.ceil(0.45 * pitch.max())) + 1
+    offsets = np.arange(-reach, reach + 1)
+    du, dv = [o.ravel() for o in np.meshgrid(offsets, offsets)]
+    base = np.rint(centres).astype(int)
+    u = base[:, 0, None] + du[None, :]
+    v = base[:, 1, None] + dv[None, :]
+    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    values = grey[np.clip(v, 0, height - 1), np.clip(u, 0, width - 1)].astype(float)
+    dist2 = (u - centres[:, 0, None]) ** 2 + (v - centres[:, 1, None]) ** 2
+    window = inside & (dist2 <= (0.45 * pitch[:, None]) ** 2)
+    masked = np.where(window, values, np.nan)
+    board = np.nanpercentile(masked, 20, axis=1)
+    weight = np.where(window, np.maximum(values - board[:, None], 0.0), 0.0)
+    total = weight.sum(axis=1)
+    ok = total > 0
+    refined = centres.copy()
+    refined[ok, 0] = (weight * u).sum(axis=1)[ok] / total[ok]
+    refined[ok, 1] = (weight * v).sum(axis=1)[ok] / total[ok]
+    return refined
+
+
+def _fit_panel(grid: np.ndarray, uv: np.ndarray, grey: np.ndarray) -> PanelLocation:
+    """Fit the board-to-image homography to a (10, 4) grid of candidates, refining centres."""
     src = lamp_centres_board().reshape(-1, 2)
     dst = uv[grid].reshape(-1, 2)
-    homography, _ = cv2.findHomography(src, dst, 0)
+    homography = None
+    for _ in range(3):
+        homography, _ = cv2.findHomography(src, dst, 0)
+        if homography is None:
+            break
+        predicted = _apply_homography(homography, src)
+        step = _apply_homography(homography, src + [LAMP_PITCH, 0.0]) - predicted
+        step2 = _apply_homography(homography, src + [0.0, LAMP_PITCH]) - predicted
+        pitch = np.minimum(np.linalg.norm(step, axis=1), np.linalg.norm(step2, axis=1))
+        dst = _refine_centres(grey, predicted, pitch)
     if homography is None:
         raise TimingError("timing-light lattice found but its homography is degenerate; give the panel corners")
+    homography, _ = cv2.findHomography(src, dst, 0)
     residual = float(np.sqrt(((_apply_homography(homography, src) - dst) ** 2).sum(axis=1).mean()))
     return PanelLocation.from_homography(homography, residual)
 

@@ -282,7 +282,49 @@ def build_timeline(
         If no segment can be fitted (the lights are unreadable): the message
         says how many frames were readable and what to check.
     """
-    readings = list(readings)
+    timeline = _build_timeline(
+        list(readings),
+        nominal_fps=nominal_fps,
+        tolerance_s=tolerance_s,
+        min_confidence=min_confidence,
+        confirm=confirm,
+        max_dropped=max_dropped,
+        duplicate_rms=duplicate_rms,
+        recalibrate=recalibrate,
+    )
+    for fit in timeline.segments:
+        logger.info(
+            "timeline segment %d: frames %d-%d, %.4f frames/s, RMS %.3f ms, %d dropped, %d duplicated",
+            fit.index,
+            fit.first_frame,
+            fit.last_frame,
+            fit.rate,
+            fit.rms_ms,
+            fit.n_dropped,
+            fit.n_duplicated,
+        )
+    n_flagged = int(np.isin(timeline.flag, ["misread", "unreadable", "low-confidence"]).sum())
+    if n_flagged:
+        logger.warning(
+            "timeline: %d of %d frames timed from their neighbours (misread or unreadable lights)",
+            n_flagged,
+            timeline.flag.size,
+        )
+    return timeline
+
+
+def _build_timeline(
+    readings: list,
+    *,
+    nominal_fps,
+    tolerance_s,
+    min_confidence,
+    confirm,
+    max_dropped,
+    duplicate_rms,
+    recalibrate,
+) -> Timeline:
+    """:func:`build_timeline` without its logging (also run inside the exposure search)."""
     if len(readings) == 0:
         raise TimingError("no frames to time: the video gave no timing-light readings")
     options = dict(
@@ -307,26 +349,36 @@ def build_timeline(
         return timeline
     # No frame lit three thousandths lamps (exposure under ~1 ms): find the
     # exposure that best explains the two-lamp frames given the fitted grid.
-    exposure = _search_exposure(readings, calibration, timeline)
+    exposure = _search_exposure(readings, calibration, options)
     calibration = LampCalibration(calibration.unlit, calibration.full, exposure)
     return _fit_readings(redecode(readings, calibration), exposure, **options)
 
 
-def _search_exposure(readings, calibration, timeline) -> float:
-    """Exposure (s) minimising the readings' RMS misfit to a fitted timeline's grid."""
+def _search_exposure(readings, calibration, options) -> float:
+    """Exposure (s) under which the two-lamp readings fit their frame grid best.
+
+    For each candidate the readings are decoded and the timeline fitted
+    again; the score is the RMS residual of the readings known to better than
+    a millisecond (two or more thousandths lamps), flagged ones counted at the
+    tolerance. Grid 0.05–2 ms, then ±0.05 ms around the best.
+    """
     levels = np.stack([r.levels for r in readings])
-    good = timeline.flag == ""
+    tolerance_ms = 1000.0 * options["tolerance_s"]
 
     def misfit(exposure: float) -> float:
         decoded = decode_level_stack(levels, exposure_s=exposure, calibration=calibration)
-        raw = np.array([r.time for r in decoded])
-        residual = _signed_forward(raw - np.mod(timeline.time, 10.0))[good]
-        residual = residual[np.isfinite(residual)]
-        return float(np.sqrt(np.mean(np.minimum(residual**2, 1e-6)))) if residual.size else np.inf
+        try:
+            timeline = _fit_readings(decoded, exposure, **options)
+        except TimingError:
+            return np.inf
+        sharp = np.array([r.uncertainty_s == 0 and np.isfinite(r.time) for r in decoded])
+        residual = np.where(timeline.flag == "", timeline.residual_ms, tolerance_ms)[sharp]
+        residual = np.minimum(np.abs(residual[np.isfinite(residual)]), tolerance_ms)
+        return float(np.sqrt(np.mean(residual**2))) if residual.size else np.inf
 
     coarse = np.linspace(0.05e-3, 2.0e-3, 40)
     best = coarse[int(np.argmin([misfit(e) for e in coarse]))]
-    fine = np.linspace(max(best - 0.05e-3, 1e-6), best + 0.05e-3, 21)
+    fine = np.linspace(max(best - 0.05e-3, 1e-6), best + 0.05e-3, 11)
     exposure = float(fine[int(np.argmin([misfit(e) for e in fine]))])
     logger.info("exposure fitted to the frame grid: %.3f ms", 1000 * exposure)
     return exposure
@@ -369,14 +421,32 @@ def _fit_readings(
     rejected: list[int] = []
     pending: list[int] = []
     last_time: float | None = None
+    # A reading that implies dropped frames is held until the next reading
+    # confirms it: a misread that lands ahead on the grid would otherwise
+    # push every later reading "behind" it.
+    tentative: tuple | None = None
     for frame in frames.tolist():
         if segments:
-            fit = segments[-1].predict(frame, raw[frame], tolerance_s + spread[frame], max_dropped)
+            seg = segments[-1]
+            fit = seg.predict(frame, raw[frame], tolerance_s + spread[frame], max_dropped)
+            if fit is not None and tentative is not None:
+                held, tentative = tentative, None
+                if fit[0] > held[1]:
+                    seg.add(*held, weight[held[0]])
+                else:
+                    rejected.append(held[0])
+                fit = seg.predict(frame, raw[frame], tolerance_s + spread[frame], max_dropped)
             if fit is not None:
-                segments[-1].add(frame, *fit, weight[frame])
+                if fit[0] - seg.slots[-1] > frame - seg.frames[-1]:
+                    tentative = (frame, *fit)
+                else:
+                    seg.add(frame, *fit, weight[frame])
                 rejected += pending
                 pending = []
                 continue
+            if tentative is not None:
+                seg.add(*tentative, weight[tentative[0]])
+                tentative = None
         pending.append(frame)
         start = _confirm(pending, raw, spread, period, tolerance_s, confirm, max_dropped)
         if start is None:
@@ -395,6 +465,8 @@ def _fit_readings(
             delta = float(_signed_forward(np.array(raw[f] - raw[first])))
             segment.add(f, int(np.round(delta / period)), t_first + delta, weight[f])
         segments.append(segment)
+    if tentative is not None:
+        segments[-1].add(*tentative, weight[tentative[0]])
     rejected += pending
     if not segments:
         raise TimingError(
@@ -490,19 +562,6 @@ def _assemble(
                 exposure_s=float(exposure),
             )
         )
-        logger.info(
-            "timeline segment %d: frames %d-%d, %.4f frames/s, RMS %.3f ms, %d dropped, %d duplicated",
-            index,
-            fits[-1].first_frame,
-            fits[-1].last_frame,
-            fits[-1].rate,
-            fits[-1].rms_ms,
-            fits[-1].n_dropped,
-            fits[-1].n_duplicated,
-        )
-    n_flagged = int(np.isin(flag, ["misread", "unreadable", "low-confidence"]).sum())
-    if n_flagged:
-        logger.warning("timeline: %d of %d frames timed from their neighbours", n_flagged, n_frames)
     return Timeline(
         time=time,
         confidence=conf,

@@ -48,10 +48,11 @@ Decisions where the specification is silent:
   dropped. The decision needs a track's whole life, so it is made by the table
   builder, not by the online core.
 - Program-chosen names are ``T1``, ``T2``, … in order of first appearance in
-  the final table (renumbered after static spots are dropped, skipping names
-  used by manual points); names yielded by :func:`link_iter` are provisional
-  for program-named tracks. A program-named track given a name by a manual
-  point carries that name for its whole life.
+  the final table (ties: by ``u``, then ``v``; renumbered after static spots
+  are dropped, skipping names used by manual points); names yielded by
+  :func:`link_iter` are provisional for program-named tracks. A
+  program-named track given a name by a manual point carries that name for
+  its whole life.
 - A manual point with no track of its name takes the nearest
   program-named track within ``manual_match_px`` of it; otherwise it starts a
   new confirmed track.
@@ -141,9 +142,11 @@ class TrackingParams:
     ----------
     model : {"velocity", "acceleration"}
         Constant-velocity or constant-acceleration motion model.
-    process_noise : float
+    process_noise : float, optional
         Spectral density of the white noise driving the highest derivative:
-        px²/s³ (velocity model) or px²/s⁵ (acceleration model).
+        px²/s³ (velocity model) or px²/s⁵ (acceleration model). None gives
+        the measured default of the model: 2e6 px²/s³ or 2e8 px²/s⁵
+        (``benchmarks/bench_tracking.py``).
     measurement_sigma_px : float
         Standard deviation of a detected position, px.
     manual_sigma_px : float
@@ -172,8 +175,8 @@ class TrackingParams:
         Only tracks with at least this many measured rows are judged static.
     """
 
-    model: Literal["velocity", "acceleration"] = "velocity"
-    process_noise: float = 2.0e6
+    model: Literal["velocity", "acceleration"] = "acceleration"
+    process_noise: float | None = None
     measurement_sigma_px: float = 0.3
     manual_sigma_px: float = 0.05
     initial_speed_px_s: float = 1000.0
@@ -192,6 +195,9 @@ class TrackingParams:
             raise ConfigError(f"TrackingParams.model is {self.model!r}; use 'velocity' or 'acceleration'.")
         if not isinstance(self.drop_static, bool):
             raise ConfigError(f"TrackingParams.drop_static is {self.drop_static!r}; give True or False.")
+        if self.process_noise is None:
+            default = 2.0e8 if self.model == "acceleration" else 2.0e6
+            object.__setattr__(self, "process_noise", default)
         for f in fields(self):
             if f.name in ("model", "drop_static"):
                 continue
@@ -316,15 +322,20 @@ class _Track:
         self.kf.update(np.asarray(uv, float).reshape(2, 1), R=np.eye(2) * sigma_px**2)
         self.kf.x[0, 0], self.kf.x[n, 0] = float(uv[0]), float(uv[1])
 
-    def predict(self, time: float, params: TrackingParams) -> None:
-        """Move the filter to ``time`` (s)."""
+    def predict(self, time: float, params: TrackingParams, cache: dict) -> None:
+        """Move the filter to ``time`` (s); ``cache`` holds (F, Q) by time step."""
         dt = time - self.time
-        n = self.order
-        f1 = np.eye(n)
-        for k in range(1, n):
-            f1 += np.diag(np.full(n - k, dt**k / np.prod(np.arange(1, k + 1))), k)
-        F = np.kron(np.eye(2), f1)
-        Q = Q_continuous_white_noise(dim=n, dt=dt, spectral_density=params.process_noise, block_size=2)
+        key = (self.order, dt)
+        if key not in cache:
+            n = self.order
+            f1 = np.eye(n)
+            for k in range(1, n):
+                f1 += np.diag(np.full(n - k, dt**k / np.prod(np.arange(1, k + 1))), k)
+            cache[key] = (
+                np.kron(np.eye(2), f1),
+                Q_continuous_white_noise(dim=n, dt=dt, spectral_density=params.process_noise, block_size=2),
+            )
+        F, Q = cache[key]
         self.kf.predict(F=F, Q=Q)
         self.time = time
 
@@ -442,8 +453,9 @@ def link_iter(
         dets = dets[np.all(np.isfinite(dets), axis=1)]
         free = np.ones(dets.shape[0], bool)
         rows: list[Assignment] = []
+        steps: dict = {}
         for tr in tracks:
-            tr.predict(t, params)
+            tr.predict(t, params, steps)
 
         # 1. Manual points of this frame.
         fixed: set[int] = set()
@@ -635,7 +647,9 @@ def link(
     np.minimum.at(first, inverse, np.arange(track.size))
     program = [k for k in np.argsort(first, kind="stable") if keep_track[k] and not manual_named[k]]
     fresh = (f"T{n}" for n in itertools.count(1) if f"T{n}" not in reserved)
-    rename = {k: next(fresh) for k in sorted(program, key=lambda k: (frame[first[k]], first[k]))}
+    # Ties (tracks born in the same frame) go by position, so the names do not
+    # depend on the order of the detections within a frame.
+    rename = {k: next(fresh) for k in sorted(program, key=lambda k: (frame[first[k]], u[first[k]], v[first[k]]))}
     target_of = np.array([rename.get(k, track_name[k]) for k in range(numbers.size)], dtype=object)
     target = target_of[inverse]
 

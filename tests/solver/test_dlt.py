@@ -26,7 +26,7 @@ def thesis_equation_2(object_points, image_points):
     return np.linalg.lstsq(design, np.concatenate([u, v]), rcond=None)[0]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(seed=SEEDS, count=st.integers(min_value=6, max_value=40))
 def test_exact_data_recovers_camera(make_camera, seed, count):
     rng = np.random.default_rng(seed)
@@ -42,7 +42,7 @@ def test_exact_data_recovers_camera(make_camera, seed, count):
                                rtol=1e-6, atol=1e-9 * np.abs(truth.coefficients).max())
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(seed=SEEDS)
 def test_same_answer_as_thesis_equation_2_on_exact_data(make_camera, seed):
     rng = np.random.default_rng(seed)
@@ -108,7 +108,8 @@ def test_residuals_are_pixel_distances(make_camera):
 
 
 def test_project_shapes_and_nan():
-    camera = DLTCamera.from_coefficients(np.arange(1.0, 12.0) * 1e-3 + [1, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0])
+    coefficients = np.arange(1.0, 12.0) * 1e-3 + [1, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0]
+    camera = DLTCamera.from_coefficients(coefficients)
     points = np.zeros((4, 5, 3))
     points[1, 2] = np.nan
     out = project(camera, points)
@@ -216,3 +217,14 @@ def test_from_pinhole_matches_matrix():
     np.testing.assert_allclose(project(camera, [20.0, 10.0, 0.0]),
                                [320 + (800 * 20 + 10) / 200, 240 + 780 * 10 / 200])
     np.testing.assert_allclose(camera.centre, [0.0, 0.0, -200.0])
+
+
+def test_conditioning_reports_weak_calibrations(make_camera):
+    rng = np.random.default_rng(15)
+    truth = make_camera(rng, 0.3)
+    spread = rng.uniform(-30, 30, size=(12, 3))
+    nearly_flat = spread * [1.0, 1.0, 0.01]          # 0.6 units thick, 60 wide
+    good = calibrate_dlt(spread, project(truth, spread))
+    weak = calibrate_dlt(nearly_flat, project(truth, nearly_flat))
+    assert 0 < weak.conditioning < good.conditioning / 10
+    assert np.isnan(DLTCamera.from_coefficients(truth.coefficients).conditioning)

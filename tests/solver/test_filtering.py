@@ -158,3 +158,15 @@ def test_property_nan_in_nan_out_and_finite_elsewhere(seed, cutoff, n_gaps):
         data[start:start + rng.integers(1, 6), :] = np.nan
     out = butterworth_filter(data, RATE, cutoff)
     np.testing.assert_array_equal(np.isnan(out), np.isnan(data))
+
+
+def test_residual_analysis_of_columns_equals_each_column_alone():
+    rng = np.random.default_rng(7)
+    t = np.arange(400) / 100.0
+    data = np.column_stack([np.sin(2 * np.pi * f * t) for f in (1.0, 2.5, 4.0)])
+    data += rng.normal(0, 0.05, data.shape)
+    together = residual_analysis(data, 100.0)
+    for k in range(3):
+        alone = residual_analysis(data[:, k], 100.0)
+        assert together.cutoff[k] == pytest.approx(alone.cutoff, rel=1e-12)
+        np.testing.assert_allclose(together.residuals[:, k], alone.residuals, rtol=1e-12)

@@ -23,7 +23,7 @@ def calibrated_rig(make_rig, rng, n_cameras):
     return [calibrate_dlt(control, project(camera, control)) for camera in truth]
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=50, deadline=None, derandomize=True)
 @given(seed=SEEDS, n_cameras=st.integers(2, 5), weighting=WEIGHTINGS)
 def test_exact_data_intersects_back(make_rig, seed, n_cameras, weighting):
     rng = np.random.default_rng(seed)
@@ -37,7 +37,7 @@ def test_exact_data_intersects_back(make_rig, seed, n_cameras, weighting):
     assert not result.ill_conditioned.any()
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(seed=SEEDS, n_cameras=st.integers(2, 4), weighting=WEIGHTINGS)
 def test_noise_within_first_order_bound(make_rig, seed, n_cameras, weighting):
     """|dX| <= 1.5 ||G||_2 |du|, G the first-order gain (propagate_pixel_noise)."""
@@ -94,7 +94,7 @@ def test_reprojection_weighting_helps_when_depths_differ():
     assert errors["reprojection"] < errors["equal"]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(seed=SEEDS, n_cameras=st.integers(2, 4), missing=st.floats(0.0, 0.9))
 def test_nan_in_gives_nan_out_never_garbage(make_rig, seed, n_cameras, missing):
     rng = np.random.default_rng(seed)
@@ -197,3 +197,22 @@ def test_bad_arguments(make_rig):
         intersect([cameras[0], np.ones(11)], np.zeros((2, 4, 2)))
     with pytest.raises(InputError, match="block_size"):
         intersect(cameras, np.zeros((2, 4, 2)), block_size=0)
+
+
+def test_propagation_nan_where_undefined(make_camera):
+    rng = np.random.default_rng(14)
+    camera, other = make_camera(rng, 0.0), make_camera(rng, 2.0)
+    points = rng.uniform(-30, 30, size=(4, 3))
+    observed = observe([camera, camera, other], points)
+    observed[2, 0] = np.nan             # point 0: only the two identical cameras
+    observed[:2, 1] = np.nan            # point 1: one camera
+    points_in = points.copy()
+    points_in[2] = np.nan               # point 2: no point
+    covariance = propagate_pixel_noise([camera, camera, other], observed, points_in, 0.5)
+    assert np.isnan(covariance[:3]).all()
+    assert np.isfinite(covariance[3]).all()
+    assert (np.linalg.eigvalsh(covariance[3]) > 0).all()
+    with pytest.raises(InputError, match="sigma_px"):
+        propagate_pixel_noise([camera, other], observed[1:], points, -1.0)
+    with pytest.raises(InputError, match="points must have shape"):
+        propagate_pixel_noise([camera, other], observed[1:], points[:2])

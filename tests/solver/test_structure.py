@@ -61,7 +61,7 @@ def random_rotation(rng):
     return q if np.linalg.det(q) > 0 else -q
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_frame_is_invariant_to_lab_pose(seed):
     rng = np.random.default_rng(seed)

@@ -1,5 +1,35 @@
-"""Synthetic renderer: a scene of cameras, structure, panel and targets → videos + truth."""
+"""Synthetic renderer: a scene of cameras, structure, panel and targets → videos + ground truth.
 
+``standard_trial(size)`` builds the demo scene, ``render_trial(scene, folder)``
+writes ``cam1.mkv``, ``cam2.mkv`` … and ``truth.npz`` / ``truth.json``, and
+``load_truth(folder)`` reads the truth back. ``draw_spots`` draws soft round
+spots at sub-pixel positions (also used by tests of the detectors).
+"""
+
+from tracker.render.cameras import CoefficientCamera, PinholeCamera, look_at
+from tracker.render.motion import RigidBody, Target, Trajectory, target_positions
+from tracker.render.scene import CameraSetup, Occlusion, Scene
 from tracker.render.spots import draw_spots
+from tracker.render.standard import standard_trial
+from tracker.render.trial import render_camera, render_trial
+from tracker.render.truth import CameraTruth, TrialTruth, load_truth
 
-__all__ = ["draw_spots"]
+__all__ = [
+    "CameraSetup",
+    "CameraTruth",
+    "CoefficientCamera",
+    "Occlusion",
+    "PinholeCamera",
+    "RigidBody",
+    "Scene",
+    "Target",
+    "Trajectory",
+    "TrialTruth",
+    "draw_spots",
+    "load_truth",
+    "look_at",
+    "render_camera",
+    "render_trial",
+    "standard_trial",
+    "target_positions",
+]

@@ -75,6 +75,8 @@ class CameraSetup:
         Mean level and standard deviation of the static smooth texture, grey levels.
     texture_scale_px : float, optional
         Correlation length of the texture, px.
+    background_ramp : float, optional
+        Half the left-to-right brightness ramp of the background, grey levels (default 4).
     distractors : array_like of shape (K, 4), optional
         Static bright spots that are not targets: ``u, v`` px, diameter px, peak.
     occlusions : tuple of Occlusion, optional
@@ -98,6 +100,7 @@ class CameraSetup:
     background_level: float = 38.0
     background_texture: float = 8.0
     texture_scale_px: float = 6.0
+    background_ramp: float = 4.0
     distractors: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
     occlusions: tuple = ()
     dropped_frames: tuple = ()

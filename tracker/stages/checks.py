@@ -12,7 +12,7 @@ import numpy as np
 
 from solver.dlt import DLTCamera
 from solver.structure import Structure
-from solver.validation import leave_out_summary
+from solver.validation import leave_out_combinations, leave_out_validation
 
 __all__ = [
     "MAX_CALIBRATION_RMS_PX",
@@ -34,20 +34,48 @@ MIN_IDENTIFICATION_MARGIN = 3.0
 """Runner-up / best identification RMS below this: the control points were nearly ambiguous."""
 
 
-def validate_calibration(identifications, structure: Structure) -> dict:
+def validate_calibration(identifications, structure: Structure, *, max_combinations: int = 40) -> dict:
     """Leave-out validation of the control points (thesis section VI, Figure 13).
 
-    Returns the summary of :func:`solver.validation.leave_out_summary` on the
-    identified control points of all cameras, or an explanation when fewer
-    than 8 control points were seen by every camera.
+    With all control points known, the radius of error of each point (its
+    intersected position against its known one); then, with 6, 8 and 10 of
+    them known (at most ``max_combinations`` seeded combinations each), the
+    radius of error of the points left out.
+
+    Parameters
+    ----------
+    identifications : sequence of Identification
+        Every camera's identified control points (``.uv`` (M, 2) px, NaN missing).
+    structure : Structure
+
+    Returns
+    -------
+    dict
+        ``all_known`` (per-point radius, mean, max) and ``leave_out`` (per
+        number of knowns, the summary of :func:`solver.validation.leave_out_combinations`),
+        in the structure's unit; or ``skipped`` with the reason.
     """
     image_points = np.stack([i.uv for i in identifications])  # (C, M, 2)
     seen = np.all(np.isfinite(image_points).all(axis=2), axis=0)
     if seen.sum() < 8:
         return {"skipped": f"only {int(seen.sum())} control points seen by every camera; 8 needed"}
-    return leave_out_summary(image_points[:, seen], structure.points[seen], names=[
-        n for n, s in zip(structure.names, seen) if s
-    ])
+    views, known = image_points[:, seen], structure.points[seen]
+    names = [n for n, s in zip(structure.names, seen) if s]
+    everything = leave_out_validation(views, known, np.ones(len(names), bool))
+    out = {
+        "unit": structure.unit,
+        "all_known": {
+            "radius_per_point": dict(zip(names, np.round(everything.radius, 5).tolist())),
+            "mean": everything.known_mean,
+            "max": everything.known_max,
+        },
+        "leave_out": {},
+    }
+    for n_known in (6, 8, 10):
+        if n_known < len(names):
+            summary = leave_out_combinations(views, known, n_known, max_combinations=max_combinations)
+            out["leave_out"][f"{n_known}_known"] = summary.summary()
+    return out
 
 
 def gaps(times: np.ndarray, present: np.ndarray) -> list[tuple[float, float, int]]:

@@ -34,12 +34,12 @@ def _corrections(path: Path | None):
     return read_corrections(path)
 
 
-def _jca(path: Path | None):
+def _jca(path: Path | None, unit: str):
     if path is None:
         return None
     from tracker.formats.jca_toml import read_jca_toml
 
-    return read_jca_toml(path)
+    return read_jca_toml(path, length_unit=unit)
 
 
 def load_options(args: argparse.Namespace):
@@ -52,13 +52,14 @@ def load_options(args: argparse.Namespace):
         )
     except ValueError as error:
         raise ConfigError(str(error)) from None
+    structure = _structure(args.structure)
     return ProcessOptions(
         videos=tuple(args.videos),
         out=args.out,
-        structure=_structure(args.structure),
+        structure=structure,
         calibration_videos=tuple(args.calibration_videos) if args.calibration_videos else None,
         corrections=_corrections(args.corrections),
-        jca=_jca(args.jca),
+        jca=_jca(args.jca, structure.unit),
         reconstruct=reconstruct,
         show_progress=not args.quiet,
     )

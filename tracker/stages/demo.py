@@ -124,11 +124,14 @@ def write_demo_inputs(folder: Path, truth) -> tuple[Path, Path]:
     corrections = folder / "corrections.csv"
     atomic_write_text(corrections, "\n".join(lines) + "\n")
     jca = truth.jca
-    text = (
-        f'side = "{jca.side}"\n\n[foot]\nA = "A"\nB = "B"\nC = "C"\n'
-        f"width_cm = {jca.foot_width}\noffset_cm = {jca.foot_offset}\n\n"
-        f'[shank]\nD = "D"\nE = "E"\nF = "F"\nwidth_cm = {jca.shank_width}\noffset_cm = {jca.shank_offset}\n'
-    )
+    def body(section, roles, width, offset):
+        lines = [f"[{section}]"] + [f'{r} = "{r}"' for r in roles] + [f"width_cm = {width}"]
+        if offset is not None:
+            lines.append(f"offset_cm = {offset}")
+        return "\n".join(lines) + "\n"
+
+    text = (f'side = "{jca.side}"\n\n' + body("foot", "ABC", jca.foot_width, jca.foot_offset) + "\n"
+            + body("shank", "DEF", jca.shank_width, jca.shank_offset))
     jca_path = folder / "jca.toml"
     atomic_write_text(jca_path, text)
     return corrections, jca_path

@@ -165,13 +165,14 @@ def _filter(points: np.ndarray, rate_hz: float, cutoff_hz: float | None):
     cutoffs = np.full(points.shape[1], np.nan)
     if cutoff_hz == 0 or len(points) < 4:
         return filtered, cutoffs
+    trial = np.linspace(0.01, 0.9, 90) * rate_hz / 2  # trial cutoffs of Winter's residual analysis, Hz
     for p in range(points.shape[1]):
         if np.isfinite(points[:, p, 0]).sum() < 4:
             continue
         cutoff = cutoff_hz
         if cutoff is None:
             try:
-                cutoff = float(np.median([residual_analysis_cutoff(points[:, p, k], rate_hz) for k in range(3)]))
+                cutoff = float(np.median(residual_analysis_cutoff(points[:, p], rate_hz, cutoffs=trial)))
             except InputError:  # too short for Winter's analysis: left unfiltered (cutoff NaN, reported)
                 continue
         cutoffs[p] = cutoff

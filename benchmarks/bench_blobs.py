@@ -1,0 +1,96 @@
+"""Full-size blob detection figures: centroid error, completeness, false detections, ms/frame.
+
+Frames are 1280 × 1024, a dark textured background (level 50, gradient,
+Gaussian-smoothed texture of std ``--texture`` grey levels at 6 px scale),
+``--targets`` soft discs (``draw_spots``, FWHM 3–20 px, peak 60–180 grey levels
+above background, motion blur along a random direction of ``--blur`` × the
+diameter), two static distractor spots, Gaussian noise σ. Each configuration
+runs on the same frames with the plain aperture centroid and with the Gaussian
+refinement.
+
+    python benchmarks/bench_blobs.py [--frames 40] [--targets 12]
+
+Timing is CPU time of this process (``time.process_time``) with OpenCV held to
+one thread, so it reads as "ms on one core" even on a shared machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from tracker.blobs import BlobParams, detect_blobs
+from tracker.render.spots import draw_spots
+
+SHAPE = (1024, 1280)
+
+
+def frame(rng, sigma, n, texture, blur):
+    h, w = SHAPE
+    tex = cv2.GaussianBlur(rng.normal(0, 1, SHAPE).astype(np.float32), (0, 0), 6.0)
+    tex *= texture / tex.std()
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = (50 + tex + 10 * xx / w + 5 * yy / h).astype(np.float32)
+    pts: list[np.ndarray] = []
+    while len(pts) < n + 2:
+        p = rng.uniform([30, 30], [w - 30, h - 30])
+        if all(np.hypot(*(p - q)) > 40 for q in pts):
+            pts.append(p)
+    centres, spots = np.array(pts[:n]), np.array(pts[n:])
+    diam = rng.uniform(3, 20, n)
+    peak = rng.uniform(60, 180, n)
+    ang = rng.uniform(0, np.pi, n)
+    s = np.linspace(-0.5, 0.5, 9)
+    direction = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    samples = centres[:, None, :] + ((blur * diam)[:, None, None] * s[None, :, None]) * direction[:, None, :]
+    draw_spots(img, samples, diam, peak)
+    draw_spots(img, spots, 6.0, 150.0)
+    img += rng.normal(0, sigma, SHAPE).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8), samples.mean(axis=1), spots
+
+
+def run(sigma, frames, n, texture, blur, seed=1):
+    rng = np.random.default_rng(seed)
+    images = [frame(rng, sigma, n, texture, blur) for _ in range(frames)]
+    out = {}
+    for refine in ("centroid", "gaussian"):
+        params = BlobParams(refine=refine)
+        errs, found, false, cpu = [], 0, 0, 0.0
+        for img, truth, spots in images:
+            t0 = time.process_time()
+            blobs = detect_blobs(img, params)
+            cpu += time.process_time() - t0
+            d, _ = cKDTree(blobs.uv).query(truth)
+            hit = d < 1.5
+            found += int(hit.sum())
+            errs.append(d[hit])
+            d_all, _ = cKDTree(np.vstack([truth, spots])).query(blobs.uv)
+            false += int((d_all > 3.0).sum())
+        e = np.concatenate(errs)
+        out[refine] = (np.sqrt(np.mean(e**2)), np.percentile(e, 99), found / (frames * n), false / frames,
+                       cpu / frames * 1e3)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--targets", type=int, default=12)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    print(f"{args.frames} frames 1280x1024, {args.targets} targets + 2 distractors per frame")
+    print("sigma texture blur refine   | rms px  p99 px  found   false/frame  ms/frame")
+    for sigma in (2.0, 5.0):
+        for texture, blur in ((3.0, 0.0), (3.0, 0.5), (0.0, 0.0), (6.0, 0.0)):
+            res = run(sigma, args.frames, args.targets, texture, blur)
+            for refine, (rms, p99, found, false, ms) in res.items():
+                print(f"{sigma:5.1f} {texture:7.1f} {blur:4.1f} {refine:9s}| {rms:6.3f} {p99:7.3f} "
+                      f"{100 * found:6.2f}% {false:11.2f} {ms:9.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""Benchmark: control-point identification over random realistic cameras.
+
+For each scenario, ``--cameras`` random pinhole cameras (the renderer's
+:class:`tracker.render.PinholeCamera`, 1280 x 1024 px) look at the structure
+from 200-320 cm (strong perspective for a ~65 cm structure), elevation -20 to
+50 degrees, any azimuth, roll up to 10 degrees, with the structure filling 40 to
+80 % of the image height. Image points are the exact projections plus
+Gaussian noise, with beads hidden and spurious points added near the
+structure. Each run of :func:`tracker.controlpoints.identify_control_points`
+is classed as
+
+* ``correct`` -- every visible bead found under its own name, none invented;
+* ``refused`` -- a ``CalibrationError`` (ambiguous, or no fit good enough);
+* ``wrong``   -- accepted with any bead misnamed, missed or invented.
+
+Run (about 10 minutes on one busy core for the defaults)::
+
+    python benchmarks/bench_controlpoints.py --cameras 200
+
+The figures are quoted in ``docs/control-points.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from solver.errors import CalibrationError
+from solver.structure import THESIS_STRUCTURE, Structure
+from tracker.controlpoints import identify_control_points
+from tracker.render import PinholeCamera, look_at
+
+#: name -> (noise px, hidden beads, spurious points, structure)
+SCENARIOS = {
+    "all 12": (0.3, 0, 0, "thesis"),
+    "2 hidden": (0.3, 2, 0, "thesis"),
+    "2 extra": (0.3, 0, 2, "thesis"),
+    "2 hidden + 2 extra": (0.3, 2, 2, "thesis"),
+    "3 extra, 0.5 px": (0.5, 0, 3, "thesis"),
+    "random structure, 1 hidden + 2 extra": (0.3, 1, 2, "random"),
+}
+
+
+def random_structure(rng: np.random.Generator) -> Structure:
+    """Ten points in a 60 cm box, no symmetry (a CSV-like structure)."""
+    points = rng.uniform([-30, -30, -30], [30, 30, 30], size=(10, 3))
+    return Structure(names=tuple(f"P{i}" for i in range(10)), points=points)
+
+
+def random_camera(rng: np.random.Generator, points: np.ndarray) -> PinholeCamera:
+    """A realistic camera looking at ``points`` (see the module docstring)."""
+    target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
+    azimuth = rng.uniform(0, 2 * np.pi)
+    elevation = np.radians(rng.uniform(-20, 50))
+    distance = rng.uniform(200, 320)
+    centre = target + distance * np.array([
+        np.cos(elevation) * np.cos(azimuth),
+        np.cos(elevation) * np.sin(azimuth),
+        np.sin(elevation),
+    ])
+    extent = np.ptp(points, axis=0).max()
+    return PinholeCamera(
+        principal_distance_px=rng.uniform(0.4, 0.8) * 1024 * distance / extent,
+        principal_point=np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2),
+        rotation=look_at(centre, target, roll_deg=rng.uniform(-10, 10)),
+        centre=centre,
+        aspect=rng.uniform(0.98, 1.02),
+    )
+
+
+def one_run(rng, structure, noise, hidden, extra):
+    """Make one camera's image points and classify the identification."""
+    camera = random_camera(rng, structure.points)
+    truth = camera.project(structure.points)
+    seen = np.ones(len(truth), dtype=bool)
+    seen[rng.choice(len(truth), hidden, replace=False)] = False
+    observed = truth[seen] + rng.normal(0.0, noise, (seen.sum(), 2))
+    spurious = []
+    low, high = truth.min(axis=0) - 40, truth.max(axis=0) + 40
+    while len(spurious) < extra:
+        candidate = rng.uniform(low, high)
+        if np.min(np.linalg.norm(truth - candidate, axis=1)) > 10:
+            spurious.append(candidate)
+    points = np.concatenate([observed, np.reshape(spurious, (-1, 2))])
+    points = points[rng.permutation(len(points))]
+    start = time.perf_counter()
+    try:
+        found = identify_control_points(points, structure)
+    except CalibrationError as error:
+        kind = "refused (ambiguous)" if "ambiguous" in str(error) else "refused (no fit)"
+        return kind, time.perf_counter() - start
+    elapsed = time.perf_counter() - start
+    right = np.array_equal(found.matched, seen) and np.allclose(
+        found.uv[seen], truth[seen], atol=6 * noise)
+    return ("correct" if right else "wrong"), elapsed
+
+
+def main() -> None:
+    """Run the scenarios and print a Markdown table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cameras", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=2024)
+    parser.add_argument("--scenario", action="append", choices=sorted(SCENARIOS),
+                        help="run only these (default: all)")
+    args = parser.parse_args()
+    print(f"{args.cameras} random cameras per scenario, seed {args.seed}\n")
+    print("| scenario | correct | refused (ambiguous) | refused (no fit) | wrong "
+          "| median s | 95 % s | max s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name in args.scenario or SCENARIOS:
+        noise, hidden, extra, kind = SCENARIOS[name]
+        rng = np.random.default_rng(args.seed)
+        counts = dict.fromkeys(["correct", "refused (ambiguous)", "refused (no fit)", "wrong"], 0)
+        times = []
+        for _ in range(args.cameras):
+            structure = random_structure(rng) if kind == "random" else THESIS_STRUCTURE
+            outcome, elapsed = one_run(rng, structure, noise, hidden, extra)
+            counts[outcome] += 1
+            times.append(elapsed)
+        n = args.cameras
+        cells = " | ".join(f"{100 * counts[k] / n:.1f} %" for k in counts)
+        print(f"| {name} | {cells} | {np.median(times):.2f} | "
+              f"{np.percentile(times, 95):.2f} | {np.max(times):.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""Tracking figures: identity swaps, fragmentation, coasting error and cost per frame.
+
+Part 1 (detections from truth): ``--targets`` targets on gait-like paths
+(sinusoids of 0.8–1.5 Hz, amplitudes 40–160 px, so speeds up to ~1500 px/s
+and accelerations up to ~14 000 px/s²) in a 1280 × 1024 image for
+``--seconds`` s at 100 frames/s, with two pairs crossing 5 and 8 px apart,
+an occlusion of 2–8 frames of a random target every 0.25 s, 1 % of frames
+dropped, two static reflections and detection noise σ = 0.15 px. Constant
+velocity against constant acceleration, several process noises.
+
+Part 2 (end to end): ``--render-frames`` full-size frames drawn with
+``draw_spots`` (6 targets, motion blur over half the frame interval, noise
+σ = 3, a reflection), ``detect_blobs`` then ``link``; swaps against the
+rendered truth and the cost of detection and tracking per frame.
+
+    python benchmarks/bench_tracking.py [--seconds 5] [--targets 8] [--render-frames 100]
+
+Swaps: changes of the true target along one reported name. Fragments: extra
+names per true target. Times are CPU time of this process, OpenCV on one
+thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+
+from tracker.blobs import detect_blobs
+from tracker.render.spots import draw_spots
+from tracker.tracking import FrameDetections, TrackingParams, link
+
+FPS = 100.0
+SHAPE = (1024, 1280)
+
+
+def paths(t, k, rng):
+    """Truth positions (len(t), k, 2) px at times t (s)."""
+    c = rng.uniform([300, 250], [980, 770], (k, 2))
+    amp = rng.uniform(40, 160, (k, 2))
+    f = rng.uniform(0.8, 1.5, (k, 2))
+    ph = rng.uniform(0, 2 * np.pi, (k, 2))
+    p = c[None] + amp[None] * np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None])
+    # Two crossing pairs, 5 px and 8 px apart as they pass (twice per 4 s).
+    swing = np.cos(2 * np.pi * t / 4.0)
+    p[:, 0] = np.stack([650 + 350 * swing, np.full_like(t, 500.0)], axis=1)
+    p[:, 1] = np.stack([650 - 350 * swing, np.full_like(t, 505.0)], axis=1)
+    p[:, 2] = np.stack([np.full_like(t, 640.0), 550 + 300 * swing], axis=1)
+    p[:, 3] = np.stack([np.full_like(t, 648.0), 550 - 300 * swing], axis=1)
+    return p
+
+
+def score(tracks, frames, truth):
+    row = {f: i for i, f in enumerate(frames)}
+    idx = np.full(len(tracks), -1)
+    for r in range(len(tracks)):
+        if tracks.source[r] == "predicted":
+            continue
+        d = np.hypot(*(truth[row[tracks.frame[r]]] - [tracks.u[r], tracks.v[r]]).T)
+        if d.min() < 1.5:
+            idx[r] = int(np.argmin(d))
+    swaps, names = 0, {}
+    for name in tracks.targets:
+        seq = idx[(tracks.target == name) & (idx >= 0)]
+        swaps += int(np.count_nonzero(np.diff(seq)))
+        for k in set(seq.tolist()):
+            names.setdefault(k, set()).add(name)
+    return swaps, sum(len(v) - 1 for v in names.values()), names
+
+
+def part1(seconds, k, seed=3):
+    rng = np.random.default_rng(seed)
+    n = int(seconds * FPS)
+    keep = rng.random(n) > 0.01
+    frames = np.flatnonzero(keep)
+    t = frames / FPS
+    truth = paths(t, k, rng)
+    hidden = np.zeros((len(frames), k), bool)
+    for start in np.arange(0.1, seconds, 0.25):
+        j = rng.integers(4, k)  # not the crossing pairs, so crossings are seen
+        length = rng.integers(2, 9)
+        hidden[(t >= start) & (t < start + length / FPS), j] = True
+    statics = np.array([[100.0, 100.0], [1200.0, 900.0]])
+    fd = []
+    for i in range(len(frames)):
+        uv = truth[i][~hidden[i]] + rng.normal(0, 0.15, (int((~hidden[i]).sum()), 2))
+        uv = np.vstack([uv, statics + rng.normal(0, 0.15, statics.shape)])
+        fd.append(FrameDetections(int(frames[i]), float(t[i]), uv[rng.permutation(len(uv))]))
+    print(f"part 1: {len(frames)} frames ({n - len(frames)} dropped), {k} targets, "
+          f"{int(hidden.sum())} hidden target-frames, 2 static spots")
+    print("model        q (px²/s³|⁵) | swaps fragments targets static predicted  coast-err-px  ms/frame")
+    for model, qs in (("velocity", (2e5, 2e6, 2e7)), ("acceleration", (2e7, 2e8, 2e9))):
+        for q in qs:
+            params = TrackingParams(model=model, process_noise=q)
+            t0 = time.process_time()
+            tracks = link(fd, params)
+            ms = (time.process_time() - t0) / len(fd) * 1e3
+            swaps, frags, names = score(tracks, frames, truth)
+            pred = tracks.source == "predicted"
+            row = {f: i for i, f in enumerate(frames)}
+            inv = {nm: k_ for k_, s in names.items() for nm in s}
+            errs = [np.hypot(*(truth[row[tracks.frame[r]], inv[tracks.target[r]]] - [tracks.u[r], tracks.v[r]]))
+                    for r in np.flatnonzero(pred) if tracks.target[r] in inv]
+            err = np.sqrt(np.mean(np.square(errs))) if errs else float("nan")
+            print(f"{model:12s} {q:12.0e} | {swaps:5d} {frags:9d} {len(tracks.targets):7d} "
+                  f"{len(tracks.static_spots):6d} {int(pred.sum()):9d} {err:13.2f} {ms:9.2f}")
+
+
+def part2(n_frames, seed=4):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames) / FPS
+    k = 6
+    exposure = np.linspace(-0.25, 0.25, 5) / FPS
+    fd, truth, blob_cpu = [], [], 0.0
+    path_rng = np.random.default_rng(seed + 1)
+    state = path_rng.bit_generator.state
+    for i in range(n_frames):
+        path_rng.bit_generator.state = state
+        samples = paths(t[i] + exposure, k, path_rng).transpose(1, 0, 2)  # (k, S, 2)
+        img = np.full(SHAPE, 45.0, np.float32)
+        draw_spots(img, samples, 8.0, 140.0)
+        draw_spots(img, np.array([[100.0, 100.0]]), 6.0, 150.0)
+        img += rng.normal(0, 3.0, SHAPE).astype(np.float32)
+        grey = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        t0 = time.process_time()
+        blobs = detect_blobs(grey)
+        blob_cpu += time.process_time() - t0
+        fd.append(FrameDetections(i, float(t[i]), blobs.uv))
+        truth.append(samples.mean(axis=1))
+    t0 = time.process_time()
+    tracks = link(fd)
+    track_cpu = time.process_time() - t0
+    swaps, frags, _ = score(tracks, np.arange(n_frames), np.array(truth))
+    print(f"part 2: {n_frames} rendered 1280x1024 frames, {k} targets (two crossing pairs), 1 reflection")
+    print(f"  swaps {swaps}, fragments {frags}, targets {len(tracks.targets)}, static {len(tracks.static_spots)}, "
+          f"detect {blob_cpu / n_frames * 1e3:.2f} ms/frame, link {track_cpu / n_frames * 1e3:.2f} ms/frame")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--targets", type=int, default=8)
+    ap.add_argument("--render-frames", type=int, default=100)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    part1(args.seconds, args.targets)
+    if args.render_frames:
+        part2(args.render_frames)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,195 @@
+"""End to end: a small standard render through every stage (SPEC §3–§5).
+
+The render's truth is exact, so the bounds below are truths about the whole
+chain: lights → control points → DLT → tracking → naming → time matching →
+intersection → filtering → angles.
+"""
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import cv2
+import ezc3d
+import numpy as np
+import pytest
+
+from tracker.cli import main
+from tracker.formats.tables import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
+from tracker.render import render_trial, standard_trial
+from tracker.stages.demo import compare_with_truth, write_demo_inputs
+from tracker.stages.process import ProcessOptions, run_process
+from tracker.corrections import read_corrections
+from tracker.formats.jca_toml import read_jca_toml
+from tracker.trial import TrialFolder
+
+OUTPUTS = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d",
+           "angles.csv", "report.txt", "trajectories_3d.png", "trajectories_views.png", "angles.png")
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("render")
+    truth = render_trial(standard_trial("small", seed=3), folder / "videos")
+    corrections, jca = write_demo_inputs(folder, truth)
+    return folder, truth, corrections, jca
+
+
+@pytest.fixture(scope="module")
+def processed(rendered, tmp_path_factory):
+    folder, truth, corrections, jca_path = rendered
+    out = tmp_path_factory.mktemp("out")
+    jca = read_jca_toml(jca_path)
+    options = ProcessOptions(videos=tuple(truth.video_paths), out=out, corrections=read_corrections(corrections),
+                             jca=jca, show_progress=False)
+    result = run_process(options, TrialFolder(out))
+    return out, result, truth, jca, options
+
+
+def test_every_output_is_written(processed):
+    out = processed[0]
+    for name in OUTPUTS:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+
+
+def test_3d_error_against_truth(processed):
+    out, result, truth, jca, options = processed
+    comparison = compare_with_truth(result, truth, options.structure, jca)
+    assert comparison.rms_error < 0.1  # cm, inside the control volume; measured 0.03
+    assert comparison.coverage >= 0.99
+    assert comparison.invented == 0
+    assert max(comparison.angle_rms_deg.values()) < 1.5  # degrees, filtered angles
+
+
+def test_every_frame_is_timed_close_to_truth(processed):
+    out, result, truth, _, _ = processed
+    table = read_timestamps_csv(out / "timestamps.csv")
+    for camera in truth.cameras:
+        rows = table.camera == camera.name
+        assert rows.sum() == camera.n_frames
+        error_ms = 1e3 * (table.time[rows] - camera.frame_times)
+        assert np.all(np.isfinite(error_ms))
+        assert np.sqrt(np.mean(error_ms**2)) < 0.2 and np.abs(error_ms).max() < 0.5
+
+
+def test_control_points_are_named_in_calibration_frames(processed):
+    out, _, truth, _, _ = processed
+    tracks = read_tracks2d_csv(out / "tracks2d.csv")
+    camera = truth.cameras[0]
+    for m, name in enumerate(truth.structure.names):
+        rows = (tracks.camera == camera.name) & (tracks.target == name)
+        assert rows.sum() == camera.calibration.sum()
+        uv = np.column_stack([tracks.u[rows], tracks.v[rows]])
+        assert np.abs(uv - camera.control_points_uv[m]).max() < 0.5
+
+
+def test_targets_seen_by_one_camera_stay_missing_and_are_reported(processed):
+    out, result, _, _, _ = processed
+    points = read_points3d_csv(out / "points3d.csv")
+    missing = ~np.isfinite(points.points[..., 0]) & (points.n_cameras < 2)
+    report = (out / "report.txt").read_text()
+    if missing.any():
+        assert "WARNING" in report and "fewer than two cameras" in report
+    assert not np.isfinite(points.points[points.n_cameras < 2]).any()
+
+
+def test_c3d_reads_back(processed):
+    out, result, _, _, _ = processed
+    c3d = ezc3d.c3d(str(out / "points3d.c3d"))
+    labels = c3d["parameters"]["POINT"]["LABELS"]["value"]
+    assert sorted(labels) == sorted(result.points.names)
+
+
+def test_rerun_with_new_corrections_reuses_the_scans(rendered, processed):
+    folder, truth, corrections, jca_path = rendered
+    out = processed[0]
+    scans = sorted((out / "stages").glob("*.scan.npz"))
+    before = {p: p.stat().st_mtime_ns for p in scans}
+    camera = truth.cameras[0]
+    frame = int(np.flatnonzero(~camera.calibration)[5])
+    edited = folder / "corrections2.csv"
+    edited.write_text(corrections.read_text() + f"{camera.name},{frame},A,,\n")
+    options = dataclasses.replace(processed[4], corrections=read_corrections(edited))
+    run_process(options, TrialFolder(out))
+    assert {p: p.stat().st_mtime_ns for p in scans} == before
+    tracks = read_tracks2d_csv(out / "tracks2d.csv")
+    hidden = (tracks.camera == camera.name) & (tracks.frame == frame) & (tracks.target == "A")
+    assert set(tracks.source[hidden]) <= {"predicted"}  # not seen there: at most the tracker's estimate
+
+
+def test_track_command_writes_one_camera(rendered, tmp_path, capsys):
+    _, truth, _, _ = rendered
+    code = main(["track", str(truth.video_paths[0]), "--out", str(tmp_path), "--quiet"])
+    assert code == 0
+    stamps = read_timestamps_csv(tmp_path / "timestamps.csv")
+    assert len(stamps) == truth.cameras[0].n_frames
+    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")
+    assert {f"CP{i}" for i in range(1, 13)} <= set(tracks.target)
+    assert set(tracks.source) <= {"detected", "predicted", "manual"}
+
+
+def _copy_frames(source: Path, target: Path, keep=lambda i: True, paint=None):
+    """Re-encode a video (FFV1), keeping some frames and painting over others."""
+    capture = cv2.VideoCapture(str(source))
+    writer = None
+    index = 0
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        if keep(index):
+            if paint is not None:
+                frame = paint(frame)
+            if writer is None:
+                h, w = frame.shape[:2]
+                writer = cv2.VideoWriter(str(target), cv2.VideoWriter_fourcc(*"FFV1"), 100, (w, h))
+            writer.write(frame)
+        index += 1
+    writer.release()
+
+
+def _process_cli(videos, out, capsys):
+    code = main(["process", *map(str, videos), "--out", str(out), "--quiet"])
+    return code, capsys.readouterr().err
+
+
+def test_videos_sharing_no_time_are_refused(tmp_path, capsys):
+    scene = standard_trial("small", seed=4)
+    late = dataclasses.replace(scene.cameras[1], calibration_start_s=scene.cameras[1].calibration_start_s + 5.0,
+                               motion_start_s=scene.cameras[1].motion_start_s + 5.0)
+    truth = render_trial(dataclasses.replace(scene, cameras=(scene.cameras[0], late)), tmp_path / "v")
+    code, err = _process_cli(truth.video_paths, tmp_path / "out", capsys)
+    assert code == 2 and "share no time" in err and err.count("\n") == 1
+
+
+def test_unreadable_lights_name_the_video(rendered, tmp_path, capsys):
+    _, truth, _, _ = rendered
+    dark = tmp_path / "cam2.mkv"
+
+    def black(frame):
+        frame[:] = 0
+        return frame
+
+    _copy_frames(truth.video_paths[1], dark, paint=black)
+    code, err = _process_cli([truth.video_paths[0], dark], tmp_path / "out", capsys)
+    assert code == 2 and "cam2.mkv" in err and err.count("\n") == 1
+
+
+def test_missing_structure_is_a_calibration_error(rendered, tmp_path, capsys):
+    _, truth, _, _ = rendered
+    videos = []
+    for camera, path in zip(truth.cameras, truth.video_paths):
+        motion_only = tmp_path / path.name
+        first = int(np.flatnonzero(~camera.calibration)[0])
+        _copy_frames(path, motion_only, keep=lambda i, first=first: i >= first)
+        videos.append(motion_only)
+    code, err = _process_cli(videos, tmp_path / "out", capsys)
+    assert code == 2 and "calibration" in err and err.count("\n") == 1
+
+
+def test_unwritable_output_folder(rendered, tmp_path, capsys):
+    _, truth, _, _ = rendered
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code, err = _process_cli(truth.video_paths, blocker / "out", capsys)
+    assert code == 2 and "out" in err and err.count("\n") == 1

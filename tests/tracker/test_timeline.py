@@ -1,0 +1,180 @@
+"""Per-camera timelines: line fit, segments, wrap, drops, duplicates, misreadings."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tracker.errors import TimingError
+from tracker.lights import LightReader, decode_level_stack, find_panel
+from tracker.render.panel import draw_panel, lamp_fractions, lamp_levels, panel_frames
+from tracker.timeline import build_timeline
+
+SHAPE = (256, 320)
+CORNERS = np.array([[120.0, 30.0], [185.0, 42.0], [182.0, 228.0], [117.0, 215.0]])
+SPOTS = [(40, 40), (60, 200), (250, 100), (270, 220), (205, 130), (100, 120)]
+
+
+def camera_times(start, rate, n_slots, *, drop=(), duplicate=()):
+    """Mid-exposure times of the frames a camera delivers: slots, minus drops, plus repeats."""
+    mids = []
+    for k in range(n_slots):
+        if k in drop:
+            continue
+        mids.append(start + k / rate)
+        if k in duplicate:
+            mids.append(start + k / rate)
+    return np.array(mids)
+
+
+def synthetic_readings(mids, exposure, *, noise=0.0, seed=0):
+    """Readings decoded from lamp levels of the model (no image), clipped like 8-bit video."""
+    rng = np.random.default_rng(seed)
+    fractions = lamp_fractions(mids - exposure / 2, mids + exposure / 2)
+    levels = lamp_levels(fractions) + rng.normal(0.0, noise, fractions.shape)
+    return decode_level_stack(np.clip(levels, 0.0, 255.0))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    start=st.floats(min_value=0.0, max_value=9.99),
+    rate=st.floats(min_value=50.0, max_value=130.0),
+    exposure=st.floats(min_value=1.5e-3, max_value=7.0e-3),
+    drop=st.sets(st.integers(5, 55), max_size=3),
+    duplicate=st.sets(st.integers(5, 55), max_size=3),
+)
+def test_timeline_recovers_every_slot_of_a_clean_camera(start, rate, exposure, drop, duplicate):
+    duplicate = duplicate - drop
+    mids = camera_times(start, rate, 60, drop=drop, duplicate=duplicate)
+    timeline = build_timeline(synthetic_readings(mids, exposure, noise=0.5))
+    assert np.all(np.isfinite(timeline.time))
+    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+    assert len(timeline.segments) == 1
+    assert timeline.segments[0].rate == pytest.approx(rate, rel=1e-4)
+    assert timeline.segments[0].n_dropped == len(drop)
+    assert timeline.segments[0].n_duplicated == len(duplicate)
+    assert set(timeline.flag) <= {"", "dropped-before", "duplicate"}
+    # drop flags sit on the frame after each dropped slot
+    slots = np.round((mids - start) * rate).astype(int)
+    expected_drop = np.r_[False, np.diff(slots) > 1]
+    np.testing.assert_array_equal(timeline.flag == "dropped-before", expected_drop)
+
+
+def test_wrap_is_unwrapped_forward_from_the_first_reading():
+    mids = camera_times(9.8, 100.0, 50)  # crosses 10 s at the 21st frame
+    timeline = build_timeline(synthetic_readings(mids, 0.004, noise=0.5))
+    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+    assert timeline.time[-1] > 10.0
+    assert np.all(np.diff(timeline.time) > 0)
+
+
+def test_clock_jump_starts_a_new_segment():
+    first = camera_times(2.5, 100.0, 30)
+    second = camera_times(7.3217, 100.0, 30)  # camera stopped; clock moved on 4.5 s
+    mids = np.r_[first, second]
+    timeline = build_timeline(synthetic_readings(mids, 0.004, noise=0.5))
+    assert len(timeline.segments) == 2
+    np.testing.assert_array_equal(timeline.segment, np.r_[np.zeros(30), np.ones(30)])
+    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+    assert timeline.segments[1].offset == pytest.approx(7.3217, abs=1e-6)
+
+
+def test_random_misreadings_are_all_flagged():
+    rng = np.random.default_rng(11)
+    mids = camera_times(4.0, 100.0, 80)
+    readings = synthetic_readings(mids, 0.005, noise=0.5)
+    bad = rng.choice(np.arange(80), size=8, replace=False)
+    wrong = synthetic_readings(rng.uniform(0.0, 10.0, size=8), 0.005, noise=0.5, seed=2)
+    for index, reading in zip(bad, wrong):
+        readings[index] = reading
+    timeline = build_timeline(readings)
+    assert np.all(timeline.flag[bad] != "")
+    assert np.all(timeline.flag[np.setdiff1d(np.arange(80), bad)] == "")
+    # every frame still gets its true time, from the fitted grid
+    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+
+
+def test_misread_one_slot_off_is_not_taken_for_a_duplicate():
+    # A hundredths lamp misread by one digit at 100 frames/s lands on the
+    # neighbouring slot; the lamp levels differ from the twin's, so it is flagged.
+    mids = camera_times(1.0, 100.0, 40)
+    readings = synthetic_readings(mids, 0.004, noise=0.5)
+    readings[20] = synthetic_readings(np.array([mids[20] - 0.01]), 0.004, noise=0.5, seed=5)[0]
+    timeline = build_timeline(readings)
+    assert timeline.flag[20] == "misread"
+    assert timeline.flag[21] == ""
+    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+
+
+def test_short_exposure_is_fitted_from_the_grid():
+    # 0.4 ms: never three thousandths lamps, so the exposure comes from the fit.
+    mids = camera_times(3.3, 97.3, 60)
+    timeline = build_timeline(synthetic_readings(mids, 0.4e-3, noise=0.5))
+    assert timeline.exposure_s == pytest.approx(0.4e-3, abs=0.03e-3)
+    error_ms = (timeline.time - mids) * 1000
+    assert np.sqrt(np.mean(error_ms**2)) < 0.2 and np.abs(error_ms).max() < 0.5
+
+
+def test_unreadable_lights_raise_a_timing_error():
+    dark = decode_level_stack(np.full((30, 10, 4), 40.0))
+    with pytest.raises(TimingError, match="readable in only 0 of 30 frames"):
+        build_timeline(dark)
+
+
+def test_unreadable_frames_are_timed_from_their_neighbours():
+    mids = camera_times(6.0, 100.0, 40)
+    readings = synthetic_readings(mids, 0.004, noise=0.5)
+    dark = decode_level_stack(np.full((1, 10, 4), 40.0))[0]
+    readings[10] = readings[11] = dark
+    timeline = build_timeline(readings)
+    assert list(timeline.flag[[10, 11]]) == ["unreadable", "unreadable"]
+    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+    assert np.all(timeline.confidence[[10, 11]] <= 0.5)
+
+
+def test_rendered_video_with_every_hazard():
+    """Perspective, distractor spots, noise σ = 5, saturation, the 10 s wrap, a
+    dropped and a duplicated frame, a clock jump, glints and a wrong panel."""
+    rate, exposure = 100.3, 0.0047
+    first = camera_times(9.62, rate, 40, drop={20}, duplicate={30})
+    second = camera_times(13.1234, rate, 30)  # restarted: 3.1 s later, past the wrap
+    mids = np.r_[first, second]
+    frames = list(
+        panel_frames(SHAPE, CORNERS, mids - exposure / 2, mids + exposure / 2, noise=5.0, spots=SPOTS, seed=3)
+    )
+    duplicate = int(np.nonzero(np.diff(mids) == 0)[0][0]) + 1
+    frames[duplicate] = frames[duplicate - 1].copy()  # a repeated frame is the same image
+    panel = find_panel(frames[0])
+    corrupted = []
+    # glints: a reflection saturating an unlit lamp, a lit lamp shadowed
+    for index, (row, col, value) in {12: (7, 1, 255.0), 47: (3, 2, 255.0), 58: (0, 0, 20.0)}.items():
+        image = frames[index].astype(np.float32)
+        u, v = panel.centres[row, col]
+        vv, uu = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]]
+        image[(uu - u) ** 2 + (vv - v) ** 2 <= (1.2 * panel.radius) ** 2] = value
+        frames[index] = image.astype(np.uint8)
+        corrupted.append(index)
+    # a whole panel showing another time (e.g. a frame from elsewhere)
+    image = frames[63].astype(np.float32)
+    draw_panel(image, CORNERS, mids[63] + 0.1234 - exposure / 2, mids[63] + 0.1234 + exposure / 2)
+    frames[63] = np.clip(image, 0, 255).astype(np.uint8)
+    corrupted.append(63)
+
+    reader = LightReader(panel)
+    for frame in frames:
+        reader.add(frame)
+    timeline = build_timeline(reader.readings())
+
+    error_ms = (timeline.time - mids) * 1000.0
+    assert np.all(np.isfinite(timeline.time))  # every frame timed
+    assert np.sqrt(np.mean(error_ms**2)) <= 0.2
+    assert np.abs(error_ms).max() <= 0.5
+    assert np.all(timeline.flag[corrupted] != "")  # no misreading unflagged
+    assert len(timeline.segments) == 2
+    assert timeline.flag[duplicate] == "duplicate"
+    assert timeline.flag[20] == "dropped-before"
+    assert timeline.exposure_s == pytest.approx(exposure, rel=0.02)
+    for segment in timeline.segments:
+        assert segment.rate == pytest.approx(rate, rel=2e-4)
+        assert segment.rms_ms < 0.1
+    assert timeline.time[0] == pytest.approx(9.62, abs=0.2e-3)

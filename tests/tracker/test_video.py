@@ -1,0 +1,145 @@
+"""Tests of tracker.video: streaming grey frames and a VideoError for every broken file."""
+
+from __future__ import annotations
+
+import importlib.util
+import inspect
+
+import numpy as np
+import pytest
+
+from tracker.errors import VideoError
+from tracker.video import VideoReader, VideoWriter, read_all_frames
+
+WIDTH, HEIGHT, COUNT = 96, 64, 24
+
+
+def _frames(seed: int = 0) -> list[np.ndarray]:
+    """Noisy frames with a moving bright square: each frame differs."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for index in range(COUNT):
+        frame = rng.integers(0, 200, (HEIGHT, WIDTH), dtype=np.uint8)
+        frame[10:20, 2 * index + 5 : 2 * index + 15] = 255
+        frames.append(frame)
+    return frames
+
+
+def _write(path, codec: str = "FFV1", frames=None) -> list[np.ndarray]:
+    frames = _frames() if frames is None else frames
+    with VideoWriter(path, WIDTH, HEIGHT, 100.0, codec) as writer:
+        for frame in frames:
+            writer.write(frame)
+    return frames
+
+
+def test_ffv1_round_trip_is_lossless_and_streamed(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    frames = _write(path)
+    with VideoReader(path) as video:
+        assert (video.info.width, video.info.height, video.info.frame_count_hint) == (WIDTH, HEIGHT, COUNT)
+        assert video.info.fps_hint == pytest.approx(100.0)
+        stream = video.frames()
+        assert inspect.isgenerator(stream)
+        seen = 0
+        for (index, grey), original in zip(stream, frames):
+            assert index == seen and grey.dtype == np.uint8 and grey.shape == (HEIGHT, WIDTH)
+            np.testing.assert_array_equal(grey, original)
+            seen += 1
+        assert seen == COUNT
+        # A second pass decodes again from the start.
+        np.testing.assert_array_equal(next(iter(video.frames()))[1], frames[0])
+
+
+def test_mjpg_round_trip_is_close(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    frames = _write(path, "MJPG", [np.full((HEIGHT, WIDTH), 10 * i, np.uint8) for i in range(COUNT)])
+    decoded = read_all_frames(path)
+    assert decoded.shape == (COUNT, HEIGHT, WIDTH)
+    assert np.abs(decoded.astype(int) - np.stack(frames)).max() <= 3
+
+
+def test_h264_needs_the_bundled_ffmpeg(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    if importlib.util.find_spec("imageio_ffmpeg") is None:
+        with pytest.raises(VideoError, match="imageio-ffmpeg"):
+            VideoWriter(path, WIDTH, HEIGHT, 100.0, "H264")
+    else:
+        frames = _write(path, "H264", [np.full((HEIGHT, WIDTH), 8 * i, np.uint8) for i in range(COUNT)])
+        decoded = read_all_frames(path)
+        assert decoded.shape == (COUNT, HEIGHT, WIDTH)
+        assert np.abs(decoded.astype(int) - np.stack(frames)).mean() < 3
+
+
+def test_missing_path_and_directory(tmp_path):
+    with pytest.raises(VideoError, match="missing.mkv: video not found"):
+        VideoReader(tmp_path / "missing.mkv")
+    with pytest.raises(VideoError, match="not a file"):
+        VideoReader(tmp_path)
+
+
+def test_empty_file(tmp_path):
+    path = tmp_path / "empty.mkv"
+    path.write_bytes(b"")
+    with pytest.raises(VideoError, match="empty.mkv: empty file"):
+        VideoReader(path)
+
+
+def test_text_file_named_avi(tmp_path):
+    path = tmp_path / "notes.avi"
+    path.write_text("this is not a video\n" * 200)
+    with pytest.raises(VideoError, match="notes.avi: OpenCV's FFmpeg backend cannot open it"):
+        VideoReader(path)
+
+
+@pytest.mark.parametrize("codec", ["FFV1", "MJPG"])
+@pytest.mark.parametrize("keep", [0.3, 0.75])
+def test_truncated_file_names_the_frame(tmp_path, codec, keep):
+    path = tmp_path / "cam1.mkv"
+    _write(path, codec)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+    decoded = 0
+    with pytest.raises(VideoError, match=r"cam1.mkv: decoding failed at frame (\d+) of 24") as error:
+        for _index, _grey in VideoReader(path).frames():
+            decoded += 1
+    assert f"frame {decoded} of" in str(error.value)
+    assert 0 < decoded < COUNT
+
+
+def test_corrupt_bytes_in_an_ffv1_file(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    _write(path)
+    data = bytearray(path.read_bytes())
+    rng = np.random.default_rng(1)
+    start = len(data) // 2
+    data[start : start + 3000] = rng.integers(0, 256, 3000, dtype=np.uint8).tobytes()
+    path.write_bytes(bytes(data))
+    with pytest.raises(VideoError, match=r"cam1.mkv: decoding failed at frame \d+ of 24"):
+        for _ in VideoReader(path).frames():
+            pass
+
+
+def test_corrupt_header_cannot_be_opened(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    _write(path)
+    data = bytearray(path.read_bytes())
+    data[:64] = bytes(64)
+    path.write_bytes(bytes(data))
+    with pytest.raises(VideoError, match="cam1.mkv"):
+        for _ in VideoReader(path).frames():
+            pass
+
+
+def test_closed_reader_and_writer_errors(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    _write(path)
+    video = VideoReader(path)
+    video.close()
+    with pytest.raises(VideoError, match="closed"):
+        next(video.frames())
+    with pytest.raises(VideoError, match="unknown codec"):
+        VideoWriter(tmp_path / "x.mkv", WIDTH, HEIGHT, 100.0, "DIVX3")
+    with VideoWriter(tmp_path / "y.mkv", WIDTH, HEIGHT, 100.0) as writer:
+        with pytest.raises(VideoError, match="frame 0 is"):
+            writer.write(np.zeros((HEIGHT, WIDTH), np.float32))
