@@ -350,6 +350,8 @@ def _build_timeline(
     # No frame lit three thousandths lamps (exposure under ~1 ms): find the
     # exposure that best explains the two-lamp frames given the fitted grid.
     exposure = _search_exposure(readings, calibration, options)
+    if not np.isfinite(exposure):
+        return timeline
     calibration = LampCalibration(calibration.unlit, calibration.full, exposure)
     return _fit_readings(redecode(readings, calibration), exposure, **options)
 
@@ -360,7 +362,8 @@ def _search_exposure(readings, calibration, options) -> float:
     For each candidate the readings are decoded and the timeline fitted
     again; the score is the RMS residual of the readings known to better than
     a millisecond (two or more thousandths lamps), flagged ones counted at the
-    tolerance. Grid 0.05–2 ms, then ±0.05 ms around the best.
+    tolerance. Grid 0.05–2 ms, then ±0.05 ms around the best; NaN if the
+    score does not depend on it.
     """
     levels = np.stack([r.levels for r in readings])
     tolerance_ms = 1000.0 * options["tolerance_s"]
@@ -377,7 +380,13 @@ def _search_exposure(readings, calibration, options) -> float:
         return float(np.sqrt(np.mean(residual**2))) if residual.size else np.inf
 
     coarse = np.linspace(0.05e-3, 2.0e-3, 40)
-    best = coarse[int(np.argmin([misfit(e) for e in coarse]))]
+    scores = np.array([misfit(e) for e in coarse])
+    if not np.isfinite(scores).any() or np.ptp(scores[np.isfinite(scores)]) < 2e-3:
+        # Every frame at the same phase (rate a divisor of the clock): the
+        # exposure does not matter to the times and cannot be told.
+        logger.info("exposure cannot be told from the frame grid; times do not depend on it")
+        return float("nan")
+    best = coarse[int(np.nanargmin(scores))]
     fine = np.linspace(max(best - 0.05e-3, 1e-6), best + 0.05e-3, 11)
     exposure = float(fine[int(np.argmin([misfit(e) for e in fine]))])
     logger.info("exposure fitted to the frame grid: %.3f ms", 1000 * exposure)

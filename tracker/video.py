@@ -42,6 +42,11 @@ __all__ = ["VideoInfo", "VideoReader", "VideoWriter", "read_all_frames"]
 
 log = logging.getLogger(__name__)
 
+#: Decoded pixel formats (FourCC of CAP_PROP_CODEC_PIXEL_FORMAT) whose first
+#: plane is 8-bit luma: for these the reader asks FFmpeg for that plane
+#: directly (CAP_PROP_CONVERT_RGB = 0) instead of converting to BGR and back.
+_LUMA_FORMATS = frozenset({"Y800", "GREY", "Y8  ", "I420", "IYUV", "YV12"})
+
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
 
@@ -59,6 +64,9 @@ class VideoInfo:
         Frame rate the container announces, frames/s (0 if none).
     frame_count_hint : int
         Frame count the container announces (0 if unknown).
+    pixel_format : str
+        FourCC of the decoded pixel format (``"Y800"`` grey, ``"I420"``
+        YUV 4:2:0, ...), empty if unknown.
     """
 
     path: Path
@@ -66,6 +74,7 @@ class VideoInfo:
     height: int
     fps_hint: float
     frame_count_hint: int
+    pixel_format: str = ""
 
 
 class VideoReader:
@@ -78,6 +87,10 @@ class VideoReader:
     threads : int or None, optional
         Decoder threads for FFmpeg (``CAP_PROP_N_THREADS``); None keeps
         OpenCV's default (one per core).
+    luma_direct : bool, optional
+        For grey and planar YUV 4:2:0 videos, take the decoder's luma plane
+        as the grey image (default True: faster, and the true luma); else
+        decode to BGR and convert with ``cv2.cvtColor``.
 
     Raises
     ------
@@ -91,9 +104,10 @@ class VideoReader:
     ...         ...
     """
 
-    def __init__(self, path, *, threads: int | None = None) -> None:
+    def __init__(self, path, *, threads: int | None = None, luma_direct: bool = True) -> None:
         self.path = Path(path)
         self.threads = threads
+        self._luma = False
         if not self.path.exists():
             raise VideoError(f"{self.path}: video not found; check the path")
         if not self.path.is_file():
@@ -106,15 +120,20 @@ class VideoReader:
             height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
             fps = float(capture.get(cv2.CAP_PROP_FPS))
             count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+            code = int(capture.get(cv2.CAP_PROP_CODEC_PIXEL_FORMAT))
         finally:
             capture.release()
         if width <= 0 or height <= 0:
             raise VideoError(f"{self.path}: the container reports no image size; the file is not a readable video")
-        self.info = VideoInfo(self.path, width, height, fps if np.isfinite(fps) and fps > 0 else 0.0, max(count, 0))
+        pixel_format = code.to_bytes(4, "little").decode("ascii", errors="replace") if code > 0 else ""
+        self.info = VideoInfo(self.path, width, height, fps if np.isfinite(fps) and fps > 0 else 0.0, max(count, 0), pixel_format)
+        self._luma = luma_direct and pixel_format in _LUMA_FORMATS
         self._closed = False
 
     def _open(self) -> cv2.VideoCapture:
         params = [] if self.threads is None else [cv2.CAP_PROP_N_THREADS, int(self.threads)]
+        if self._luma:
+            params += [cv2.CAP_PROP_CONVERT_RGB, 0]
         capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, params)
         if not capture.isOpened():
             capture.release()
@@ -139,8 +158,9 @@ class VideoReader:
         index : int
             Frame number from 0 in decoding order (SPEC §2).
         grey : ndarray of shape (H, W), uint8
-            The frame in grey levels (BGR frames converted with ITU-R BT.601
-            weights; a grey-coded video's frames come out unchanged).
+            The frame in grey levels: the decoder's luma plane for grey and
+            YUV 4:2:0 videos (``luma_direct``), else BGR converted with
+            ITU-R BT.601 weights.
 
         Raises
         ------
@@ -160,6 +180,8 @@ class VideoReader:
                     break
                 if frame.ndim == 3:
                     frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+                elif self._luma and frame.shape[0] > self.info.height:
+                    frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
                 if frame.shape != (self.info.height, self.info.width):
                     raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
                 yield index, frame

@@ -32,7 +32,17 @@ def synthetic_readings(mids, exposure, *, noise=0.0, seed=0):
     rng = np.random.default_rng(seed)
     fractions = lamp_fractions(mids - exposure / 2, mids + exposure / 2)
     levels = lamp_levels(fractions) + rng.normal(0.0, noise, fractions.shape)
+    # a duplicated frame repeats its twin's image, noise and all
+    twin = np.r_[False, np.diff(mids) == 0]
+    for index in np.nonzero(twin)[0]:
+        levels[index] = levels[index - 1]
     return decode_level_stack(np.clip(levels, 0.0, 255.0))
+
+
+def assert_times(time, mids, atol=0.05e-3):
+    """Times equal to the truth up to the clock's 10 s ambiguity of the first reading."""
+    offset = np.round((time[0] - mids[0]) / 10.0) * 10.0
+    np.testing.assert_allclose(time - offset, mids, atol=atol)
 
 
 @settings(max_examples=25, deadline=None)
@@ -48,7 +58,7 @@ def test_timeline_recovers_every_slot_of_a_clean_camera(start, rate, exposure, d
     mids = camera_times(start, rate, 60, drop=drop, duplicate=duplicate)
     timeline = build_timeline(synthetic_readings(mids, exposure, noise=0.5))
     assert np.all(np.isfinite(timeline.time))
-    np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
+    assert_times(timeline.time, mids)
     assert len(timeline.segments) == 1
     assert timeline.segments[0].rate == pytest.approx(rate, rel=1e-4)
     assert timeline.segments[0].n_dropped == len(drop)

@@ -1,0 +1,108 @@
+"""End-to-end accuracy and speed of ``cine3d process`` on full-size renders.
+
+    python -m benchmarks.bench_process [--codec MJPG] [--seconds 2] [--distortion 0]
+
+Renders the standard trial (1280×1024, camera 1 at 100 frames/s, camera 2 at
+120 frames/s) in the given codec, then in one run measures:
+
+- bare decoding of both videos, one process per camera (the floor);
+- ``cine3d process`` end to end with the demo's corrections and JCA files;
+- frames per second per camera, the ratio of process to bare decoding, the
+  share of the time decoding takes, and the peak memory of the workers;
+- 3D RMS error against the render's truth inside the control volume, the
+  coverage (samples seen by ≥ 2 cameras that have a 3D value) and the
+  samples invented where fewer than two cameras saw the target.
+
+Run it twice with different ``--seconds`` to see that memory stays flat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import multiprocessing
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+
+def _decode(path: str) -> int:
+    from tracker.video import VideoReader
+
+    import cv2
+
+    cv2.setNumThreads(1)
+    n = 0
+    with VideoReader(path) as reader:
+        for _ in reader.frames():
+            n += 1
+    return n
+
+
+def bare_decoding(paths) -> tuple[float, int]:
+    """Seconds to decode every video, one process per video; frames decoded."""
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(len(paths), mp_context=context) as pool:
+        list(pool.map(_decode, [str(p) for p in paths[:1]]))  # warm the workers' imports
+        start = time.perf_counter()
+        frames = sum(pool.map(_decode, [str(p) for p in paths]))
+    return time.perf_counter() - start, frames
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--codec", default="MJPG", help="FFV1 (lossless) or MJPG")
+    parser.add_argument("--seconds", type=float, default=2.0, help="motion length, s")
+    parser.add_argument("--distortion", type=float, default=0.0, help="radial k1 of both cameras")
+    parser.add_argument("--keep", type=Path, help="render and process into this folder and keep it")
+    args = parser.parse_args()
+
+    from tracker.corrections import read_corrections
+    from tracker.formats.jca_toml import read_jca_toml
+    from tracker.render import render_trial, standard_trial
+    from tracker.stages.demo import compare_with_truth, write_demo_inputs
+    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.trial import TrialFolder
+
+    folder = args.keep or Path(tempfile.mkdtemp(prefix="cine3d-bench-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    distortion = (args.distortion, 0.0) if args.distortion else None
+    scene = standard_trial("full", motion_seconds=args.seconds, codec=args.codec, distortion=distortion)
+    start = time.perf_counter()
+    truth = render_trial(scene, folder / "videos")
+    print(f"rendered {args.codec} in {time.perf_counter() - start:.1f} s")
+    corrections, jca_path = write_demo_inputs(folder, truth)
+    frames_per_camera = [c.n_frames for c in truth.cameras]
+
+    decode_s, frames = bare_decoding(truth.video_paths)
+    jca = read_jca_toml(jca_path)
+    options = ProcessOptions(videos=tuple(truth.video_paths), out=folder / "out",
+                             corrections=read_corrections(corrections), jca=jca, show_progress=False)
+    start = time.perf_counter()
+    result = run_process(options, TrialFolder(folder / "out"))
+    process_s = time.perf_counter() - start
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    comparison = compare_with_truth(result, truth, options.structure, jca)
+
+    slowest = max(frames_per_camera)
+    print(f"codec {args.codec}, {args.seconds:g} s of motion, frames per camera {frames_per_camera}")
+    print(f"bare decoding (both cameras in parallel): {decode_s:.2f} s = {slowest / decode_s:.0f} frames/s per camera")
+    stages = ", ".join(f"{s.name} {s.seconds:.2f}" for s in result.report.stages)
+    print(f"process end to end: {process_s:.2f} s = {slowest / process_s:.0f} frames/s per camera "
+          f"(stages, s: {stages})")
+    print(f"ratio process / decoding throughput: {decode_s / process_s:.2f}; "
+          f"decoding is {100 * decode_s / process_s:.0f} % of the run")
+    print(f"peak worker memory: {peak_mb:.0f} MB")
+    print(f"3D RMS error inside the control volume: {comparison.rms_error:.4f} cm "
+          f"(all samples {comparison.rms_error_all:.4f} cm)")
+    print(f"coverage {100 * comparison.coverage:.2f} %, invented samples {comparison.invented}")
+    print("angles RMS vs truth (deg): " + ", ".join(f"{k} {v:.3f}" for k, v in comparison.angle_rms_deg.items()))
+    if args.keep is None:
+        import shutil
+
+        shutil.rmtree(folder)
+
+
+if __name__ == "__main__":
+    main()
