@@ -70,7 +70,7 @@ def random_camera(rng: np.random.Generator, points: np.ndarray) -> PinholeCamera
     )
 
 
-def one_run(rng, structure, noise, hidden, extra):
+def one_run(rng, structure, noise, hidden, extra, **options):
     """Make one camera's image points and classify the identification."""
     camera = random_camera(rng, structure.points)
     truth = camera.project(structure.points)
@@ -87,7 +87,7 @@ def one_run(rng, structure, noise, hidden, extra):
     points = points[rng.permutation(len(points))]
     start = time.perf_counter()
     try:
-        found = identify_control_points(points, structure)
+        found = identify_control_points(points, structure, **options)
     except CalibrationError as error:
         kind = "refused (ambiguous)" if "ambiguous" in str(error) else "refused (no fit)"
         return kind, time.perf_counter() - start
@@ -104,8 +104,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=2024)
     parser.add_argument("--scenario", action="append", choices=sorted(SCENARIOS),
                         help="run only these (default: all)")
+    parser.add_argument("--n-subsets", type=int, help="identify_control_points option")
+    parser.add_argument("--keep-per-subset", type=int, help="identify_control_points option")
     args = parser.parse_args()
-    print(f"{args.cameras} random cameras per scenario, seed {args.seed}\n")
+    options = {key: value for key, value in
+               (("n_subsets", args.n_subsets), ("keep_per_subset", args.keep_per_subset))
+               if value is not None}
+    print(f"{args.cameras} random cameras per scenario, seed {args.seed}, options {options}\n")
     print("| scenario | correct | refused (ambiguous) | refused (no fit) | wrong "
           "| median s | 95 % s | max s |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -116,7 +121,7 @@ def main() -> None:
         times = []
         for _ in range(args.cameras):
             structure = random_structure(rng) if kind == "random" else THESIS_STRUCTURE
-            outcome, elapsed = one_run(rng, structure, noise, hidden, extra)
+            outcome, elapsed = one_run(rng, structure, noise, hidden, extra, **options)
             counts[outcome] += 1
             times.append(elapsed)
         n = args.cameras

@@ -363,9 +363,9 @@ def _drop_shoulders(
     """Indices of seeds that are separate blobs, not noise maxima on a brighter blob.
 
     A seed is dropped when a brighter seed within ``reach`` half-frame pixels
-    is joined to it by a straight path whose level never dips more than
-    ``min_dip`` (per seed, grey levels) below the dimmer seed. Of equal seeds
-    the later one is the dimmer.
+    is joined to it by a straight path whose level (3 × 3 mean of the half
+    frame) never dips more than ``min_dip`` (per seed, grey levels) below the
+    dimmer seed. Of equal seeds the later one is the dimmer.
     """
     if seeds.shape[0] < 2:
         return np.arange(seeds.shape[0])
@@ -378,8 +378,15 @@ def _drop_shoulders(
     t = np.linspace(0.0, 1.0, int(np.ceil(2 * reach)) + 1)
     path = seeds[dim, None, :] + t[None, :, None] * (seeds[bright] - seeds[dim])[:, None, :]
     path = np.rint(path).astype(np.intp)
-    lowest = half[path[..., 0], path[..., 1]].min(axis=1)
-    joined = value[dim] - lowest < min_dip[dim]
+    # 3 × 3 means of the half frame along the path (noise σ/6): a flat noisy
+    # top does not fake a dip.
+    hh, hw = half.shape
+    level = np.zeros(path.shape[:2])
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            level += half[np.clip(path[..., 0] + dr, 0, hh - 1), np.clip(path[..., 1] + dc, 0, hw - 1)]
+    # The dip is measured on the same 3 × 3 means, from the dimmer seed's own.
+    joined = (level[:, 0] - level.min(axis=1)) / 9.0 < min_dip[dim]
     keep = np.ones(seeds.shape[0], bool)
     keep[dim[joined]] = False
     return np.flatnonzero(keep)

@@ -31,8 +31,11 @@ The search (see ``docs/control-points.md`` for the reasoning and the figures):
    of every projected structure point to its nearest image point.
 2. *Refinement.* The best hypotheses are matched (Hungarian method with a
    gate, unmatched beads and spurious image points allowed), then refined by a
-   batched, Hartley-normalised DLT on all matched points, re-projected and
-   re-matched with a shrinking gate.
+   batched DLT (equation (2) on normalised coordinates) on the matched points,
+   re-projected and re-matched with a shrinking gate. Each fit leaves out the
+   matches that are not distinct (two beads close in the image) and those
+   whose leave-one-out residual stands out, so one swapped pair cannot pull
+   the camera into a wrong local minimum.
 3. *Decision.* Each refined assignment is scored by the MSAC cost
    ``sum_j min(r_j^2, g^2)`` over all structure points (an unmatched point
    costs ``g^2``), with ``g`` the final gate. Mirror-image cameras (a
@@ -650,7 +653,8 @@ def _fit_dlt_batch(
         du = (d * error[..., 0] - b * error[..., 1]) / det
         dv = (a * error[..., 1] - b * error[..., 0]) / det
     deleted2 = du**2 + dv**2
-    usable = use & conditioned[:, None] & (det > 1e-9) & (use.sum(axis=1) > _MIN_DLT_POINTS)[:, None]
+    redundant = conditioned & (use.sum(axis=1) > _MIN_DLT_POINTS)
+    usable = use & redundant[:, None] & (det > 1e-9)
     return p, conditioned, np.where(usable, deleted2, np.nan)
 
 
@@ -710,7 +714,9 @@ def _describe_differences(
     str
         Cycles like ``"CP1<->CP3"`` or ``"CP1->CP2->CP3->CP1"`` (the image
         point the winner calls CP1 is CP2 in ``other`` ...), open chains
-        ``"CP5->CP9"``, and ``"CP7 unmatched"`` / ``"CP7 extra"``.
+        ``"CP5->CP9"``, and ``"CP7's point unused"`` (``other`` leaves the
+        winner's CP7 point unassigned) / ``"CP7 on a spare point"`` (``other``
+        puts CP7 on a point the winner does not use).
     """
     label_other = {int(i): j for j, i in enumerate(other) if i >= 0}
     relabel: dict[int, int] = {}
@@ -718,11 +724,11 @@ def _describe_differences(
     for j, i in enumerate(winner):
         if i < 0:
             if other[j] >= 0 and int(other[j]) not in set(winner.tolist()):
-                notes.append(f"{names[j]} extra")
+                notes.append(f"{names[j]} on a spare point")
             continue
         k = label_other.get(int(i))
         if k is None:
-            notes.append(f"{names[j]} unmatched")
+            notes.append(f"{names[j]}'s point unused")
         elif k != j:
             relabel[j] = k
     parts = []
@@ -1025,6 +1031,58 @@ def _conflicts(winner: np.ndarray, others: np.ndarray) -> np.ndarray:
     return differ | np.any(uses_winner_point & (others >= 0), axis=1)
 
 
+@dataclass(frozen=True, eq=False)
+class _Scores:
+    """Refined candidates ranked (see :func:`_score`)."""
+
+    best: int
+    rivals: np.ndarray  # (R,) indices of conflicting valid candidates, best first
+    footing: np.ndarray  # (C,) RMS px on the winner's footing
+    fit_rms: np.ndarray  # (C,) plain RMS px over each one's matched points
+    n_matched: np.ndarray  # (C,) int
+
+
+def _score(
+    assignment: np.ndarray, residual_px2: np.ndarray, valid: np.ndarray, gate_px: float
+) -> _Scores:
+    """Rank refined assignments by their gated cost and put rivals on one footing.
+
+    Parameters
+    ----------
+    assignment : ndarray of shape (C, M), int
+    residual_px2 : ndarray of shape (C, M)
+        Squared residual, px^2, inf where unmatched.
+    valid : ndarray of shape (C,), bool
+    gate_px : float
+
+    Returns
+    -------
+    _Scores
+
+    Notes
+    -----
+    The cost ``sum_j min(r_j^2, g^2)`` counts an unmatched structure point as
+    off by the gate ``g``. To compare a rival with the winner (``n_w`` matched,
+    ``u_w`` unmatched) its cost is turned into the RMS it would leave on the
+    winner's ``n_w`` points: ``sqrt((cost - g^2 u_w) / n_w)``; for the winner
+    that is its own RMS, and a rival matching fewer points pays ``g`` for each.
+    """
+    gate2 = gate_px**2
+    matched = assignment >= 0
+    n_matched = matched.sum(axis=1)
+    cost = np.where(valid, np.minimum(residual_px2, gate2).sum(axis=1), np.inf)
+    fit_rms = np.sqrt(np.where(matched, residual_px2, 0.0).sum(axis=1) / np.maximum(n_matched, 1))
+    order = np.argsort(cost, kind="stable")
+    best = int(order[0])
+    n_w = max(int(n_matched[best]), 1)
+    unmatched_w = assignment.shape[1] - n_matched[best]
+    footing = np.sqrt(np.maximum(cost - gate2 * unmatched_w, 0.0) / n_w)
+    others = order[1:]
+    rivals = others[_conflicts(assignment[best], assignment[others]) & valid[others]]
+    return _Scores(best=best, rivals=rivals, footing=footing, fit_rms=fit_rms,
+                   n_matched=n_matched)
+
+
 def identify_control_points(
     image_points,
     structure,
@@ -1128,7 +1186,7 @@ def identify_control_points(
             "or raise max_points."
         )
 
-    points, original, allowed, manual, hidden = _prepare_fixed(
+    points, original, allowed, manual, _ = _prepare_fixed(
         names, img, fixed, gate_px / 2.0)
     m = len(names)
     forced = allowed & manual[:, None]
@@ -1164,34 +1222,21 @@ def identify_control_points(
             f"('{camera_name},{frame},{names[0]},u,v')."
         )
 
-    residual_px2 = residual2 / scale_2d**2
-    gate2 = gate_px**2
-    cost = np.minimum(residual_px2, gate2).sum(axis=1)
-    n_matched = (assignment >= 0).sum(axis=1)
-    fit_rms = np.sqrt(
-        np.where(assignment >= 0, residual_px2, 0.0).sum(axis=1) / np.maximum(n_matched, 1))
-    cost = np.where(valid, cost, np.inf)
-    order = np.argsort(cost, kind="stable")
-    best = order[0]
-    winner = assignment[best]
-    n_w = int(n_matched[best])
-    unmatched_w = m - n_w
-    footing = np.sqrt(np.maximum(cost - gate2 * unmatched_w, 0.0) / n_w)
-
-    rivals = order[1:][_conflicts(winner, assignment[order[1:]]) & valid[order[1:]]]
-    runner_up = rivals[0] if len(rivals) else None
-    runner_up_rms = float(footing[runner_up]) if runner_up is not None else float("inf")
-
+    scored = _score(assignment, residual2 / scale_2d**2, valid, gate_px)
+    winner = assignment[scored.best]
+    n_w = int(scored.n_matched[scored.best])
+    runner_up = scored.rivals[0] if len(scored.rivals) else None
+    runner_up_rms = float(scored.footing[runner_up]) if runner_up is not None else float("inf")
     candidates = tuple(
         Candidate(
             assignment=tuple(int(original[i]) if i >= 0 else -1 for i in assignment[c]),
-            rms=float(footing[c]),
-            fit_rms=float(fit_rms[c]),
-            n_matched=int(n_matched[c]),
-            differences="" if c == best else _describe_differences(
+            rms=float(scored.footing[c]),
+            fit_rms=float(scored.fit_rms[c]),
+            n_matched=int(scored.n_matched[c]),
+            differences="" if c == scored.best else _describe_differences(
                 names, winner, assignment[c]),
         )
-        for c in [best, *rivals[:4]]
+        for c in [scored.best, *scored.rivals[:4]]
     )
 
     uv = np.full((m, 2), np.nan)
@@ -1205,20 +1250,25 @@ def identify_control_points(
         len(assignment),
     )
 
-    if n_w < max(min_matched, _MIN_DLT_POINTS) or rms > max_rms_px:
+    hint = f"place control points in the corrections file ('{camera_name},{frame},{names[0]},u,v')"
+    if n_w < max(min_matched, _MIN_DLT_POINTS):
+        raise CalibrationError(
+            f"{where}: best assignment in frame {frame} matches only {n_w} of {m} control "
+            f"points (at least {min_matched} needed to check an assignment); make more "
+            f"beads visible or {hint}."
+        )
+    if rms > max_rms_px:
         raise CalibrationError(
             f"{where}: best assignment in frame {frame} matches {n_w} of {m} control "
             f"points with {rms:.2f} px RMS (limit {max_rms_px:g} px); check the beads' "
-            f"detections or place control points in the corrections file "
-            f"('{camera_name},{frame},{names[0]},u,v')."
+            f"detections (a bead merged with another spot?) or {hint}."
         )
     if runner_up_rms < min_ratio * max(rms, noise_floor_px):
         disputed = [j for j in range(m) if winner[j] >= 0 and not manual[j]
-                    and assignment[runner_up][j] != winner[j]] or \
-                   [j for j in range(m) if winner[j] >= 0 and not manual[j]]
+                    and assignment[runner_up][j] != winner[j]]
         rows = "; ".join(
             f"'{camera_name},{frame},{names[j]},{uv[j, 0]:.2f},{uv[j, 1]:.2f}'"
-            for j in disputed[:2])
+            for j in (disputed or list(np.flatnonzero(winner >= 0)))[:2])
         raise CalibrationError(
             f"{camera_name}: control points ambiguous in frame {frame}: best "
             f"assignment {rms:.2f} px RMS, next {runner_up_rms:.2f} px "

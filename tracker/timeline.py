@@ -381,7 +381,8 @@ def _search_exposure(readings, calibration, options) -> float:
 
     coarse = np.linspace(0.05e-3, 2.0e-3, 40)
     scores = np.array([misfit(e) for e in coarse])
-    if not np.isfinite(scores).any() or np.ptp(scores[np.isfinite(scores)]) < 2e-3:
+    finite = scores[np.isfinite(scores)]
+    if finite.size == 0 or np.ptp(finite) < 0.5 * finite.min() + 2e-3:
         # Every frame at the same phase (rate a divisor of the clock): the
         # exposure does not matter to the times and cannot be told.
         logger.info("exposure cannot be told from the frame grid; times do not depend on it")
@@ -434,13 +435,20 @@ def _fit_readings(
     # confirms it: a misread that lands ahead on the grid would otherwise
     # push every later reading "behind" it.
     tentative: tuple | None = None
+    levels = np.stack([r.levels for r in readings])
+
+    def same_image(a: int, b: int) -> bool:
+        return float(np.sqrt(np.mean((levels[a] - levels[b]) ** 2))) <= duplicate_rms
+
     for frame in frames.tolist():
         if segments:
             seg = segments[-1]
             fit = seg.predict(frame, raw[frame], tolerance_s + spread[frame], max_dropped)
             if fit is not None and tentative is not None:
                 held, tentative = tentative, None
-                if fit[0] > held[1]:
+                # Confirmed if the next reading is later on the grid, or on the
+                # same slot as a true duplicate (the same image).
+                if fit[0] > held[1] or (fit[0] == held[1] and same_image(held[0], frame)):
                     seg.add(*held, weight[held[0]])
                 else:
                     rejected.append(held[0])

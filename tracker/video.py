@@ -42,10 +42,12 @@ __all__ = ["VideoInfo", "VideoReader", "VideoWriter", "read_all_frames"]
 
 log = logging.getLogger(__name__)
 
-#: Decoded pixel formats (FourCC of CAP_PROP_CODEC_PIXEL_FORMAT) whose first
-#: plane is 8-bit luma: for these the reader asks FFmpeg for that plane
-#: directly (CAP_PROP_CONVERT_RGB = 0) instead of converting to BGR and back.
-_LUMA_FORMATS = frozenset({"Y800", "GREY", "Y8  ", "I420", "IYUV", "YV12"})
+#: Decoded pixel formats (FourCC of CAP_PROP_CODEC_PIXEL_FORMAT) that are
+#: plain 8-bit grey: the reader takes them as they are (CAP_PROP_CONVERT_RGB = 0)
+#: instead of converting to BGR and back — exact and faster.
+_GREY_FORMATS = frozenset({"Y800", "GREY", "Y8  "})
+#: Planar YUV formats whose first plane is 8-bit luma (used with luma_direct=True).
+_LUMA_FORMATS = _GREY_FORMATS | {"I420", "IYUV", "YV12"}
 
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
@@ -87,10 +89,14 @@ class VideoReader:
     threads : int or None, optional
         Decoder threads for FFmpeg (``CAP_PROP_N_THREADS``); None keeps
         OpenCV's default (one per core).
-    luma_direct : bool, optional
-        For grey and planar YUV 4:2:0 videos, take the decoder's luma plane
-        as the grey image (default True: faster, and the true luma); else
-        decode to BGR and convert with ``cv2.cvtColor``.
+    luma_direct : bool or None, optional
+        None (default): grey-coded videos (FFV1/MJPG written grey) are read
+        without any conversion, everything else is decoded to BGR and
+        converted with ``cv2.cvtColor``. True: also take the luma plane of
+        planar YUV 4:2:0 videos (H.264, most MJPG) as the grey image — about
+        twice as fast, but it is the raw ``Y`` plane, which for
+        limited-range video spans 16–235 rather than 0–255 (and OpenCV logs a
+        warning when it opens such a stream). False: always via BGR.
 
     Raises
     ------
@@ -104,7 +110,7 @@ class VideoReader:
     ...         ...
     """
 
-    def __init__(self, path, *, threads: int | None = None, luma_direct: bool = True) -> None:
+    def __init__(self, path, *, threads: int | None = None, luma_direct: bool | None = None) -> None:
         self.path = Path(path)
         self.threads = threads
         self._luma = False
@@ -127,7 +133,10 @@ class VideoReader:
             raise VideoError(f"{self.path}: the container reports no image size; the file is not a readable video")
         pixel_format = code.to_bytes(4, "little").decode("ascii", errors="replace") if code > 0 else ""
         self.info = VideoInfo(self.path, width, height, fps if np.isfinite(fps) and fps > 0 else 0.0, max(count, 0), pixel_format)
-        self._luma = luma_direct and pixel_format in _LUMA_FORMATS
+        if luma_direct is None:
+            self._luma = pixel_format in _GREY_FORMATS
+        else:
+            self._luma = bool(luma_direct) and pixel_format in _LUMA_FORMATS
         self._closed = False
 
     def _open(self) -> cv2.VideoCapture:
@@ -158,9 +167,9 @@ class VideoReader:
         index : int
             Frame number from 0 in decoding order (SPEC §2).
         grey : ndarray of shape (H, W), uint8
-            The frame in grey levels: the decoder's luma plane for grey and
-            YUV 4:2:0 videos (``luma_direct``), else BGR converted with
-            ITU-R BT.601 weights.
+            The frame in grey levels: as decoded for grey-coded videos (and
+            the luma plane of YUV 4:2:0 ones with ``luma_direct=True``), else
+            BGR converted with ITU-R BT.601 weights.
 
         Raises
         ------

@@ -62,7 +62,8 @@ def random_camera(rng: np.random.Generator, points: np.ndarray) -> DLTCamera:
                                            np.cos(elevation) * np.sin(azimuth),
                                            np.sin(elevation)])
     f_px = rng.uniform(0.4, 0.8) * 1024 * distance / np.ptp(points, axis=0).max()
-    p = camera_matrix(centre, target, f_px, (640 + rng.uniform(-20, 20), 512 + rng.uniform(-20, 20)),
+    principal_point = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
+    p = camera_matrix(centre, target, f_px, principal_point,
                       roll_deg=rng.uniform(-10, 10), aspect=rng.uniform(0.98, 1.02))
     return dlt_from_matrix(p)
 
@@ -296,6 +297,17 @@ def test_fixed_points_place_missed_beads_and_hide_others():
     assert found.manual[missed]
 
 
+def test_differences_are_described_as_cycles():
+    from tracker.controlpoints import _describe_differences
+
+    names = ("A", "B", "C", "D", "E")
+    winner = np.array([0, 1, 2, 3, -1])
+    assert _describe_differences(names, winner, np.array([1, 0, 2, 3, -1])) == "A<->B"
+    assert _describe_differences(names, winner, np.array([1, 2, 0, 3, -1])) == "A->C->B->A"
+    assert _describe_differences(names, winner, np.array([0, 1, 2, -1, 4])) == (
+        "D's point unused, E on a spare point")
+
+
 # ---------------------------------------------------------------------------
 # identification: bad input
 # ---------------------------------------------------------------------------
@@ -322,7 +334,7 @@ def test_too_few_beads_for_a_check_is_refused_not_guessed():
     rng = np.random.default_rng(51)
     camera = random_camera(rng, THESIS_STRUCTURE.points)
     points, _, _ = observe(rng, camera, THESIS_STRUCTURE, noise=0.3, hidden=5)
-    with pytest.raises(CalibrationError, match="matches 7 of 12"):
+    with pytest.raises(CalibrationError, match="matches only 7 of 12"):
         identify_control_points(points, THESIS_STRUCTURE)
 
 

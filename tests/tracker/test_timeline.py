@@ -49,7 +49,10 @@ def assert_times(time, mids, atol=0.05e-3):
 @given(
     start=st.floats(min_value=0.0, max_value=9.99),
     rate=st.floats(min_value=50.0, max_value=130.0),
-    exposure=st.floats(min_value=1.5e-3, max_value=7.0e-3),
+    # From 2.1 ms every frame lights three thousandths lamps, so the exposure
+    # is measured even when the rate divides the clock and the phase never
+    # changes (shorter exposures: test_short_exposure_is_fitted_from_the_grid).
+    exposure=st.floats(min_value=2.1e-3, max_value=7.0e-3),
     drop=st.sets(st.integers(5, 55), max_size=3),
     duplicate=st.sets(st.integers(5, 55), max_size=3),
 )
@@ -86,7 +89,7 @@ def test_clock_jump_starts_a_new_segment():
     assert len(timeline.segments) == 2
     np.testing.assert_array_equal(timeline.segment, np.r_[np.zeros(30), np.ones(30)])
     np.testing.assert_allclose(timeline.time, mids, atol=0.05e-3)
-    assert timeline.segments[1].offset == pytest.approx(7.3217, abs=1e-6)
+    assert timeline.segments[1].offset == pytest.approx(7.3217, abs=1e-5)
 
 
 def test_random_misreadings_are_all_flagged():

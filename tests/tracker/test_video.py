@@ -51,6 +51,16 @@ def test_ffv1_round_trip_is_lossless_and_streamed(tmp_path):
         np.testing.assert_array_equal(next(iter(video.frames()))[1], frames[0])
 
 
+def test_grey_videos_are_read_without_conversion(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    _write(path)
+    assert VideoReader(path).info.pixel_format == "Y800"
+    direct = read_all_frames(path)
+    with VideoReader(path, luma_direct=False) as video:
+        via_bgr = np.stack([grey for _, grey in video.frames()])
+    np.testing.assert_array_equal(direct, via_bgr)
+
+
 def test_mjpg_round_trip_is_close(tmp_path):
     path = tmp_path / "cam1.mkv"
     frames = _write(path, "MJPG", [np.full((HEIGHT, WIDTH), 10 * i, np.uint8) for i in range(COUNT)])
@@ -69,6 +79,10 @@ def test_h264_needs_the_bundled_ffmpeg(tmp_path):
         decoded = read_all_frames(path)
         assert decoded.shape == (COUNT, HEIGHT, WIDTH)
         assert np.abs(decoded.astype(int) - np.stack(frames)).mean() < 3
+        # The raw luma plane of limited-range H.264: 16 + 219/255 of the grey level.
+        with VideoReader(path, luma_direct=True) as video:
+            luma = np.stack([grey for _, grey in video.frames()]).astype(float)
+        assert np.abs(luma - (16 + np.stack(frames).astype(float) * 219 / 255)).mean() < 3
 
 
 def test_missing_path_and_directory(tmp_path):

@@ -3,16 +3,19 @@
 The JCA file names which targets play the roles A, B, C (foot) and D, E, F
 (shank) of the thesis's Figure 8. Angles are computed twice: from the
 unfiltered trajectories, and from the filtered ones (the thesis's Figures
-17–19 show both).
+17–19 show both) — or, when the JCA file's ``[filter]`` gives its own
+``cutoff_hz``, by low-passing the unfiltered angles at that cutoff.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from solver.errors import GeometryError
+from solver.errors import GeometryError, InputError
+from solver.filtering import butterworth_filter
 from solver.jca import AnkleAngles, ankle_angles
 from tracker.errors import ConfigError
 from tracker.stages.reconstruct import Points3D
@@ -65,4 +68,18 @@ def compute_angles(points: Points3D, jca) -> AnglesResult:
             results.append(ankle_angles(foot, shank, jca.params))
         except GeometryError as error:
             raise GeometryError(f"{where}: {error}") from None
-    return AnglesResult(points.times, results[0], results[1])
+    unfiltered, filtered = results
+    if jca.cutoff_hz is not None and len(points.times) > 1:
+        filtered = _filter_angles(unfiltered, points.rate_hz, jca.cutoff_hz, where)
+    return AnglesResult(points.times, unfiltered, filtered)
+
+
+def _filter_angles(angles: AnkleAngles, rate_hz: float, cutoff_hz: float, where: str) -> AnkleAngles:
+    """The JCA file's own cutoff: low-pass the unfiltered angles themselves."""
+    columns = np.column_stack([angles.dorsi_plantar, angles.inversion_eversion, angles.medial_lateral])
+    try:
+        smooth = butterworth_filter(columns, rate_hz, cutoff_hz)
+    except InputError as error:
+        raise ConfigError(f"{where}: [filter] cutoff_hz: {error}") from None
+    return dataclasses.replace(angles, dorsi_plantar=smooth[:, 0], inversion_eversion=smooth[:, 1],
+                               medial_lateral=smooth[:, 2])
