@@ -8,7 +8,12 @@ diameter), two static distractor spots, Gaussian noise σ. Each configuration
 runs on the same frames with the plain aperture centroid and with the Gaussian
 refinement.
 
-    python benchmarks/bench_blobs.py [--frames 40] [--targets 12]
+    python benchmarks/bench_blobs.py [--frames 40] [--targets 12] [--render-frames 60]
+
+A second part runs the project's own standard render
+(``tracker.render.standard_trial("full")``: 1280 × 1024, six ≈ 5 px targets,
+texture std 8, two distractors, the timing-light panel masked) at noise
+σ = 2 and 5 against its exact truth.
 
 Timing is CPU time of this process (``time.process_time``) with OpenCV held to
 one thread, so it reads as "ms on one core" even on a shared machine.
@@ -76,10 +81,47 @@ def run(sigma, frames, n, texture, blur, seed=1):
     return out
 
 
+def standard_render(sigma, n_frames):
+    """RMS, p99, found, false/frame and ms/frame on the standard render's first motion frames."""
+    from tracker.render.standard import standard_trial
+    from tracker.render.trial import render_camera
+
+    scene = standard_trial("full", noise_sigma=sigma)
+    cam = scene.cameras[0]
+    mask = np.zeros((cam.height, cam.width), np.uint8)
+    hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
+    cv2.fillConvexPoly(mask, hull, 1)
+    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+    errs, found, total, false, cpu, n = [], 0, 0, 0, 0.0, 0
+    for fr in render_camera(scene, 0):
+        if fr.calibration:
+            continue
+        t0 = time.process_time()
+        blobs = detect_blobs(fr.image, mask=mask)
+        cpu += time.process_time() - t0
+        truth = fr.target_uv[fr.visible]
+        n += 1
+        total += len(truth)
+        if len(blobs) and len(truth):
+            d, _ = cKDTree(blobs.uv).query(truth)
+            hit = d < 1.5
+            found += int(hit.sum())
+            errs.append(d[hit])
+        if len(blobs):
+            known = np.vstack([truth, cam.distractors[:, :2]])
+            d_all, _ = cKDTree(known).query(blobs.uv)
+            false += int((d_all > 3.0).sum())
+        if n >= n_frames:
+            break
+    e = np.concatenate(errs)
+    return np.sqrt(np.mean(e**2)), np.percentile(e, 99), found / total, false / n, cpu / n * 1e3, n
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--targets", type=int, default=12)
+    ap.add_argument("--render-frames", type=int, default=60)
     args = ap.parse_args()
     cv2.setNumThreads(1)
     print(f"{args.frames} frames 1280x1024, {args.targets} targets + 2 distractors per frame")
@@ -90,6 +132,12 @@ def main() -> None:
             for refine, (rms, p99, found, false, ms) in res.items():
                 print(f"{sigma:5.1f} {texture:7.1f} {blur:4.1f} {refine:9s}| {rms:6.3f} {p99:7.3f} "
                       f"{100 * found:6.2f}% {false:11.2f} {ms:9.2f}")
+    if args.render_frames:
+        print("standard render (full), camera 1, first motion frames:")
+        for sigma in (2.0, 5.0):
+            rms, p99, found, false, ms, n = standard_render(sigma, args.render_frames)
+            print(f"  sigma {sigma}: {n} frames, rms {rms:.3f} px, p99 {p99:.3f} px, found {100 * found:.2f}%, "
+                  f"false {false:.2f}/frame, {ms:.2f} ms/frame")
 
 
 if __name__ == "__main__":

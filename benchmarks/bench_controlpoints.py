@@ -10,7 +10,11 @@ structure. Each run of :func:`tracker.controlpoints.identify_control_points`
 is classed as
 
 * ``correct`` -- every visible bead found under its own name, none invented;
-* ``refused`` -- a ``CalibrationError`` (ambiguous, or no fit good enough);
+* ``refused, best was right`` -- ambiguous, and the best assignment in the
+  message leaves the true assignment's RMS (a genuine near-tie of the
+  four-fold symmetry at this noise and scale);
+* ``refused, search missed`` -- ambiguous or no good fit, and the true
+  assignment (which would fit better) was not found;
 * ``wrong``   -- accepted with any bead misnamed, missed or invented.
 
 Run (about 10 minutes on one busy core for the defaults)::
@@ -23,10 +27,12 @@ The figures are quoted in ``docs/control-points.md``.
 from __future__ import annotations
 
 import argparse
+import re
 import time
 
 import numpy as np
 
+from solver.dlt import calibrate_dlt
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.controlpoints import identify_control_points
@@ -40,6 +46,7 @@ SCENARIOS = {
     "2 hidden + 2 extra": (0.3, 2, 2, "thesis"),
     "3 extra, 0.5 px": (0.5, 0, 3, "thesis"),
     "random structure, 1 hidden + 2 extra": (0.3, 1, 2, "random"),
+    "5 hidden + 1 extra (7 visible)": (0.3, 5, 1, "thesis"),
 }
 
 
@@ -89,8 +96,12 @@ def one_run(rng, structure, noise, hidden, extra, **options):
     try:
         found = identify_control_points(points, structure, **options)
     except CalibrationError as error:
-        kind = "refused (ambiguous)" if "ambiguous" in str(error) else "refused (no fit)"
-        return kind, time.perf_counter() - start
+        elapsed = time.perf_counter() - start
+        best = re.search(r"best assignment ([0-9.]+) px RMS", str(error))
+        true_rms = calibrate_dlt(structure.points[seen], observed).rms
+        if best and abs(float(best.group(1)) - true_rms) < 0.006:
+            return "refused, best was right", elapsed
+        return "refused, search missed", elapsed
     elapsed = time.perf_counter() - start
     right = np.array_equal(found.matched, seen) and np.allclose(
         found.uv[seen], truth[seen], atol=6 * noise)
@@ -106,18 +117,21 @@ def main() -> None:
                         help="run only these (default: all)")
     parser.add_argument("--n-subsets", type=int, help="identify_control_points option")
     parser.add_argument("--keep-per-subset", type=int, help="identify_control_points option")
+    parser.add_argument("--min-ratio", type=float, help="identify_control_points option")
     args = parser.parse_args()
     options = {key: value for key, value in
-               (("n_subsets", args.n_subsets), ("keep_per_subset", args.keep_per_subset))
+               (("n_subsets", args.n_subsets), ("keep_per_subset", args.keep_per_subset),
+                ("min_ratio", args.min_ratio))
                if value is not None}
     print(f"{args.cameras} random cameras per scenario, seed {args.seed}, options {options}\n")
-    print("| scenario | correct | refused (ambiguous) | refused (no fit) | wrong "
+    print("| scenario | correct | refused, best was right | refused, search missed | wrong "
           "| median s | 95 % s | max s |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.scenario or SCENARIOS:
         noise, hidden, extra, kind = SCENARIOS[name]
         rng = np.random.default_rng(args.seed)
-        counts = dict.fromkeys(["correct", "refused (ambiguous)", "refused (no fit)", "wrong"], 0)
+        counts = dict.fromkeys(
+            ["correct", "refused, best was right", "refused, search missed", "wrong"], 0)
         times = []
         for _ in range(args.cameras):
             structure = random_structure(rng) if kind == "random" else THESIS_STRUCTURE

@@ -4,18 +4,19 @@ Usage::
 
     python benchmarks/bench_render.py [--out benchmarks/out/render] [--seconds 2.0] [--skip-render]
 
-Renders ``standard_trial("full")`` (FFV1) and an MJPG copy of camera 1, then
-times decoding 1280 x 1024 frames with :class:`tracker.video.VideoReader`
-(``cv2.VideoCapture``, FFmpeg backend) under several settings: decoder
-threads (OpenCV's default, 1, 2), and the grey conversion (``cvtColor`` as
-the reader does, taking one channel of the BGR frame, and
-``CAP_PROP_CONVERT_RGB = 0``, whose output is checked against the truth).
-Prints one line per measurement.
+Renders ``standard_trial("full")`` (FFV1), transcodes camera 1 to MJPG
+and — with imageio-ffmpeg installed — FFVHUFF and H.264, then times
+decoding the 1280 x 1024 frames: bare ``cv2.VideoCapture.read`` (BGR) and
+:class:`tracker.video.VideoReader` with OpenCV's default decoder threads, 1
+and 2 threads, forced BGR + ``cvtColor``, and ``luma_direct=True``. Lossy
+codecs also get their grey-level error against the lossless FFV1. Prints one
+line per file.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import logging
 import time
 from pathlib import Path
@@ -29,11 +30,11 @@ from tracker.video import VideoReader, VideoWriter
 log = logging.getLogger("bench_render")
 
 
-def _decode_rate(path: Path, threads: int | None, limit: int) -> float:
-    """Frames per second through VideoReader.frames() (cvtColor to grey)."""
+def _decode_rate(path: Path, limit: int, **options) -> float:
+    """Frames per second through VideoReader.frames() with reader ``options``."""
     start = time.perf_counter()
     count = 0
-    with VideoReader(path, threads=threads) as video:
+    with VideoReader(path, **options) as video:
         for _, _grey in video.frames():
             count += 1
             if count >= limit:
@@ -41,34 +42,30 @@ def _decode_rate(path: Path, threads: int | None, limit: int) -> float:
     return count / (time.perf_counter() - start)
 
 
-def _raw_rate(path: Path, mode: str, limit: int) -> tuple[float, bool]:
-    """Frames per second of bare cv2 reading with a grey conversion ``mode``; and whether it gave the right grey."""
-    params = [cv2.CAP_PROP_CONVERT_RGB, 0] if mode == "convert_rgb_0" else []
-    capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, params)
-    reference = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
-    ok_ref, first = reference.read()
-    reference.release()
-    expected = cv2.cvtColor(first, cv2.COLOR_BGR2GRAY)
+def _raw_bgr_rate(path: Path, limit: int) -> float:
+    """Frames per second of bare ``cv2.VideoCapture.read`` (BGR, no grey conversion)."""
+    capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
     start = time.perf_counter()
-    count, correct = 0, None
-    while count < limit:
-        ok, frame = capture.read()
-        if not ok:
-            break
-        if mode == "bgr_only":
-            grey = frame
-        elif mode == "channel":
-            grey = frame[:, :, 0]
-        elif mode == "cvtcolor":
-            grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        else:
-            grey = frame
-        if correct is None:
-            correct = mode == "bgr_only" or (grey.shape == expected.shape and bool(np.array_equal(grey, expected)))
+    count = 0
+    while count < limit and capture.read()[0]:
         count += 1
     rate = count / (time.perf_counter() - start)
     capture.release()
-    return rate, bool(correct)
+    return rate
+
+
+def _error(path: Path, reference: Path, limit: int) -> tuple[int, float]:
+    """Max and RMS grey-level difference of the first ``limit`` frames from the lossless reference."""
+    worst, total, count = 0, 0.0, 0
+    with VideoReader(path) as video, VideoReader(reference) as ref:
+        for (_, a), (_, b) in zip(video.frames(), ref.frames()):
+            diff = a.astype(np.int16) - b
+            worst = max(worst, int(np.abs(diff).max()))
+            total += float(np.mean(diff.astype(float) ** 2))
+            count += 1
+            if count >= limit:
+                break
+    return worst, float(np.sqrt(total / count))
 
 
 def main() -> None:
@@ -80,28 +77,33 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     cam1 = args.out / "cam1.mkv"
+    codecs = ["MJPG"] + (["FFVHUFF", "H264"] if importlib.util.find_spec("imageio_ffmpeg") else [])
     if not args.skip_render:
         scene = standard_trial("full", motion_seconds=args.seconds)
         start = time.perf_counter()
         truth = render_trial(scene, args.out)
         elapsed = time.perf_counter() - start
         frames = sum(c.n_frames for c in truth.cameras)
-        print(f"render full standard trial ({args.seconds:g} s motion): {frames} frames in {elapsed:.1f} s = {frames / elapsed:.1f} frames/s (FFV1)")
-        mjpg = args.out / "cam1_mjpg.mkv"
-        start = time.perf_counter()
-        with VideoReader(cam1) as video, VideoWriter(mjpg, video.info.width, video.info.height, 100.0, "MJPG") as writer:
-            for _, grey in video.frames():
-                writer.write(grey)
-        print(f"transcode cam1 to MJPG: {time.perf_counter() - start:.1f} s")
-    for name in ("cam1.mkv", "cam1_mjpg.mkv"):
+        print(f"render full standard trial ({args.seconds:g} s motion, FFV1): {frames} frames in {elapsed:.1f} s = {frames / elapsed:.1f} frames/s")
+        for codec in codecs:
+            start = time.perf_counter()
+            with VideoReader(cam1) as video, VideoWriter(args.out / f"cam1_{codec}.mkv", video.info.width, video.info.height, 100.0, codec) as writer:
+                for _, grey in video.frames():
+                    writer.write(grey)
+            print(f"transcode cam1 to {codec}: {time.perf_counter() - start:.1f} s (includes decoding the FFV1)")
+    for name in ["cam1.mkv"] + [f"cam1_{codec}.mkv" for codec in codecs]:
         path = args.out / name
-        size_mb = path.stat().st_size / 1e6
-        for threads in (None, 1, 2):
-            rate = _decode_rate(path, threads, args.frames)
-            print(f"{name} ({size_mb:.0f} MB) VideoReader threads={threads}: {rate:.1f} frames/s")
-        for mode in ("bgr_only", "channel", "cvtcolor", "convert_rgb_0"):
-            rate, correct = _raw_rate(path, mode, args.frames)
-            print(f"{name} raw cv2 read + {mode}: {rate:.1f} frames/s, grey correct: {correct}")
+        info = VideoReader(path).info
+        size_mb = path.stat().st_size / 1e6 / max(info.frame_count_hint, 1)
+        line = [f"{name} [{info.pixel_format}] {size_mb:.2f} MB/frame:"]
+        line.append(f"raw cv2 BGR {_raw_bgr_rate(path, args.frames):.0f}")
+        for label, options in (("reader", {}), ("threads=1", {"threads": 1}), ("threads=2", {"threads": 2}),
+                               ("via BGR", {"luma_direct": False}), ("luma_direct", {"luma_direct": True})):
+            line.append(f"{label} {_decode_rate(path, args.frames, **options):.0f}")
+        if name != "cam1.mkv":
+            worst, rms = _error(path, cam1, 20)
+            line.append(f"| error vs FFV1: max {worst}, RMS {rms:.2f} grey levels")
+        print(" ".join(line) + " (frames/s)")
 
 
 if __name__ == "__main__":

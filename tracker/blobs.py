@@ -249,6 +249,7 @@ def detect_blobs(
 
 
 def _check_inputs(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The frame as a contiguous uint8 array and the mask as bool; InputError otherwise."""
     grey = np.asarray(grey)
     if grey.ndim != 2 or grey.dtype != np.uint8 or min(grey.shape) < 8:
         raise InputError(
@@ -266,6 +267,7 @@ def _check_inputs(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray
 
 
 def _empty(sigma: float) -> Blobs:
+    """No blobs."""
     z = np.zeros(0)
     return Blobs(np.zeros((0, 2)), z, z.copy(), z.copy(), z.copy(), z.copy(), float(sigma))
 
@@ -321,9 +323,26 @@ def _noise_sigma(
         g = g[~mask[: hb * scale : step, : wb * scale : step]]
     if g.size == 0:
         return float(params.min_noise_sigma)
-    g = g.ravel()
-    mad = np.median(np.abs(g - np.median(g)))
+    g = g.ravel().astype(np.int64) + 255  # 0 .. 510
+    centre = _histogram_median(np.bincount(g, minlength=511))  # median of g, plus 255
+    deviation = np.abs(g - centre)
+    mad = _histogram_median(np.bincount(np.rint(deviation).astype(np.int64), minlength=511))
     return float(max(_MAD_TO_SIGMA * mad, params.min_noise_sigma))
+
+
+def _histogram_median(counts: np.ndarray) -> float:
+    """Median of small non-negative integers from their histogram ``counts`` (K,).
+
+    Returns the (interpolated) value, as an index offset: for a histogram of
+    ``g + 255`` it is the median of ``g`` plus 255. Linear interpolation
+    inside the median bin (values spread over ``[k - 0.5, k + 0.5)``) keeps
+    it continuous, which matters when the noise spans only a few grey levels.
+    """
+    cum = np.cumsum(counts)
+    half = cum[-1] / 2.0
+    k = int(np.searchsorted(cum, half))
+    below = cum[k - 1] if k > 0 else 0
+    return float(k - 0.5 + (half - below) / max(counts[k], 1))
 
 
 def _seeds(half: np.ndarray, foreground: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -363,9 +382,9 @@ def _drop_shoulders(
     """Indices of seeds that are separate blobs, not noise maxima on a brighter blob.
 
     A seed is dropped when a brighter seed within ``reach`` half-frame pixels
-    is joined to it by a straight path whose level (3 × 3 mean of the half
-    frame) never dips more than ``min_dip`` (per seed, grey levels) below the
-    dimmer seed. Of equal seeds the later one is the dimmer.
+    is joined to it by a straight path whose level (plus-shaped 5-pixel mean
+    of the half frame) never dips more than ``min_dip`` (per seed, grey
+    levels) below both ends. Of equal seeds the later one is the dimmer.
     """
     if seeds.shape[0] < 2:
         return np.arange(seeds.shape[0])
@@ -378,15 +397,15 @@ def _drop_shoulders(
     t = np.linspace(0.0, 1.0, int(np.ceil(2 * reach)) + 1)
     path = seeds[dim, None, :] + t[None, :, None] * (seeds[bright] - seeds[dim])[:, None, :]
     path = np.rint(path).astype(np.intp)
-    # 3 × 3 means of the half frame along the path (noise σ/6): a flat noisy
-    # top does not fake a dip.
-    hh, hw = half.shape
-    level = np.zeros(path.shape[:2])
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            level += half[np.clip(path[..., 0] + dr, 0, hh - 1), np.clip(path[..., 1] + dc, 0, hw - 1)]
-    # The dip is measured on the same 3 × 3 means, from the dimmer seed's own.
-    joined = (level[:, 0] - level.min(axis=1)) / 9.0 < min_dip[dim]
+    # Plus-shaped 5-pixel means of the half frame along the path (noise σ/4,
+    # about 4 full pixels of smoothing): a noisy flat top does not fake a dip,
+    # a real gap between spots a few pixels apart survives.
+    plus = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.float32) / 5.0
+    smooth = cv2.filter2D(half, cv2.CV_32F, plus, borderType=cv2.BORDER_REPLICATE)
+    level = smooth[path[..., 0], path[..., 1]]
+    # A saddle is a low between the two ends.
+    dip = np.minimum(level[:, 0], level[:, -1]) - level.min(axis=1)
+    joined = dip < min_dip[dim]
     keep = np.ones(seeds.shape[0], bool)
     keep[dim[joined]] = False
     return np.flatnonzero(keep)
@@ -505,12 +524,15 @@ def _iterate_centroid(
     """
     start = centre
     for _ in range(iterations):
-        weight = np.maximum(signal - floor, 0.0) * _aperture(win, centre, radius)
-        flux = weight.sum(axis=1)
+        x, y = _offsets(win, centre)
+        weight = np.maximum(signal - np.float32(floor), 0.0) * np.clip(
+            radius[:, None].astype(np.float32) + np.float32(0.5) - np.sqrt(x * x + y * y), 0.0, 1.0
+        ) * win["valid"]
+        flux = weight.sum(axis=1, dtype=float)
         good = flux > 0
         new = centre.copy()
-        new[good, 0] = (weight[good] * win["u"][good]).sum(axis=1) / flux[good]
-        new[good, 1] = (weight[good] * win["v"][good]).sum(axis=1) / flux[good]
+        new[good, 0] += (weight[good] * x[good]).sum(axis=1, dtype=float) / flux[good]
+        new[good, 1] += (weight[good] * y[good]).sum(axis=1, dtype=float) / flux[good]
         near = np.hypot(*(new - start).T) <= walk
         new = np.where(near[:, None], new, centre)
         step = np.abs(new - centre).max(axis=1)
@@ -530,26 +552,34 @@ def _window(
 ) -> dict[str, np.ndarray]:
     """Gather a full-resolution square window around each base pixel (arrays (S, P)).
 
-    ``base`` is (S, 2) ``(row, col)``; ``du``, ``dv`` (P,) the offsets. ``u``,
-    ``v`` are pixel-centre coordinates, ``value`` grey levels, ``fg`` the
+    ``base`` is (S, 2) ``(row, col)``; ``du``, ``dv`` (P,) the offsets (kept,
+    with ``base`` as ``(u, v)``, so positions are formed relative to a centre
+    in float32 without losing precision). ``value`` is grey levels, ``fg`` the
     half-frame foreground flag of the pixel and ``valid`` False outside the
     frame or on the mask.
     """
     h, w = grey.shape
-    u = base[:, 1:2] + du[None, :]
-    v = base[:, 0:1] + dv[None, :]
+    u = base[:, 1:2] + du[None, :].astype(np.int64)
+    v = base[:, 0:1] + dv[None, :].astype(np.int64)
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ui = np.clip(u, 0, w - 1).astype(np.intp)
-    vi = np.clip(v, 0, h - 1).astype(np.intp)
+    ui = np.clip(u, 0, w - 1)
+    vi = np.clip(v, 0, h - 1)
     valid = inside if mask is None else inside & ~mask[vi, ui]
     fh, fw = foreground.shape
     return {
-        "u": u,
-        "v": v,
-        "value": grey[vi, ui].astype(float),
+        "base": base[:, ::-1].astype(float),  # (S, 2) u, v of the window centre pixel
+        "du": du.astype(np.float32),
+        "dv": dv.astype(np.float32),
+        "value": grey[vi, ui].astype(np.float32),
         "fg": foreground[np.minimum(vi // 2, fh - 1), np.minimum(ui // 2, fw - 1)],
         "valid": valid,
     }
+
+
+def _offsets(win: dict[str, np.ndarray], centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Window pixel positions relative to ``centre`` (S, 2): ``x``, ``y`` of shape (S, P), float32 px."""
+    shift = (centre - win["base"]).astype(np.float32)
+    return win["du"][None, :] - shift[:, :1], win["dv"][None, :] - shift[:, 1:]
 
 
 def _aperture_radius(
@@ -631,9 +661,10 @@ XX
 
 
 def _aperture(win: dict[str, np.ndarray], centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Soft-edged circular aperture weight in [0, 1], (S, P), 0 at invalid pixels."""
-    r = np.hypot(win["u"] - centre[:, :1], win["v"] - centre[:, 1:])
-    return np.clip(radius[:, None] + 0.5 - r, 0.0, 1.0) * win["valid"]
+    """Soft-edged circular aperture weight in [0, 1], (S, P) float32, 0 at invalid pixels."""
+    x, y = _offsets(win, centre)
+    r = np.sqrt(x * x + y * y)
+    return np.clip(radius[:, None].astype(np.float32) + np.float32(0.5) - r, 0.0, 1.0) * win["valid"]
 
 
 def _subtract_background(
@@ -652,17 +683,16 @@ def _subtract_background(
     local_bg : ndarray of shape (S,)
         The background's value at the centre, grey levels.
     """
-    x = win["u"] - centre[:, :1]
-    y = win["v"] - centre[:, 1:]
-    r = np.hypot(x, y)
-    rad = radius[:, None]
-    ring_all = (r > rad + 1.0) & (r <= rad + 1.0 + params.ring_width_px) & win["valid"]
+    x, y = _offsets(win, centre)
+    r = np.sqrt(x * x + y * y)
+    rad = radius[:, None].astype(np.float32)
+    ring_all = (r > rad + 1.0) & (r <= rad + np.float32(1.0 + params.ring_width_px)) & win["valid"]
     ring = ring_all & ~win["fg"]
-    rw = ring.astype(float)
+    rw = ring.astype(np.float32)
     basis = np.stack([rw, rw * x, rw * y], axis=1)  # (S, 3, P)
     design = np.stack([np.ones_like(x), x, y], axis=2)  # (S, P, 3)
-    normal = basis @ design  # (S, 3, 3)
-    rhs = basis @ win["value"][..., None]  # (S, 3, 1)
+    normal = (basis @ design).astype(float)  # (S, 3, 3)
+    rhs = (basis @ win["value"][..., None]).astype(float)  # (S, 3, 1)
     coef = np.zeros((centre.shape[0], 3))
     det = np.linalg.det(normal)
     fit = (rw.sum(axis=1) >= 12) & (np.abs(det) > 1e-6)
@@ -671,7 +701,8 @@ def _subtract_background(
     for k in np.flatnonzero(~fit):  # rare: a blob crowded by others or by the mask
         ring_values = win["value"][k][ring_all[k]]
         coef[k, 0] = np.median(ring_values) if ring_values.size else np.median(win["value"][k])
-    plane = coef[:, :1] + coef[:, 1:2] * x + coef[:, 2:3] * y
+    c = coef.astype(np.float32)
+    plane = c[:, :1] + c[:, 1:2] * x + c[:, 2:3] * y
     signal = (win["value"] - plane) * win["valid"]
     return signal, coef[:, 0]
 
@@ -681,15 +712,14 @@ def _shape_figures(
 ) -> dict[str, np.ndarray]:
     """Flux, peak, half-maximum diameter and elongation per blob (each (S,))."""
     weight = signal * aperture
-    flux = weight.sum(axis=1)
+    flux = weight.sum(axis=1, dtype=float)
     inside = aperture > 0
     peak = np.where(inside, signal, -np.inf).max(axis=1)
     above = inside & (signal >= 0.5 * peak[:, None])
     diameter = 2.0 * np.sqrt(above.sum(axis=1) / np.pi)
     pos = np.clip(weight, 0.0, None)
     total = np.maximum(pos.sum(axis=1), 1e-12)
-    x = win["u"] - centre[:, :1]
-    y = win["v"] - centre[:, 1:]
+    x, y = _offsets(win, centre)
     sxx = (pos * x * x).sum(axis=1) / total
     syy = (pos * y * y).sum(axis=1) / total
     sxy = (pos * x * y).sum(axis=1) / total
@@ -720,7 +750,9 @@ def _gaussian_refine(
         Refined ``(u, v)``, pixels.
     """
     wts = (aperture > 0).astype(float)
-    u, v = win["u"], win["v"]
+    signal = signal.astype(float)
+    u = win["base"][:, :1] + win["du"][None, :].astype(float)
+    v = win["base"][:, 1:] + win["dv"][None, :].astype(float)
     u0, v0 = centre[:, 0].copy(), centre[:, 1].copy()
     pos = np.clip(signal * wts, 0, None)
     amp = pos.max(axis=1)

@@ -341,7 +341,8 @@ class Identification:
         RMS of the matched points' residuals, px.
     runner_up_rms : float
         The best conflicting assignment's RMS on the winner's footing (see
-        :attr:`Candidate.rms`), px; ``inf`` if the search found none.
+        :attr:`Candidate.rms`), px; at most the final gate, and the gate when
+        the search found no conflicting assignment.
     matched : ndarray of shape (M,), bool
         True where the structure point was found.
     manual : ndarray of shape (M,), bool
@@ -638,7 +639,10 @@ def _fit_dlt_batch(
     spread = np.linalg.eigvalsh(np.swapaxes(centred, 1, 2) @ centred)
     conditioned = (count >= _MIN_DLT_POINTS) & (spread[:, 0] > _COPLANAR_TOL**2 * spread[:, -1])
     normal[~conditioned] = np.eye(11)
-    inverse = np.linalg.inv(normal)
+    # A ridge of 1e-12 of the mean diagonal changes no real solution but keeps
+    # an exactly singular system (collinear image points) from raising.
+    ridge = 1e-12 * np.trace(normal, axis1=1, axis2=2) / 11.0
+    inverse = np.linalg.inv(normal + ridge[:, None, None] * np.eye(11))
     solution = inverse @ (np.swapaxes(flat, 1, 2) @ rhs)  # (C, 11, 1)
     p = np.concatenate([solution[..., 0], np.ones((c, 1))], axis=1).reshape(c, 3, 4)
 
@@ -789,7 +793,10 @@ def _prepare_fixed(
                 f"identify_control_points: fixed point {name!r} is not in the "
                 f"structure ({', '.join(names)}); fix the corrections file's target name."
             )
-        uv = np.asarray(value, dtype=np.float64).reshape(-1)
+        try:
+            uv = np.asarray(value, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            uv = np.empty(0)
         if uv.shape != (2,):
             raise InputError(
                 f"identify_control_points: fixed point {name!r} must be (u, v), got {value!r}."
@@ -848,7 +855,7 @@ class _NearestGrid:
         axes = [self.lo[k] + self.cell * np.arange(shape[k]) for k in range(2)]
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
         distance, _ = cKDTree(points).query(centres, k=1, distance_upper_bound=gate)
-        self.table = np.minimum(distance**2, self.gate2).reshape(shape)
+        self.table = np.minimum(distance**2, self.gate2).reshape(shape).astype(np.float32)
 
     def __call__(self, uv: np.ndarray) -> np.ndarray:
         """Truncated squared distance for points ``uv`` of shape (..., 2)."""
@@ -919,7 +926,7 @@ def _hypotheses(
     found: dict[bytes, np.ndarray] = {}
     # (H, M, 4): row j of each hypothesis' [X_j, 1] inv([X_t, 1]); times the
     # subset's (4, 2) image points it is the projection of every point.
-    mixing = xyz_h @ inverse
+    mixing = (xyz_h @ inverse).astype(np.float32)  # ranking only: float32 halves the traffic
     for subset in _image_subsets(uv_n, n_subsets):
         hyp_mixing = mixing
         if not allowed.all():
@@ -927,7 +934,7 @@ def _hypotheses(
         scores = np.full(len(hyp_mixing), gate2 * (m - len(generic_rows) - len(manual_rows)))
         for start in range(0, len(hyp_mixing), _BATCH):
             stop = start + _BATCH
-            projected = hyp_mixing[start:stop] @ uv_n[subset]  # (H, M, 2)
+            projected = hyp_mixing[start:stop] @ uv_n[subset].astype(np.float32)  # (H, M, 2)
             if len(generic_rows) < m:
                 scores[start:stop] += nearest(projected[:, generic_rows]).sum(axis=1)
                 offset = projected[:, manual_rows] - uv_n[manual_cols]
@@ -935,7 +942,7 @@ def _hypotheses(
             else:
                 scores[start:stop] += nearest(projected).sum(axis=1)
         best = np.argsort(scores, kind="stable")[:keep_per_subset]
-        projected = hyp_mixing[best] @ uv_n[subset]
+        projected = hyp_mixing[best].astype(np.float64) @ uv_n[subset]
         d2 = np.sum((projected[:, :, None, :] - uv_n[None, None]) ** 2, axis=3)
         assignments = _gated_assignments(d2, gate2, allowed, forced, greedy=True)
         distinct = _distinct(d2, assignments) | forced.any(axis=1)
@@ -1092,9 +1099,9 @@ def identify_control_points(
     min_ratio: float = 3.0,
     gate_px: float = 6.0,
     noise_floor_px: float = 0.15,
-    camera_name: str = "camera",
+    camera_name: str | None = None,
     frame: int = 0,
-    min_matched: int = 8,
+    min_matched: int | None = None,
     n_subsets: int = 24,
     keep_per_subset: int = 80,
     max_candidates: int = 300,
@@ -1127,18 +1134,20 @@ def identify_control_points(
     noise_floor_px : float, default 0.15
         RMS below which two fits are not told apart (guards against
         near-exact fits of few points).
-    camera_name : str, default "camera"
-        Used in error messages and the suggested corrections rows.
+    camera_name : str, optional
+        Camera name (SPEC section 2) for error messages and the suggested
+        corrections rows; without it messages carry no camera prefix and the
+        rows say ``CAMERA``.
     frame : int, default 0
         Frame number for the suggested corrections rows.
-    min_matched : int, default 8
-        Fewest matched control points accepted. Each point beyond 6 adds two
-        equations of redundancy; with 6 or 7 almost any assignment fits, so
-        the residual cannot tell right from wrong (see the docs' figures).
-        Manual points count.
-    n_subsets : int, default 12
+    min_matched : int, optional
+        Fewest matched control points accepted (manual points count); default
+        ``min(7, M)``. Six points leave one redundant equation, so almost any
+        assignment of 6 of 12 beads fits and the residual cannot tell right
+        from wrong (``docs/control-points.md``); each point beyond adds two.
+    n_subsets : int, default 24
         Image 4-subsets used to make hypotheses.
-    keep_per_subset : int, default 150
+    keep_per_subset : int, default 80
         Hypotheses per subset carried into DLT refinement.
     max_candidates : int, default 300
         Candidates kept between refinement iterations.
@@ -1154,16 +1163,33 @@ def identify_control_points(
     InputError
         Malformed arguments.
     CalibrationError
-        Too few points; no assignment fits within ``max_rms_px``; or the
-        assignment is ambiguous (message names the best candidates, how they
-        differ, and the corrections rows that settle it).
+        Too few, collinear or too many points; the best assignment matches
+        fewer than ``min_matched`` points or leaves more than ``max_rms_px``;
+        or the assignment is ambiguous (the message names the best
+        candidates, how they differ, and the corrections rows that settle it).
+
+    Notes
+    -----
+    The search and the decision rule are described in the module docstring
+    and, with measured success rates, in ``docs/control-points.md``. Time is
+    about 0.35 s for the 12-point thesis structure on one unloaded core and
+    grows as ``M (M-1) (M-2) (M-3)`` with the number of structure points.
+
+    Examples
+    --------
+    >>> from solver.structure import THESIS_STRUCTURE
+    >>> found = identify_control_points(constellation.uv, THESIS_STRUCTURE,
+    ...                                 camera_name="cam1")  # doctest: +SKIP
+    >>> found.uv[THESIS_STRUCTURE.index("CP6")]  # doctest: +SKIP
     """
     names = tuple(structure.names)
     xyz = np.asarray(structure.points, dtype=np.float64)
     img = np.asarray(image_points, dtype=np.float64)
     if img.size == 0:
         img = img.reshape(0, 2)
-    where = f"{camera_name}: identify_control_points"
+    where = "identify_control_points" if camera_name is None else \
+        f"{camera_name}: identify_control_points"
+    label = camera_name or "CAMERA"
     if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) != len(names):
         raise InputError(
             f"{where}: structure points must have shape ({len(names)}, 3), got {xyz.shape}."
@@ -1194,9 +1220,17 @@ def identify_control_points(
         raise CalibrationError(
             f"{where}: only {len(points)} candidate points in frame {frame}, a DLT "
             f"needs {_MIN_DLT_POINTS}; make the structure's beads visible or place "
-            f"them in the corrections file ('{camera_name},{frame},{names[0]},u,v')."
+            f"them in the corrections file ('{label},{frame},{names[0]},u,v')."
         )
 
+    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if singular[-1] <= 1e-6 * max(singular[0], 1e-300):
+        raise CalibrationError(
+            f"{where}: the {len(points)} candidate points in frame {frame} are collinear "
+            f"or coincide, so they cannot be the structure's beads; check the detections "
+            f"or place control points in the corrections file ('{label},{frame},"
+            f"{names[0]},u,v')."
+        )
     centre_3d, scale_3d = _similarity(xyz)
     centre_2d, scale_2d = _similarity(points)
     xyz_n = (xyz - centre_3d) * scale_3d
@@ -1219,14 +1253,16 @@ def identify_control_points(
             f"{where}: no assignment of the {len(points)} points in frame {frame} to "
             f"the structure gives a valid DLT; check the structure file, or place "
             f"at least 6 control points in the corrections file "
-            f"('{camera_name},{frame},{names[0]},u,v')."
+            f"('{label},{frame},{names[0]},u,v')."
         )
 
     scored = _score(assignment, residual2 / scale_2d**2, valid, gate_px)
     winner = assignment[scored.best]
     n_w = int(scored.n_matched[scored.best])
     runner_up = scored.rivals[0] if len(scored.rivals) else None
-    runner_up_rms = float(scored.footing[runner_up]) if runner_up is not None else float("inf")
+    # A rival matching nothing leaves exactly the gate on the winner's footing,
+    # which bounds every rival's figure; it stands in when none was found.
+    runner_up_rms = float(scored.footing[runner_up]) if runner_up is not None else gate_px
     candidates = tuple(
         Candidate(
             assignment=tuple(int(original[i]) if i >= 0 else -1 for i in assignment[c]),
@@ -1246,11 +1282,13 @@ def identify_control_points(
     image_index = np.where(winner >= 0, original[np.maximum(winner, 0)], -1)
     logger.info(
         "%s frame %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
-        "(%d refined candidates)", camera_name, frame, n_w, m, rms, runner_up_rms,
+        "(%d refined candidates)", label, frame, n_w, m, rms, runner_up_rms,
         len(assignment),
     )
 
-    hint = f"place control points in the corrections file ('{camera_name},{frame},{names[0]},u,v')"
+    hint = f"place control points in the corrections file ('{label},{frame},{names[0]},u,v')"
+    if min_matched is None:
+        min_matched = min(7, m)
     if n_w < max(min_matched, _MIN_DLT_POINTS):
         raise CalibrationError(
             f"{where}: best assignment in frame {frame} matches only {n_w} of {m} control "
@@ -1263,14 +1301,15 @@ def identify_control_points(
             f"points with {rms:.2f} px RMS (limit {max_rms_px:g} px); check the beads' "
             f"detections (a bead merged with another spot?) or {hint}."
         )
-    if runner_up_rms < min_ratio * max(rms, noise_floor_px):
+    if runner_up is not None and runner_up_rms < min_ratio * max(rms, noise_floor_px):
         disputed = [j for j in range(m) if winner[j] >= 0 and not manual[j]
                     and assignment[runner_up][j] != winner[j]]
         rows = "; ".join(
-            f"'{camera_name},{frame},{names[j]},{uv[j, 0]:.2f},{uv[j, 1]:.2f}'"
+            f"'{label},{frame},{names[j]},{uv[j, 0]:.2f},{uv[j, 1]:.2f}'"
             for j in (disputed or list(np.flatnonzero(winner >= 0)))[:2])
+        prefix = "" if camera_name is None else f"{camera_name}: "
         raise CalibrationError(
-            f"{camera_name}: control points ambiguous in frame {frame}: best "
+            f"{prefix}control points ambiguous in frame {frame}: best "
             f"assignment {rms:.2f} px RMS, next {runner_up_rms:.2f} px "
             f"({candidates[1].differences}); add rows such as {rows} (each the "
             f"point's true name and position) to the corrections file to settle it."

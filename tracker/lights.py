@@ -79,6 +79,8 @@ SATURATION_LEVEL = 250.0
 """A lamp whose mean level reaches this is treated as saturated (8-bit video)."""
 _SAMPLE_RADIUS = 0.6
 """Fraction of the lamp radius sampled: the inner disc, clear of the anti-aliased rim."""
+_MAX_SAMPLES = 48
+"""Most pixels averaged per lamp and frame (noise falls as 1/√n; cost as n)."""
 _PYRAMID_LEVELS = 4
 _TOPHAT_SIZE = 15
 
@@ -236,15 +238,15 @@ class LampCalibration:
     ----------
     unlit : ndarray of shape (10, 4)
         Grey level of each lamp while unlit.
-    full : float
-        Excess over unlit of a lamp lit for a whole exposure, grey levels
-        (as if unclipped); NaN if it could not be learned.
+    full : ndarray of shape (10, 4)
+        Per lamp, the excess over unlit of the lamp lit for a whole exposure,
+        grey levels (as if unclipped); NaN if it could not be learned.
     exposure_s : float
         Exposure duration, seconds; NaN if it could not be learned.
     """
 
     unlit: np.ndarray
-    full: float
+    full: np.ndarray
     exposure_s: float
 
 
@@ -283,6 +285,10 @@ def _build_sampler(panel: PanelLocation, shape: tuple[int, int]):
     # A lamp too small to hold a pixel centre in its inner disc: its nearest pixel.
     nearest = np.argmin(dist2, axis=1)
     inside[np.arange(len(own)), nearest] = True
+    # A large lamp: an even subset of at most _MAX_SAMPLES of its pixels.
+    step = np.ceil(inside.sum(axis=1) / _MAX_SAMPLES).astype(int)[:, None]
+    rank = np.cumsum(inside, axis=1) - 1
+    inside &= rank % step == 0
     lamp = np.nonzero(inside)[0]
     flat_index = (v * width + u)[inside]
     count = np.bincount(lamp, minlength=len(own)).astype(float)
@@ -428,8 +434,9 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
     noise = 1.4826 * _row_median(np.abs(coarse - _row_median(coarse)[:, None]))
     sums = excess.sum(axis=1)  # (F, 4)
     clean = ~saturated.any(axis=1) & (sums > 0)
-    if calibration is not None and np.isfinite(calibration.full):
-        full = np.full(n_frames, float(calibration.full))
+    if calibration is not None and np.all(np.isfinite(calibration.full)):
+        full_lamp = np.broadcast_to(np.asarray(calibration.full, dtype=float), levels.shape)
+        full = np.full(n_frames, float(np.mean(calibration.full)))
     else:
         # Median of the unsaturated columns' sums (NaN where every column saturates).
         n_clean = clean.sum(axis=1)
@@ -437,17 +444,21 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
         lo = ordered[frames, np.maximum(n_clean - 1, 0) // 2]
         hi = ordered[frames, np.minimum(n_clean // 2, N_COLUMNS - 1)]
         full = np.where(n_clean > 0, 0.5 * (lo + hi), np.nan)
+        full_lamp = np.broadcast_to(full[:, None, None], levels.shape)
     threshold = np.maximum(np.maximum(5.0 * noise, 0.01 * _finite_or_zero(full)), 1.0)
     excess = np.where(excess > threshold[:, None, None], excess, 0.0)
-    sums = excess.sum(axis=1)
     # Column fractions: by the column's sum, or, with a saturated lamp, by the
-    # full level with the saturated lamp taking the complement.
+    # full level with the saturated lamp taking the complement. With each
+    # lamp's own full level learned (lamps differ), every fraction is by it:
+    # absolute, and unaffected by a faint lamp lost below the threshold.
     n_sat = saturated.sum(axis=1)  # (F, 4)
     with np.errstate(all="ignore"):
-        by_sum = excess / sums[:, None, :]
-        by_full = excess / full[:, None, None]
+        by_full = excess / full_lamp
+        by_sum = excess / excess.sum(axis=1)[:, None, :]
         rest = np.where(saturated, 0.0, by_full).sum(axis=1)
         complement = np.clip(1.0 - rest, 0.0, 1.0) / np.maximum(n_sat, 1)
+    if calibration is not None and np.all(np.isfinite(calibration.full)):
+        by_sum = by_full
     with_sat = np.where(saturated, complement[:, None, :], by_full)
     fractions = np.where((n_sat > 0)[:, None, :], with_sat, by_sum)
     fractions = _finite_or_zero(fractions)
@@ -631,7 +642,24 @@ def decode_levels(
 
 
 def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCalibration:
-    """Learn a camera's unlit lamp levels, full level and exposure from many frames.
+    """Learn a camera's unlit lamp levels, full levels and exposure from many frames.
+
+    Lamps differ (each its own brightness), and at a steady 100 frames/s the
+    same thousandths lamps are the run's ends in every frame, so nothing here
+    assumes lamps alike. From the good frames' decoded times:
+
+    1. ``unlit`` per lamp: the median level over the frames whose decoded
+       exposure, widened by 0.5 ms either side, leaves the lamp off.
+    2. Relative brightness of each thousandths lamp: its median excess over
+       unlit in the frames where it is interior (lit exactly 1 ms, whatever
+       the small error of the first decoding).
+    3. ``exposure_s``: per frame, the thousandths excesses divided by those
+       relative brightnesses and normalised to sum 1 are the true fractions;
+       interior lamps have ``1 ms / E``. Median over frames.
+    4. ``full`` per lamp: interior excess x E / 1 ms. Lamps that never were
+       interior (and lamps never unlit) take the level proportional to their
+       other level with the ratio the measured lamps show — exact for lamps
+       whose unlit glow and lit light scale alike.
 
     Parameters
     ----------
@@ -643,11 +671,6 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     Returns
     -------
     LampCalibration
-        ``exposure_s``: median of the per-frame estimates from interior
-        thousandths lamps; ``unlit`` per lamp: the median level over the good
-        frames whose decoded time leaves that lamp unlit (the coarse-column
-        median where there is none); ``full``: median over unsaturated lamps
-        lit for more than a fifth of the exposure of excess / decoded fraction.
 
     Raises
     ------
@@ -670,29 +693,99 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     else:
         half = np.nan_to_num(np.array([r.exposure_s for r in good])) / 2.0
     model = lamp_fractions(times - half, times + half)  # (G, 10, 4)
-    unlit_mask = model <= 0.0
-    counts = unlit_mask.sum(axis=0)
-    fallback = float(np.median(levels[:, :, :3]))
-    unlit = np.nanmedian(np.where(unlit_mask | (counts == 0)[None], levels, np.nan), axis=0)
-    unlit = np.where(counts > 0, unlit, fallback)
-    lit = (model > 0.2) & (levels < SATURATION_LEVEL)
-    ratio = (levels - unlit[None]) / np.where(lit, model, 1.0)
-    full = float(np.median(ratio[lit])) if lit.any() else float("nan")
-    if not np.isfinite(exposure) and np.isfinite(full):
+    off = lamp_fractions(times - half - 0.5e-3, times + half + 0.5e-3) <= 0.0
+    unlit = _learn_unlit(levels, off)
+    never_off = off.sum(axis=0) < 3
+    unsaturated = levels < SATURATION_LEVEL
+    full = np.full(unlit.shape, np.nan)
+    if np.isfinite(exposure) and exposure > 0:
+        interior = np.isclose(model, 1e-3 / exposure, rtol=1e-6) & unsaturated
+        interior[..., :3] = False
+        counts = interior.sum(axis=0)
+        samples = np.where(interior, levels, np.nan)
+        interior_level = np.nanmedian(np.where(counts[None] > 0, samples, 0.0), axis=0)
+        interior_level = np.where(counts >= 3, interior_level, np.nan)
+        interior_excess = interior_level - unlit
+        # A lamp lit all video long has no unlit frames: split its interior
+        # level in the unlit : excess ratio of the lamps that show both.
+        both = np.isfinite(interior_excess) & ~never_off
+        if both.any():
+            a = float(np.median(unlit[both] / interior_excess[both]))
+            guess = never_off & np.isfinite(interior_level)
+            unlit = np.where(guess, interior_level * a / (1.0 + a), unlit)
+            interior_excess = interior_level - unlit
+        brightness = _fill_proportional(interior_excess, unlit)
+        exposure = _exposure_from_brightness(levels, unlit, brightness, model, exposure)
+        full = interior_excess * (1000.0 * exposure)
+    else:
+        lit = (model > 0.2) & unsaturated
+        if lit.any():
+            ratio = np.median(((levels - unlit[None]) / np.where(lit, model, 1.0))[lit])
+            full = np.full(unlit.shape, float(ratio))
+    full = _fill_proportional(full, unlit)
+    if not np.isfinite(exposure) and np.all(np.isfinite(full)):
         # Short exposures saturate the interior thousandths lamps; with the
-        # full level known they read by complement and give the exposure.
+        # full levels known they read by complement and give the exposure.
         every = np.stack([r.levels for r in readings])
         again = decode_level_stack(every, calibration=LampCalibration(unlit, full, float("nan")))
         estimates = np.array([r.exposure_estimate_s for r in again if r.confidence >= min_confidence])
         estimates = estimates[np.isfinite(estimates)]
         exposure = float(np.median(estimates)) if estimates.size else float("nan")
     logger.debug(
-        "lamp calibration from %d frames: exposure %.4f ms, full level %.1f",
+        "lamp calibration from %d frames: exposure %.4f ms, mean full level %.1f",
         len(good),
         1000 * exposure,
-        full,
+        float(np.mean(full)),
     )
     return LampCalibration(unlit=unlit, full=full, exposure_s=exposure)
+
+
+def _learn_unlit(levels: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Per-lamp unlit level (10, 4): median of levels (G, 10, 4) where ``off`` (G, 10, 4).
+
+    A lamp off in fewer than three frames (lit all video long) gets the
+    unlit level of the lamps of its column scaled by nothing better: the
+    column's median unlit level.
+    """
+    counts = off.sum(axis=0)
+    unlit = np.nanmedian(np.where(off | (counts < 3)[None], levels, np.nan), axis=0)
+    column = np.array(
+        [np.median(unlit[counts[:, c] >= 3, c]) if (counts[:, c] >= 3).any() else np.median(levels[..., c])
+         for c in range(N_COLUMNS)]
+    )
+    return np.where(counts >= 3, unlit, column[None, :])
+
+
+def _fill_proportional(values: np.ndarray, unlit: np.ndarray) -> np.ndarray:
+    """Fill NaN entries of per-lamp ``values`` (10, 4) as ``ratio * unlit``, ratio from the rest."""
+    known = np.isfinite(values) & (unlit > 0)
+    if not known.any():
+        return values
+    ratio = float(np.median(values[known] / unlit[known]))
+    return np.where(np.isfinite(values), values, ratio * unlit)
+
+
+def _exposure_from_brightness(levels, unlit, brightness, model, exposure_guess) -> float:
+    """Exposure (s) from thousandths fractions corrected for each lamp's brightness.
+
+    Per good frame, the lamps the first decoding (``model`` (G, 10, 4)) shows
+    lit, or that stand clearly above unlit, are the run; their excesses
+    divided by ``brightness`` and normalised to sum 1 are the fractions, and
+    the lamps lit exactly 1 ms give ``E = n_interior / sum of their fractions``.
+    """
+    excess = levels[..., 3] - unlit[None, :, 3]  # (G, 10)
+    noise = 1.4826 * np.median(np.abs(levels[..., :3] - unlit[None, :, :3]))
+    run = (model[..., 3] > 0) | (excess > max(5.0 * noise, 1.0))
+    relative = np.where(run, np.maximum(excess, 0.0) / brightness[None, :, 3], 0.0)
+    total = relative.sum(axis=1)
+    interior = np.isclose(model[..., 3], 1e-3 / exposure_guess, rtol=1e-6)
+    n_interior = interior.sum(axis=1)
+    with np.errstate(all="ignore"):
+        per_frame = n_interior * total / np.where(interior, relative, 0.0).sum(axis=1)
+    per_frame = per_frame[(n_interior > 0) & np.isfinite(per_frame) & (total > 0)]
+    if per_frame.size == 0:
+        return exposure_guess
+    return float(np.median(per_frame)) / 1000.0
 
 
 def redecode(readings, calibration: LampCalibration) -> list[LightReading]:
@@ -782,7 +875,13 @@ def _grow_lattice(seed: int, uv: np.ndarray, tree: cKDTree) -> dict | None:
             break
     if b_index is None:
         return None
-    members = {(0, 0): seed, (1, 0): int(idx[1]), (0, 1): b_index}
+    # Quick rejection: in a full grid the parallelogram closes (seed + a + b
+    # is a lamp too); random spots rarely do, so most seeds stop here.
+    b_vec = uv[b_index] - uv[seed]
+    d_close, close = tree.query(uv[seed] + a + b_vec)
+    if d_close > 0.3 * min(np.linalg.norm(a), np.linalg.norm(b_vec)):
+        return None
+    members = {(0, 0): seed, (1, 0): int(idx[1]), (0, 1): b_index, (1, 1): int(close)}
     tried = set(members)
     for _ in range(40):
         coords = np.array(list(members.keys()), dtype=float)
@@ -887,9 +986,11 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
     image = grey.astype(np.float32)
     best_partial = 0
     n_spots = 0
-    for level in range(_PYRAMID_LEVELS):
+    # Coarse levels first: they hold few candidates, so a panel of lamps a few
+    # pixels across or more is found fast; the fine levels only when needed.
+    for level in reversed(range(_PYRAMID_LEVELS)):
         if min(image.shape) >> level < 2 * _TOPHAT_SIZE:
-            break
+            continue
         uv = _disc_candidates(image, level, min_contrast)
         n_spots = max(n_spots, len(uv))
         if len(uv) < N_ROWS * N_COLUMNS:

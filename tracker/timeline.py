@@ -35,6 +35,7 @@ reading, so a camera stop longer than 10 s is seen modulo 10 s.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -233,14 +234,14 @@ def _confirm(
 
 
 def build_timeline(
-    readings,
+    readings: Sequence[LightReading],
     *,
     nominal_fps: float | None = None,
     tolerance_s: float = 0.3e-3,
     min_confidence: float = 0.5,
     confirm: int = 3,
     max_dropped: int = 25,
-    duplicate_rms: float = 0.75,
+    duplicate_ratio: float = 0.35,
     recalibrate: bool = True,
 ) -> Timeline:
     """Fit a camera's frame times from its timing-light readings.
@@ -263,11 +264,13 @@ def build_timeline(
         Most frame slots that may be missing between two consecutive frames
         of one segment; a larger gap with the grid's phase kept is still one
         segment only up to this many slots.
-    duplicate_rms : float
+    duplicate_ratio : float
         A frame on its predecessor's slot is a duplicate only if its lamp
-        levels differ from the predecessor's by at most this RMS (grey
-        levels): duplicates repeat the image. Otherwise it is a reading one
-        slot off (e.g. a misread hundredths lamp) and is flagged ``misread``.
+        levels differ from the predecessor's by at most this fraction of the
+        typical frame-to-frame difference of the lamp levels (noise):
+        duplicates repeat the image. Otherwise it is a reading one slot off
+        (e.g. a misread hundredths lamp, or a frame from elsewhere) and is
+        flagged ``misread``.
     recalibrate : bool
         Learn the camera's lamp calibration from these readings and decode
         them again with it before fitting.
@@ -289,7 +292,7 @@ def build_timeline(
         min_confidence=min_confidence,
         confirm=confirm,
         max_dropped=max_dropped,
-        duplicate_rms=duplicate_rms,
+        duplicate_ratio=duplicate_ratio,
         recalibrate=recalibrate,
     )
     for fit in timeline.segments:
@@ -321,7 +324,7 @@ def _build_timeline(
     min_confidence,
     confirm,
     max_dropped,
-    duplicate_rms,
+    duplicate_ratio,
     recalibrate,
 ) -> Timeline:
     """:func:`build_timeline` without its logging (also run inside the exposure search)."""
@@ -333,7 +336,7 @@ def _build_timeline(
         min_confidence=min_confidence,
         confirm=confirm,
         max_dropped=max_dropped,
-        duplicate_rms=duplicate_rms,
+        duplicate_ratio=duplicate_ratio,
     )
     calibration = None
     if recalibrate:
@@ -344,6 +347,12 @@ def _build_timeline(
     if calibration is None:
         return _fit_readings(readings, float("nan"), **options)
     decoded = redecode(readings, calibration)
+    # Learn once more from the better decoding (exposure, per-lamp levels).
+    try:
+        calibration = learn_lamp_calibration(decoded, min_confidence=min_confidence)
+        decoded = redecode(readings, calibration)
+    except TimingError:
+        pass
     timeline = _fit_readings(decoded, calibration.exposure_s, **options)
     if np.isfinite(calibration.exposure_s):
         return timeline
@@ -403,7 +412,7 @@ def _fit_readings(
     min_confidence,
     confirm,
     max_dropped,
-    duplicate_rms,
+    duplicate_ratio,
 ) -> Timeline:
     """The forward pass (segments, misreads) and the final fits for decoded readings."""
     n_frames = len(readings)
@@ -436,9 +445,10 @@ def _fit_readings(
     # push every later reading "behind" it.
     tentative: tuple | None = None
     levels = np.stack([r.levels for r in readings])
+    duplicate_limit = duplicate_ratio * _typical_change(levels)
 
     def same_image(a: int, b: int) -> bool:
-        return float(np.sqrt(np.mean((levels[a] - levels[b]) ** 2))) <= duplicate_rms
+        return _level_change(levels[a], levels[b]) <= duplicate_limit
 
     for frame in frames.tolist():
         if segments:
@@ -491,11 +501,13 @@ def _fit_readings(
             f"{frames.size} readable frames of {n_frames}; the lights are misread — check the "
             "panel location (PanelLocation.from_corners) and the exposure"
         )
-    return _assemble(readings, raw_all, spread_all, segments, rejected, tolerance_s, exposure, duplicate_rms)
+    return _assemble(
+        readings, raw_all, spread_all, segments, rejected, tolerance_s, exposure, duplicate_limit
+    )
 
 
 def _assemble(
-    readings, raw_all, spread_all, segments, rejected, tolerance_s, exposure, duplicate_rms
+    readings, raw_all, spread_all, segments, rejected, tolerance_s, exposure, duplicate_limit
 ) -> Timeline:
     """Final fits, slots for every frame, flags and confidences."""
     n_frames = len(readings)
@@ -540,8 +552,8 @@ def _assemble(
     levels = np.stack([r.levels for r in readings])  # (F, 10, 4)
     twin = np.r_[False, accepted[1:] & accepted[:-1] & (segment_of[1:] == segment_of[:-1])]
     twin &= np.r_[False, slot[1:] == slot[:-1]]
-    change = np.r_[0.0, np.sqrt(np.mean((levels[1:] - levels[:-1]) ** 2, axis=(1, 2)))]
-    fake = twin & (change > duplicate_rms)
+    change = np.r_[0.0, _level_change(levels[1:], levels[:-1])]
+    fake = twin & (change > duplicate_limit)
     accepted[fake] = False
     flag[fake] = "misread"
     _place_unaccepted(accepted, segment_of, slot, conf)
@@ -590,6 +602,26 @@ def _assemble(
         segments=tuple(fits),
         exposure_s=float(exposure),
     )
+
+
+def _level_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Robust size of the difference of lamp levels (..., 10, 4): 1.4826 x median |a - b|.
+
+    The median over the 40 lamps ignores the few lamps whose state changed,
+    so for two exposures of one scene it measures the noise (about √2 times
+    a lamp's noise), and for a repeated image it is 0.
+    """
+    diff = np.abs(np.asarray(a) - np.asarray(b)).reshape(*np.shape(a)[:-2], -1)
+    return 1.4826 * np.median(diff, axis=-1)
+
+
+def _typical_change(levels: np.ndarray) -> float:
+    """Median frame-to-frame lamp-level change over a video (F, 10, 4), grey levels."""
+    if levels.shape[0] < 2:
+        return 0.0
+    change = _level_change(levels[1:], levels[:-1])
+    change = change[change > 0]  # repeated images do not count
+    return float(np.median(change)) if change.size else 0.0
 
 
 def _least_squares_line(

@@ -41,9 +41,9 @@ Decisions where the specification is silent:
 - Tentative tracks are not reported as such; when a track is confirmed, the
   rows of its tentative hits are yielded with the confirming frame (they carry
   their own frame numbers and times), so no data is lost.
-- Static spots (reflections, beads, lamps): a track whose detected and
-  manual positions all stay within ``static_max_px`` of their mean over at
-  least ``static_min_rows`` rows is not a target; :func:`link` drops it and
+- Static spots (reflections, beads, lamps): a track with at least
+  ``static_min_rows`` detected rows of which ``static_fraction`` (90 %) stay
+  within ``static_max_px`` of their median is not a target; :func:`link` drops it and
   lists it in :attr:`Tracks2D.static_spots`. Manually named tracks are never
   dropped. The decision needs a track's whole life, so it is made by the table
   builder, not by the online core.
@@ -173,6 +173,10 @@ class TrackingParams:
         A track whose positions all stay within this of their mean is static, px.
     static_min_rows : int
         Only tracks with at least this many measured rows are judged static.
+    static_fraction : float
+        Share of a track's measured rows that must lie within
+        ``static_max_px`` of their median for it to be static (a target
+        passing over a reflection may lend it a detection or two).
     """
 
     model: Literal["velocity", "acceleration"] = "acceleration"
@@ -189,6 +193,7 @@ class TrackingParams:
     drop_static: bool = True
     static_max_px: float = 0.5
     static_min_rows: int = 5
+    static_fraction: float = 0.9
 
     def __post_init__(self) -> None:
         if self.model not in ("velocity", "acceleration"):
@@ -209,6 +214,10 @@ class TrackingParams:
         for name in ("confirm_hits", "static_min_rows"):
             if int(getattr(self, name)) != getattr(self, name):
                 raise ConfigError(f"TrackingParams.{name} is {getattr(self, name)}; give an integer.")
+        if not 0 < self.static_fraction <= 1:
+            raise ConfigError(
+                f"TrackingParams.static_fraction is {self.static_fraction}; give a value in (0, 1]."
+            )
         if not 0 < self.gate_probability < 1:
             raise ConfigError(
                 f"TrackingParams.gate_probability is {self.gate_probability}; give a value in (0, 1)."
@@ -258,7 +267,7 @@ class Tracks2D:
     source : ndarray of shape (R,), str
         ``detected``, ``predicted`` or ``manual``.
     static_spots : ndarray of shape (K, 2)
-        Mean positions of tracks dropped as static spots, px.
+        Median positions of tracks dropped as static spots, px.
     """
 
     frame: np.ndarray
@@ -341,13 +350,16 @@ class _Track:
 
     @property
     def uv(self) -> np.ndarray:
+        """Current position estimate (2,), px."""
         return np.array([self.kf.x[0, 0], self.kf.x[self.order, 0]])
 
     def innovation_cov(self) -> np.ndarray:
+        """Covariance (2, 2) of the innovation of a detection, px²."""
         return self.kf.H @ self.kf.P @ self.kf.H.T + self.kf.R
 
 
 def _normalise_manual(manual) -> dict[int, list[ManualPoint]]:
+    """Manual points grouped by frame; InputError on anything that is not a ManualPoint."""
     if manual is None:
         return {}
     points = manual.values() if isinstance(manual, Mapping) else manual
@@ -447,9 +459,13 @@ def link_iter(
                 "pass frames in increasing time."
             )
         last_time = t
-        dets = np.asarray(fd.uv, float).reshape(-1, 2) if np.size(fd.uv) else np.zeros((0, 2))
-        if np.asarray(fd.uv).ndim != 2 and np.size(fd.uv):
-            raise InputError(f"frame {frame}: detections must have shape (N, 2); got {np.shape(fd.uv)}.")
+        dets = np.asarray(fd.uv, float)
+        if dets.size == 0:
+            dets = np.zeros((0, 2))
+        elif dets.ndim != 2 or dets.shape[1] != 2:
+            raise InputError(
+                f"frame {frame}: detections have shape {dets.shape}; pass an (N, 2) array of (u, v) px."
+            )
         dets = dets[np.all(np.isfinite(dets), axis=1)]
         free = np.ones(dets.shape[0], bool)
         rows: list[Assignment] = []
@@ -634,8 +650,8 @@ def link(
             if sel.sum() < params.static_min_rows:
                 continue
             pts = np.stack([u[sel], v[sel]], axis=1)
-            centre = pts.mean(axis=0)
-            if np.hypot(*(pts - centre).T).max() <= params.static_max_px:
+            centre = np.median(pts, axis=0)
+            if np.mean(np.hypot(*(pts - centre).T) <= params.static_max_px) >= params.static_fraction:
                 keep_track[k] = False
                 static.append(centre)
     if static:

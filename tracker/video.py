@@ -20,13 +20,15 @@ Corrupt bytes that the codec does not detect (no checksum) decode as wrong
 pixels; no reader can tell those apart from real content.
 
 :class:`VideoWriter` writes grey frames with ``cv2.VideoWriter`` (FFV1
-lossless by default, MJPG, XVID, mp4v), or — codec ``"H264"`` — through the
-ffmpeg binary bundled with the optional ``imageio-ffmpeg`` package (extra
-``bench``), never a system ffmpeg.
+lossless by default, MJPG, XVID, mp4v), or — codecs ``"FFVHUFF"`` (lossless
+grey, about 8× faster to decode than FFV1 at 1280 × 1024) and ``"H264"`` —
+through the ffmpeg binary bundled with the optional ``imageio-ffmpeg``
+package (extra ``bench``), never a system ffmpeg.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import subprocess
 from collections.abc import Iterator
@@ -51,6 +53,11 @@ _LUMA_FORMATS = _GREY_FORMATS | {"I420", "IYUV", "YV12"}
 
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
+#: Codecs written through imageio-ffmpeg's bundled ffmpeg: encoder arguments.
+_FFMPEG_CODECS = {
+    "FFVHUFF": ["-c:v", "ffvhuff", "-pix_fmt", "gray"],
+    "H264": ["-c:v", "libx264", "-preset", "veryfast", "-crf", "18", "-pix_fmt", "yuv420p"],
+}
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,23 @@ class VideoInfo:
     fps_hint: float
     frame_count_hint: int
     pixel_format: str = ""
+
+
+@contextlib.contextmanager
+def _quiet_opencv() -> Iterator[None]:
+    """Silence OpenCV's own log while a capture opens, then restore its level.
+
+    Opening prints OpenCV warnings for files it cannot open and for
+    ``CAP_PROP_CONVERT_RGB = 0``; the reader reports problems as
+    :class:`VideoError` instead. (OpenCV's log level is process-wide; it is
+    changed only for the duration of the open call.)
+    """
+    previous = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        cv2.utils.logging.setLogLevel(previous)
 
 
 class VideoReader:
@@ -143,7 +167,8 @@ class VideoReader:
         params = [] if self.threads is None else [cv2.CAP_PROP_N_THREADS, int(self.threads)]
         if self._luma:
             params += [cv2.CAP_PROP_CONVERT_RGB, 0]
-        capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, params)
+        with _quiet_opencv():
+            capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, params)
         if not capture.isOpened():
             capture.release()
             raise VideoError(f"{self.path}: OpenCV's FFmpeg backend cannot open it as a video; convert it (e.g. to FFV1 or MJPG) or check the file")
@@ -221,9 +246,9 @@ class VideoWriter:
         Frame size, px.
     fps : float
         Frame rate stored in the container (a hint for readers).
-    codec : {"FFV1", "MJPG", "XVID", "mp4v", "H264"}, optional
-        "FFV1" (default) is lossless. "H264" needs the ``imageio-ffmpeg``
-        package (optional extra ``bench``).
+    codec : {"FFV1", "MJPG", "XVID", "mp4v", "FFVHUFF", "H264"}, optional
+        "FFV1" (default) and "FFVHUFF" are lossless. "FFVHUFF" and "H264"
+        need the ``imageio-ffmpeg`` package (optional extra ``bench``).
 
     Raises
     ------
@@ -237,26 +262,26 @@ class VideoWriter:
         self.frames_written = 0
         self._pipe = None
         self._writer = None
-        if codec == "H264":
-            self._pipe = self._open_ffmpeg(fps)
+        if codec in _FFMPEG_CODECS:
+            self._pipe = self._open_ffmpeg(fps, codec)
         elif codec in _CV2_FOURCC:
             writer = cv2.VideoWriter(str(self.path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*_CV2_FOURCC[codec]), float(fps), self.size, False)
             if not writer.isOpened():
                 raise VideoError(f"{self.path}: OpenCV cannot open a {codec} writer here; choose FFV1 or MJPG")
             self._writer = writer
         else:
-            raise VideoError(f"{self.path}: unknown codec {codec!r}; choose one of FFV1, MJPG, XVID, mp4v, H264")
+            raise VideoError(f"{self.path}: unknown codec {codec!r}; choose one of FFV1, MJPG, XVID, mp4v, FFVHUFF, H264")
 
-    def _open_ffmpeg(self, fps: float):
+    def _open_ffmpeg(self, fps: float, codec: str):
         try:
             import imageio_ffmpeg
         except ImportError:
-            raise VideoError(f"{self.path}: codec H264 needs the imageio-ffmpeg package (pip install 'cine3d[bench]'); or choose FFV1") from None
+            raise VideoError(f"{self.path}: codec {codec} needs the imageio-ffmpeg package (pip install 'cine3d[bench]'); or choose FFV1") from None
         width, height = self.size
         command = [
             imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error",
             "-f", "rawvideo", "-pix_fmt", "gray", "-s", f"{width}x{height}", "-r", f"{fps}", "-i", "-",
-            "-c:v", "libx264", "-preset", "veryfast", "-crf", "18", "-pix_fmt", "yuv420p", str(self.path),
+            *_FFMPEG_CODECS[codec], str(self.path),
         ]
         return subprocess.Popen(command, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
 
@@ -280,7 +305,7 @@ class VideoWriter:
             pipe, self._pipe = self._pipe, None
             _, err = pipe.communicate()
             if pipe.returncode != 0:
-                raise VideoError(f"{self.path}: ffmpeg failed writing H264 ({err.decode(errors='replace').strip()[:200]}); choose FFV1")
+                raise VideoError(f"{self.path}: ffmpeg failed writing the video ({err.decode(errors='replace').strip()[:200]}); choose FFV1")
 
     def __enter__(self) -> "VideoWriter":
         return self

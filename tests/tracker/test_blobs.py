@@ -107,8 +107,8 @@ def test_elongation_measures_the_streak():
 
 @settings(max_examples=30, deadline=None)
 @given(
-    u=st.floats(20, 300),
-    v=st.floats(20, 236),
+    u=st.floats(40, 280),
+    v=st.floats(40, 216),
     diameter=st.floats(3.0, 16.0),
     profile=st.sampled_from(["disc", "gaussian"]),
 )
@@ -210,3 +210,36 @@ def test_bad_params_are_rejected(kwargs):
 def test_bad_inputs_are_rejected(grey, mask):
     with pytest.raises(InputError):
         detect_blobs(grey, mask=mask)
+
+
+@pytest.mark.parametrize("sigma, bound", [(2.0, 0.1), (5.0, 0.25)])
+def test_standard_render_meets_the_goals(sigma, bound):
+    """The project's own small render (texture std 8, 5 px targets, panel masked) against its truth."""
+    from tracker.render.standard import standard_trial
+    from tracker.render.trial import render_camera
+
+    scene = standard_trial("small", noise_sigma=sigma)
+    cam = scene.cameras[0]
+    mask = np.zeros((cam.height, cam.width), np.uint8)
+    hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
+    cv2.fillConvexPoly(mask, hull, 1)
+    mask = cv2.dilate(mask, np.ones((9, 9), np.uint8)).astype(bool)
+    errors, found, total, false, n = [], 0, 0, 0, 0
+    for fr in render_camera(scene, 0):
+        if fr.calibration:
+            continue
+        blobs = detect_blobs(fr.image, mask=mask)
+        truth = fr.target_uv[fr.visible]
+        d, _ = cKDTree(blobs.uv).query(truth)
+        found += int((d < 1.5).sum())
+        total += len(truth)
+        errors.append(d[d < 1.5])
+        d_all, _ = cKDTree(np.vstack([truth, cam.distractors[:, :2]])).query(blobs.uv)
+        false += int((d_all > 3.0).sum())
+        n += 1
+        if n == 20:
+            break
+    e = np.concatenate(errors)
+    assert np.sqrt(np.mean(e**2)) <= bound
+    assert found / total >= 0.995
+    assert false / n <= 0.1

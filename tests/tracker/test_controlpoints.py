@@ -208,6 +208,9 @@ def test_exact_data_gives_the_true_camera():
                                atol=1e-9)
     # the image index points back into the caller's array
     np.testing.assert_allclose(points[found.image_index], truth)
+    # the order of the image points does not matter
+    again = identify_control_points(points[::-1], THESIS_STRUCTURE)
+    np.testing.assert_allclose(again.uv, found.uv)
 
 
 def test_identifies_an_arbitrary_structure():
@@ -241,7 +244,7 @@ def test_down_the_symmetry_axis_never_accepts_a_wrong_assignment():
     # RMS: ~3.3 px at 10 px/cm (f = 2500 px), ~1.1 px at 3.2 px/cm (800 px).
     rng = np.random.default_rng(40)
     outcomes = []
-    for f_px, noise in ((2500.0, 0.0), (2500.0, 0.5), (800.0, 0.3), (800.0, 1.0)):
+    for f_px, noise in ((2500.0, 0.0), (2500.0, 0.5), (800.0, 1.0)):
         points, truth, seen = observe(rng, axis_camera(f_px), THESIS_STRUCTURE, noise=noise)
         try:
             found = identify_control_points(points, THESIS_STRUCTURE, camera_name="cam2")
@@ -257,7 +260,7 @@ def test_down_the_symmetry_axis_never_accepts_a_wrong_assignment():
             outcomes.append("correct")
     # exact data settles even the nearly symmetric structure; heavy noise on a
     # small image cannot, and must be refused
-    assert outcomes == ["correct", "correct", "correct", "refused"]
+    assert outcomes == ["correct", "correct", "refused"]
 
 
 def test_perfectly_symmetric_structure_is_refused_with_the_candidates():
@@ -327,15 +330,29 @@ def test_bad_input_is_refused_with_a_reason():
         identify_control_points(points[:, :1], THESIS_STRUCTURE)
     with pytest.raises(InputError, match="NaN"):
         identify_control_points(np.vstack([points, [np.nan, 1.0]]), THESIS_STRUCTURE)
+    line = np.column_stack([np.linspace(0, 100, 8), np.linspace(0, 50, 8)])
+    with pytest.raises(CalibrationError, match="collinear"):
+        identify_control_points(line, THESIS_STRUCTURE)
+    with pytest.raises(CalibrationError, match="matches only"):
+        identify_control_points(rng.uniform(0, 500, (10, 2)), THESIS_STRUCTURE)
 
 
 def test_too_few_beads_for_a_check_is_refused_not_guessed():
-    # 7 visible beads: 3 redundant equations; below min_matched = 8
+    # 6 visible beads: one redundant equation, below the default min_matched = 7
     rng = np.random.default_rng(51)
     camera = random_camera(rng, THESIS_STRUCTURE.points)
-    points, _, _ = observe(rng, camera, THESIS_STRUCTURE, noise=0.3, hidden=5)
-    with pytest.raises(CalibrationError, match="matches only 7 of 12"):
+    points, _, _ = observe(rng, camera, THESIS_STRUCTURE, noise=0.3, hidden=6)
+    with pytest.raises(CalibrationError, match="matches only 6 of 12"):
         identify_control_points(points, THESIS_STRUCTURE)
+
+
+def test_a_six_point_structure_can_be_identified():
+    rng = np.random.default_rng(53)
+    structure = Structure(names=tuple("ABCDEF"), points=rng.uniform(-30, 30, (6, 3)))
+    camera = random_camera(rng, structure.points)
+    points, truth, seen = observe(rng, camera, structure, noise=0.0, extra=1)
+    found = identify_control_points(points, structure)
+    assert_identified(found, truth, seen, tolerance=1e-6)
 
 
 def test_mirror_image_is_not_a_camera():

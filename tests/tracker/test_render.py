@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from solver.dlt import DLTCamera, calibrate_dlt, project
 from solver.jca import ankle_angles
@@ -152,8 +155,6 @@ def test_trajectory_hits_keyframes_and_bodies_stay_rigid():
     foot = scene.bodies[0].trajectory
     rotations, translations = foot.pose(foot.times)
     np.testing.assert_allclose(translations, foot.translations, atol=1e-12)
-    from scipy.spatial.transform import Rotation
-
     np.testing.assert_allclose(rotations, Rotation.from_rotvec(foot.rotvecs).as_matrix(), atol=1e-12)
     times = np.linspace(foot.times[0], foot.times[-1], 97)
     positions = target_positions(scene.bodies, scene.targets, times)
@@ -251,6 +252,15 @@ def test_render_is_deterministic_and_seed_matters():
     other = [f.image for f in render_camera(scene.with_options(seed=1), 0)]
     assert all(np.array_equal(a, b) for a, b in zip(first, again))
     assert not np.array_equal(first[3], other[3])
+
+
+def test_a_camera_given_by_coefficients_renders_like_its_pinhole():
+    scene = _flat_scene(noise_sigma=2.0)
+    pinhole = scene.cameras[0].model
+    as_dlt = scene.with_options(cameras=(replace(scene.cameras[0], model=CoefficientCamera(pinhole.coefficients())),))
+    for a, b in zip(render_camera(scene, 0), render_camera(as_dlt, 0)):
+        assert np.abs(a.image.astype(int) - b.image).max() <= 1
+        np.testing.assert_allclose(a.target_uv, b.target_uv, atol=1e-8)
 
 
 def test_occlusion_hides_the_target_and_flags_it():

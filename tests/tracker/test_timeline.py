@@ -146,21 +146,34 @@ def test_unreadable_frames_are_timed_from_their_neighbours():
 
 
 def test_rendered_video_with_every_hazard():
-    """Perspective, distractor spots, noise σ = 5, saturation, the 10 s wrap, a
-    dropped and a duplicated frame, a clock jump, glints and a wrong panel."""
+    """Perspective, distractor spots, noise σ = 5, saturation, lamps ±8 % unlike,
+    the 10 s wrap, a dropped and a duplicated frame, a clock jump, glints and a
+    wrong panel."""
     rate, exposure = 100.3, 0.0047
     first = camera_times(9.62, rate, 40, drop={20}, duplicate={30})
     second = camera_times(13.1234, rate, 30)  # restarted: 3.1 s later, past the wrap
     mids = np.r_[first, second]
+    gain = np.random.default_rng(9).uniform(0.92, 1.08, size=(10, 4))
     frames = list(
-        panel_frames(SHAPE, CORNERS, mids - exposure / 2, mids + exposure / 2, noise=5.0, spots=SPOTS, seed=3)
+        panel_frames(
+            SHAPE, CORNERS, mids - exposure / 2, mids + exposure / 2, noise=5.0, spots=SPOTS, gain=gain, seed=3
+        )
     )
     duplicate = int(np.nonzero(np.diff(mids) == 0)[0][0]) + 1
     frames[duplicate] = frames[duplicate - 1].copy()  # a repeated frame is the same image
     panel = find_panel(frames[0])
     corrupted = []
-    # glints: a reflection saturating an unlit lamp, a lit lamp shadowed
-    for index, (row, col, value) in {12: (7, 1, 255.0), 47: (3, 2, 255.0), 58: (0, 0, 20.0)}.items():
+    # glints: a reflection saturating an unlit tenths or hundredths lamp; a
+    # shadow over the lit seconds lamp
+    def digit(index, column):
+        return int(np.floor(mids[index] * 10**column)) % 10
+
+    hazards = {
+        12: ((digit(12, 1) + 3) % 10, 1, 255.0),
+        47: ((digit(47, 2) + 5) % 10, 2, 255.0),
+        58: (digit(58, 0), 0, 20.0),
+    }
+    for index, (row, col, value) in hazards.items():
         image = frames[index].astype(np.float32)
         u, v = panel.centres[row, col]
         vv, uu = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]]

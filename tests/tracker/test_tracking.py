@@ -266,3 +266,31 @@ def test_decreasing_time_is_rejected():
 def test_bad_params_are_rejected(kwargs):
     with pytest.raises(ConfigError):
         TrackingParams(**kwargs)
+
+
+@pytest.mark.parametrize("camera", [0, 1])
+def test_standard_render_no_swaps(camera):
+    """The project's small standard render: render -> detect_blobs -> link, against the render's truth."""
+    import cv2
+
+    from tracker.render.standard import standard_trial
+    from tracker.render.trial import render_camera
+
+    scene = standard_trial("small")
+    cam = scene.cameras[camera]
+    mask = np.zeros((cam.height, cam.width), np.uint8)
+    hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
+    cv2.fillConvexPoly(mask, hull, 1)
+    mask = cv2.dilate(mask, np.ones((9, 9), np.uint8)).astype(bool)
+    fd, truth = [], []
+    for fr in render_camera(scene, camera):
+        if fr.calibration:
+            continue
+        fd.append(FrameDetections(len(fd), fr.time, detect_blobs(fr.image, mask=mask).uv))
+        truth.append(np.where(fr.visible[:, None], fr.target_uv, 1e6))
+    tracks = link(fd)
+    swaps, fragments, names_of = swaps_and_fragments(tracks, np.arange(len(fd)), np.array(truth))
+    assert swaps == 0
+    assert fragments == 0
+    assert set(names_of) == set(range(len(scene.targets)))
+    assert len(tracks.targets) == len(scene.targets)

@@ -69,12 +69,16 @@ def test_mjpg_round_trip_is_close(tmp_path):
     assert np.abs(decoded.astype(int) - np.stack(frames)).max() <= 3
 
 
-def test_h264_needs_the_bundled_ffmpeg(tmp_path):
+def test_ffmpeg_codecs_need_the_bundled_ffmpeg(tmp_path):
     path = tmp_path / "cam1.mkv"
     if importlib.util.find_spec("imageio_ffmpeg") is None:
-        with pytest.raises(VideoError, match="imageio-ffmpeg"):
-            VideoWriter(path, WIDTH, HEIGHT, 100.0, "H264")
+        for codec in ("H264", "FFVHUFF"):
+            with pytest.raises(VideoError, match="imageio-ffmpeg"):
+                VideoWriter(path, WIDTH, HEIGHT, 100.0, codec)
     else:
+        lossless = _write(tmp_path / "huff.mkv", "FFVHUFF")
+        np.testing.assert_array_equal(read_all_frames(tmp_path / "huff.mkv"), np.stack(lossless))
+        assert VideoReader(tmp_path / "huff.mkv").info.pixel_format == "Y800"
         frames = _write(path, "H264", [np.full((HEIGHT, WIDTH), 8 * i, np.uint8) for i in range(COUNT)])
         decoded = read_all_frames(path)
         assert decoded.shape == (COUNT, HEIGHT, WIDTH)

@@ -374,6 +374,7 @@ def panel_frames(
     spots=None,
     spot_sigma: float = 2.0,
     spot_peak: float = 200.0,
+    gain: np.ndarray | None = None,
     seed: int = 0,
 ) -> Iterator[np.ndarray]:
     """Frames of a static scene holding only the panel (and some bright spots).
@@ -400,6 +401,8 @@ def panel_frames(
         Centres of bright distractor spots, pixels.
     spot_sigma, spot_peak : float
         Spots' Gaussian standard deviation (px) and peak (grey levels).
+    gain : ndarray of shape (10, 4), optional
+        Relative brightness per lamp (see :func:`draw_panel`).
     seed : int
         Seed of the random generator (texture, grain, noise).
 
@@ -425,6 +428,6 @@ def panel_frames(
     t_end = np.atleast_1d(np.asarray(t_end, dtype=float))
     for t0, t1 in zip(t_start, t_end):
         image = base.copy()
-        draw_panel(image, corners, float(t0), float(t1), rng=rng)
+        draw_panel(image, corners, float(t0), float(t1), rng=rng, gain=gain)
         image += rng.normal(0.0, noise, image.shape).astype(np.float32)
         yield np.clip(np.rint(image), 0, 255).astype(np.uint8)

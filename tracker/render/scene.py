@@ -30,7 +30,7 @@ __all__ = ["Occlusion", "CameraSetup", "Scene", "VIDEO_CODECS"]
 log = logging.getLogger(__name__)
 
 #: Codec name -> file extension used by the renderer.
-VIDEO_CODECS = {"FFV1": ".mkv", "MJPG": ".mkv", "XVID": ".avi", "mp4v": ".mp4", "H264": ".mkv"}
+VIDEO_CODECS = {"FFV1": ".mkv", "FFVHUFF": ".mkv", "MJPG": ".mkv", "XVID": ".avi", "mp4v": ".mp4", "H264": ".mkv"}
 
 
 @dataclass(frozen=True)
@@ -102,9 +102,9 @@ class CameraSetup:
     texture_scale_px: float = 6.0
     background_ramp: float = 4.0
     distractors: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
-    occlusions: tuple = ()
-    dropped_frames: tuple = ()
-    duplicated_frames: tuple = ()
+    occlusions: tuple[Occlusion, ...] = ()
+    dropped_frames: tuple[int, ...] = ()
+    duplicated_frames: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         corners = np.asarray(self.panel_corners, dtype=float)
@@ -184,9 +184,9 @@ class Scene:
         the head of each camera's video (SPEC ``--calibration-videos``).
     """
 
-    cameras: tuple
-    bodies: tuple
-    targets: tuple
+    cameras: tuple[CameraSetup, ...]
+    bodies: tuple[RigidBody, ...]
+    targets: tuple[Target, ...]
     structure: Structure = THESIS_STRUCTURE
     bead_diameter_cm: float = 0.95
     bead_peak: float = 150.0

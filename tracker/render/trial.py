@@ -19,8 +19,10 @@ Each frame is composed in float32 grey levels, in this order:
 
 Frames are streamed to the writer — encoded on a second thread while the
 next frame is composed, through a queue of at most a few frames — so memory
-does not depend on the video's length. Every random draw comes from generators seeded by
-``(scene.seed, camera index)``: the same scene renders the same bytes.
+does not depend on the video's length; up to two cameras render at once.
+Every random draw comes from generators seeded by ``(scene.seed, camera
+index)``: the same scene renders the same frames (the container's own
+metadata, e.g. Matroska's segment UID and date, still differs byte-wise).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import logging
 import queue
 import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -146,6 +149,7 @@ def _on_board(camera: CameraSetup, uv: np.ndarray) -> np.ndarray:
 
 
 def _occluded(scene: Scene, camera: CameraSetup, time: float) -> np.ndarray:
+    """(n,) True for the targets that ``camera`` cannot see at mid-exposure ``time`` s."""
     hidden = np.zeros(len(scene.targets), dtype=bool)
     names = scene.target_names
     for occlusion in camera.occlusions:
@@ -299,7 +303,35 @@ def _truth_for(scene: Scene, index: int, video: str, frames: list) -> CameraTrut
     )
 
 
-def render_trial(scene: Scene, out_dir, *, calibration_videos: bool | None = None, show_progress: bool = False) -> TrialTruth:
+def _render_camera_files(scene: Scene, index: int, out: Path, separate: bool, bar) -> tuple:
+    """Render camera ``index`` into its file(s); return (main CameraTruth, calibration CameraTruth or None)."""
+    camera = scene.cameras[index]
+    ext = VIDEO_CODECS[scene.codec]
+    main_name = camera.name + ext
+    cal_name = camera.name + "_cal" + ext
+    rows: dict[str, list] = {main_name: [], cal_name: []}
+    writers = {main_name: VideoWriter(out / main_name, camera.width, camera.height, camera.rate_hz, scene.codec)}
+    if separate:
+        writers[cal_name] = VideoWriter(out / cal_name, camera.width, camera.height, camera.rate_hz, scene.codec)
+    with _EncoderThread(writers) as encoder:
+        for frame in render_camera(scene, index):
+            name = cal_name if (separate and frame.calibration) else main_name
+            encoder.put(name, frame.image)
+            rows[name].append((frame.time, frame.calibration, frame.nominal_index, frame.target_uv, frame.visible))
+            bar.update(1)
+    log.info("rendered %s: %d frames at %g frames/s", camera.name, len(camera.file_order()), camera.rate_hz)
+    main = _truth_for(scene, index, main_name, rows[main_name])
+    return main, (_truth_for(scene, index, cal_name, rows[cal_name]) if separate else None)
+
+
+def render_trial(
+    scene: Scene,
+    out_dir,
+    *,
+    calibration_videos: bool | None = None,
+    show_progress: bool = False,
+    workers: int | None = None,
+) -> TrialTruth:
     """Render every camera's video(s) into ``out_dir`` and save the truth beside them.
 
     Parameters
@@ -313,6 +345,10 @@ def render_trial(scene: Scene, out_dir, *, calibration_videos: bool | None = Non
         Override ``scene.calibration_videos``.
     show_progress : bool, optional
         A tqdm progress bar on stderr.
+    workers : int or None, optional
+        Cameras rendered at the same time, each on its own thread (numpy and
+        OpenCV release the GIL for the heavy work). Default: up to 2.
+        The output does not depend on it.
 
     Returns
     -------
@@ -322,27 +358,14 @@ def render_trial(scene: Scene, out_dir, *, calibration_videos: bool | None = Non
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     separate = scene.calibration_videos if calibration_videos is None else calibration_videos
-    ext = VIDEO_CODECS[scene.codec]
-    mains, cals = [], []
+    count = len(scene.cameras)
+    workers = min(count, 2) if workers is None else max(1, min(int(workers), count))
     total = sum(len(c.file_order()) for c in scene.cameras)
     with tqdm(total=total, disable=not show_progress, unit="frame", desc="render") as bar:
-        for index, camera in enumerate(scene.cameras):
-            main_name = camera.name + ext
-            cal_name = camera.name + "_cal" + ext
-            rows = {main_name: [], cal_name: []}
-            writers = {main_name: VideoWriter(out / main_name, camera.width, camera.height, camera.rate_hz, scene.codec)}
-            if separate:
-                writers[cal_name] = VideoWriter(out / cal_name, camera.width, camera.height, camera.rate_hz, scene.codec)
-            with _EncoderThread(writers) as encoder:
-                for frame in render_camera(scene, index):
-                    name = cal_name if (separate and frame.calibration) else main_name
-                    encoder.put(name, frame.image)
-                    rows[name].append((frame.time, frame.calibration, frame.nominal_index, frame.target_uv, frame.visible))
-                    bar.update(1)
-            mains.append(_truth_for(scene, index, main_name, rows[main_name]))
-            if separate:
-                cals.append(_truth_for(scene, index, cal_name, rows[cal_name]))
-            log.info("rendered %s: %d frames at %g frames/s", camera.name, len(camera.file_order()), camera.rate_hz)
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render") as pool:
+            results = list(pool.map(lambda i: _render_camera_files(scene, i, out, separate, bar), range(count)))
+    mains = [main for main, _ in results]
+    cals = [cal for _, cal in results if cal is not None]
     truth = TrialTruth(
         cameras=tuple(mains),
         calibration_cameras=tuple(cals),

@@ -151,7 +151,7 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True) -> st
     trial = TrialFolder(out)
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
-    scene = standard_trial(size)
+    scene = standard_trial(size, codec="MJPG")  # what lab cameras write; decodes ~8x faster than FFV1
     log.info("rendering the standard trial (%s) into %s", size, videos)
     truth = render_trial(scene, videos, show_progress=show_progress)
     corrections_path, jca_path = write_demo_inputs(out, truth)
