@@ -21,6 +21,11 @@ Run (about 10 minutes on one busy core for the defaults)::
 
     python benchmarks/bench_controlpoints.py --cameras 200
 
+and the real chain (render, detect blobs, average, identify) on the standard
+renders, checked against the renderer's true bead positions::
+
+    python benchmarks/bench_controlpoints.py --render small --render full
+
 The figures are quoted in ``docs/control-points.md``.
 """
 
@@ -108,6 +113,40 @@ def one_run(rng, structure, noise, hidden, extra, **options):
     return ("correct" if right else "wrong"), elapsed
 
 
+def render_check(size: str, seed: int) -> None:
+    """The real chain on the standard render: detect, average, identify."""
+    import cv2
+
+    from tracker.blobs import detect_blobs
+    from tracker.controlpoints import count_static_frames, static_constellation
+    from tracker.render import render_camera, standard_trial
+
+    scene = standard_trial(size, seed=seed)
+    print(f"\nstandard_trial({size!r}, seed={seed}):\n")
+    print("| camera | still frames | static points | beads named | max error px "
+          "| RMS px | runner-up px | identify s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for index, camera in enumerate(scene.cameras):
+        mask = np.zeros((camera.height, camera.width), np.uint8)
+        cv2.fillPoly(mask, [np.round(camera.panel_corners).astype(np.int32)], 1)
+        frames = []
+        for frame in render_camera(scene, index):
+            frames.append(detect_blobs(frame.image, mask=mask.astype(bool)).uv)
+            if len(frames) == camera.calibration_frames + 3:
+                break
+        still = count_static_frames(frames, tolerance_px=1.0)
+        constellation = static_constellation(frames[:still], tolerance_px=1.0)
+        start = time.perf_counter()
+        found = identify_control_points(constellation.uv, scene.structure,
+                                        camera_name=camera.name)
+        elapsed = time.perf_counter() - start
+        error = np.linalg.norm(found.uv - camera.model.project(scene.structure.points), axis=1)
+        print(f"| {camera.name} | {still} of {camera.calibration_frames} | "
+              f"{len(constellation.uv)} | {int(found.matched.sum())} of {len(found.names)} | "
+              f"{np.nanmax(error):.3f} | {found.rms:.3f} | {found.runner_up_rms:.2f} | "
+              f"{elapsed:.2f} |", flush=True)
+
+
 def main() -> None:
     """Run the scenarios and print a Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -118,7 +157,13 @@ def main() -> None:
     parser.add_argument("--n-subsets", type=int, help="identify_control_points option")
     parser.add_argument("--keep-per-subset", type=int, help="identify_control_points option")
     parser.add_argument("--min-ratio", type=float, help="identify_control_points option")
+    parser.add_argument("--render", choices=["small", "full"], action="append",
+                        help="only run the real chain on this standard render")
     args = parser.parse_args()
+    if args.render:
+        for size in args.render:
+            render_check(size, args.seed)
+        return
     options = {key: value for key, value in
                (("n_subsets", args.n_subsets), ("keep_per_subset", args.keep_per_subset),
                 ("min_ratio", args.min_ratio))

@@ -13,7 +13,11 @@ Part 2 (end to end): ``--render-frames`` full-size frames drawn with
 σ = 3, a reflection), ``detect_blobs`` then ``link``; swaps against the
 rendered truth and the cost of detection and tracking per frame.
 
-    python benchmarks/bench_tracking.py [--seconds 5] [--targets 8] [--render-frames 100]
+Part 3: the project's standard render (``standard_trial("full")``, both
+cameras, first ``--standard-frames`` motion frames, panel masked) through
+``detect_blobs`` and ``link`` against its truth.
+
+    python benchmarks/bench_tracking.py [--seconds 5] [--targets 8] [--render-frames 100] [--standard-frames 200]
 
 Swaps: changes of the true target along one reported name. Fragments: extra
 names per true target. Times are CPU time of this process, OpenCV on one
@@ -138,16 +142,47 @@ def part2(n_frames, seed=4):
           f"detect {blob_cpu / n_frames * 1e3:.2f} ms/frame, link {track_cpu / n_frames * 1e3:.2f} ms/frame")
 
 
+def part3(n_frames):
+    from tracker.render.standard import standard_trial
+    from tracker.render.trial import render_camera
+
+    scene = standard_trial("full")
+    for index, cam in enumerate(scene.cameras):
+        mask = np.zeros((cam.height, cam.width), np.uint8)
+        hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
+        cv2.fillConvexPoly(mask, hull, 1)
+        mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+        fd, truth = [], []
+        for fr in render_camera(scene, index):
+            if fr.calibration:
+                continue
+            fd.append(FrameDetections(len(fd), fr.time, detect_blobs(fr.image, mask=mask).uv))
+            truth.append(np.where(fr.visible[:, None], fr.target_uv, 1e6))
+            if len(fd) >= n_frames:
+                break
+        t0 = time.process_time()
+        tracks = link(fd)
+        ms = (time.process_time() - t0) / len(fd) * 1e3
+        swaps, frags, _ = score(tracks, np.arange(len(fd)), np.array(truth))
+        print(f"part 3: standard render camera {index + 1}, {len(fd)} motion frames: swaps {swaps}, "
+              f"fragments {frags}, targets {len(tracks.targets)} of {len(scene.targets)}, "
+              f"static {len(tracks.static_spots)}, predicted rows {int((tracks.source == 'predicted').sum())}, "
+              f"link {ms:.2f} ms/frame")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--targets", type=int, default=8)
     ap.add_argument("--render-frames", type=int, default=100)
+    ap.add_argument("--standard-frames", type=int, default=200)
     args = ap.parse_args()
     cv2.setNumThreads(1)
     part1(args.seconds, args.targets)
     if args.render_frames:
         part2(args.render_frames)
+    if args.standard_frames:
+        part3(args.standard_frames)
 
 
 if __name__ == "__main__":

@@ -363,16 +363,17 @@ def _seeds(half: np.ndarray, foreground: np.ndarray) -> tuple[np.ndarray, np.nda
     rows, cols = pts[:, 1], pts[:, 0]
     value = half[rows, cols].astype(float)
     # Neighbours are looked up among the foreground pixels (row-major sorted);
-    # background neighbours count as lower.
+    # background neighbours count as lower. Ties on a plateau: the first
+    # pixel in row-major order wins (it must beat earlier neighbours strictly).
     linear = rows * w + cols
-    is_max = np.ones(linear.size, bool)
-    for k, (dr, dc) in enumerate([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]):
-        nb = (rows + dr) * w + (cols + dc)
-        inside = (rows + dr >= 0) & (rows + dr < h) & (cols + dc >= 0) & (cols + dc < w)
-        j = np.minimum(np.searchsorted(linear, nb), linear.size - 1)
-        nb_val = np.where(inside & (linear[j] == nb), value[j], -np.inf)
-        # Ties on a plateau: the first pixel in row-major order wins.
-        is_max &= (value > nb_val) if k < 4 else (value >= nb_val)
+    dr = np.array([-1, -1, -1, 0, 0, 1, 1, 1])[:, None]
+    dc = np.array([-1, 0, 1, -1, 1, -1, 0, 1])[:, None]
+    nb = (rows + dr) * w + (cols + dc)  # (8, F)
+    inside = (rows + dr >= 0) & (rows + dr < h) & (cols + dc >= 0) & (cols + dc < w)
+    j = np.minimum(np.searchsorted(linear, nb), linear.size - 1)
+    nb_val = np.where(inside & (linear[j] == nb), value[j], -np.inf)
+    earlier = np.arange(8)[:, None] < 4
+    is_max = np.all(np.where(earlier, value > nb_val, value >= nb_val), axis=0)
     return np.stack([rows[is_max], cols[is_max]], axis=1), value[is_max]
 
 
@@ -388,7 +389,7 @@ def _drop_shoulders(
     """
     if seeds.shape[0] < 2:
         return np.arange(seeds.shape[0])
-    pairs = cKDTree(seeds.astype(float)).query_pairs(reach, output_type="ndarray")
+    pairs = _pairs_within(seeds, reach)
     if pairs.size == 0:
         return np.arange(seeds.shape[0])
     i, j = pairs[:, 0], pairs[:, 1]
@@ -400,9 +401,11 @@ def _drop_shoulders(
     # Plus-shaped 5-pixel means of the half frame along the path (noise σ/4,
     # about 4 full pixels of smoothing): a noisy flat top does not fake a dip,
     # a real gap between spots a few pixels apart survives.
-    plus = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.float32) / 5.0
-    smooth = cv2.filter2D(half, cv2.CV_32F, plus, borderType=cv2.BORDER_REPLICATE)
-    level = smooth[path[..., 0], path[..., 1]]
+    hh, hw = half.shape
+    level = np.zeros(path.shape[:2], np.float32)
+    for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
+        level += half[np.clip(path[..., 0] + dr, 0, hh - 1), np.clip(path[..., 1] + dc, 0, hw - 1)]
+    level /= 5.0
     # A saddle is a low between the two ends.
     dip = np.minimum(level[:, 0], level[:, -1]) - level.min(axis=1)
     joined = dip < min_dip[dim]
@@ -411,9 +414,34 @@ def _drop_shoulders(
     return np.flatnonzero(keep)
 
 
+_BRUTE_FORCE_POINTS = 256
+
+
+def _pairs_within(points: np.ndarray, radius: float) -> np.ndarray:
+    """Index pairs ``(i, j)``, ``i < j``, of points (N, 2) closer than ``radius``: (K, 2) int.
+
+    Brute force for the usual few points (a k-d tree costs more to build than
+    it saves), a k-d tree beyond ``_BRUTE_FORCE_POINTS``.
+    """
+    points = np.asarray(points, float)
+    if points.shape[0] > _BRUTE_FORCE_POINTS:
+        return cKDTree(points).query_pairs(radius, output_type="ndarray")
+    d = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
+    i, j = np.nonzero(np.triu(d <= radius, k=1))
+    return np.stack([i, j], axis=1)
+
+
+def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """Index (M,) of the nearest of ``points`` (N, 2) to each of ``queries`` (M, 2)."""
+    if points.shape[0] > _BRUTE_FORCE_POINTS or points.shape[0] * queries.shape[0] > 1_000_000:
+        return cKDTree(points).query(queries)[1]
+    d2 = ((queries[:, None, :] - points[None, :, :]) ** 2).sum(axis=2)
+    return np.argmin(d2, axis=1)
+
+
 def _thin(points: np.ndarray, value: np.ndarray, radius: float) -> np.ndarray:
     """Indices of points with no brighter point within ``radius`` (ties: lower index wins)."""
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    pairs = _pairs_within(points, radius)
     keep = np.ones(points.shape[0], bool)
     if pairs.size:
         i, j = pairs[:, 0], pairs[:, 1]
@@ -449,8 +477,9 @@ def _measure(
         radius[far], centre[far] = _aperture_radius(half, foreground, background, moved[far], params)
     if centre.shape[0] > 1:
         # Close pairs: keep each aperture on its own side of the midline.
-        nn, _ = cKDTree(centre).query(centre, k=2)
-        radius = np.minimum(radius, np.maximum(0.5 * nn[:, 1] + 1.0, 2.0))
+        d = np.hypot(*(centre[:, None, :] - centre[None, :, :]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        radius = np.minimum(radius, np.maximum(0.5 * d.min(axis=1) + 1.0, 2.0))
     # Windows are gathered at the start centre; seeds are grouped by window
     # size so that one large blob does not inflate every window.
     size = np.ceil(radius + 1.0 + params.ring_width_px + 2.5).astype(int)
@@ -621,13 +650,11 @@ XX
     n = seeds.shape[0]
     crowded = np.zeros(n, bool)
     if n > 1:
-        tree = cKDTree(seeds.astype(float))
-        pairs = tree.query_pairs(2 * reach, output_type="ndarray")
-        crowded[pairs.ravel()] = True
+        crowded[_pairs_within(seeds, 2 * reach).ravel()] = True
     if crowded.any():
         rows, cols = np.nonzero(fg & crowded[:, None])
-        pix = np.stack([v[rows, cols], u[rows, cols]], axis=1)
-        _, nearest = tree.query(pix)
+        pix = np.stack([v[rows, cols], u[rows, cols]], axis=1).astype(float)
+        nearest = _nearest(seeds.astype(float), pix)
         fg[rows[nearest != rows], cols[nearest != rows]] = False
     # Own pixels end at the first empty ring around the seed: foreground
     # beyond a gap belongs to something else (texture, another spot).

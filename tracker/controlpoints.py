@@ -35,7 +35,10 @@ The search (see ``docs/control-points.md`` for the reasoning and the figures):
    re-projected and re-matched with a shrinking gate. Each fit leaves out the
    matches that are not distinct (two beads close in the image) and those
    whose leave-one-out residual stands out, so one swapped pair cannot pull
-   the camera into a wrong local minimum.
+   the camera into a wrong local minimum. Then the best candidates are
+   *grown*: each unmatched structure point is tried on its nearest free image
+   point within a wide reach and refitted, twice, since a DLT fitted to 7 or
+   8 points can predict a further bead tens of pixels off.
 3. *Decision.* Each refined assignment is scored by the MSAC cost
    ``sum_j min(r_j^2, g^2)`` over all structure points (an unmatched point
    costs ``g^2``), with ``g`` the final gate. Mirror-image cameras (a
@@ -75,14 +78,12 @@ logger = logging.getLogger(__name__)
 #: A DLT needs at least this many matched control points (2 equations each).
 _MIN_DLT_POINTS = 6
 
-#: Relative |det| of a normalised homogeneous 4-tuple below which the four
-#: structure points are taken as coplanar (no affine camera from them).
+#: Relative size below which structure points are taken as coplanar: |det| of
+#: a normalised homogeneous 4-tuple (no affine camera from it), and the
+#: smallest/largest scatter singular value of a candidate's matched points.
 _COPLANAR_TOL = 0.05
 
-#: Relative second-smallest singular value of the normalised DLT design
-#: matrix below which a refined assignment does not fix the 11 coefficients.
-
-#: Hypotheses evaluated per numpy batch (bounds memory to ~100 MB).
+#: Hypotheses evaluated per numpy batch (bounds the (H, M, 2) arrays to a few MB).
 _BATCH = 20000
 
 
@@ -131,6 +132,15 @@ def _check_frames(frames_uv: Sequence[np.ndarray], where: str) -> list[np.ndarra
     if not frames:
         raise InputError(f"{where}: no frames given; pass the calibration frames' blobs.")
     return frames
+
+
+def _group_median(values: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
+    """Median of ``values`` (K,) within each of ``n_groups`` groups (K,) int, all non-empty."""
+    order = np.lexsort((values, group))
+    size = np.bincount(group, minlength=n_groups)
+    start = np.concatenate([[0], np.cumsum(size)[:-1]])
+    sorted_values = values[order]
+    return 0.5 * (sorted_values[start + (size - 1) // 2] + sorted_values[start + size // 2])
 
 
 def static_constellation(
@@ -199,29 +209,31 @@ def static_constellation(
     np.add.at(frames_per_component, unique_pairs[:, 0], 1)
     candidates = np.flatnonzero(frames_per_component > min_fraction * n_frames)
 
-    means, spreads, counts = [], [], []
-    for component in candidates:
-        members = np.flatnonzero(label == component)
-        median = np.median(points[members], axis=0)
-        distance = np.linalg.norm(points[members] - median, axis=1)
-        order = np.lexsort((distance, frame_of[members]))
-        first_of_frame = np.ones(len(order), dtype=bool)
-        first_of_frame[1:] = frame_of[members][order][1:] != frame_of[members][order][:-1]
-        chosen = members[order][first_of_frame]
-        chosen = chosen[np.linalg.norm(points[chosen] - median, axis=1) <= tolerance_px]
-        if len(chosen) <= min_fraction * n_frames:
-            continue
-        mean = points[chosen].mean(axis=0)
-        means.append(mean)
-        spreads.append(np.sqrt(np.mean(np.sum((points[chosen] - mean) ** 2, axis=1))))
-        counts.append(len(chosen))
-    if not means:
+    member = np.isin(label, candidates)
+    label, frame_of, xy = label[member], frame_of[member], points[member]
+    _, group = np.unique(label, return_inverse=True)
+    n_groups = len(candidates)
+    median = np.stack([_group_median(xy[:, k], group, n_groups) for k in range(2)], axis=1)
+    distance = np.linalg.norm(xy - median[group], axis=1)
+    # per (point, frame): the detection nearest the point's median, if close
+    order = np.lexsort((distance, frame_of, group))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = (group[order][1:] != group[order][:-1]) | (
+        frame_of[order][1:] != frame_of[order][:-1])
+    chosen = order[first]
+    chosen = chosen[distance[chosen] <= tolerance_px]
+    count = np.bincount(group[chosen], minlength=n_groups)
+    static = count > min_fraction * n_frames
+    if not static.any():
         return empty
-    uv = np.array(means)
+    total = np.stack([np.bincount(group[chosen], xy[chosen, k], n_groups) for k in range(2)],
+                     axis=1)
+    mean = total / np.maximum(count, 1)[:, None]
+    squared = np.sum((xy[chosen] - mean[group[chosen]]) ** 2, axis=1)
+    spread = np.sqrt(np.bincount(group[chosen], squared, n_groups) / np.maximum(count, 1))
+    uv, spread, count = mean[static], spread[static], count[static]
     order = np.lexsort((uv[:, 0], uv[:, 1]))
-    result = StaticConstellation(
-        uv=uv[order], spread=np.array(spreads)[order], count=np.array(counts)[order]
-    )
+    result = StaticConstellation(uv=uv[order], spread=spread[order], count=count[order])
     logger.debug(
         "static_constellation: %d static points in %d frames (%d detections)",
         len(uv), n_frames, len(points),
@@ -923,7 +935,7 @@ def _hypotheses(
     generic_cols = allowed[generic_rows].any(axis=0) if len(generic_rows) else \
         np.zeros(len(uv_n), dtype=bool)
     nearest = _NearestGrid(uv_n[generic_cols], gate_n)
-    found: dict[bytes, np.ndarray] = {}
+    found: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
     # (H, M, 4): row j of each hypothesis' [X_j, 1] inv([X_t, 1]); times the
     # subset's (4, 2) image points it is the projection of every point.
     mixing = (xyz_h @ inverse).astype(np.float32)  # ranking only: float32 halves the traffic
@@ -963,6 +975,8 @@ def _refine(
     forced: np.ndarray,
     gates_n: Sequence[float],
     max_candidates: int,
+    *,
+    robust: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Iterate DLT fit -> project -> gated re-match over all candidates.
 
@@ -970,7 +984,8 @@ def _refine(
     (:func:`_distinct`) when at least 7 are, all matches otherwise, and of
     those leaves out the points whose deleted residual
     (:func:`_fit_dlt_batch`) exceeds 3 times the candidate's median (and
-    a quarter of the final gate). After each re-match only the
+    a quarter of the final gate). With ``robust=False`` every fit uses all
+    matches (to test a deliberately added one). After each re-match only the
     ``max_candidates`` best by the gated cost ``sum_j min(r_j^2, g^2)`` go on.
 
     Returns
@@ -985,15 +1000,17 @@ def _refine(
     floor = (gates_n[-1] / 4.0) ** 2
     for gate_n in gates_n:
         matched = assignment >= 0
-        enough = trusted.sum(axis=1, keepdims=True) >= _MIN_DLT_POINTS + 1
-        use = np.where(enough, trusted, matched)
-        _, _, deleted = _fit_dlt_batch(xyz_h, uv_n, assignment, use)
-        counted = np.isfinite(deleted).any(axis=1)
-        typical = np.full(len(deleted), np.inf)
-        typical[counted] = np.nanmedian(deleted[counted], axis=1)
-        keep = ~(deleted > np.maximum(9.0 * typical, floor)[:, None])
-        fewer = use & keep
-        use = np.where(fewer.sum(axis=1, keepdims=True) > _MIN_DLT_POINTS, fewer, use)
+        use = matched
+        if robust:
+            enough = trusted.sum(axis=1, keepdims=True) >= _MIN_DLT_POINTS + 1
+            use = np.where(enough, trusted, matched)
+            _, _, deleted = _fit_dlt_batch(xyz_h, uv_n, assignment, use)
+            counted = np.isfinite(deleted).any(axis=1)
+            typical = np.full(len(deleted), np.inf)
+            typical[counted] = np.nanmedian(deleted[counted], axis=1)
+            keep = ~(deleted > np.maximum(9.0 * typical, floor)[:, None])
+            fewer = use & keep
+            use = np.where(fewer.sum(axis=1, keepdims=True) > _MIN_DLT_POINTS, fewer, use)
         p, conditioned, _ = _fit_dlt_batch(xyz_h, uv_n, assignment, use)
         projected, _ = _project_batch(p, xyz_h)
         d2 = np.sum((projected[:, :, None, :] - uv_n[None, None]) ** 2, axis=3)
@@ -1017,6 +1034,59 @@ def _refine(
     residual2 = np.where(np.isnan(residual2), np.inf, residual2)
     valid = conditioned & _right_handed(p, depth, matched)
     return assignment, residual2, valid, p
+
+
+def _grow(
+    xyz_h: np.ndarray,
+    uv_n: np.ndarray,
+    assignment: np.ndarray,
+    cost: np.ndarray,
+    allowed: np.ndarray,
+    reach_n: float,
+    top: int,
+) -> np.ndarray:
+    """Variants of the best candidates with one more structure point matched.
+
+    A DLT fitted to 7 or 8 points of an unlucky (near-degenerate) subset can
+    predict a further bead tens of pixels off, so the gated re-match never
+    takes it although the assignment with it fits far better. Each variant
+    gives one unmatched structure point of one of the ``top`` candidates its
+    nearest free admissible image point within ``reach_n``; the caller
+    refits them with every match used and lets the cost decide.
+
+    Parameters
+    ----------
+    xyz_h : ndarray of shape (M, 4)
+    uv_n : ndarray of shape (N, 2)
+    assignment : ndarray of shape (C, M), int
+    cost : ndarray of shape (C,)
+        Gated cost, inf for invalid candidates.
+    allowed : ndarray of shape (M, N), bool
+    reach_n : float
+        How far (normalised units) from its prediction a point may be taken.
+    top : int
+
+    Returns
+    -------
+    ndarray of shape (V, M), int
+    """
+    best = np.argsort(cost, kind="stable")[:top]
+    best = best[np.isfinite(cost[best])]
+    base = assignment[best]
+    p, _, _ = _fit_dlt_batch(xyz_h, uv_n, base)
+    projected, _ = _project_batch(p, xyz_h)
+    d2 = np.sum((projected[:, :, None, :] - uv_n[None, None]) ** 2, axis=3)
+    used = np.zeros((len(base), len(uv_n)), dtype=bool)
+    rows, cols = np.nonzero(base >= 0)
+    used[rows, base[rows, cols]] = True
+    d2 = np.where(allowed[None] & ~used[:, None, :] & np.isfinite(d2), d2, np.inf)
+    nearest = d2.argmin(axis=2)
+    reachable = (base < 0) & (np.take_along_axis(d2, nearest[..., None], axis=2)[..., 0]
+                              <= reach_n**2)
+    candidate, point = np.nonzero(reachable)
+    variants = base[candidate].copy()
+    variants[np.arange(len(candidate)), point] = nearest[candidate, point]
+    return variants
 
 
 def _conflicts(winner: np.ndarray, others: np.ndarray) -> np.ndarray:
@@ -1248,6 +1318,17 @@ def identify_control_points(
     gates = [*np.geomspace(affine_gate_n, gate_n, 4), gate_n]
     assignment, residual2, valid, _ = _refine(
         xyz_h, uv_n, initial, trusted, allowed, forced, gates, max_candidates)
+    for _ in range(2):
+        gated = np.where(valid, np.minimum(residual2, gate_n**2).sum(axis=1), np.inf)
+        variants = _grow(xyz_h, uv_n, assignment, gated, allowed, 2 * affine_gate_n, top=8)
+        if len(variants) == 0:
+            break
+        grown = _refine(xyz_h, uv_n, variants, variants >= 0, allowed, forced,
+                        [gate_n, gate_n], max_candidates, robust=False)
+        assignment, first = np.unique(np.concatenate([assignment, grown[0]]), axis=0,
+                                      return_index=True)
+        residual2 = np.concatenate([residual2, grown[1]])[first]
+        valid = np.concatenate([valid, grown[2]])[first]
     if not valid.any():
         raise CalibrationError(
             f"{where}: no assignment of the {len(points)} points in frame {frame} to "
@@ -1282,7 +1363,7 @@ def identify_control_points(
     image_index = np.where(winner >= 0, original[np.maximum(winner, 0)], -1)
     logger.info(
         "%s frame %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
-        "(%d refined candidates)", label, frame, n_w, m, rms, runner_up_rms,
+        "(%d refined candidates)", where, frame, n_w, m, rms, runner_up_rms,
         len(assignment),
     )
 

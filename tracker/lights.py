@@ -12,7 +12,8 @@ timeline (:mod:`tracker.timeline`) does that before it fits.
 Decoding a frame
 ----------------
 Each lamp's excess over its unlit level, divided by the column's total excess
-(every column's lit fractions sum to 1), is the fraction of the exposure it was
+(every column's lit fractions sum to 1) — or, once the camera's lamps are
+learned, by the lamp's own full level — is the fraction of the exposure it was
 lit. If a column holds a saturated lamp, that lamp's fraction is 1 minus the
 others' (which needs the full level: from the calibration, or from this
 frame's unsaturated columns). The thousandths column shows a consecutive run
@@ -344,6 +345,14 @@ def read_frame_time(
     -------
     LightReading
         Time modulo 10 s at mid-exposure, confidence, lamp levels.
+
+    Notes
+    -----
+    Sampling the lamps costs ~20 µs; decoding a single frame ~0.5–1 ms of
+    numpy call overhead. Over a video, :class:`LightReader` samples each frame
+    and decodes all of them at once (~15–30 µs per frame), and
+    :func:`tracker.timeline.build_timeline` decodes them again with the
+    camera's learned calibration anyway.
     """
     if grey.ndim != 2:
         raise InputError(
@@ -715,7 +724,8 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
             unlit = np.where(guess, interior_level * a / (1.0 + a), unlit)
             interior_excess = interior_level - unlit
         brightness = _fill_proportional(interior_excess, unlit)
-        exposure = _exposure_from_brightness(levels, unlit, brightness, model, exposure)
+        near = lamp_fractions(times - half - 0.3e-3, times + half + 0.3e-3) > 0.0
+        exposure = _exposure_from_brightness(levels, unlit, brightness, model, near, exposure)
         full = interior_excess * (1000.0 * exposure)
     else:
         lit = (model > 0.2) & unsaturated
@@ -765,18 +775,18 @@ def _fill_proportional(values: np.ndarray, unlit: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(values), values, ratio * unlit)
 
 
-def _exposure_from_brightness(levels, unlit, brightness, model, exposure_guess) -> float:
+def _exposure_from_brightness(levels, unlit, brightness, model, near, exposure_guess) -> float:
     """Exposure (s) from thousandths fractions corrected for each lamp's brightness.
 
-    Per good frame, the lamps the first decoding (``model`` (G, 10, 4)) shows
-    lit, or that stand clearly above unlit, are the run; their excesses
-    divided by ``brightness`` and normalised to sum 1 are the fractions, and
-    the lamps lit exactly 1 ms give ``E = n_interior / sum of their fractions``.
+    Per good frame, the lamps lit by the first decoding's exposure widened by
+    0.3 ms either side (``near`` (G, 10, 4)) are the run — so a faint end lamp
+    below the detection threshold still counts, with its raw (zero-mean noise)
+    excess; their excesses divided by ``brightness`` and normalised to sum 1
+    are the fractions, and the lamps lit exactly 1 ms (``model`` (G, 10, 4))
+    give ``E = n_interior / sum of their fractions``. Median over frames.
     """
     excess = levels[..., 3] - unlit[None, :, 3]  # (G, 10)
-    noise = 1.4826 * np.median(np.abs(levels[..., :3] - unlit[None, :, :3]))
-    run = (model[..., 3] > 0) | (excess > max(5.0 * noise, 1.0))
-    relative = np.where(run, np.maximum(excess, 0.0) / brightness[None, :, 3], 0.0)
+    relative = np.where(near[..., 3], excess / brightness[None, :, 3], 0.0)
     total = relative.sum(axis=1)
     interior = np.isclose(model[..., 3], 1e-3 / exposure_guess, rtol=1e-6)
     n_interior = interior.sum(axis=1)
@@ -877,10 +887,16 @@ def _grow_lattice(seed: int, uv: np.ndarray, tree: cKDTree) -> dict | None:
         return None
     # Quick rejection: in a full grid the parallelogram closes (seed + a + b
     # is a lamp too); random spots rarely do, so most seeds stop here.
+    # Along each axis the grid holds at least three lamps, so seed - a or
+    # seed + 2a is one too (and likewise for b).
     b_vec = uv[b_index] - uv[seed]
-    d_close, close = tree.query(uv[seed] + a + b_vec)
-    if d_close > 0.3 * min(np.linalg.norm(a), np.linalg.norm(b_vec)):
+    tolerance = 0.3 * min(np.linalg.norm(a), np.linalg.norm(b_vec))
+    probes = uv[seed] + np.array([a + b_vec, -a, 2 * a, -b_vec, 2 * b_vec])
+    d_probe, i_probe = tree.query(probes)
+    hit = d_probe < tolerance
+    if not (hit[0] and (hit[1] or hit[2]) and (hit[3] or hit[4])):
         return None
+    close = i_probe[0]
     members = {(0, 0): seed, (1, 0): int(idx[1]), (0, 1): b_index, (1, 1): int(close)}
     tried = set(members)
     for _ in range(40):
@@ -957,7 +973,9 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
     smoothed image pyramid (so lamps of any size from a few pixels across are
     seen, dim unlit ones included, and large bright areas are not). From each
     candidate a lattice is grown: its nearest neighbour and the nearest one in
-    another direction give a first basis, and lattice points are added one
+    another direction give a first basis (kept only if the parallelogram
+    closes and each axis has a third lamp — most stray spots stop there),
+    and lattice points are added one
     ring at a time where a candidate lies within 0.3 pitch of the position
     predicted by the homography fitted so far. A lattice that contains exactly
     one fully filled 4 x 10 window is the panel; the board-to-image homography

@@ -10,8 +10,10 @@ from the frame index — and gives every frame the fitted time of its slot.
 Method
 ------
 1. The readings are decoded again with the camera's own lamp calibration
-   (:func:`tracker.lights.learn_lamp_calibration`: unlit level per lamp, full
-   level, exposure), which makes the thousandths exact for short runs too.
+   (:func:`tracker.lights.learn_lamp_calibration`, twice: unlit and full level
+   per lamp, exposure). If no frame lit three thousandths lamps (exposure
+   under ~1 ms) the exposure is searched for as the value under which the
+   readings fit their frame grid best.
 2. The frame interval ``P`` is first estimated as the median difference of
    consecutive readings one frame apart (``nominal_fps`` is the fallback).
 3. One forward pass walks the readable frames. A reading joins the open
@@ -20,10 +22,15 @@ Method
    with running sums) and the slot is not behind the last one. Otherwise it
    waits; when ``confirm`` waiting readings agree among themselves on one grid
    (and not with the open segment), they start a new segment — a break. Waiting
-   readings that neither join nor start a segment are misreadings. This is a
-   sequential RANSAC: the line's support decides, never a single reading.
+   readings that neither join nor start a segment are misreadings. A reading
+   that implies dropped frames is held until the next reading confirms it.
+   This is a sequential RANSAC: the line's support decides, never a single
+   reading. Readings known only to within a millisecond (one thousandths lamp
+   lit) get a wider gate and a small weight.
 4. Each segment is refitted by least squares on its members, and every
-   member whose residual exceeds the tolerance is flagged ``misread``.
+   member whose residual exceeds the tolerance is flagged ``misread``. A
+   frame on its predecessor's slot is a ``duplicate`` only if its lamp levels
+   repeat the predecessor's; otherwise it is a reading one slot off.
 5. Frames without an accepted reading get a slot from their accepted
    neighbours in frame order (the frame index is used only here, to place a
    frame that has no time of its own) and the fitted time of that slot.

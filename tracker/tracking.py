@@ -450,6 +450,7 @@ def link_iter(
     gate = float(chi2.ppf(params.gate_probability, df=2))
     tracks: list[_Track] = []
     last_time = -np.inf
+    seen_frames: set[int] = set()
 
     for fd in frames:
         t, frame = float(fd.time), int(fd.frame)
@@ -459,6 +460,7 @@ def link_iter(
                 "pass frames in increasing time."
             )
         last_time = t
+        seen_frames.add(frame)
         dets = np.asarray(fd.uv, float)
         if dets.size == 0:
             dets = np.zeros((0, 2))
@@ -564,6 +566,9 @@ def link_iter(
             survivors.append(tr)
         tracks = survivors
         yield rows
+    unused = sorted(set(by_frame) - seen_frames)
+    if unused:
+        log.warning("manual points for frames %s were not applied: those frames have no detections", unused)
 
 
 def _track_for_manual(tracks: list[_Track], name: str, uv: np.ndarray, params: TrackingParams) -> _Track | None:

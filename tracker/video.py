@@ -115,8 +115,8 @@ class VideoReader:
         OpenCV's default (one per core).
     luma_direct : bool or None, optional
         None (default): grey-coded videos (FFV1/MJPG written grey) are read
-        without any conversion, everything else is decoded to BGR and
-        converted with ``cv2.cvtColor``. True: also take the luma plane of
+        without any conversion, and MJPG (full-range JPEG) by its luma plane;
+        everything else is decoded to BGR and converted with ``cv2.cvtColor``. True: also take the luma plane of
         planar YUV 4:2:0 videos (H.264, most MJPG) as the grey image — about
         twice as fast, but it is the raw ``Y`` plane, which for
         limited-range video spans 16–235 rather than 0–255 (and OpenCV logs a
@@ -151,6 +151,7 @@ class VideoReader:
             fps = float(capture.get(cv2.CAP_PROP_FPS))
             count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
             code = int(capture.get(cv2.CAP_PROP_CODEC_PIXEL_FORMAT))
+            codec = int(capture.get(cv2.CAP_PROP_FOURCC))
         finally:
             capture.release()
         if width <= 0 or height <= 0:
@@ -158,7 +159,10 @@ class VideoReader:
         pixel_format = code.to_bytes(4, "little").decode("ascii", errors="replace") if code > 0 else ""
         self.info = VideoInfo(self.path, width, height, fps if np.isfinite(fps) and fps > 0 else 0.0, max(count, 0), pixel_format)
         if luma_direct is None:
-            self._luma = pixel_format in _GREY_FORMATS
+            # JPEG (MJPG) is full-range YCbCr by definition (JFIF), so its luma
+            # plane is the grey image BGR → grey would give, at half the cost.
+            mjpeg = codec > 0 and codec.to_bytes(4, "little") == b"MJPG"
+            self._luma = pixel_format in _GREY_FORMATS or (mjpeg and pixel_format in _LUMA_FORMATS)
         else:
             self._luma = bool(luma_direct) and pixel_format in _LUMA_FORMATS
         self._closed = False

@@ -311,6 +311,22 @@ def test_differences_are_described_as_cycles():
         "D's point unused, E on a spare point")
 
 
+def test_growth_offers_a_bead_the_fit_left_out():
+    import tracker.controlpoints as cp
+
+    rng = np.random.default_rng(60)
+    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    truth = project(camera, THESIS_STRUCTURE.points)
+    xyz_n = (THESIS_STRUCTURE.points - THESIS_STRUCTURE.points.mean(axis=0)) / 20.0
+    xyz_h = np.column_stack([xyz_n, np.ones(12)])
+    uv_n = (truth - truth.mean(axis=0)) / 100.0
+    partial = np.arange(12)
+    partial[4] = -1  # CP5 left unmatched
+    variants = cp._grow(xyz_h, uv_n, partial[None], np.zeros(1), np.ones((12, 12), bool),
+                        reach_n=0.5, top=1)
+    np.testing.assert_array_equal(variants, [np.arange(12)])
+
+
 # ---------------------------------------------------------------------------
 # identification: bad input
 # ---------------------------------------------------------------------------

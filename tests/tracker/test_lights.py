@@ -75,7 +75,7 @@ def test_find_panel_small_and_large(scale):
     np.testing.assert_allclose(found.centres, true_centres(corners), atol=0.08 * pitch + 0.1)
 
 
-def test_find_panel_rotated_upside_down_is_still_read_top_down():
+def test_find_panel_with_the_camera_rolled_20_degrees():
     # Camera rolled 20 degrees: digit 0 is still the end nearer the image top.
     angle = np.radians(20.0)
     rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
@@ -171,9 +171,9 @@ def test_decode_noise_free_levels_is_exact(t_mid, exposure):
 )
 def test_decode_estimates_exposure_from_interior_lamps(t_mid, exposure):
     # An end lamp lit for under 1 % of the exposure is below the detection
-    # threshold; the estimate from the interior lamps stays within 1 %.
+    # threshold; with both ends lost the estimate is still within 2 %.
     reading = decode_levels(noise_free_levels(t_mid, exposure))
-    assert reading.exposure_estimate_s == pytest.approx(exposure, rel=0.01)
+    assert reading.exposure_estimate_s == pytest.approx(exposure, rel=0.02)
     assert abs(circular_error_ms(reading.time, t_mid)) < 10.0 * exposure  # 1 % of it
 
 

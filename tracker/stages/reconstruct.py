@@ -165,7 +165,7 @@ def _filter(points: np.ndarray, rate_hz: float, cutoff_hz: float | None):
     cutoffs = np.full(points.shape[1], np.nan)
     if cutoff_hz == 0 or len(points) < 4:
         return filtered, cutoffs
-    trial = np.linspace(0.01, 0.9, 90) * rate_hz / 2  # trial cutoffs of Winter's residual analysis, Hz
+    trial = np.linspace(0.02, 0.9, 45) * rate_hz / 2  # trial cutoffs of Winter's residual analysis, Hz
     for p in range(points.shape[1]):
         if np.isfinite(points[:, p, 0]).sum() < 4:
             continue

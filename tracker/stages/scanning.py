@@ -150,7 +150,11 @@ def scan_all(
             _progress_queue = None
             bar.close()
         return [results[i] for i in range(len(jobs))]
-    context = multiprocessing.get_context("spawn")
+    # fork (where the platform has it) starts a worker in milliseconds instead
+    # of re-importing numpy, scipy and OpenCV (~2 s); the workers are forked
+    # before this process starts its progress thread.
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    context = multiprocessing.get_context(method)
     progress_queue = context.Queue()
     stop = threading.Event()
 
@@ -162,17 +166,18 @@ def scan_all(
                 continue
 
     pumper = threading.Thread(target=pump, daemon=True)
-    pumper.start()
     try:
         with concurrent.futures.ProcessPoolExecutor(
             max_workers=n_workers, mp_context=context, initializer=_init_worker, initargs=(progress_queue,)
         ) as pool:
             futures = {pool.submit(_scan_and_save, jobs[i], params): i for i in todo}
+            pumper.start()  # after the workers exist (the first submit starts them all)
             for future in concurrent.futures.as_completed(futures):
                 results[futures[future]] = future.result()
     finally:
         stop.set()
-        pumper.join()
+        if pumper.is_alive():
+            pumper.join()
         bar.close()
     return [results[i] for i in range(len(jobs))]
 

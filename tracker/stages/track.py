@@ -33,7 +33,7 @@ from tracker.controlpoints import (
     static_constellation,
 )
 from tracker.errors import CalibrationError, TimingError
-from tracker.lights import find_panel, panel_mask, read_frame_time
+from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.timeline import Timeline, build_timeline
 from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link
 from tracker.video import VideoReader
@@ -180,8 +180,8 @@ def scan_video(
     TimingError
         The timing-light panel cannot be found or read.
     """
-    panel = mask = None
-    readings, offsets, uv, diameter, peak = [], [0], [], [], []
+    panel = mask = lights = None
+    offsets, uv, diameter, peak = [0], [], [], []
     shape = (0, 0)
     pending = 0
     with VideoReader(path) as reader:
@@ -190,7 +190,8 @@ def scan_video(
                 shape = grey.shape
                 panel = _find_panel(grey, path)
                 mask = panel_mask(grey.shape, panel)
-            readings.append(read_frame_time(grey, panel))
+                lights = LightReader(panel)  # samples the lamps now, decodes them all at the end
+            lights.add(grey)
             blobs = detect_blobs(grey, params.blobs, mask)
             uv.append(blobs.uv)
             diameter.append(blobs.diameter)
@@ -202,7 +203,7 @@ def scan_video(
                 pending = 0
     if progress is not None and pending:
         progress(pending)
-    timeline = _build_timeline(readings, path)
+    timeline = _build_timeline(lights.readings() if lights is not None else [], path)
     return Scan(
         camera=camera,
         path=str(path),
@@ -278,10 +279,9 @@ def identify_structure(
     constellation = static_constellation(
         [scan.frame_uv(i) for i in frames], tolerance_px=params.static_tolerance_px
     )
-    try:
-        return identify_control_points(constellation.uv, structure, fixed=fixed)
-    except CalibrationError as error:
-        raise CalibrationError(f"{scan.camera}: {error}") from None
+    return identify_control_points(
+        constellation.uv, structure, fixed=fixed, camera_name=scan.camera, frame=int(frames[0])
+    )
 
 
 def track_targets(
