@@ -22,6 +22,7 @@ import argparse
 import concurrent.futures
 import multiprocessing
 import resource
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -55,12 +56,13 @@ def main() -> None:
     parser.add_argument("--codec", default="MJPG", help="FFV1 (lossless) or MJPG")
     parser.add_argument("--seconds", type=float, default=2.0, help="motion length, s")
     parser.add_argument("--distortion", type=float, default=0.0, help="radial k1 of both cameras")
-    parser.add_argument("--keep", type=Path, help="render and process into this folder and keep it")
+    parser.add_argument("--keep", type=Path,
+                        help="render and process into this folder and keep it (a later run reuses the render)")
     args = parser.parse_args()
 
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
-    from tracker.render import render_trial, standard_trial
+    from tracker.render import load_truth, render_trial, standard_trial
     from tracker.stages.demo import compare_with_truth, write_demo_inputs
     from tracker.stages.process import ProcessOptions, run_process
     from tracker.trial import TrialFolder
@@ -70,13 +72,17 @@ def main() -> None:
     distortion = (args.distortion, 0.0) if args.distortion else None
     scene = standard_trial("full", motion_seconds=args.seconds, codec=args.codec, distortion=distortion)
     start = time.perf_counter()
-    truth = render_trial(scene, folder / "videos")
-    print(f"rendered {args.codec} in {time.perf_counter() - start:.1f} s")
+    if (folder / "videos" / "truth.json").exists():  # --keep folder of an earlier run: reuse its render
+        truth = load_truth(folder / "videos")
+    else:
+        truth = render_trial(scene, folder / "videos")
+        print(f"rendered {args.codec} in {time.perf_counter() - start:.1f} s")
     corrections, jca_path = write_demo_inputs(folder, truth)
     frames_per_camera = [c.n_frames for c in truth.cameras]
 
     decode_s, frames = bare_decoding(truth.video_paths)
     jca = read_jca_toml(jca_path)
+    shutil.rmtree(folder / "out", ignore_errors=True)  # no cached scans: measure the whole run
     options = ProcessOptions(videos=tuple(truth.video_paths), out=folder / "out",
                              corrections=read_corrections(corrections), jca=jca, show_progress=False)
     start = time.perf_counter()
@@ -99,8 +105,6 @@ def main() -> None:
     print(f"coverage {100 * comparison.coverage:.2f} %, invented samples {comparison.invented}")
     print("angles RMS vs truth (deg): " + ", ".join(f"{k} {v:.3f}" for k, v in comparison.angle_rms_deg.items()))
     if args.keep is None:
-        import shutil
-
         shutil.rmtree(folder)
 
 

@@ -42,13 +42,25 @@ across. Measurement runs on the full-resolution frame.
 6. Seeds that converged onto the same blob are merged; size, shape and
    contrast tests reject the rest.
 
-Blobs are measured in a few batches of equal window size, vectorised over
-blobs and pixels; no Python loop runs per pixel, and per blob only in the
-rare fallback of a background ring crowded out by other blobs or the mask.
+Speed
+-----
+The function runs on every frame, so its cost is kept near that of decoding
+the frame. The whole-image work is a handful of OpenCV calls on the half
+frame (each allocates one image: fewer images mean fewer page faults, which
+cost as much as the arithmetic here); seeds are found among the few
+foreground pixels only. All blobs of a frame are then measured in one batch
+of equal square windows, an (N, K, K) float32 array: distances are formed
+from per-window row and column offsets, every sum over a window (the
+background ring's normal equations, the centroid, the second moments) is one
+matrix product with a fixed table of monomials, and clipping uses
+``cv2.threshold``, several times faster than numpy's. No Python loop runs
+per pixel, and per blob only in the rare fallback of a background ring
+crowded out by other blobs or the mask.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, fields
 from typing import Literal
@@ -224,14 +236,17 @@ def detect_blobs(
     Positions follow SPEC §2: the centre of the top-left pixel is ``(0, 0)``.
     """
     grey, mask = _check_inputs(grey, mask)
-    half, half_mask = _halve(grey, mask)
+    half, half_ignore = _halve(grey, mask)
     background = _background(half, params)
     sigma = _noise_sigma(grey, background, mask, params, scale=2)
-    sigma_half = _noise_sigma(half, background, half_mask, params, scale=1)
+    sigma_half = _noise_sigma(half, background, half_ignore, params, scale=1)
     level = int(np.ceil(params.threshold_sigma * sigma_half))
-    foreground = cv2.subtract(half, background) > level
-    if half_mask is not None:
-        foreground &= ~half_mask
+    # Half frame above background, saturated at 0: the foreground test and
+    # the weights of each seed's own pixels.
+    above = cv2.subtract(half, background)
+    foreground = cv2.threshold(above, level, 1, cv2.THRESH_BINARY)[1]  # uint8 0 / 1
+    if half_ignore is not None:
+        foreground = cv2.subtract(foreground, half_ignore.view(np.uint8))
     seeds, seed_value = _seeds(half, foreground)
     coarse = background[seeds[:, 0], seeds[:, 1]].astype(float)
     # Cheap contrast pre-test against the coarse background: most texture and
@@ -245,7 +260,7 @@ def detect_blobs(
     seeds, seed_value = seeds[keep], seed_value[keep]
     if seeds.shape[0] == 0:
         return _empty(sigma)
-    return _measure(grey, half, foreground, mask, background, seeds, seed_value, sigma, params)
+    return _measure(grey, above, foreground.view(bool), mask, seeds, seed_value, sigma, params)
 
 
 def _check_inputs(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -257,7 +272,7 @@ def _check_inputs(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray
             f"got {grey.dtype} {grey.shape}. Convert colour frames with cv2.cvtColor first."
         )
     if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
+        mask = np.ascontiguousarray(mask, dtype=bool)
         if mask.shape != grey.shape:
             raise InputError(
                 f"detect_blobs mask has shape {mask.shape} but the frame is {grey.shape}; "
@@ -273,19 +288,23 @@ def _empty(sigma: float) -> Blobs:
 
 
 def _halve(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-    """2 × 2 means of the frame, (H // 2, W // 2); a half pixel is masked if any of its four is.
+    """2 × 2 means of the frame, (H // 2, W // 2), and the half-frame mask.
 
     Half pixel ``(r, c)`` covers full pixels ``2r, 2r + 1`` × ``2c, 2c + 1``, so
-    its centre is at full ``(u, v) = (2c + 0.5, 2r + 0.5)``.
+    its centre is at full ``(u, v) = (2c + 0.5, 2r + 0.5)``. A half pixel is
+    masked (True, stored as a 0 / 1 byte so that it is also a cv2 operand)
+    if any of its four is.
     """
     h, w = grey.shape
     h2, w2 = h // 2, w // 2
     half = cv2.resize(grey[: 2 * h2, : 2 * w2], (w2, h2), interpolation=cv2.INTER_AREA)
-    half_mask = None
+    half_ignore = None
     if mask is not None:
-        m = np.ascontiguousarray(mask[: 2 * h2, : 2 * w2]).view(np.uint8) * np.uint8(255)
-        half_mask = cv2.resize(m, (w2, h2), interpolation=cv2.INTER_AREA) > 0
-    return half, half_mask
+        m = np.ascontiguousarray(mask[: 2 * h2, : 2 * w2]).view(np.uint8)
+        m = cv2.threshold(m, 0, 255, cv2.THRESH_BINARY)[1]  # so one masked pixel of four still counts
+        m = cv2.resize(m, (w2, h2), interpolation=cv2.INTER_AREA)
+        half_ignore = cv2.threshold(m, 0, 1, cv2.THRESH_BINARY)[1].view(bool)
+    return half, half_ignore
 
 
 def _background(half: np.ndarray, params: BlobParams) -> np.ndarray:
@@ -312,21 +331,23 @@ def _noise_sigma(
 
     ``background`` is on the half grid; ``scale`` is 2 for the full frame
     (pixel ``(r, c)`` then reads background ``(r // 2, c // 2)``), 1 for the
-    half frame.
+    half frame. ``mask`` (bool, of ``image``'s shape) marks pixels to leave out.
+    The median absolute deviation comes from the histogram of the
+    differences (511 bins) rather than from the samples themselves.
     """
     hb, wb = background.shape
     step = 2 * max(1, int(np.sqrt(hb * wb * scale * scale / 5000) / 2))  # even, so it maps onto the half grid
     img = image[: hb * scale : step, : wb * scale : step]
     bg = background[:: step // scale, :: step // scale][: img.shape[0], : img.shape[1]]
-    g = img.astype(np.int16) - bg
+    g = img.astype(np.int16) - bg + np.int16(255)  # 0 .. 510
     if mask is not None:
         g = g[~mask[: hb * scale : step, : wb * scale : step]]
     if g.size == 0:
         return float(params.min_noise_sigma)
-    g = g.ravel().astype(np.int64) + 255  # 0 .. 510
-    centre = _histogram_median(np.bincount(g, minlength=511))  # median of g, plus 255
-    deviation = np.abs(g - centre)
-    mad = _histogram_median(np.bincount(np.rint(deviation).astype(np.int64), minlength=511))
+    counts = np.bincount(g.ravel(), minlength=511)
+    centre = _histogram_median(counts)  # median of the differences, plus 255
+    deviation = np.rint(np.abs(np.arange(511) - centre)).astype(np.intp)
+    mad = _histogram_median(np.bincount(deviation, weights=counts, minlength=511))
     return float(max(_MAD_TO_SIGMA * mad, params.min_noise_sigma))
 
 
@@ -345,36 +366,51 @@ def _histogram_median(counts: np.ndarray) -> float:
     return float(k - 0.5 + (half - below) / max(counts[k], 1))
 
 
+_NEIGHBOURS = np.array([[-1, -1], [-1, 0], [-1, 1], [0, -1], [0, 1], [1, -1], [1, 0], [1, 1]])  # row-major
+_PLUS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]])  # the plus-shaped 5-pixel neighbourhood
+
+
 def _seeds(half: np.ndarray, foreground: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Local maxima of the half frame among its foreground pixels.
+
+    A foreground pixel is a maximum when no foreground pixel among its eight
+    neighbours is brighter (background neighbours count as lower) and, so
+    that a plateau gives one seed, none of the four before it in row-major
+    order is as bright: the first pixel of a plateau wins. Only the (few)
+    foreground pixels and their neighbours are read: no whole-image pass
+    beyond ``cv2.findNonZero``.
+
+    Parameters
+    ----------
+    half : ndarray of shape (h, w), uint8
+        The half frame, C-contiguous.
+    foreground : ndarray of shape (h, w), uint8
+        1 at foreground pixels, 0 elsewhere, C-contiguous.
 
     Returns
     -------
     seeds : ndarray of shape (S, 2), int
-        Half-frame ``(row, col)`` of each seed.
+        Half-frame ``(row, col)`` of each seed, in row-major order.
     value : ndarray of shape (S,)
         Half-frame grey level (a 2 × 2 mean of the frame) at the seed.
     """
     h, w = half.shape
-    pts = cv2.findNonZero(foreground.view(np.uint8))
+    pts = cv2.findNonZero(foreground)
     if pts is None:
         return np.zeros((0, 2), np.int64), np.zeros(0)
     pts = pts.reshape(-1, 2).astype(np.int64)
-    rows, cols = pts[:, 1], pts[:, 0]
-    value = half[rows, cols].astype(float)
-    # Neighbours are looked up among the foreground pixels (row-major sorted);
-    # background neighbours count as lower. Ties on a plateau: the first
-    # pixel in row-major order wins (it must beat earlier neighbours strictly).
-    linear = rows * w + cols
-    dr = np.array([-1, -1, -1, 0, 0, 1, 1, 1])[:, None]
-    dc = np.array([-1, 0, 1, -1, 1, -1, 0, 1])[:, None]
-    nb = (rows + dr) * w + (cols + dc)  # (8, F)
-    inside = (rows + dr >= 0) & (rows + dr < h) & (cols + dc >= 0) & (cols + dc < w)
-    j = np.minimum(np.searchsorted(linear, nb), linear.size - 1)
-    nb_val = np.where(inside & (linear[j] == nb), value[j], -np.inf)
-    earlier = np.arange(8)[:, None] < 4
-    is_max = np.all(np.where(earlier, value > nb_val, value >= nb_val), axis=0)
-    return np.stack([rows[is_max], cols[is_max]], axis=1), value[is_max]
+    rows, cols = pts[:, 1:], pts[:, :1]  # (F, 1)
+    nr, nc = rows + _NEIGHBOURS[:, 0], cols + _NEIGHBOURS[:, 1]  # (F, 8)
+    flat = _clamp(nr, 0, h - 1) * w + _clamp(nc, 0, w - 1)
+    # A neighbour's level, 0 (below any foreground pixel, which is at least
+    # level + 1 above a non-negative background) where it is background or
+    # outside the frame.
+    nb_val = half.ravel().take(flat) * foreground.ravel().take(flat)
+    if rows.min() == 0 or cols.min() == 0 or rows.max() == h - 1 or cols.max() == w - 1:
+        nb_val *= (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
+    value = half[rows, cols]  # (F, 1)
+    is_max = (value > nb_val[:, :4]).all(axis=1) & (value >= nb_val[:, 4:]).all(axis=1)
+    return np.concatenate([rows, cols], axis=1)[is_max], value[is_max, 0].astype(float)
 
 
 def _drop_shoulders(
@@ -395,17 +431,17 @@ def _drop_shoulders(
     i, j = pairs[:, 0], pairs[:, 1]
     i_dim = (value[i] < value[j]) | ((value[i] == value[j]) & (i > j))
     dim, bright = np.where(i_dim, i, j), np.where(i_dim, j, i)
-    t = np.linspace(0.0, 1.0, int(np.ceil(2 * reach)) + 1)
+    steps = int(np.ceil(2 * reach))
+    t = np.arange(steps + 1) / steps  # 0 .. 1
     path = seeds[dim, None, :] + t[None, :, None] * (seeds[bright] - seeds[dim])[:, None, :]
     path = np.rint(path).astype(np.intp)
     # Plus-shaped 5-pixel means of the half frame along the path (noise σ/4,
     # about 4 full pixels of smoothing): a noisy flat top does not fake a dip,
     # a real gap between spots a few pixels apart survives.
     hh, hw = half.shape
-    level = np.zeros(path.shape[:2], np.float32)
-    for dr, dc in ((0, 0), (-1, 0), (1, 0), (0, -1), (0, 1)):
-        level += half[np.clip(path[..., 0] + dr, 0, hh - 1), np.clip(path[..., 1] + dc, 0, hw - 1)]
-    level /= 5.0
+    rows = _clamp(path[..., :1] + _PLUS[:, 0], 0, hh - 1)  # (K, T, 5)
+    cols = _clamp(path[..., 1:] + _PLUS[:, 1], 0, hw - 1)
+    level = half[rows, cols].sum(axis=2, dtype=np.float32) / np.float32(5.0)
     # A saddle is a low between the two ends.
     dip = np.minimum(level[:, 0], level[:, -1]) - level.min(axis=1)
     joined = dip < min_dip[dim]
@@ -426,9 +462,11 @@ def _pairs_within(points: np.ndarray, radius: float) -> np.ndarray:
     points = np.asarray(points, float)
     if points.shape[0] > _BRUTE_FORCE_POINTS:
         return cKDTree(points).query_pairs(radius, output_type="ndarray")
-    d = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
-    i, j = np.nonzero(np.triu(d <= radius, k=1))
-    return np.stack([i, j], axis=1)
+    du = points[:, :1] - points[:, 0]
+    dv = points[:, 1:] - points[:, 1]
+    i, j = np.nonzero(du * du + dv * dv <= radius * radius)
+    upper = i < j
+    return np.stack([i[upper], j[upper]], axis=1)
 
 
 def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
@@ -453,59 +491,50 @@ def _thin(points: np.ndarray, value: np.ndarray, radius: float) -> np.ndarray:
 
 def _measure(
     grey: np.ndarray,
-    half: np.ndarray,
+    above: np.ndarray,
     foreground: np.ndarray,
     mask: np.ndarray | None,
-    background: np.ndarray,
     seeds: np.ndarray,
     seed_value: np.ndarray,
     sigma: float,
     params: BlobParams,
 ) -> Blobs:
-    """Aperture centroids, merging and tests for all seeds at once (full resolution)."""
+    """Aperture centroids, merging and tests for all seeds at once (full resolution).
+
+    ``above`` is the half frame above its background (uint8, saturated at 0),
+    ``foreground`` its bool foreground, ``seeds`` (S, 2) half-frame
+    ``(row, col)`` and ``seed_value`` (S,) their half-frame grey levels.
+    """
     h, w = grey.shape
-    radius, centre = _aperture_radius(half, foreground, background, seeds, params)
+    radius, centre = _aperture_radius(above, foreground, seeds, params)
     # On a flat top (a saturated spot, a motion streak) the seed can sit at
     # one end; once more from the own pixels' centroid.
-    hh, hw = half.shape
-    moved = np.stack(
-        [np.clip(np.rint((centre[:, 1] - 0.5) / 2), 0, hh - 1), np.clip(np.rint((centre[:, 0] - 0.5) / 2), 0, hw - 1)],
-        axis=1,
-    ).astype(np.int64)
+    hh, hw = foreground.shape
+    moved = _clamp(np.rint((centre[:, ::-1] - 0.5) / 2), 0, np.array([hh - 1, hw - 1])).astype(np.int64)
     far = np.flatnonzero(np.abs(moved - seeds).max(axis=1) > 1)
     if far.size:
-        radius[far], centre[far] = _aperture_radius(half, foreground, background, moved[far], params)
+        radius[far], centre[far] = _aperture_radius(above, foreground, moved[far], params)
     if centre.shape[0] > 1:
         # Close pairs: keep each aperture on its own side of the midline.
-        d = np.hypot(*(centre[:, None, :] - centre[None, :, :]).transpose(2, 0, 1))
-        np.fill_diagonal(d, np.inf)
-        radius = np.minimum(radius, np.maximum(0.5 * d.min(axis=1) + 1.0, 2.0))
-    # Windows are gathered at the start centre; seeds are grouped by window
-    # size so that one large blob does not inflate every window.
-    size = np.ceil(radius + 1.0 + params.ring_width_px + 2.5).astype(int)
-    size = np.where(size <= 14, min(14, size.max()), size.max())
-    parts = []
-    for s in np.unique(size):
-        idx = np.flatnonzero(size == s)
-        off = np.arange(-s, s + 1, dtype=float)
-        dv, du = np.meshgrid(off, off, indexing="ij")
-        base = np.rint(centre[idx, ::-1]).astype(np.int64)
-        win = _window(grey, foreground, mask, base, du.ravel(), dv.ravel())
-        signal, local_bg = _subtract_background(win, centre[idx], radius[idx], params)
-        c = _iterate_centroid(
-            signal, win, centre[idx], radius[idx], 1.5, int(params.max_iterations),
-            params.centroid_floor_sigma * sigma,
-        )
-        ap = _aperture(win, c, radius[idx])
-        if params.refine == "gaussian":
-            c = _gaussian_refine(signal, ap, win, c, radius[idx])
-        parts.append((idx, c, local_bg, _shape_figures(signal, ap, win, c)))
-    idx = np.concatenate([p[0] for p in parts])
-    inverse = np.empty_like(idx)
-    inverse[idx] = np.arange(idx.size)
-    centre = np.concatenate([p[1] for p in parts])[inverse]
-    local_bg = np.concatenate([p[2] for p in parts])[inverse]
-    measured = {k: np.concatenate([p[3][k] for p in parts])[inverse] for k in parts[0][3]}
+        d = centre[:, None, :] - centre[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", d, d)
+        np.fill_diagonal(d2, np.inf)
+        radius = np.minimum(radius, np.maximum(0.5 * np.sqrt(d2.min(axis=1)) + 1.0, 2.0))
+    # One batch of windows, gathered at the start centres, big enough for the
+    # largest aperture, its background ring and the centroid's walk.
+    half_side = int(np.ceil(radius.max() + 1.0 + params.ring_width_px + 2.5))
+    win = _Windows.gather(grey, foreground, mask, np.rint(centre).astype(np.int64), half_side)
+    start_distance = win.distance(centre)
+    signal, local_bg = _subtract_background(win, start_distance, centre, radius, params)
+    c = _iterate_centroid(
+        signal, win, start_distance, centre, radius, 1.5, int(params.max_iterations),
+        params.centroid_floor_sigma * sigma,
+    )
+    ap = _aperture(win, win.distance(c), radius)
+    if params.refine == "gaussian":
+        c = _gaussian_refine(signal, ap, win, c, radius)
+    centre = c
+    measured = _shape_figures(signal, ap, win, c)
     flux = measured["flux"]
     contrast = (seed_value - local_bg) / sigma
 
@@ -534,87 +563,176 @@ def _measure(
     )
 
 
+def _clamp(a: np.ndarray, lo: float | np.ndarray, hi: float | np.ndarray) -> np.ndarray:
+    """``a`` limited to ``[lo, hi]`` (``np.clip`` without its per-call overhead, which is large here)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
+@functools.lru_cache(maxsize=64)
+def _moment_basis(s: int) -> np.ndarray:
+    """Monomials ``1, du, dv, du², du·dv, dv²`` of the offsets ``-s .. s`` squared, (K·K, 6) float32.
+
+    K = 2 s + 1; the grid is row-major
+    (``dv`` along rows, ``du`` along columns), matching an (N, K, K) window
+    batch reshaped to (N, K·K). ``batch.reshape(N, -1) @ basis`` gives every
+    window's raw moments in one matrix product. The entries are integers
+    below 2²⁴, exact in float32. Cached (read-only): built once per size.
+    """
+    offset = np.arange(-s, s + 1, dtype=np.float32)
+    dv, du = np.meshgrid(offset, offset, indexing="ij")
+    du, dv = du.ravel(), dv.ravel()
+    basis = np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)
+    basis.flags.writeable = False
+    return basis
+
+
+@dataclass(frozen=True)
+class _Windows:
+    """A batch of square full-resolution windows, one per blob.
+
+    Window ``n`` is centred on the pixel ``base[n]``; its element ``[n, i, j]``
+    is the pixel ``(u, v) = base[n] + (offset[j], offset[i])`` (rows are
+    ``v``). Positions are formed relative to a centre from ``offset`` in
+    float32 without losing precision.
+
+    Attributes
+    ----------
+    base : ndarray of shape (N, 2), float64
+        ``(u, v)`` of each window's centre pixel, px.
+    offset : ndarray of shape (K,), float32
+        Offsets ``-s .. s`` of the rows and columns from the centre pixel, px.
+    value : ndarray of shape (N, K, K), float32
+        Grey levels.
+    valid : ndarray of shape (N, K, K), bool
+        False outside the frame and on the mask.
+    fg : ndarray of shape (N, K, K), bool
+        The half-frame foreground flag of each pixel.
+    basis : ndarray of shape (K·K, 6), float32
+        :func:`_moment_basis` of the window's half side.
+    """
+
+    base: np.ndarray
+    offset: np.ndarray
+    value: np.ndarray
+    valid: np.ndarray
+    fg: np.ndarray
+    basis: np.ndarray
+
+    @classmethod
+    def gather(
+        cls, grey: np.ndarray, foreground: np.ndarray, mask: np.ndarray | None, base: np.ndarray, s: int
+    ) -> _Windows:
+        """Windows of side ``2 s + 1`` around the pixels ``base`` (N, 2) ``(u, v)``, int.
+
+        Row and column indices are formed and clamped per window ((N, K)
+        each) and broadcast into one flat index, so each full-size array
+        costs one ``take``. ``grey``, ``foreground`` (half frame, bool) and
+        ``mask`` must be C-contiguous.
+        """
+        h, w = grey.shape
+        off = np.arange(-s, s + 1)
+        cols = base[:, :1] + off  # (N, K) u
+        rows = base[:, 1:] + off  # (N, K) v
+        valid = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+        ci, ri = _clamp(cols, 0, w - 1), _clamp(rows, 0, h - 1)
+        flat = (ri * w)[:, :, None] + ci[:, None, :]
+        if mask is not None:
+            np.greater(valid, mask.ravel().take(flat), out=valid)  # valid and not masked
+        fh, fw = foreground.shape
+        flat_half = (np.minimum(ri // 2, fh - 1) * fw)[:, :, None] + np.minimum(ci // 2, fw - 1)[:, None, :]
+        return cls(
+            base=base.astype(float),
+            offset=off.astype(np.float32),
+            value=grey.ravel().take(flat).astype(np.float32),
+            valid=valid,
+            fg=foreground.ravel().take(flat_half),
+            basis=_moment_basis(s),
+        )
+
+    def offsets(self, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Column and row positions relative to ``centre`` (N, 2): ``x``, ``y`` (N, K) float32 px."""
+        shift = (centre - self.base).astype(np.float32)
+        return self.offset[None, :] - shift[:, :1], self.offset[None, :] - shift[:, 1:]
+
+    def distance(self, centre: np.ndarray) -> np.ndarray:
+        """Distance of every pixel from ``centre`` (N, 2), (N, K, K) float32 px."""
+        x, y = self.offsets(centre)
+        return np.sqrt((y * y)[:, :, None] + (x * x)[:, None, :])
+
+    def moments(self, weight: np.ndarray, order: int = 2) -> np.ndarray:
+        """Raw moments ``Σ w·(1, du, dv[, du², du·dv, dv²])`` of weights (N, K, K) float32 about ``base``.
+
+        One float32 matrix product; returns (N, 3) for ``order`` 1, (N, 6)
+        for 2, as float64. (Sums of integers, as in the background fit,
+        are exact; for the centroid the float32 sums cost about 1e-5 px.)
+        """
+        basis = self.basis[:, :3] if order == 1 else self.basis
+        return (weight.reshape(weight.shape[0], -1) @ basis).astype(float)
+
+
 def _iterate_centroid(
     signal: np.ndarray,
-    win: dict[str, np.ndarray],
+    win: _Windows,
+    start_distance: np.ndarray,
     centre: np.ndarray,
     radius: np.ndarray,
     walk: float,
     iterations: int,
     floor: float,
 ) -> np.ndarray:
-    """Iterate the aperture centroid to its fixed point, (S, 2) px.
+    """Iterate the aperture centroid to its fixed point, (N, 2) px.
 
-    The weights are the signal less ``floor`` (grey levels), clipped at zero:
-    a symmetric blob stays symmetric, so the centre is unbiased, while the
-    faint rim, where background texture and noise are most of the signal,
-    drops out. A centre that would leave its window (further than ``walk``
-    from where it started) stays where it was.
+    The weights are the signal (N, K, K) less ``floor`` (grey levels), clipped
+    at zero: a symmetric blob stays symmetric, so the centre is unbiased,
+    while the faint rim, where background texture and noise are most of the
+    signal, drops out. ``start_distance`` is :meth:`_Windows.distance` at the
+    start ``centre`` (N, 2). A centre that would leave its window (further
+    than ``walk`` px from where it started) stays where it was.
     """
     start = centre
-    for _ in range(iterations):
-        x, y = _offsets(win, centre)
-        weight = np.maximum(signal - np.float32(floor), 0.0) * np.clip(
-            radius[:, None].astype(np.float32) + np.float32(0.5) - np.sqrt(x * x + y * y), 0.0, 1.0
-        ) * win["valid"]
-        flux = weight.sum(axis=1, dtype=float)
-        good = flux > 0
-        new = centre.copy()
-        new[good, 0] += (weight[good] * x[good]).sum(axis=1, dtype=float) / flux[good]
-        new[good, 1] += (weight[good] * y[good]).sum(axis=1, dtype=float) / flux[good]
-        near = np.hypot(*(new - start).T) <= walk
-        new = np.where(near[:, None], new, centre)
-        step = np.abs(new - centre).max(axis=1)
+    floored = signal - np.float32(floor)
+    np.maximum(floored, np.float32(0.0), out=floored)  # 0 at invalid pixels, as the signal
+    distance = start_distance
+    for k in range(iterations):
+        weight = _aperture(win, distance, radius, floored)
+        m = win.moments(weight, order=1)
+        good = m[:, :1] > 0
+        new = np.where(good, win.base + m[:, 1:] / np.where(good, m[:, :1], 1.0), centre)
+        d = new - start
+        new = np.where((np.einsum("ij,ij->i", d, d) <= walk * walk)[:, None], new, centre)
+        step = np.abs(new - centre).max(initial=0.0)
         centre = new
-        if step.max(initial=0.0) < 2e-3:
+        if step < 2e-3 or k + 1 == iterations:
             break
+        distance = win.distance(centre)
     return centre
 
 
-def _window(
-    grey: np.ndarray,
-    foreground: np.ndarray,
-    mask: np.ndarray | None,
-    base: np.ndarray,
-    du: np.ndarray,
-    dv: np.ndarray,
-) -> dict[str, np.ndarray]:
-    """Gather a full-resolution square window around each base pixel (arrays (S, P)).
+@functools.lru_cache(maxsize=8)
+def _own_grid(reach: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """The half-frame grid of :func:`_aperture_radius` for ``reach`` (half px), cached, read-only.
 
-    ``base`` is (S, 2) ``(row, col)``; ``du``, ``dv`` (P,) the offsets (kept,
-    with ``base`` as ``(u, v)``, so positions are formed relative to a centre
-    in float32 without losing precision). ``value`` is grey levels, ``fg`` the
-    half-frame foreground flag of the pixel and ``valid`` False outside the
-    frame or on the mask.
+    Returns ``r`` (the grid's half side, ``ceil(reach)``), ``disc`` (K, K)
+    bool (offsets within ``reach``), ``ring`` (K, K) int (the offset's ring,
+    ``floor`` of its distance; ``r + 1`` outside the disc) and ``ring_of``
+    (K·K, r + 2) float32, the one-hot of ``ring``, so that own-pixel counts
+    per ring are one matrix product. K = 2 r + 1.
     """
-    h, w = grey.shape
-    u = base[:, 1:2] + du[None, :].astype(np.int64)
-    v = base[:, 0:1] + dv[None, :].astype(np.int64)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ui = np.clip(u, 0, w - 1)
-    vi = np.clip(v, 0, h - 1)
-    valid = inside if mask is None else inside & ~mask[vi, ui]
-    fh, fw = foreground.shape
-    return {
-        "base": base[:, ::-1].astype(float),  # (S, 2) u, v of the window centre pixel
-        "du": du.astype(np.float32),
-        "dv": dv.astype(np.float32),
-        "value": grey[vi, ui].astype(np.float32),
-        "fg": foreground[np.minimum(vi // 2, fh - 1), np.minimum(ui // 2, fw - 1)],
-        "valid": valid,
-    }
-
-
-def _offsets(win: dict[str, np.ndarray], centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Window pixel positions relative to ``centre`` (S, 2): ``x``, ``y`` of shape (S, P), float32 px."""
-    shift = (centre - win["base"]).astype(np.float32)
-    return win["du"][None, :] - shift[:, :1], win["dv"][None, :] - shift[:, 1:]
+    r = int(np.ceil(reach))
+    off = np.arange(-r, r + 1)
+    dist = np.hypot(off[None, :], off[:, None])  # rows dv, columns du
+    disc = dist <= reach
+    ring = np.where(disc, np.floor(dist), r + 1).astype(np.intp)
+    ring_of = np.zeros((ring.size, r + 2), np.float32)
+    ring_of[np.arange(ring.size), ring.ravel()] = 1.0
+    for a in (disc, ring, ring_of):
+        a.flags.writeable = False
+    return r, disc, ring, ring_of
 
 
 def _aperture_radius(
-    half: np.ndarray,
+    above: np.ndarray,
     foreground: np.ndarray,
-    background: np.ndarray,
     seeds: np.ndarray,
     params: BlobParams,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -625,131 +743,174 @@ def _aperture_radius(
     and only up to the first ring (1 half pixel wide) around the seed that
     holds none of them.
 
+    Parameters
+    ----------
+    above : ndarray of shape (h, w), uint8
+        Half frame above its background, saturated at 0, grey levels; C-contiguous.
+    foreground : ndarray of shape (h, w), bool
+        Half-frame foreground; C-contiguous.
+    seeds : ndarray of shape (S, 2), int
+        Half-frame ``(row, col)``.
+    params : BlobParams
+        Detection options.
+
     Returns
     -------
     radius : ndarray of shape (S,)
-        Aperture radius, full px: the largest distance of an own pixel from
-XX
-        ``aperture_margin_px``.
+        Aperture radius, full px: ``2·(2√λmax) + 1`` (λmax the largest
+        eigenvalue of the own pixels' second moments, half px², the + 1 the
+        half pixel's own size) plus ``aperture_margin_px``, in
+        ``[2, max_diameter_px / 2 + aperture_margin_px]``.
     centre : ndarray of shape (S, 2)
         Background-subtracted intensity-weighted centroid ``(u, v)`` of the own
         pixels in full-frame px, where the aperture centroid starts.
     """
     h, w = foreground.shape
     reach = params.max_diameter_px / 4
-    r = int(np.ceil(reach))
-    off = np.arange(-r, r + 1)
-    dv, du = np.meshgrid(off, off, indexing="ij")
-    disc = np.hypot(du, dv) <= reach
-    du, dv = du[disc], dv[disc]
-    u = seeds[:, 1:2] + du[None, :]
-    v = seeds[:, 0:1] + dv[None, :]
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    ui, vi = np.clip(u, 0, w - 1), np.clip(v, 0, h - 1)
-    fg = foreground[vi, ui] & inside
+    r, disc, ring, ring_of = _own_grid(reach)
     n = seeds.shape[0]
-    crowded = np.zeros(n, bool)
+    off = np.arange(-r, r + 1)
+    rows = seeds[:, :1] + off  # (S, K)
+    cols = seeds[:, 1:] + off
+    if seeds.min() >= r and seeds[:, 0].max() < h - r and seeds[:, 1].max() < w - r:
+        flat = (rows * w)[:, :, None] + cols[:, None, :]  # the usual case: all grids inside the frame
+        inside = disc
+    else:
+        flat = (_clamp(rows, 0, h - 1) * w)[:, :, None] + _clamp(cols, 0, w - 1)[:, None, :]
+        inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+        inside &= disc
+    fg = foreground.ravel().take(flat)
+    fg &= inside  # (S, K, K)
     if n > 1:
-        crowded[_pairs_within(seeds, 2 * reach).ravel()] = True
-    if crowded.any():
-        rows, cols = np.nonzero(fg & crowded[:, None])
-        pix = np.stack([v[rows, cols], u[rows, cols]], axis=1).astype(float)
-        nearest = _nearest(seeds.astype(float), pix)
-        fg[rows[nearest != rows], cols[nearest != rows]] = False
+        pairs = _pairs_within(seeds, 2 * reach)
+        if pairs.size:
+            crowded = np.zeros(n, bool)
+            crowded[pairs.ravel()] = True
+            own, i, j = np.nonzero(fg & crowded[:, None, None])
+            pix = np.stack([rows[own, i], cols[own, j]], axis=1).astype(float)
+            lost = _nearest(seeds.astype(float), pix) != own
+            fg[own[lost], i[lost], j[lost]] = False
     # Own pixels end at the first empty ring around the seed: foreground
-    # beyond a gap belongs to something else (texture, another spot).
-    ring = np.floor(np.hypot(du, dv)).astype(np.intp)  # (P,)
-    rows, cols = np.nonzero(fg)
-    counts = np.bincount(rows * (r + 2) + ring[cols], minlength=n * (r + 2)).reshape(n, r + 2)
-    empty = counts[:, 1:] == 0
-    first_gap = np.where(empty.any(axis=1), empty.argmax(axis=1) + 1, r + 2)
-    fg &= ring[None, :] < first_gap[:, None]
-    weight = np.where(fg, half[vi, ui].astype(float) - background[vi, ui], 0.0)
-    weight = np.maximum(weight, 0.0)
-    total = weight.sum(axis=1)
-    safe = np.maximum(total, 1e-12)
-    centre_half = np.where(
-        (total > 0)[:, None],
-        np.stack([(weight * u).sum(axis=1) / safe, (weight * v).sum(axis=1) / safe], axis=1),
-        seeds[:, ::-1].astype(float),
-    )
+    # beyond a gap belongs to something else (texture, another spot). Ring
+    # r + 1 is always empty, so there is always a first gap.
+    own = np.empty((2, n, ring.size), np.float32)  # [0]: own pixels, [1]: their weights
+    np.copyto(own[0], fg.reshape(n, -1))
+    counts = own[0] @ ring_of  # (S, r + 2) own pixels per ring
+    first_gap = (counts[:, 1:] == 0).argmax(axis=1) + 1
+    own[0] *= ring.ravel() < first_gap[:, None]
+    np.multiply(above.ravel().take(flat.reshape(n, -1)), own[0], out=own[1])  # grey levels above background
+    # Raw moments about the seed of the own pixels (to second order) and of
+    # their weights, in one product; integers, exact in float32.
+    m = (own.reshape(2 * n, -1) @ _moment_basis(r)).astype(float)
+    mf, mw = m[:n], m[n:]
+    total = mw[:, :1]
+    shift = np.where(total > 0, mw[:, 1:3] / np.maximum(total, 1e-12), 0.0)  # (S, 2) (du, dv), half px
     # Extent from the own pixels' second moments (a stray pixel barely moves
     # it): a uniform disc of radius a has variance a²/4 along every axis, a
     # streak of half-length L about L²/3 along its length; 2·sqrt(λmax)
-    # covers both. The half pixel's own size adds one full pixel.
-    n_own = np.maximum(fg.sum(axis=1), 1)
-    x = np.where(fg, u - centre_half[:, :1], 0.0)
-    y = np.where(fg, v - centre_half[:, 1:], 0.0)
-    sxx, syy, sxy = (x * x).sum(axis=1) / n_own, (y * y).sum(axis=1) / n_own, (x * y).sum(axis=1) / n_own
+    # covers both. The half pixel's own size adds one full pixel. Central
+    # moments about ``shift`` from the raw ones: Σ(d - c)² = Σd² - 2cΣd + c²n.
+    n_own = np.maximum(mf[:, :1], 1.0)
+    raw, lin, frac = mf[:, 3:] / n_own, mf[:, 1:3] / n_own, mf[:, :1] / n_own
+    cross = shift[:, [0, 0, 1]] * lin[:, [0, 1, 1]] + shift[:, [0, 1, 1]] * lin[:, [0, 0, 1]]
+    sxx, sxy, syy = (raw - cross + frac * shift[:, [0, 0, 1]] * shift[:, [0, 1, 1]]).T
     lmax = (sxx + syy) / 2 + np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
-    extent = 2.0 * (2.0 * np.sqrt(lmax)) + 1.0
-    radius = np.clip(extent + params.aperture_margin_px, 2.0, 2 * reach + params.aperture_margin_px)
+    extent = 2.0 * (2.0 * np.sqrt(np.maximum(lmax, 0.0))) + 1.0
+    radius = _clamp(extent + params.aperture_margin_px, 2.0, 2 * reach + params.aperture_margin_px)
+    centre_half = seeds[:, ::-1] + shift
     return radius, 2.0 * centre_half + 0.5
 
 
-def _aperture(win: dict[str, np.ndarray], centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Soft-edged circular aperture weight in [0, 1], (S, P) float32, 0 at invalid pixels."""
-    x, y = _offsets(win, centre)
-    r = np.sqrt(x * x + y * y)
-    return np.clip(radius[:, None].astype(np.float32) + np.float32(0.5) - r, 0.0, 1.0) * win["valid"]
+def _aperture(
+    win: _Windows, distance: np.ndarray, radius: np.ndarray, times: np.ndarray | None = None
+) -> np.ndarray:
+    """Soft-edged circular aperture weight in [0, 1], (N, K, K) float32, 0 at invalid pixels.
+
+    ``distance`` (N, K, K) px from the aperture's centre, ``radius`` (N,) px:
+    1 out to ``radius - 0.5``, 0 from ``radius + 0.5``. With ``times``
+    (N, K, K), already 0 at invalid pixels, returns the aperture times it.
+    """
+    ap = (radius.astype(np.float32) + np.float32(0.5))[:, None, None] - distance
+    flat = ap.reshape(ap.shape[0], -1)  # cv2's clipping is several times numpy's speed here
+    cv2.threshold(flat, 1.0, 1.0, cv2.THRESH_TRUNC, dst=flat)  # min(ap, 1)
+    cv2.threshold(flat, 0.0, 0.0, cv2.THRESH_TOZERO, dst=flat)  # max(ap, 0)
+    ap *= win.valid if times is None else times
+    return ap
 
 
 def _subtract_background(
-    win: dict[str, np.ndarray], centre: np.ndarray, radius: np.ndarray, params: BlobParams
+    win: _Windows, distance: np.ndarray, centre: np.ndarray, radius: np.ndarray, params: BlobParams
 ) -> tuple[np.ndarray, np.ndarray]:
     """Signal above a plane fitted to a ring around each aperture.
 
     The ring runs from ``radius + 1`` to ``radius + 1 + ring_width_px`` around
-    ``centre``; foreground and invalid pixels are left out. With fewer than 12
-    ring pixels the ring's median is used as a flat background instead.
+    ``centre`` (N, 2), ``distance`` (N, K, K) being each pixel's distance from
+    it; foreground and invalid pixels are left out. The plane
+    ``a + b·du + c·dv`` (offsets from the window's centre pixel) solves the
+    normal equations built from the ring's moments. With fewer than 12 ring
+    pixels the ring's median is used as a flat background instead.
 
     Returns
     -------
-    signal : ndarray of shape (S, P)
-        Background-subtracted grey levels (0 at invalid pixels).
-    local_bg : ndarray of shape (S,)
+    signal : ndarray of shape (N, K, K)
+        Background-subtracted grey levels (0 at invalid pixels), float32.
+    local_bg : ndarray of shape (N,)
         The background's value at the centre, grey levels.
     """
-    x, y = _offsets(win, centre)
-    r = np.sqrt(x * x + y * y)
-    rad = radius[:, None].astype(np.float32)
-    ring_all = (r > rad + 1.0) & (r <= rad + np.float32(1.0 + params.ring_width_px)) & win["valid"]
-    ring = ring_all & ~win["fg"]
-    rw = ring.astype(np.float32)
-    basis = np.stack([rw, rw * x, rw * y], axis=1)  # (S, 3, P)
-    design = np.stack([np.ones_like(x), x, y], axis=2)  # (S, P, 3)
-    normal = (basis @ design).astype(float)  # (S, 3, 3)
-    rhs = (basis @ win["value"][..., None]).astype(float)  # (S, 3, 1)
-    coef = np.zeros((centre.shape[0], 3))
-    det = np.linalg.det(normal)
-    fit = (rw.sum(axis=1) >= 12) & (np.abs(det) > 1e-6)
-    if fit.any():
-        coef[fit] = np.linalg.solve(normal[fit], rhs[fit])[..., 0]
+    n = centre.shape[0]
+    inner = (radius.astype(np.float32) + np.float32(1.0))[:, None, None]
+    ring_all = (distance > inner) & (distance <= inner + np.float32(params.ring_width_px))
+    ring_all &= win.valid
+    ring = np.greater(ring_all, win.fg).astype(np.float32)  # ring and not foreground
+    m = win.moments(ring)  # (N, 6): n, Σdu, Σdv, Σdu², Σdu·dv, Σdv²
+    rhs = win.moments(ring * win.value, order=1)  # (N, 3): ΣI, ΣI·du, ΣI·dv
+    # The symmetric 3 × 3 normal equations [[a, b, c], [b, d, e], [c, e, f]]
+    # solved by their adjugate (Cramer), batched: far fewer calls than
+    # np.linalg for a dozen tiny systems.
+    a, b, c, d, e, f = m.T
+    adj = np.stack(
+        [d * f - e * e, c * e - b * f, b * e - c * d, a * f - c * c, b * c - a * e, a * d - b * b], axis=1
+    )[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(n, 3, 3)
+    det = a * adj[:, 0, 0] + b * adj[:, 0, 1] + c * adj[:, 0, 2]
+    fit = (a >= 12) & (np.abs(det) > 1e-6)
+    coef = np.einsum("nij,nj->ni", adj, rhs) / np.where(fit, det, 1.0)[:, None]
+    coef[~fit] = 0.0
     for k in np.flatnonzero(~fit):  # rare: a blob crowded by others or by the mask
-        ring_values = win["value"][k][ring_all[k]]
-        coef[k, 0] = np.median(ring_values) if ring_values.size else np.median(win["value"][k])
+        ring_values = win.value[k][ring_all[k]]
+        coef[k] = (np.median(ring_values) if ring_values.size else np.median(win.value[k]), 0.0, 0.0)
     c = coef.astype(np.float32)
-    plane = c[:, :1] + c[:, 1:2] * x + c[:, 2:3] * y
-    signal = (win["value"] - plane) * win["valid"]
-    return signal, coef[:, 0]
+    off = win.offset[None, :]
+    plane = (c[:, :1] + c[:, 2:3] * off)[:, :, None] + (c[:, 1:2] * off)[:, None, :]
+    signal = win.value - plane
+    signal *= win.valid
+    shift = centre - win.base
+    return signal, coef[:, 0] + coef[:, 1] * shift[:, 0] + coef[:, 2] * shift[:, 1]
 
 
 def _shape_figures(
-    signal: np.ndarray, aperture: np.ndarray, win: dict[str, np.ndarray], centre: np.ndarray
+    signal: np.ndarray, aperture: np.ndarray, win: _Windows, centre: np.ndarray
 ) -> dict[str, np.ndarray]:
-    """Flux, peak, half-maximum diameter and elongation per blob (each (S,))."""
+    """Flux, peak, half-maximum diameter and elongation per blob (each (N,)).
+
+    ``signal`` and ``aperture`` are (N, K, K); ``centre`` (N, 2) px is where
+    the second moments are taken about.
+    """
+    n = centre.shape[0]
     weight = signal * aperture
-    flux = weight.sum(axis=1, dtype=float)
+    flux = weight.sum(axis=(1, 2), dtype=float)
     inside = aperture > 0
-    peak = np.where(inside, signal, -np.inf).max(axis=1)
-    above = inside & (signal >= 0.5 * peak[:, None])
-    diameter = 2.0 * np.sqrt(above.sum(axis=1) / np.pi)
-    pos = np.clip(weight, 0.0, None)
-    total = np.maximum(pos.sum(axis=1), 1e-12)
-    x, y = _offsets(win, centre)
-    sxx = (pos * x * x).sum(axis=1) / total
-    syy = (pos * y * y).sum(axis=1) / total
-    sxy = (pos * x * y).sum(axis=1) / total
+    # The largest signal inside the aperture: outside it, -inf is added
+    # (a masked maximum in numpy is an order of magnitude slower).
+    outside = cv2.threshold(aperture.reshape(n, -1), 0.0, np.inf, cv2.THRESH_BINARY_INV)[1]
+    peak = (signal.reshape(n, -1) - outside).max(axis=1)
+    above = inside & (signal >= (0.5 * peak).astype(np.float32)[:, None, None])
+    diameter = 2.0 * np.sqrt(np.count_nonzero(above.reshape(n, -1), axis=1) / np.pi)
+    m = win.moments(np.maximum(weight, np.float32(0.0)))
+    total = np.maximum(m[:, 0], 1e-12)
+    cu, cv = (centre - win.base).T
+    sxx = (m[:, 3] - 2 * cu * m[:, 1]) / total + cu * cu * (m[:, 0] / total)
+    syy = (m[:, 5] - 2 * cv * m[:, 2]) / total + cv * cv * (m[:, 0] / total)
+    sxy = (m[:, 4] - cu * m[:, 2] - cv * m[:, 1]) / total + cu * cv * (m[:, 0] / total)
     tr, det = sxx + syy, sxx * syy - sxy * sxy
     disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
     lmax, lmin = tr / 2 + disc, np.maximum(tr / 2 - disc, 1e-12)
@@ -760,7 +921,7 @@ def _shape_figures(
 def _gaussian_refine(
     signal: np.ndarray,
     aperture: np.ndarray,
-    win: dict[str, np.ndarray],
+    win: _Windows,
     centre: np.ndarray,
     radius: np.ndarray,
     iterations: int = 8,
@@ -769,17 +930,19 @@ def _gaussian_refine(
 
     Starts from the aperture centroid; a fit that diverges (moves further than
     the aperture radius, or gives a non-positive amplitude or width) keeps the
-    centroid.
+    centroid. ``signal`` and ``aperture`` are (N, K, K), ``centre`` (N, 2) and
+    ``radius`` (N,) px; the fit uses the pixels inside the aperture.
 
     Returns
     -------
-    ndarray of shape (S, 2)
+    ndarray of shape (N, 2)
         Refined ``(u, v)``, pixels.
     """
-    wts = (aperture > 0).astype(float)
-    signal = signal.astype(float)
-    u = win["base"][:, :1] + win["du"][None, :].astype(float)
-    v = win["base"][:, 1:] + win["dv"][None, :].astype(float)
+    n = centre.shape[0]
+    wts = (aperture > 0).reshape(n, -1).astype(float)
+    signal = signal.reshape(n, -1).astype(float)
+    u = win.base[:, :1] + win.basis[None, :, 1].astype(float)
+    v = win.base[:, 1:] + win.basis[None, :, 2].astype(float)
     u0, v0 = centre[:, 0].copy(), centre[:, 1].copy()
     pos = np.clip(signal * wts, 0, None)
     amp = pos.max(axis=1)

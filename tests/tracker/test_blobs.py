@@ -243,3 +243,41 @@ def test_standard_render_meets_the_goals(sigma, bound):
     assert np.sqrt(np.mean(e**2)) <= bound
     assert found / total >= 0.995
     assert false / n <= 0.1
+
+
+def test_seeds_match_a_brute_force_local_maximum_search():
+    """Sparse seed search == the definition: no brighter foreground neighbour, first of a plateau wins."""
+    from tracker.blobs import _seeds
+
+    rng = np.random.default_rng(8)
+    half = rng.integers(0, 6, (24, 30)).astype(np.uint8) * 40  # many plateaus, values at the border
+    foreground = (rng.random(half.shape) < 0.6).astype(np.uint8) & (half > 0)
+    seeds, value = _seeds(half, foreground)
+    expected = []
+    h, w = half.shape
+    for r in range(h):
+        for c in range(w):
+            if not foreground[r, c]:
+                continue
+            ok = True
+            for k, (dr, dc) in enumerate([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and foreground[rr, cc]:
+                    nb = half[rr, cc]
+                    ok &= bool(half[r, c] > nb) if k < 4 else bool(half[r, c] >= nb)
+            if ok:
+                expected.append((r, c))
+    np.testing.assert_array_equal(seeds, np.array(expected).reshape(-1, 2))
+    np.testing.assert_array_equal(value, half[seeds[:, 0], seeds[:, 1]])
+
+
+def test_one_masked_pixel_of_four_masks_the_half_pixel():
+    from tracker.blobs import _halve
+
+    grey = np.zeros((16, 16), np.uint8)
+    mask = np.zeros((16, 16), bool)
+    mask[5, 7] = True
+    _, half_ignore = _halve(grey, mask)
+    expected = np.zeros((8, 8), bool)
+    expected[2, 3] = True
+    np.testing.assert_array_equal(half_ignore, expected)

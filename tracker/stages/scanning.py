@@ -150,11 +150,10 @@ def scan_all(
             _progress_queue = None
             bar.close()
         return [results[i] for i in range(len(jobs))]
-    # fork (where the platform has it) starts a worker in milliseconds instead
-    # of re-importing numpy, scipy and OpenCV (~2 s); the workers are forked
-    # before this process starts its progress thread.
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    context = multiprocessing.get_context(method)
+    # spawn, not fork: a forked worker inherits whatever locks this process's
+    # threads (OpenCV's, BLAS's, a caller's) held at that moment and can hang
+    # on them; re-importing costs each worker about 2 s of CPU once.
+    context = multiprocessing.get_context("spawn")
     progress_queue = context.Queue()
     stop = threading.Event()
 
@@ -171,7 +170,7 @@ def scan_all(
             max_workers=n_workers, mp_context=context, initializer=_init_worker, initargs=(progress_queue,)
         ) as pool:
             futures = {pool.submit(_scan_and_save, jobs[i], params): i for i in todo}
-            pumper.start()  # after the workers exist (the first submit starts them all)
+            pumper.start()
             for future in concurrent.futures.as_completed(futures):
                 results[futures[future]] = future.result()
     finally:
