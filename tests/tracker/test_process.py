@@ -193,3 +193,17 @@ def test_unwritable_output_folder(rendered, tmp_path, capsys):
     blocker.write_text("not a folder")
     code, err = _process_cli(truth.video_paths, blocker / "out", capsys)
     assert code == 2 and "out" in err and err.count("\n") == 1
+
+
+def test_dropped_and_duplicated_frames_keep_sync(tmp_path):
+    truth = render_trial(standard_trial("small", seed=5, frame_faults=True), tmp_path / "videos")
+    corrections, jca_path = write_demo_inputs(tmp_path, truth)
+    jca = read_jca_toml(jca_path)
+    options = ProcessOptions(videos=tuple(truth.video_paths), out=tmp_path / "out", show_progress=False,
+                             corrections=read_corrections(corrections), jca=jca)
+    result = run_process(options, TrialFolder(tmp_path / "out"))
+    flags = {flag for r in result.camera_results for flag in r.motion.timeline.flag}
+    assert {"dropped-before", "duplicate"} <= flags
+    comparison = compare_with_truth(result, truth, options.structure, jca)
+    assert comparison.rms_error < 0.1 and comparison.coverage >= 0.99 and comparison.invented == 0
+    assert "dropped-before" in (tmp_path / "out" / "report.txt").read_text()

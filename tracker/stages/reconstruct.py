@@ -12,7 +12,8 @@ Decisions (see ``docs/decisions.md``):
   filming the motion and ends at the last; its default step is the frame
   interval of the slowest camera, so no camera is upsampled past its own rate.
 - A gap in a camera's samples longer than ``max_gap_frames`` frame intervals
-  of that camera is never bridged; a sample no two cameras saw stays NaN.
+  of that camera (default 2.5: one missing frame is bridged, two are not) is
+  never bridged; a sample no two cameras saw stays NaN.
 - Filtering is zero-lag Butterworth; with no ``cutoff_hz`` the cutoff of each
   target is chosen by Winter's residual analysis (median over its x, y, z).
 """
@@ -57,7 +58,7 @@ class ReconstructParams:
     time_step_s: float | None = None
     cutoff_hz: float | None = None
     method: str = "cubic"
-    max_gap_frames: float = 1.5
+    max_gap_frames: float = 2.5
 
     def __post_init__(self):
         if self.time_step_s is not None and not self.time_step_s > 0:
