@@ -16,7 +16,7 @@ import pytest
 
 from tracker.cli import main
 from tracker.formats.tables import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
-from tracker.render import render_trial, standard_trial
+from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
 from tracker.stages.demo import compare_with_truth, write_demo_inputs
 from tracker.stages.process import ProcessOptions, run_process
 from tracker.corrections import read_corrections
@@ -207,3 +207,28 @@ def test_dropped_and_duplicated_frames_keep_sync(tmp_path):
     comparison = compare_with_truth(result, truth, options.structure, jca)
     assert comparison.rms_error < 0.1 and comparison.coverage >= 0.99 and comparison.invented == 0
     assert "dropped-before" in (tmp_path / "out" / "report.txt").read_text()
+
+
+def test_three_cameras_name_and_intersect_together(tmp_path):
+    """A third camera at another rate and phase joins every target and tightens the 3D."""
+    scene = standard_trial("small", seed=6)
+    first = scene.cameras[0]
+    aim = scene.structure.points.mean(axis=0)
+    azimuth, elevation = np.deg2rad(160.0), np.deg2rad(20.0)
+    centre = aim + 280.0 * np.array([np.cos(elevation) * np.cos(azimuth),
+                                     np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    model = PinholeCamera(principal_distance_px=first.model.principal_distance_px,
+                          principal_point=first.model.principal_point, rotation=look_at(centre, aim), centre=centre)
+    third = dataclasses.replace(first, name="cam3", model=model, rate_hz=110.0, distractors=np.empty((0, 4)),
+                                calibration_start_s=first.calibration_start_s + 0.0031,
+                                motion_start_s=first.motion_start_s + 0.0043)
+    truth = render_trial(dataclasses.replace(scene, cameras=scene.cameras + (third,)), tmp_path / "videos")
+    corrections, jca_path = write_demo_inputs(tmp_path, truth)
+    jca = read_jca_toml(jca_path)
+    options = ProcessOptions(videos=tuple(truth.video_paths), out=tmp_path / "out", show_progress=False,
+                             corrections=read_corrections(corrections), jca=jca)
+    result = run_process(options, TrialFolder(tmp_path / "out"))
+    assert set(result.naming.cameras_per_target.values()) == {3}
+    assert (result.points.n_cameras == 3).mean() > 0.5
+    comparison = compare_with_truth(result, truth, options.structure, jca)
+    assert comparison.rms_error < 0.1 and comparison.coverage >= 0.99 and comparison.invented == 0
