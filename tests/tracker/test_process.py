@@ -207,3 +207,23 @@ def test_dropped_and_duplicated_frames_keep_sync(tmp_path):
     comparison = compare_with_truth(result, truth, options.structure, jca)
     assert comparison.rms_error < 0.1 and comparison.coverage >= 0.99 and comparison.invented == 0
     assert "dropped-before" in (tmp_path / "out" / "report.txt").read_text()
+
+
+def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path):
+    truth = render_trial(standard_trial("small", seed=6, calibration_videos=True), tmp_path / "videos")
+    corrections, jca_path = write_demo_inputs(tmp_path, truth)
+    out = tmp_path / "out"
+    options = ProcessOptions(videos=tuple(truth.video_paths), out=out,
+                             calibration_videos=tuple(truth.calibration_video_paths),
+                             corrections=read_corrections(corrections), jca=read_jca_toml(jca_path),
+                             show_progress=False)
+    first = run_process(options, TrialFolder(out))  # scanned, identified and tracked in the workers
+    assert len(list((out / "stages").glob("*.calscan.npz"))) == 2
+    comparison = compare_with_truth(first, truth, options.structure, options.jca)
+    assert comparison.rms_error < 0.05
+    written = (out / "points3d.csv").read_bytes()
+    second = run_process(options, TrialFolder(out))  # every scan cached: identified and tracked here
+    assert (out / "points3d.csv").read_bytes() == written
+    for a, b in zip(first.camera_results, second.camera_results):
+        np.testing.assert_array_equal(a.identification.uv, b.identification.uv)
+        np.testing.assert_array_equal(a.calibration_frames, b.calibration_frames)

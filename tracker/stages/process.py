@@ -3,9 +3,11 @@
 Stages, each writing its result into the output folder:
 
 1. scan every video once (lights + blobs; cached) — :mod:`tracker.stages.scanning`;
-2. per camera: calibration frames, control-point identification, DLT
-   calibration, target tracking — :mod:`tracker.stages.track`;
-3. leave-out validation of the control points — :mod:`solver.validation`;
+2. per camera, in the same worker process right after its scan: calibration
+   frames, control-point identification, target tracking —
+   :mod:`tracker.stages.track`;
+3. DLT calibration and leave-out validation of the control points —
+   :mod:`solver.validation`;
 4. cross-camera naming — :mod:`tracker.stages.naming`;
 5. time matching, intersection, filtering — :mod:`tracker.stages.reconstruct`;
 6. ankle angles (with a JCA file) — :mod:`tracker.stages.angles`;
@@ -34,16 +36,8 @@ from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
 from tracker.stages.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
-from tracker.stages.scanning import scan_cameras
-from tracker.stages.track import (
-    CameraResult,
-    Scan,
-    TrackParams,
-    calibration_split,
-    control_point_rows,
-    identify_structure,
-    track_targets,
-)
+from tracker.stages.scanning import CameraOutcome, scan_and_track
+from tracker.stages.track import CameraCalibration, CameraResult, TrackParams
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +45,8 @@ __all__ = [
     "ProcessOptions",
     "ProcessResult",
     "camera_names",
-    "identify_cameras",
-    "track_cameras",
     "run_cameras",
+    "finished",
     "run_process",
 ]
 
@@ -130,79 +123,64 @@ def _manual_for(corrections: Corrections | None, camera: str, index: int):
     return corrections.for_camera(camera, index)
 
 
-def _fixed_control_points(manual, structure: Structure, frames: np.ndarray) -> dict | None:
-    """A person's control-point placements in calibration frames: {name: (u, v)}.
+def run_cameras(
+    options: ProcessOptions, names: Sequence[str], trial, *, workers: int | None = None
+) -> list[CameraOutcome]:
+    """Every camera's scan, identification and tracking, one worker process per camera.
 
-    Several rows for one point (different frames) are averaged.
+    Parameters
+    ----------
+    options : ProcessOptions
+    names : sequence of str
+        The cameras' names (:func:`camera_names`).
+    trial : TrialFolder or MemoryTrial
+        Holds the scan caches.
+    workers : int, optional
+        Worker processes (:func:`tracker.stages.scanning.run_camera_jobs`);
+        1 runs everything in this process.
+
+    Returns
+    -------
+    list of CameraOutcome
+        Per camera; pass them to :func:`finished` to raise their errors.
+
+    Raises
+    ------
+    VideoError, TimingError
+        A video or its timing lights cannot be read.
     """
-    frame_set = {int(f) for f in frames}
-    placed: dict[str, list] = {}
-    for m in manual:
-        if m.target in structure.names and m.frame in frame_set and m.uv is not None:
-            placed.setdefault(m.target, []).append(np.asarray(m.uv, float))
-    return {k: tuple(np.mean(v, axis=0)) for k, v in placed.items()} or None
+    manual = [_manual_for(options.corrections, name, i + 1) for i, name in enumerate(names)]
+    return scan_and_track(
+        options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
+        show_progress=options.show_progress, workers=workers,
+    )
 
 
-def _target_manual(manual, structure: Structure):
-    return [m for m in manual if m.target not in structure.names]
+def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
+    """Every camera's result of ``phase``, raising the first camera's error in it.
+
+    Parameters
+    ----------
+    outcomes : sequence of CameraOutcome
+    phase : {"identify", "track"}
+
+    Returns
+    -------
+    list of CameraCalibration (``"identify"``) or CameraResult (``"track"``)
+
+    Raises
+    ------
+    Cine3dError
+        The error a camera's job met in ``phase`` (or in identification,
+        which stops its tracking), unchanged.
+    """
+    for outcome in outcomes:
+        if outcome.phase == phase or (outcome.phase == "identify" and phase == "track"):
+            raise outcome.error
+    return [o.calibrated if phase == "identify" else o.result for o in outcomes]
 
 
-@dataclass(frozen=True)
-class _Calibrated:
-    scan: Scan
-    frames: np.ndarray
-    identification: object
-    fixed: dict | None
-
-
-def identify_cameras(
-    scans_motion: Sequence[Scan],
-    scans_calibration: Sequence[Scan] | None,
-    options: ProcessOptions,
-    names: Sequence[str],
-) -> list[_Calibrated]:
-    """Per camera: the calibration frames and the identified control points."""
-    out = []
-    for index, scan in enumerate(scans_motion):
-        manual = _manual_for(options.corrections, names[index], index + 1)
-        separate = scans_calibration is not None
-        cal_scan = scans_calibration[index] if separate else scan
-        cal_frames = calibration_split(cal_scan, options.track, whole=separate)
-        fixed = _fixed_control_points(manual, options.structure, cal_frames)
-        identification = identify_structure(cal_scan, cal_frames, options.structure, fixed, options.track)
-        out.append(_Calibrated(cal_scan, np.asarray(cal_frames), identification, fixed))
-    return out
-
-
-def track_cameras(
-    scans_motion: Sequence[Scan],
-    calibrated: Sequence[_Calibrated],
-    options: ProcessOptions,
-    names: Sequence[str],
-) -> list[CameraResult]:
-    """Per camera: Kalman-track the targets through the motion frames."""
-    results = []
-    for index, (scan, cal) in enumerate(zip(scans_motion, calibrated)):
-        manual = _manual_for(options.corrections, names[index], index + 1)
-        if cal.scan is scan:
-            frames = np.arange(int(cal.frames[-1]) + 1, scan.n_frames)
-        else:
-            frames = np.arange(scan.n_frames)
-        frames = frames[scan.timeline.flag[frames] != "duplicate"]
-        tracks = track_targets(scan, frames, _target_manual(manual, options.structure), options.track)
-        results.append(
-            CameraResult(names[index], cal.scan, scan, cal.frames, frames, cal.identification, tracks, cal.fixed)
-        )
-    return results
-
-
-def run_cameras(scans_motion, scans_calibration, options: ProcessOptions, names) -> list[CameraResult]:
-    """Identification and tracking of every camera (``cine3d track``'s whole job)."""
-    calibrated = identify_cameras(scans_motion, scans_calibration, options, names)
-    return track_cameras(scans_motion, calibrated, options, names)
-
-
-def _calibrate(calibrated: Sequence[_Calibrated], names, structure: Structure) -> list[DLTCamera]:
+def _calibrate(calibrated: Sequence[CameraCalibration], names, structure: Structure) -> list[DLTCamera]:
     """The DLT of every camera from its identified (averaged) control points."""
     cameras = []
     for name, cal in zip(names, calibrated):
@@ -240,19 +218,17 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
     if options.corrections is not None:
         options.corrections.check_cameras(names)
     report = Report()
-    with timed_stage("scan", report) as stage:
-        motion, calibration = scan_cameras(
-            options.videos, options.calibration_videos, names, options.track, trial,
-            show_progress=options.show_progress,
-        )
-        describe.scans(stage, motion, calibration)
+    with timed_stage("scan", report) as stage:  # identification and tracking too, in the same workers
+        outcomes = run_cameras(options, names, trial)
+        calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
+        describe.scans(stage, [o.motion for o in outcomes], calibration)
     with timed_stage("calibrate", report) as stage:
-        calibrated = identify_cameras(motion, calibration, options, names)
+        calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)
         validation = checks.validate_calibration([c.identification for c in calibrated], options.structure)
         describe.calibration(stage, names, calibrated, dlt, validation)
     with timed_stage("track", report) as stage:
-        results = track_cameras(motion, calibrated, options, names)
+        results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
         naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)

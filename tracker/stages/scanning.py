@@ -1,11 +1,24 @@
-"""Decode every camera's videos once, in parallel, reusing cached scans.
+"""Every camera's 2D part, one worker process per camera, reusing cached scans.
 
 Scanning (decode + lights + blobs) is the only stage that touches pixels and
-the only slow one; it runs one worker process per camera video (up to the
-number of cores) and reports progress through a queue to one progress bar.
+the slowest one. Each camera is one job that scans its video (and its
+separate calibration video, if any) and then, in the same worker process,
+identifies the control points and tracks the targets from that scan, so the
+cameras' identification and tracking run in parallel with each other and
+overlap the other cameras' decoding. Up to the number of cores run at once;
+progress goes through a queue to one progress bar.
+
 A scan is cached in the trial folder with a fingerprint of the video file and
 the detection options, so a re-run whose videos did not change reads the
-cache instead of decoding again.
+cache instead of decoding again; the cameras whose scans are all cached are
+identified and tracked in this process (a spawned worker's imports would
+cost more than the work).
+
+A user's error in identification or tracking is not raised in the worker but
+returned in the camera's :class:`CameraOutcome`, so that the caller raises
+the errors in the order of the stages (every scan, then every
+identification, then every tracking) and in camera order, whichever worker
+finished first.
 """
 
 from __future__ import annotations
@@ -23,13 +36,24 @@ from typing import Sequence
 
 from tqdm import tqdm
 
-from tracker.stages.track import Scan, TrackParams, scan_video
+from solver.errors import Cine3dError
+from solver.structure import Structure
+from tracker.stages.track import (
+    CameraCalibration,
+    CameraResult,
+    Scan,
+    TrackParams,
+    identify_camera,
+    scan_video,
+    track_camera,
+)
 from tracker.errors import VideoError
+from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ScanJob", "video_fingerprint", "scan_all", "scan_cameras"]
+__all__ = ["ScanJob", "CameraJob", "CameraOutcome", "video_fingerprint", "run_camera_jobs", "scan_and_track"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +63,66 @@ class ScanJob:
     camera: str
     path: Path
     cache: Path
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraJob:
+    """One camera's whole 2D part: what to scan and how to identify and track.
+
+    Attributes
+    ----------
+    motion : ScanJob
+        The motion video.
+    calibration : ScanJob or None
+        A separate calibration video.
+    fresh : tuple of bool
+        Per video (motion, then calibration), True when its cache is up to
+        date and is loaded instead of decoding.
+    structure : Structure
+    manual : tuple of ManualPoint
+        The corrections file's rows for this camera.
+    """
+
+    motion: ScanJob
+    calibration: ScanJob | None
+    fresh: tuple[bool, ...]
+    structure: Structure
+    manual: tuple[ManualPoint, ...] = ()
+
+    @property
+    def scan_jobs(self) -> tuple[ScanJob, ...]:
+        return (self.motion,) if self.calibration is None else (self.motion, self.calibration)
+
+    @property
+    def cached(self) -> bool:
+        """True when every video of the camera is loaded from its cache."""
+        return all(self.fresh)
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraOutcome:
+    """What one camera's job produced.
+
+    Attributes
+    ----------
+    motion : Scan
+    calibration : Scan or None
+    calibrated : CameraCalibration or None
+        None when identification failed.
+    result : CameraResult or None
+        None when identification or tracking failed.
+    error : Cine3dError or None
+        The user's error that stopped the job, unchanged.
+    phase : str
+        ``"identify"`` or ``"track"``: where ``error`` was raised ("" without one).
+    """
+
+    motion: Scan
+    calibration: Scan | None
+    calibrated: CameraCalibration | None = None
+    result: CameraResult | None = None
+    error: Cine3dError | None = None
+    phase: str = ""
 
 
 def video_fingerprint(path: Path, params: TrackParams) -> str:
@@ -76,12 +160,34 @@ def _report(n: int) -> None:
         _progress_queue.put(n)
 
 
-def _scan_and_save(job: ScanJob, params: TrackParams) -> Scan:
-    from tracker.formats.scan_npz import save_scan
+def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
+    from tracker.formats.scan_npz import load_scan, save_scan
 
+    if fresh:
+        log.info("%s: reusing the scan of %s", job.camera, job.path)
+        return load_scan(job.cache)
     scan = scan_video(job.path, job.camera, params, progress=_report)
     save_scan(job.cache, scan)
     return scan
+
+
+def _run_camera(job: CameraJob, params: TrackParams) -> CameraOutcome:
+    """Scan one camera's videos, then identify its control points and track its targets.
+
+    Errors of the scan (VideoError, TimingError) are raised; a Cine3dError of
+    identification or tracking is returned in the outcome with its phase.
+    """
+    scans = [_load_or_scan(j, ok, params) for j, ok in zip(job.scan_jobs, job.fresh)]
+    motion, calibration = scans[0], (scans[1] if len(scans) > 1 else None)
+    try:
+        calibrated = identify_camera(motion, calibration, job.structure, job.manual, params)
+    except Cine3dError as error:
+        return CameraOutcome(motion, calibration, error=error, phase="identify")
+    try:
+        result = track_camera(motion, calibrated, job.structure, job.manual, params)
+    except Cine3dError as error:
+        return CameraOutcome(motion, calibration, calibrated, error=error, phase="track")
+    return CameraOutcome(motion, calibration, calibrated, result)
 
 
 def _frame_total(jobs: Sequence[ScanJob]) -> int | None:
@@ -95,61 +201,69 @@ def _frame_total(jobs: Sequence[ScanJob]) -> int | None:
     return total
 
 
-def scan_all(
-    jobs: Sequence[ScanJob],
+def run_camera_jobs(
+    jobs: Sequence[CameraJob],
     params: TrackParams,
-    fresh: Sequence[bool],
     *,
     show_progress: bool = True,
     workers: int | None = None,
-) -> list[Scan]:
-    """Scan every job's video (or load its fresh cache), in job order.
+) -> list[CameraOutcome]:
+    """Run every camera's job, in parallel worker processes where it decodes.
 
     Parameters
     ----------
-    jobs : sequence of ScanJob
+    jobs : sequence of CameraJob
     params : TrackParams
-    fresh : sequence of bool
-        Per job, True when its cache is up to date and can be loaded.
     show_progress : bool
         A tqdm bar on stderr over all frames being decoded.
     workers : int, optional
-        Worker processes; default min(jobs to decode, CPU count). 1 runs in
-        this process.
+        Worker processes; default min(jobs that decode, CPU count). 1 runs
+        everything in this process. Jobs whose scans are all cached always
+        run in this process, while the workers decode.
+
+    Returns
+    -------
+    list of CameraOutcome
+        In job order.
 
     Raises
     ------
     VideoError, TimingError
-        From the first video that fails, naming it.
+        From the first camera (in job order) whose video fails, naming it.
     """
-    from tracker.formats.scan_npz import load_scan
-
-    results: dict[int, Scan] = {}
-    todo = []
-    for i, (job, ok) in enumerate(zip(jobs, fresh)):
-        if ok:
-            results[i] = load_scan(job.cache)
-            log.info("%s: reusing the scan of %s", job.camera, job.path)
-        else:
-            todo.append(i)
-    if not todo:
-        return [results[i] for i in range(len(jobs))]
-    total = _frame_total([jobs[i] for i in todo])
-    bar = tqdm(total=total, unit="frame", desc="decoding", disable=not show_progress, leave=False)
+    outcomes: dict[int, CameraOutcome] = {}
+    cached = [i for i, job in enumerate(jobs) if job.cached]
+    todo = [i for i, job in enumerate(jobs) if not job.cached]
+    decoding = [s for i in todo for s, ok in zip(jobs[i].scan_jobs, jobs[i].fresh) if not ok]
+    bar = tqdm(total=_frame_total(decoding) if todo else 0, unit="frame", desc="decoding",
+               disable=not show_progress or not todo, leave=False)
     n_workers = workers or min(len(todo), os.cpu_count() or 1)
-    if n_workers <= 1:
-        global _progress_queue
-        local: "queue_module.SimpleQueue[int]" = queue_module.SimpleQueue()
-        _progress_queue = local
-        try:
-            for i in todo:
-                results[i] = _scan_and_save(jobs[i], params)
-                while not local.empty():
-                    bar.update(local.get())
-        finally:
-            _progress_queue = None
-            bar.close()
-        return [results[i] for i in range(len(jobs))]
+    try:
+        if n_workers <= 1 or not todo:
+            _run_here(jobs, cached + todo, params, bar, outcomes)
+        else:
+            _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes)
+    finally:
+        bar.close()
+    return [outcomes[i] for i in range(len(jobs))]
+
+
+def _run_here(jobs, order, params, bar, outcomes) -> None:
+    """Run ``jobs[order]`` one after the other in this process."""
+    global _progress_queue
+    local: "queue_module.SimpleQueue[int]" = queue_module.SimpleQueue()
+    _progress_queue = local
+    try:
+        for i in order:
+            outcomes[i] = _run_camera(jobs[i], params)
+            while not local.empty():
+                bar.update(local.get())
+    finally:
+        _progress_queue = None
+
+
+def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes) -> None:
+    """Run ``jobs[todo]`` in worker processes and ``jobs[cached]`` here meanwhile."""
     # spawn, not fork: a forked worker inherits whatever locks this process's
     # threads (OpenCV's, BLAS's, a caller's) held at that moment and can hang
     # on them; re-importing costs each worker about 2 s of CPU once.
@@ -165,54 +279,95 @@ def scan_all(
                 continue
 
     pumper = threading.Thread(target=pump, daemon=True)
+    failures: dict[int, BaseException] = {}
     try:
         with concurrent.futures.ProcessPoolExecutor(
             max_workers=n_workers, mp_context=context, initializer=_init_worker, initargs=(progress_queue,)
         ) as pool:
-            futures = {pool.submit(_scan_and_save, jobs[i], params): i for i in todo}
+            futures = {pool.submit(_run_camera, jobs[i], params): i for i in todo}
             pumper.start()
+            for i in cached:
+                outcomes[i] = _run_camera(jobs[i], params)
             for future in concurrent.futures.as_completed(futures):
-                results[futures[future]] = future.result()
+                try:
+                    outcomes[futures[future]] = future.result()
+                except Exception as error:  # raised below in job order, once every worker is done
+                    failures[futures[future]] = error
     finally:
         stop.set()
         if pumper.is_alive():
             pumper.join()
-        bar.close()
-    return [results[i] for i in range(len(jobs))]
+    if failures:
+        raise failures[min(failures)]
 
 
-def scan_cameras(
+def scan_and_track(
     videos: Sequence[Path],
     calibration_videos: Sequence[Path] | None,
     names: Sequence[str],
+    manual: Sequence[Sequence[ManualPoint]],
+    structure: Structure,
     params: TrackParams,
     trial,
     *,
     show_progress: bool = True,
     workers: int | None = None,
-) -> tuple[list[Scan], list[Scan] | None]:
-    """Scan (or load from ``trial``'s cache) every camera's motion and calibration video.
+) -> list[CameraOutcome]:
+    """Every camera's scan (or ``trial``'s cache of it), identification and tracking.
+
+    Parameters
+    ----------
+    videos : sequence of Path
+        One motion video per camera.
+    calibration_videos : sequence of Path or None
+        A separate calibration video per camera, in the same order.
+    names : sequence of str
+        The cameras' names.
+    manual : sequence of sequence of ManualPoint
+        Per camera, the corrections file's rows for it.
+    structure : Structure
+    params : TrackParams
+    trial : TrialFolder or MemoryTrial
+        Holds the scan caches and the manifest of their fingerprints; the
+        fingerprints are recorded once every scan succeeded.
+    show_progress : bool
+    workers : int, optional
+        See :func:`run_camera_jobs`.
 
     Returns
     -------
-    motion : list of Scan
-        One per camera, in ``videos`` order.
-    calibration : list of Scan or None
-        One per camera when ``calibration_videos`` is given.
+    list of CameraOutcome
+        One per camera, in ``videos`` order; identification and tracking
+        errors are in the outcomes, for the caller to raise.
+
+    Raises
+    ------
+    VideoError, TimingError
+        A video cannot be read, or its timing lights cannot.
     """
-    jobs, fresh, fingerprints = [], [], []
-    videos = list(videos)
-    everything = videos + list(calibration_videos or [])
+    scan_jobs, fresh, fingerprints = [], [], []
+    everything = list(videos) + list(calibration_videos or [])
     for i, video in enumerate(everything):
         camera = names[i % len(names)]
         kind = "scan" if i < len(videos) else "calscan"
         stage = f"{kind}.{camera}"
         fingerprint = video_fingerprint(Path(video), params)
         job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"))
-        jobs.append(job)
+        scan_jobs.append(job)
         fresh.append(trial.is_fresh(stage, fingerprint) and job.cache.exists())
         fingerprints.append((stage, fingerprint))
-    scans = scan_all(jobs, params, fresh, show_progress=show_progress, workers=workers)
+    n = len(videos)
+    jobs = [
+        CameraJob(
+            motion=scan_jobs[i],
+            calibration=scan_jobs[n + i] if calibration_videos is not None else None,
+            fresh=(fresh[i], fresh[n + i]) if calibration_videos is not None else (fresh[i],),
+            structure=structure,
+            manual=tuple(manual[i]),
+        )
+        for i in range(n)
+    ]
+    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, workers=workers)
     for stage, fingerprint in fingerprints:
         trial.record(stage, fingerprint)
-    return scans[: len(videos)], scans[len(videos) :] or None
+    return outcomes

@@ -11,8 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.stages.process import ProcessOptions, camera_names, run_cameras
-from tracker.stages.scanning import scan_cameras
+from tracker.stages.process import ProcessOptions, camera_names, finished, run_cameras
 from tracker.stages.track import CameraResult
 
 __all__ = ["run_track"]
@@ -34,8 +33,8 @@ def run_track(
     names = camera_names([video])
     if corrections is not None:
         corrections.check_cameras(names)
-    (scan,), _ = scan_cameras([video], None, names, options.track, trial,
-                              show_progress=show_progress, workers=1)
-    (result,) = run_cameras([scan], None, options, names)
+    outcomes = run_cameras(options, names, trial, workers=1)
+    finished(outcomes, "identify")
+    (result,) = finished(outcomes, "track")
     outputs.write_2d(trial, [result], [result.tracks], structure)
     return result

@@ -44,10 +44,13 @@ __all__ = [
     "TrackParams",
     "Scan",
     "CameraResult",
+    "CameraCalibration",
     "scan_video",
     "calibration_split",
     "identify_structure",
+    "identify_camera",
     "track_targets",
+    "track_camera",
     "control_point_rows",
 ]
 
@@ -150,6 +153,27 @@ class CameraResult:
     identification: Identification
     tracks: Tracks2D
     fixed: dict[str, tuple[float, float]] | None = None
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """One camera's identified control points, before its targets are tracked.
+
+    Attributes
+    ----------
+    scan : Scan
+        The scan holding the calibration frames.
+    frames : ndarray of int
+        Frame indices (of ``scan``) averaged for the control points.
+    identification : Identification
+    fixed : dict or None
+        Control points a person placed (corrections file): {name: (u, v)} px.
+    """
+
+    scan: Scan
+    frames: np.ndarray
+    identification: Identification
+    fixed: dict[str, tuple[float, float]] | None
 
 
 def scan_video(
@@ -281,6 +305,84 @@ def identify_structure(
     )
     return identify_control_points(
         constellation.uv, structure, fixed=fixed, camera_name=scan.camera, frame=int(frames[0])
+    )
+
+
+def _fixed_control_points(
+    manual: Sequence[ManualPoint], structure: Structure, frames: np.ndarray
+) -> dict[str, tuple[float, float]] | None:
+    """A person's control-point placements in calibration frames: {name: (u, v)}.
+
+    Several rows for one point (different frames) are averaged.
+    """
+    frame_set = {int(f) for f in frames}
+    placed: dict[str, list] = {}
+    for m in manual:
+        if m.target in structure.names and m.frame in frame_set and m.uv is not None:
+            placed.setdefault(m.target, []).append(np.asarray(m.uv, float))
+    return {k: tuple(np.mean(v, axis=0)) for k, v in placed.items()} or None
+
+
+def identify_camera(
+    motion: Scan,
+    calibration: Scan | None,
+    structure: Structure,
+    manual: Sequence[ManualPoint],
+    params: TrackParams,
+) -> CameraCalibration:
+    """One camera's calibration frames and identified control points.
+
+    Parameters
+    ----------
+    motion : Scan
+        The camera's motion video.
+    calibration : Scan or None
+        Its separate calibration video (every readable frame a calibration
+        frame); None when the calibration frames lead the motion video.
+    structure : Structure
+    manual : sequence of ManualPoint
+        The corrections file's rows for this camera; its ``CP…`` rows in
+        calibration frames win over the identification.
+    params : TrackParams
+
+    Raises
+    ------
+    CalibrationError
+        No still calibration sequence, or the control points cannot be
+        identified (the camera named).
+    """
+    separate = calibration is not None
+    cal_scan = calibration if separate else motion
+    frames = calibration_split(cal_scan, params, whole=separate)
+    fixed = _fixed_control_points(manual, structure, frames)
+    identification = identify_structure(cal_scan, frames, structure, fixed, params)
+    return CameraCalibration(cal_scan, np.asarray(frames), identification, fixed)
+
+
+def track_camera(
+    motion: Scan,
+    calibrated: CameraCalibration,
+    structure: Structure,
+    manual: Sequence[ManualPoint],
+    params: TrackParams,
+) -> CameraResult:
+    """Kalman-track one camera's targets through its motion frames.
+
+    The motion frames are those after the calibration sequence (every frame
+    of a motion video with its own calibration video), less the frames the
+    timeline flags ``duplicate``. The corrections' rows naming control
+    points are left out.
+    """
+    if calibrated.scan is motion:
+        frames = np.arange(int(calibrated.frames[-1]) + 1, motion.n_frames)
+    else:
+        frames = np.arange(motion.n_frames)
+    frames = frames[motion.timeline.flag[frames] != "duplicate"]
+    targets = [m for m in manual if m.target not in structure.names]
+    tracks = track_targets(motion, frames, targets, params)
+    return CameraResult(
+        motion.camera, calibrated.scan, motion, calibrated.frames, frames,
+        calibrated.identification, tracks, calibrated.fixed,
     )
 
 
