@@ -152,11 +152,17 @@ def butterworth_filter(
     unfiltered = np.zeros(values_2d.shape, dtype=bool)
     finite = np.isfinite(values_2d)
     if values_2d.size:
-        patterns, column_pattern = np.unique(finite.T, axis=0, return_inverse=True)
-        column_pattern = np.asarray(column_pattern).reshape(-1)
+        # Columns with the same missing samples are filtered in one call. Grouped
+        # by the bytes of their finite masks: np.unique(finite.T, axis=0) did the
+        # same but sorts (T,)-field records, milliseconds per call, and residual
+        # analysis calls this 45 times per coordinate.
+        groups: dict[bytes, list[int]] = {}
+        for k in range(finite.shape[1]):
+            groups.setdefault(finite[:, k].tobytes(), []).append(k)
         default_padlen = _default_padlen(sos)
-        for pattern_index, pattern in enumerate(patterns):
-            columns = np.flatnonzero(column_pattern == pattern_index)
+        for members in groups.values():
+            columns = np.asarray(members)
+            pattern = finite[:, members[0]]
             for start, stop in contiguous_runs(pattern):
                 length = stop - start
                 if length < MIN_FILTER_RUN:

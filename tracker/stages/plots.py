@@ -50,12 +50,19 @@ _ANGLE_TITLES = {
 _DPI = 100
 
 
-def _figure(width_in: float, height_in: float):
-    """A matplotlib Figure on its own Agg canvas (no pyplot, no global state)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+def _figure(width_in: float, height_in: float, **margins: float):
+    """A matplotlib Figure on its own Agg canvas (no pyplot, no global state).
 
-    figure = Figure(figsize=(width_in, height_in), dpi=_DPI, layout="constrained")
+    ``margins`` are :class:`matplotlib.figure.SubplotParams` fractions
+    (``left``, ``right``, ``bottom``, ``top``, ``wspace``, ``hspace``), fixed
+    per plot. The layout engines ("constrained", "tight") fit them to the
+    labels instead but measure every text artist while drawing: about 40 % of
+    the plots' time, and the plots were a tenth of a whole run.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure, SubplotParams
+
+    figure = Figure(figsize=(width_in, height_in), dpi=_DPI, subplotpars=SubplotParams(**margins))
     FigureCanvasAgg(figure)
     return figure
 
@@ -134,7 +141,7 @@ def render_trajectories(
     axis_names = ("x", "y", "z")
     colours = [f"C{i % 10}" for i in range(len(names))]
 
-    figure3d = _figure(7.0, 6.0)
+    figure3d = _figure(7.0, 6.0, left=0.0, right=1.0, bottom=0.02, top=0.95)
     ax = figure3d.add_subplot(projection="3d")
     if edges is not None:
         for edge in edges:
@@ -150,10 +157,10 @@ def render_trajectories(
         ax.legend(loc="upper left", fontsize="small")
     finite = np.isfinite(points).all(axis=2)
     if times.size and finite.any():
-        ax.text2D(0.99, 0.01, f"{times[0]:.3f} s to {times[-1]:.3f} s", transform=ax.transAxes,
-                  ha="right", va="bottom", fontsize="small")
+        figure3d.text(0.99, 0.01, f"{times[0]:.3f} s to {times[-1]:.3f} s",
+                      ha="right", va="bottom", fontsize="small")
 
-    figure2d = _figure(13.0, 4.6)
+    figure2d = _figure(13.0, 4.6, left=0.06, right=0.99, bottom=0.12, top=0.86, wspace=0.22)
     axes = figure2d.subplots(1, 3)
     for ax2, (view, (h, v)) in zip(axes, VIEWS.items()):
         if box is not None:
@@ -228,7 +235,7 @@ def render_angles(times, unfiltered, filtered=None, *, title: str = "Ankle angle
     times = np.asarray(times, dtype=float).reshape(-1)
     unfiltered = _angles_rows(times, unfiltered, "unfiltered")
     filtered = None if filtered is None else _angles_rows(times, filtered, "filtered")
-    figure = _figure(8.0, 9.0)
+    figure = _figure(8.0, 9.0, left=0.1, right=0.98, bottom=0.06, top=0.93, hspace=0.25)
     axes = figure.subplots(3, 1, sharex=True)
     for k, (ax, name) in enumerate(zip(axes, ANGLE_NAMES)):
         ax.plot(times, unfiltered[k], ".", ms=3, color="0.45", label="unfiltered")
