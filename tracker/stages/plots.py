@@ -37,6 +37,7 @@ __all__ = [
     "plot_trajectories",
     "plot_angles",
     "VIEWS",
+    "import_matplotlib",
 ]
 
 VIEWS: dict[str, tuple[int, int]] = {"side": (0, 2), "top": (0, 1), "front": (1, 2)}
@@ -48,6 +49,18 @@ _ANGLE_TITLES = {
     "medial_lateral": "Lateral (+) / medial (−) rotation",
 }
 _DPI = 100
+
+
+def import_matplotlib() -> None:
+    """Import the parts of matplotlib the plots use (about 0.5 s), and nothing else.
+
+    Lets a caller with an idle core pay for the import early, e.g. while the
+    last camera is still being scanned; the plots work without it.
+    """
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import matplotlib.patches  # noqa: F401
+    import mpl_toolkits.mplot3d  # noqa: F401
 
 
 def _figure(width_in: float, height_in: float, **margins: float):

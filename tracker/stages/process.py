@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from tracker.errors import ConfigError, TimingError
 from tracker.stages import checks, describe
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
+from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
@@ -124,7 +125,12 @@ def _manual_for(corrections: Corrections | None, camera: str, index: int):
 
 
 def run_cameras(
-    options: ProcessOptions, names: Sequence[str], trial, *, workers: int | None = None
+    options: ProcessOptions,
+    names: Sequence[str],
+    trial,
+    *,
+    workers: int | None = None,
+    when_idle: Callable[[], None] | None = None,
 ) -> list[CameraOutcome]:
     """Every camera's scan, identification and tracking, one worker process per camera.
 
@@ -138,6 +144,9 @@ def run_cameras(
     workers : int, optional
         Worker processes (:func:`tracker.stages.scanning.run_camera_jobs`);
         1 runs everything in this process.
+    when_idle : callable, optional
+        Run in a thread once the first worker is done
+        (:func:`tracker.stages.scanning.run_camera_jobs`).
 
     Returns
     -------
@@ -152,7 +161,7 @@ def run_cameras(
     manual = [_manual_for(options.corrections, name, i + 1) for i, name in enumerate(names)]
     return scan_and_track(
         options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
-        show_progress=options.show_progress, workers=workers,
+        show_progress=options.show_progress, workers=workers, when_idle=when_idle,
     )
 
 
@@ -219,7 +228,8 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
         options.corrections.check_cameras(names)
     report = Report()
     with timed_stage("scan", report) as stage:  # identification and tracking too, in the same workers
-        outcomes = run_cameras(options, names, trial)
+        # the plots' matplotlib import (write stage) runs on the core the first finished camera frees
+        outcomes = run_cameras(options, names, trial, when_idle=import_matplotlib)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         describe.scans(stage, [o.motion for o in outcomes], calibration)
     with timed_stage("calibrate", report) as stage:

@@ -32,7 +32,7 @@ import os
 import queue as queue_module
 import threading
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from tqdm import tqdm
 
@@ -207,6 +207,7 @@ def run_camera_jobs(
     *,
     show_progress: bool = True,
     workers: int | None = None,
+    when_idle: Callable[[], None] | None = None,
 ) -> list[CameraOutcome]:
     """Run every camera's job, in parallel worker processes where it decodes.
 
@@ -220,6 +221,11 @@ def run_camera_jobs(
         Worker processes; default min(jobs that decode, CPU count). 1 runs
         everything in this process. Jobs whose scans are all cached always
         run in this process, while the workers decode.
+    when_idle : callable, optional
+        With workers: called once, in a thread of this process, when the
+        first worker has finished and a core is free while the others still
+        run (e.g. to import what the later stages need); waited for before
+        returning.
 
     Returns
     -------
@@ -242,7 +248,7 @@ def run_camera_jobs(
         if n_workers <= 1 or not todo:
             _run_here(jobs, cached + todo, params, bar, outcomes)
         else:
-            _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes)
+            _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes, when_idle)
     finally:
         bar.close()
     return [outcomes[i] for i in range(len(jobs))]
@@ -262,7 +268,7 @@ def _run_here(jobs, order, params, bar, outcomes) -> None:
         _progress_queue = None
 
 
-def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes) -> None:
+def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes, when_idle=None) -> None:
     """Run ``jobs[todo]`` in worker processes and ``jobs[cached]`` here meanwhile."""
     # spawn, not fork: a forked worker inherits whatever locks this process's
     # threads (OpenCV's, BLAS's, a caller's) held at that moment and can hang
@@ -279,6 +285,7 @@ def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes) -> None:
                 continue
 
     pumper = threading.Thread(target=pump, daemon=True)
+    idle = threading.Thread(target=when_idle, daemon=True) if when_idle is not None else None
     failures: dict[int, BaseException] = {}
     try:
         with concurrent.futures.ProcessPoolExecutor(
@@ -288,7 +295,9 @@ def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes) -> None:
             pumper.start()
             for i in cached:
                 outcomes[i] = _run_camera(jobs[i], params)
-            for future in concurrent.futures.as_completed(futures):
+            for done, future in enumerate(concurrent.futures.as_completed(futures), start=1):
+                if idle is not None and idle.ident is None and done < len(futures):
+                    idle.start()  # a core is free while the other workers finish
                 try:
                     outcomes[futures[future]] = future.result()
                 except Exception as error:  # raised below in job order, once every worker is done
@@ -297,6 +306,8 @@ def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes) -> None:
         stop.set()
         if pumper.is_alive():
             pumper.join()
+        if idle is not None and idle.ident is not None:
+            idle.join()
     if failures:
         raise failures[min(failures)]
 
@@ -312,6 +323,7 @@ def scan_and_track(
     *,
     show_progress: bool = True,
     workers: int | None = None,
+    when_idle: Callable[[], None] | None = None,
 ) -> list[CameraOutcome]:
     """Every camera's scan (or ``trial``'s cache of it), identification and tracking.
 
@@ -331,7 +343,7 @@ def scan_and_track(
         Holds the scan caches and the manifest of their fingerprints; the
         fingerprints are recorded once every scan succeeded.
     show_progress : bool
-    workers : int, optional
+    workers, when_idle
         See :func:`run_camera_jobs`.
 
     Returns
@@ -367,7 +379,7 @@ def scan_and_track(
         )
         for i in range(n)
     ]
-    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, workers=workers)
+    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, workers=workers, when_idle=when_idle)
     for stage, fingerprint in fingerprints:
         trial.record(stage, fingerprint)
     return outcomes
