@@ -88,7 +88,7 @@ class VideoInfo:
 
 @contextlib.contextmanager
 def _quiet_opencv() -> Iterator[None]:
-    """Silence OpenCV's own log while a capture opens, then restore its level.
+    """Silence OpenCV's own log while a capture opens (and decodes its first frame), then restore its level.
 
     Opening prints OpenCV warnings for files it cannot open and for
     ``CAP_PROP_CONVERT_RGB = 0``; the reader reports problems as
@@ -213,7 +213,11 @@ class VideoReader:
         index = 0
         try:
             while True:
-                ok, frame = capture.read()
+                if index < 2:  # OpenCV warns once, on an early luma frame, about yuvj420p: expected here
+                    with _quiet_opencv():
+                        ok, frame = capture.read()
+                else:
+                    ok, frame = capture.read()
                 if not ok or frame is None:
                     break
                 if frame.ndim == 3:
