@@ -211,25 +211,25 @@ class VideoReader:
             raise VideoError(f"{self.path}: reader is closed; open a new VideoReader")
         capture = self._open()
         index = 0
-        try:
-            while True:
-                if index < 2:  # OpenCV warns once, on an early luma frame, about yuvj420p: expected here
-                    with _quiet_opencv():
-                        ok, frame = capture.read()
-                else:
+        # OpenCV warns (once, on some early frame) that it passes yuvj420p's luma
+        # through as 8UC1, which is what luma reading asks for; its log stays
+        # silent while this reader decodes and is restored after.
+        with _quiet_opencv() if self._luma else contextlib.nullcontext():
+            try:
+                while True:
                     ok, frame = capture.read()
-                if not ok or frame is None:
-                    break
-                if frame.ndim == 3:
-                    frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-                elif self._luma and frame.shape[0] > self.info.height:
-                    frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
-                if frame.shape != (self.info.height, self.info.width):
-                    raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
-                yield index, frame
-                index += 1
-        finally:
-            capture.release()
+                    if not ok or frame is None:
+                        break
+                    if frame.ndim == 3:
+                        frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+                    elif self._luma and frame.shape[0] > self.info.height:
+                        frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
+                    if frame.shape != (self.info.height, self.info.width):
+                        raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+                    yield index, frame
+                    index += 1
+            finally:
+                capture.release()
         expected = self.info.frame_count_hint
         if index == 0:
             raise VideoError(f"{self.path}: no frame could be decoded (decoding failed at frame 0); the file is corrupt or truncated")
