@@ -27,12 +27,12 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from tracker.errors import CorrectionsError
 from tracker.tracking import ManualPoint
+from tracker.formats.text import read_user_text
 
 __all__ = ["Correction", "Corrections", "read_corrections", "parse_corrections", "HEADER"]
 
@@ -267,13 +267,6 @@ def read_corrections(
     CorrectionsError
         Also when the file cannot be read.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise CorrectionsError(
-            f"cannot read corrections file {path}: {err.strerror}; check the --corrections path"
-        ) from err
-    except UnicodeDecodeError:
-        raise CorrectionsError(f"{path}: not a text file; --corrections needs a CSV camera,frame,target,u,v") from None
+    text = read_user_text(path, what="corrections file", option="--corrections",
+                          expected="a CSV camera,frame,target,u,v", error=CorrectionsError)
     return parse_corrections(text, source=str(path), camera_names=camera_names)

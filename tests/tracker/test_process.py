@@ -6,7 +6,6 @@ intersection → filtering → angles.
 """
 
 import dataclasses
-import shutil
 from pathlib import Path
 
 import cv2

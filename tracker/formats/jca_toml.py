@@ -33,12 +33,12 @@ from __future__ import annotations
 import os
 import tomllib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from solver.errors import InputError
 from solver.jca import JCAParams
 from tracker.errors import ConfigError
+from tracker.formats.text import read_user_text
 
 __all__ = ["JCAConfig", "read_jca_toml", "parse_jca_toml", "FOOT_ROLES", "SHANK_ROLES"]
 
@@ -206,11 +206,5 @@ def read_jca_toml(path: str | os.PathLike[str], length_unit: str = "cm") -> JCAC
     ConfigError
         Also when the file cannot be read.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"cannot read JCA file {path}: {err.strerror}; check the --jca path") from err
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a text file; --jca needs a TOML file") from None
+    text = read_user_text(path, what="JCA file", option="--jca", expected="a TOML file", error=ConfigError)
     return parse_jca_toml(text, source=str(path), length_unit=length_unit)

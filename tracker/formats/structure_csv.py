@@ -26,6 +26,7 @@ import numpy as np
 from solver.structure import Structure
 from tracker.errors import ConfigError
 from tracker.formats.atomic import atomic_open
+from tracker.formats.text import read_user_text
 
 __all__ = ["read_structure_csv", "write_structure_csv", "LENGTH_UNITS", "COPLANAR_RATIO"]
 
@@ -82,12 +83,8 @@ def read_structure_csv(path: str | os.PathLike[str]) -> Structure:
         points, or coplanar points.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise ConfigError(f"cannot read structure file {path}: {err.strerror}; check the --structure path") from err
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a text file; --structure needs a CSV name,x,y,z") from None
+    text = read_user_text(path, what="structure file", option="--structure", expected="a CSV name,x,y,z",
+                          error=ConfigError)
 
     rows: list[tuple[int, list[str]]] = []
     for number, row in enumerate(csv.reader(text.splitlines()), start=1):

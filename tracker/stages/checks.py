@@ -6,11 +6,9 @@ Every check returns plain sentences; the report stage prefixes them with
 
 from __future__ import annotations
 
-from typing import Sequence
 
 import numpy as np
 
-from solver.dlt import DLTCamera
 from solver.structure import Structure
 from solver.validation import leave_out_combinations, leave_out_validation
 
