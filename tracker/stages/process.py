@@ -38,7 +38,7 @@ from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
-from tracker.stages.track import CameraCalibration, CameraResult, TrackParams
+from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +175,7 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
 
     Returns
     -------
-    list of CameraCalibration (``"identify"``) or CameraResult (``"track"``)
+    list of CameraIdentification (``"identify"``) or CameraResult (``"track"``)
 
     Raises
     ------
@@ -189,7 +189,7 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
     return [o.calibrated if phase == "identify" else o.result for o in outcomes]
 
 
-def _calibrate(calibrated: Sequence[CameraCalibration], names, structure: Structure) -> list[DLTCamera]:
+def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure) -> list[DLTCamera]:
     """The DLT of every camera from its identified (averaged) control points."""
     cameras = []
     for name, cal in zip(names, calibrated):

@@ -39,7 +39,7 @@ from tqdm import tqdm
 from solver.errors import Cine3dError
 from solver.structure import Structure
 from tracker.stages.track import (
-    CameraCalibration,
+    CameraIdentification,
     CameraResult,
     Scan,
     TrackParams,
@@ -107,7 +107,7 @@ class CameraOutcome:
     ----------
     motion : Scan
     calibration : Scan or None
-    calibrated : CameraCalibration or None
+    calibrated : CameraIdentification or None
         None when identification failed.
     result : CameraResult or None
         None when identification or tracking failed.
@@ -119,7 +119,7 @@ class CameraOutcome:
 
     motion: Scan
     calibration: Scan | None
-    calibrated: CameraCalibration | None = None
+    calibrated: CameraIdentification | None = None
     result: CameraResult | None = None
     error: Cine3dError | None = None
     phase: str = ""

@@ -44,7 +44,7 @@ __all__ = [
     "TrackParams",
     "Scan",
     "CameraResult",
-    "CameraCalibration",
+    "CameraIdentification",
     "scan_video",
     "calibration_split",
     "identify_structure",
@@ -156,7 +156,7 @@ class CameraResult:
 
 
 @dataclass(frozen=True)
-class CameraCalibration:
+class CameraIdentification:
     """One camera's identified control points, before its targets are tracked.
 
     Attributes
@@ -329,7 +329,7 @@ def identify_camera(
     structure: Structure,
     manual: Sequence[ManualPoint],
     params: TrackParams,
-) -> CameraCalibration:
+) -> CameraIdentification:
     """One camera's calibration frames and identified control points.
 
     Parameters
@@ -356,12 +356,12 @@ def identify_camera(
     frames = calibration_split(cal_scan, params, whole=separate)
     fixed = _fixed_control_points(manual, structure, frames)
     identification = identify_structure(cal_scan, frames, structure, fixed, params)
-    return CameraCalibration(cal_scan, np.asarray(frames), identification, fixed)
+    return CameraIdentification(cal_scan, np.asarray(frames), identification, fixed)
 
 
 def track_camera(
     motion: Scan,
-    calibrated: CameraCalibration,
+    calibrated: CameraIdentification,
     structure: Structure,
     manual: Sequence[ManualPoint],
     params: TrackParams,
