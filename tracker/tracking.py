@@ -333,7 +333,9 @@ class _Track:
 
     def predict(self, time: float, params: TrackingParams, cache: dict) -> None:
         """Move the filter to ``time`` (s); ``cache`` holds (F, Q) by time step."""
-        dt = time - self.time
+        # Frame times come from a fitted line, so consecutive steps differ in
+        # the last bits; rounding to 1 ns lets one (F, Q) serve a whole segment.
+        dt = round(time - self.time, 9)
         key = (self.order, dt)
         if key not in cache:
             n = self.order
