@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from tracker.blobs import BlobParams, detect_blobs
+from tracker.lights import PanelLocation, panel_mask
 from tracker.render.spots import draw_spots
 
 SHAPE = (1024, 1280)
@@ -88,10 +89,7 @@ def standard_render(sigma, n_frames):
 
     scene = standard_trial("full", noise_sigma=sigma)
     cam = scene.cameras[0]
-    mask = np.zeros((cam.height, cam.width), np.uint8)
-    hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
-    cv2.fillConvexPoly(mask, hull, 1)
-    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+    mask = panel_mask((cam.height, cam.width), PanelLocation.from_corners(cam.panel_corners))
     errs, found, total, false, cpu, n = [], 0, 0, 0, 0.0, 0
     for fr in render_camera(scene, 0):
         if fr.calibration:

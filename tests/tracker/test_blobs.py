@@ -9,6 +9,7 @@ from scipy.spatial import cKDTree
 
 from tracker.blobs import BlobParams, Blobs, detect_blobs
 from tracker.errors import ConfigError, InputError
+from tracker.lights import PanelLocation, panel_mask
 from tracker.render.spots import draw_spots
 
 SHAPE = (256, 320)
@@ -220,10 +221,7 @@ def test_standard_render_meets_the_goals(sigma, bound):
 
     scene = standard_trial("small", noise_sigma=sigma)
     cam = scene.cameras[0]
-    mask = np.zeros((cam.height, cam.width), np.uint8)
-    hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
-    cv2.fillConvexPoly(mask, hull, 1)
-    mask = cv2.dilate(mask, np.ones((9, 9), np.uint8)).astype(bool)
+    mask = panel_mask((cam.height, cam.width), PanelLocation.from_corners(cam.panel_corners))
     errors, found, total, false, n = [], 0, 0, 0, 0
     for fr in render_camera(scene, 0):
         if fr.calibration:
