@@ -17,6 +17,13 @@ texture std 8, two distractors, the timing-light panel masked) at noise
 
 Timing is CPU time of this process (``time.process_time``) with OpenCV held to
 one thread, so it reads as "ms on one core" even on a shared machine.
+
+    python benchmarks/bench_blobs.py --batch-frames FRAMES.npz [--repeats 3]
+
+times :func:`detect_blobs` frame by frame against :func:`detect_blobs_batch`
+in batches of 4, 8 and 16 on the same frames (an ``.npz`` with ``frames``
+(B, H, W) uint8 and optionally ``mask`` (H, W) bool), in one run, repeated,
+and checks that every frame's blobs are the same both ways.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tracker.blobs import BlobParams, detect_blobs
+from tracker.blobs import BlobParams, detect_blobs, detect_blobs_batch
 from tracker.lights import PanelLocation, panel_mask
 from tracker.render.spots import draw_spots
 
@@ -115,13 +122,68 @@ def standard_render(sigma, n_frames):
     return np.sqrt(np.mean(e**2)), np.percentile(e, 99), found / total, false / n, cpu / n * 1e3, n
 
 
+BLOB_FIELDS = ("uv", "diameter", "peak", "elongation", "flux", "contrast", "noise_sigma")
+
+
+def largest_difference(batched, alone):
+    """Largest |Δuv| px and relative difference of the other fields; inf if the blob counts differ."""
+    if len(batched) != len(alone):
+        return np.inf, np.inf
+    duv = float(np.abs(batched.uv - alone.uv).max(initial=0.0))
+    rel = max(
+        float(np.max(np.abs(np.subtract(getattr(batched, f), getattr(alone, f)))
+                     / np.maximum(np.abs(getattr(alone, f)), 1e-300), initial=0.0))
+        for f in BLOB_FIELDS[1:]
+    )
+    return duv, rel
+
+
+def batch_timing(path, repeats, sizes=(4, 8, 16)):
+    """ms/frame of detect_blobs frame by frame and of detect_blobs_batch per batch size, and equality."""
+    data = np.load(path)
+    frames = [np.ascontiguousarray(f) for f in data["frames"]]
+    mask = data.get("mask")
+    alone = [detect_blobs(f, mask=mask) for f in frames]
+    same, duv, rel = True, 0.0, 0.0
+    for size in sizes:
+        batched = [
+            b for s in range(0, len(frames), size) for b in detect_blobs_batch(frames[s : s + size], mask=mask)
+        ]
+        for got, expected in zip(batched, alone):
+            d = largest_difference(got, expected)
+            duv, rel = max(duv, d[0]), max(rel, d[1])
+            same &= all(np.array_equal(getattr(got, f), getattr(expected, f)) for f in BLOB_FIELDS)
+    print(f"{len(frames)} frames {frames[0].shape[1]}x{frames[0].shape[0]}, "
+          f"{sum(map(len, alone)) / len(frames):.1f} blobs/frame; batch vs alone: bit-identical {same}, "
+          f"max |duv| {duv:.1e} px, max rel {rel:.1e}")
+    print("run | per frame ms | " + " | ".join(f"batch {s} ms (ratio)" for s in sizes))
+    for run in range(repeats):
+        t0 = time.process_time()
+        for f in frames:
+            detect_blobs(f, mask=mask)
+        single = (time.process_time() - t0) / len(frames) * 1e3
+        row = [f"{single:.2f}"]
+        for size in sizes:
+            t0 = time.process_time()
+            for s in range(0, len(frames), size):
+                detect_blobs_batch(frames[s : s + size], mask=mask)
+            ms = (time.process_time() - t0) / len(frames) * 1e3
+            row.append(f"{ms:.2f} ({ms / single:.2f})")
+        print(f"{run + 1} | " + " | ".join(row))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--targets", type=int, default=12)
     ap.add_argument("--render-frames", type=int, default=60)
+    ap.add_argument("--batch-frames", help="time batches on the frames of this .npz (frames, mask) only")
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.batch_frames:
+        batch_timing(args.batch_frames, args.repeats)
+        return
     print(f"{args.frames} frames 1280x1024, {args.targets} targets + 2 distractors per frame")
     print("sigma texture blur refine   | rms px  p99 px  found   false/frame  ms/frame")
     for sigma in (2.0, 5.0):

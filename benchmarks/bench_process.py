@@ -8,7 +8,7 @@ Renders the standard trial (1280×1024, camera 1 at 100 frames/s, camera 2 at
 - bare decoding of both videos, one process per camera (the floor);
 - ``cine3d process`` end to end with the demo's corrections and JCA files;
 - frames per second per camera, the ratio of process to bare decoding, the
-  share of the time decoding takes, and the peak memory of the workers;
+  share of the time decoding takes, and the peak memory of a process;
 - 3D RMS error against the render's truth inside the control volume, the
   coverage (samples seen by ≥ 2 cameras that have a 3D value) and the
   samples invented where fewer than two cameras saw the target.
@@ -88,7 +88,8 @@ def main() -> None:
     start = time.perf_counter()
     result = run_process(options, TrialFolder(folder / "out"))
     process_s = time.perf_counter() - start
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    # One camera is scanned in this process and the others in workers: the largest of them.
+    peak_mb = max(resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     comparison = compare_with_truth(result, truth, options.structure, jca)
 
     slowest = max(frames_per_camera)
@@ -99,7 +100,7 @@ def main() -> None:
           f"(stages, s: {stages})")
     print(f"ratio process / decoding throughput: {decode_s / process_s:.2f}; "
           f"decoding is {100 * decode_s / process_s:.0f} % of the run")
-    print(f"peak worker memory: {peak_mb:.0f} MB")
+    print(f"peak memory of one process: {peak_mb:.0f} MB")
     print(f"3D RMS error inside the control volume: {comparison.rms_error:.4f} cm "
           f"(all samples {comparison.rms_error_all:.4f} cm)")
     print(f"coverage {100 * comparison.coverage:.2f} %, invented samples {comparison.invented}")

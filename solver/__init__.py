@@ -6,59 +6,60 @@ top-left pixel at (0, 0)); object coordinates are in the calibration
 structure's frame and unit (cm for the default structure).
 """
 
-from solver.dlt import DLTCamera, calibrate_dlt, project
-from solver.errors import CalibrationError, Cine3dError, GeometryError, InputError
-from solver.intersection import Intersection, intersect, propagate_pixel_noise
-from solver.structure import THESIS_STRUCTURE, Structure, structure_axes, structure_frame
-from solver.validation import (
-    LeaveOutResult,
-    LeaveOutSummary,
-    VectorMagnitudeResult,
-    leave_out_combinations,
-    leave_out_validation,
-    radius_of_error,
-    vector_magnitude_test,
-)
-from solver.timematch import common_time_base, time_match
-from solver.filtering import butterworth_filter, residual_analysis, residual_analysis_cutoff
-from solver.jca import AnkleAngles, JCAParams, ankle_angles
+import importlib
 
-__all__ = [
-    # errors (solver/errors.py)
-    "CalibrationError",
-    "Cine3dError",
-    "GeometryError",
-    "InputError",
+#: Public name → the module that defines it. Imported on first use (PEP 562), so
+#: a process that needs one module (a camera's worker) does not pay for all.
+_EXPORTS = {
     # DLT, eq. (1)-(2)
-    "DLTCamera",
-    "calibrate_dlt",
-    "project",
+    "DLTCamera": "solver.dlt",
+    "calibrate_dlt": "solver.dlt",
+    "project": "solver.dlt",
+    # errors
+    "CalibrationError": "solver.errors",
+    "Cine3dError": "solver.errors",
+    "GeometryError": "solver.errors",
+    "InputError": "solver.errors",
     # intersection, eq. (5)
-    "Intersection",
-    "intersect",
-    "propagate_pixel_noise",
+    "Intersection": "solver.intersection",
+    "intersect": "solver.intersection",
+    "propagate_pixel_noise": "solver.intersection",
     # calibration structure, Tables 1-3
-    "Structure",
-    "THESIS_STRUCTURE",
-    "structure_axes",
-    "structure_frame",
+    "THESIS_STRUCTURE": "solver.structure",
+    "Structure": "solver.structure",
+    "structure_axes": "solver.structure",
+    "structure_frame": "solver.structure",
     # validation, section VI
-    "LeaveOutResult",
-    "LeaveOutSummary",
-    "VectorMagnitudeResult",
-    "leave_out_combinations",
-    "leave_out_validation",
-    "radius_of_error",
-    "vector_magnitude_test",
+    "LeaveOutResult": "solver.validation",
+    "LeaveOutSummary": "solver.validation",
+    "VectorMagnitudeResult": "solver.validation",
+    "leave_out_combinations": "solver.validation",
+    "leave_out_validation": "solver.validation",
+    "radius_of_error": "solver.validation",
+    "vector_magnitude_test": "solver.validation",
     # time matching (TMAT01)
-    "common_time_base",
-    "time_match",
+    "common_time_base": "solver.timematch",
+    "time_match": "solver.timematch",
     # filtering
-    "butterworth_filter",
-    "residual_analysis",
-    "residual_analysis_cutoff",
+    "butterworth_filter": "solver.filtering",
+    "residual_analysis": "solver.filtering",
+    "residual_analysis_cutoff": "solver.filtering",
     # joint coordinate analysis, section V
-    "AnkleAngles",
-    "JCAParams",
-    "ankle_angles",
-]
+    "AnkleAngles": "solver.jca",
+    "JCAParams": "solver.jca",
+    "ankle_angles": "solver.jca",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

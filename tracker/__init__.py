@@ -4,54 +4,55 @@ The command line is ``cine3d`` (:mod:`tracker.cli`); the pipeline's stages
 are in :mod:`tracker.stages`; the pure math is the :mod:`solver` package.
 """
 
-from tracker.blobs import BlobParams, Blobs, detect_blobs
-from tracker.controlpoints import Identification, identify_control_points, static_constellation
-from tracker.corrections import Corrections, read_corrections
-from tracker.errors import (
-    CalibrationError,
-    Cine3dError,
-    ConfigError,
-    CorrectionsError,
-    OutputError,
-    TimingError,
-    VideoError,
-)
-from tracker.lights import LightReader, PanelLocation, find_panel, panel_mask, read_frame_time
-from tracker.timeline import Timeline, build_timeline
-from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link, link_iter
-from tracker.trial import MemoryTrial, TrialFolder
-from tracker.video import VideoReader
+import importlib
 
-__all__ = [
-    "BlobParams",
-    "Blobs",
-    "CalibrationError",
-    "Cine3dError",
-    "ConfigError",
-    "Corrections",
-    "CorrectionsError",
-    "FrameDetections",
-    "Identification",
-    "LightReader",
-    "ManualPoint",
-    "MemoryTrial",
-    "OutputError",
-    "PanelLocation",
-    "Timeline",
-    "TimingError",
-    "TrackingParams",
-    "Tracks2D",
-    "TrialFolder",
-    "VideoError",
-    "VideoReader",
-    "build_timeline",
-    "detect_blobs",
-    "find_panel",
-    "identify_control_points",
-    "link",
-    "link_iter",
-    "panel_mask",
-    "read_corrections",
-    "read_frame_time",
-    "static_constellation",
-]
+#: Public name → the module that defines it. Imported on first use (PEP 562), so
+#: a process that needs one module (a camera's worker) does not pay for all.
+_EXPORTS = {
+    "BlobParams": "tracker.blobs",
+    "Blobs": "tracker.blobs",
+    "detect_blobs": "tracker.blobs",
+    "detect_blobs_batch": "tracker.blobs",
+    "Identification": "tracker.controlpoints",
+    "identify_control_points": "tracker.controlpoints",
+    "static_constellation": "tracker.controlpoints",
+    "Corrections": "tracker.corrections",
+    "read_corrections": "tracker.corrections",
+    "CalibrationError": "tracker.errors",
+    "Cine3dError": "tracker.errors",
+    "ConfigError": "tracker.errors",
+    "CorrectionsError": "tracker.errors",
+    "OutputError": "tracker.errors",
+    "TimingError": "tracker.errors",
+    "VideoError": "tracker.errors",
+    "LightReader": "tracker.lights",
+    "PanelLocation": "tracker.lights",
+    "find_panel": "tracker.lights",
+    "panel_mask": "tracker.lights",
+    "read_frame_time": "tracker.lights",
+    "Timeline": "tracker.timeline",
+    "build_timeline": "tracker.timeline",
+    "FrameDetections": "tracker.tracking",
+    "ManualPoint": "tracker.tracking",
+    "Tracks2D": "tracker.tracking",
+    "TrackingParams": "tracker.tracking",
+    "link": "tracker.tracking",
+    "link_iter": "tracker.tracking",
+    "MemoryTrial": "tracker.trial",
+    "TrialFolder": "tracker.trial",
+    "VideoReader": "tracker.video",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,9 +1,11 @@
 """Bright-blob detection with subpixel centroids: targets and calibration beads.
 
-One function, :func:`detect_blobs`, runs on every frame of every camera, so it
-is built from whole-image OpenCV operations (a coarse median background, a
-threshold) followed by numpy work on small windows around the few candidate
-maxima, batched over all candidates at once.
+:func:`detect_blobs` runs on every frame of every camera, so it is built from
+whole-image OpenCV operations (a coarse median background, a threshold)
+followed by numpy work on small windows around the few candidate maxima,
+batched over all candidates at once. :func:`detect_blobs_batch` does the same
+for several frames of one camera in one call, each frame's result the same as
+alone, at about half the cost per frame (see Speed).
 
 Pixel convention (SPEC §2): ``u`` to the right, ``v`` down, the centre of the
 top-left pixel at ``(0, 0)``; a pixel ``(row, col)`` has its centre at
@@ -46,23 +48,35 @@ Speed
 -----
 The function runs on every frame, so its cost is kept near that of decoding
 the frame. The whole-image work is a handful of OpenCV calls on the half
-frame (each allocates one image: fewer images mean fewer page faults, which
-cost as much as the arithmetic here); seeds are found among the few
-foreground pixels only. All blobs of a frame are then measured in one batch
-of equal square windows, an (N, K, K) float32 array: distances are formed
-from per-window row and column offsets, every sum over a window (the
-background ring's normal equations, the centroid, the second moments) is one
-matrix product with a fixed table of monomials, and clipping uses
-``cv2.threshold``, several times faster than numpy's. No Python loop runs
-per pixel, and per blob only in the rare fallback of a background ring
-crowded out by other blobs or the mask.
+frame (fewer fresh images mean fewer page faults, which cost as much as the
+arithmetic here); seeds are found among the few foreground pixels only. All
+blobs are then measured in one batch of equal square windows, an (N, K, K)
+float32 array: distances are formed from per-window row and column offsets,
+every sum over a window (the background ring's normal equations, the
+centroid, the second moments) is one matrix product with a fixed table of
+monomials, and clipping uses ``cv2.threshold``, several times faster than
+numpy's. No Python loop runs per pixel, and per blob only in the rare
+fallback of a background ring crowded out by other blobs or the mask.
+
+What is left is the fixed cost of about 150 numpy calls on small arrays, and
+it does not grow with the number of blobs: hence the batch. Every step after
+the resizes runs once for all frames of a batch, on (B, h, w) stacks of
+half-frame images, each candidate carrying its frame index (an offset in
+the flat index). Whatever compares blobs with each other — pixel ownership,
+close pairs, merging, shoulder paths — keeps to one frame; the centroid
+iteration stops per frame; and the window sums are float64 products, whose
+result for a window (unlike float32's) does not depend on the other windows
+or the window size. So a frame's blobs are the same, to the bit on the
+frames measured, whichever batch it is in.
 """
 
 from __future__ import annotations
 
 import functools
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from itertools import pairwise
 from typing import Literal
 
 import cv2
@@ -71,7 +85,7 @@ from scipy.spatial import cKDTree
 
 from tracker.errors import ConfigError, InputError
 
-__all__ = ["BlobParams", "Blobs", "detect_blobs"]
+__all__ = ["BlobParams", "Blobs", "detect_blobs", "detect_blobs_batch"]
 
 log = logging.getLogger(__name__)
 
@@ -234,51 +248,201 @@ def detect_blobs(
     Notes
     -----
     Positions follow SPEC §2: the centre of the top-left pixel is ``(0, 0)``.
+    The same as :func:`detect_blobs_batch` on a batch of one frame; a
+    per-frame loop should batch its frames, which is cheaper per frame.
     """
-    grey, mask = _check_inputs(grey, mask)
-    half, half_ignore = _halve(grey, mask)
-    background = _background(half, params)
-    sigma = _noise_sigma(grey, background, mask, params, scale=2)
-    sigma_half = _noise_sigma(half, background, half_ignore, params, scale=1)
-    level = int(np.ceil(params.threshold_sigma * sigma_half))
-    # Half frame above background, saturated at 0: the foreground test and
-    # the weights of each seed's own pixels.
-    above = cv2.subtract(half, background)
-    foreground = cv2.threshold(above, level, 1, cv2.THRESH_BINARY)[1]  # uint8 0 / 1
-    if half_ignore is not None:
-        foreground = cv2.subtract(foreground, half_ignore.view(np.uint8))
-    seeds, seed_value = _seeds(half, foreground)
-    coarse = background[seeds[:, 0], seeds[:, 1]].astype(float)
+    grey = _check_frame(grey, "detect_blobs")
+    return _detect([grey], _check_mask(mask, grey.shape, "detect_blobs"), params)[0]
+
+
+def detect_blobs_batch(
+    frames: Sequence[np.ndarray] | np.ndarray,
+    params: BlobParams = BlobParams(),
+    mask: np.ndarray | None = None,
+) -> list[Blobs]:
+    """:func:`detect_blobs` on several frames of one camera at once, at a lower cost per frame.
+
+    Only the resizes and thresholds run per frame; everything after them
+    (noise σ, seeds, and the measurement of the candidates — windows,
+    background rings, centroids, tests: most of a frame's cost, in calls
+    rather than arithmetic) runs once for all frames. Each frame's result is
+    what :func:`detect_blobs` gives for it alone: every step that compares
+    blobs (shoulders, ownership of pixels, close pairs, merging) stays within
+    a frame, and the centroid iteration stops per frame. Batches of 8–16
+    frames cost about half as much per frame as single frames; the frames of
+    a batch are held until it is done (two half-size images each).
+
+    Parameters
+    ----------
+    frames : sequence of B ndarrays of shape (H, W), uint8, or ndarray of shape (B, H, W)
+        The frames, all of one shape, at least 8 px each way.
+    params : BlobParams
+        Detection options.
+    mask : ndarray of shape (H, W), bool, optional
+        True where pixels are to be ignored, shared by all frames.
+
+    Returns
+    -------
+    list of B Blobs
+        Per frame, in the order given, the accepted blobs brightest (by flux) first.
+
+    Raises
+    ------
+    InputError
+        If a frame is not a 2-D uint8 array, the frames differ in shape, or
+        ``mask`` does not match them.
+    """
+    frames = [_check_frame(f, f"detect_blobs_batch (frame {k})") for k, f in enumerate(frames)]
+    if not frames:
+        return []
+    for k, f in enumerate(frames):
+        if f.shape != frames[0].shape:
+            raise InputError(
+                f"detect_blobs_batch frame {k} has shape {f.shape} but frame 0 is {frames[0].shape}; "
+                "batch the frames of one camera only."
+            )
+    return _detect(frames, _check_mask(mask, frames[0].shape, "detect_blobs_batch"), params)
+
+
+def _detect(frames: list[np.ndarray], mask: np.ndarray | None, params: BlobParams) -> list[Blobs]:
+    """Blobs of checked frames (B of them, one shape, C-contiguous uint8) sharing ``mask``.
+
+    Only the resizes and thresholds run per frame; every later step runs once
+    for the batch on (B, h, w) stacks of half-frame images, a candidate's
+    frame being an offset in one flat index.
+    """
+    half, above, background = _halve_frames(frames, params)
+    half_ignore = _halve_mask(mask)
+    sigma, sigma_half = _noise_sigma(_noise_samples(frames, half, background, mask, half_ignore), params)
+    _keep_foreground(above, half_ignore, np.ceil(params.threshold_sigma * sigma_half))
+    frame, seeds, seed_value = _candidates(half, above, sigma, params)
+    if seeds.shape[0] == 0:
+        return [_empty(s) for s in sigma]
+    return _measure(frames, above, mask, frame, seeds, seed_value, sigma, params)
+
+
+def _halve_frames(
+    frames: list[np.ndarray], params: BlobParams
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The per-frame whole-image steps: half frames, their background and the excess over it.
+
+    Returns ``half`` and ``above`` (B, h, w) uint8 (the half frames, and
+    their excess over background saturated at 0), and the background on the
+    two grids the noise is sampled on (:func:`_noise_samples`), (B, r, c)
+    uint8 each. Only these two stacks outlive a frame (the background is
+    made and dropped per frame): memory that outlives a frame is fresh pages
+    in the next batch unless malloc keeps it, and page faults cost as much as
+    the arithmetic here.
+    """
+    h, w = frames[0].shape
+    # One allocation for both: freed, it is one chunk that malloc keeps for
+    # the next batch rather than returning it to the system (two would).
+    half, above = np.empty((2, len(frames), h // 2, w // 2), np.uint8)
+    steps = (_noise_step(half.shape[1:], scale=2) // 2, _noise_step(half.shape[1:], scale=1))  # half pixels
+    sampled: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
+    for k, grey in enumerate(frames):
+        _halve(grey, out=half[k])
+        background = _background(half[k], params)
+        cv2.subtract(half[k], background, dst=above[k])
+        for step, samples in zip(steps, sampled):
+            samples.append(background[::step, ::step].copy())
+    return half, above, [np.stack(s) for s in sampled]
+
+
+def _noise_samples(
+    frames: list[np.ndarray],
+    half: np.ndarray,
+    background: list[np.ndarray],
+    mask: np.ndarray | None,
+    half_ignore: np.ndarray | None,
+) -> list[np.ndarray]:
+    """Frames and half frames (B, h, w) minus background on the sparse noise grids.
+
+    ``background`` holds the background on each grid (:func:`_halve_frames`);
+    ``mask`` and ``half_ignore`` (:func:`_halve_mask`) leave out samples.
+    Returns the two sets of differences (full, half), (B, M) int16 each.
+    """
+    hh, hw = half.shape[1:]
+    full_step, half_step = _noise_step((hh, hw), scale=2), _noise_step((hh, hw), scale=1)
+    full = np.stack([g[: 2 * hh : full_step, : 2 * hw : full_step] for g in frames])
+    ignore_full = None if mask is None else mask[: 2 * hh : full_step, : 2 * hw : full_step]
+    ignore_half = None if half_ignore is None else half_ignore[::half_step, ::half_step] > 0
+    return [
+        _differences(full, background[0], ignore_full),
+        _differences(half[:, ::half_step, ::half_step], background[1], ignore_half),
+    ]
+
+
+def _keep_foreground(above: np.ndarray, half_ignore: np.ndarray | None, level: np.ndarray) -> None:
+    """Zero, in place, the pixels of ``above`` (B, h, w) uint8 that are not foreground.
+
+    Foreground: more than the frame's ``level`` (B,) grey levels above
+    background and not in ``half_ignore`` (h, w) uint8 (255 where masked).
+    Every level is at least 1, so after this a pixel is foreground exactly
+    when it is not 0, and its value is still the weight it gets as a seed's
+    own pixel.
+    """
+    for k in range(above.shape[0]):
+        cv2.threshold(above[k], int(level[k]), 0, cv2.THRESH_TOZERO, dst=above[k])
+        if half_ignore is not None:
+            cv2.subtract(above[k], half_ignore, dst=above[k])
+
+
+def _candidates(
+    half: np.ndarray, above: np.ndarray, sigma: np.ndarray, params: BlobParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Seeds of the half frames (B, h, w) that pass the cheap tests.
+
+    ``above`` (B, h, w) uint8 is the half frames above their background at
+    foreground pixels, 0 elsewhere (:func:`_keep_foreground`); ``sigma`` (B,)
+    is each frame's noise, grey levels.
+
+    Returns
+    -------
+    frame : ndarray of shape (S,), int
+        Each seed's frame, ascending.
+    seeds : ndarray of shape (S, 2), int
+        Half-frame ``(row, col)``, row-major within a frame.
+    seed_value : ndarray of shape (S,)
+        Half-frame grey levels at the seeds.
+    """
+    frame, seeds, seed_value = _seeds(half, above)
+    # The coarse background at a seed: a seed is foreground, so not saturated.
+    coarse = seed_value - above[frame, seeds[:, 0], seeds[:, 1]]
+    seed_sigma = sigma[frame]
     # Cheap contrast pre-test against the coarse background: most texture and
     # noise maxima stop here, before any window is gathered.
-    strong = (seed_value - coarse) >= 0.5 * params.min_contrast_sigma * sigma
-    seeds, seed_value, coarse = seeds[strong], seed_value[strong], coarse[strong]
+    strong = (seed_value - coarse) >= 0.5 * params.min_contrast_sigma * seed_sigma
+    frame, seeds, seed_value = frame[strong], seeds[strong], seed_value[strong]
+    coarse, seed_sigma = coarse[strong], seed_sigma[strong]
     # A real saddle between two blobs dips by more than the noise of the
     # lowest of a path's samples and by a tenth of the dimmer one's contrast.
-    min_dip = np.maximum(2.0 * sigma, 0.1 * (seed_value - coarse))
-    keep = _drop_shoulders(half, seeds, seed_value, params.max_diameter_px / 4, min_dip)
-    seeds, seed_value = seeds[keep], seed_value[keep]
-    if seeds.shape[0] == 0:
-        return _empty(sigma)
-    return _measure(grey, above, foreground.view(bool), mask, seeds, seed_value, sigma, params)
+    min_dip = np.maximum(2.0 * seed_sigma, 0.1 * (seed_value - coarse))
+    keep = _drop_shoulders(half, frame, seeds, seed_value, params.max_diameter_px / 4, min_dip)
+    return frame[keep], seeds[keep], seed_value[keep]
 
 
-def _check_inputs(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-    """The frame as a contiguous uint8 array and the mask as bool; InputError otherwise."""
+def _check_frame(grey: np.ndarray, who: str) -> np.ndarray:
+    """The frame as a C-contiguous uint8 (H, W) array; InputError naming ``who`` otherwise."""
     grey = np.asarray(grey)
     if grey.ndim != 2 or grey.dtype != np.uint8 or min(grey.shape) < 8:
         raise InputError(
-            f"detect_blobs needs a grey uint8 frame of shape (H, W), at least 8 px each way; "
+            f"{who} needs a grey uint8 frame of shape (H, W), at least 8 px each way; "
             f"got {grey.dtype} {grey.shape}. Convert colour frames with cv2.cvtColor first."
         )
-    if mask is not None:
-        mask = np.ascontiguousarray(mask, dtype=bool)
-        if mask.shape != grey.shape:
-            raise InputError(
-                f"detect_blobs mask has shape {mask.shape} but the frame is {grey.shape}; "
-                "pass a mask of the frame's shape."
-            )
-    return np.ascontiguousarray(grey), mask
+    return np.ascontiguousarray(grey)
+
+
+def _check_mask(mask: np.ndarray | None, shape: tuple[int, int], who: str) -> np.ndarray | None:
+    """The mask as a C-contiguous bool array of the frame's ``shape``; InputError otherwise."""
+    if mask is None:
+        return None
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    if mask.shape != shape:
+        raise InputError(
+            f"{who} mask has shape {mask.shape} but the frame is {shape}; pass a mask of the frame's shape."
+        )
+    return mask
 
 
 def _empty(sigma: float) -> Blobs:
@@ -287,24 +451,28 @@ def _empty(sigma: float) -> Blobs:
     return Blobs(np.zeros((0, 2)), z, z.copy(), z.copy(), z.copy(), z.copy(), float(sigma))
 
 
-def _halve(grey: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-    """2 × 2 means of the frame, (H // 2, W // 2), and the half-frame mask.
+def _halve(grey: np.ndarray, out: np.ndarray) -> None:
+    """2 × 2 means of the frame (H, W) into ``out`` (H // 2, W // 2) uint8.
 
     Half pixel ``(r, c)`` covers full pixels ``2r, 2r + 1`` × ``2c, 2c + 1``, so
-    its centre is at full ``(u, v) = (2c + 0.5, 2r + 0.5)``. A half pixel is
-    masked (True, stored as a 0 / 1 byte so that it is also a cv2 operand)
-    if any of its four is.
+    its centre is at full ``(u, v) = (2c + 0.5, 2r + 0.5)``.
     """
-    h, w = grey.shape
-    h2, w2 = h // 2, w // 2
-    half = cv2.resize(grey[: 2 * h2, : 2 * w2], (w2, h2), interpolation=cv2.INTER_AREA)
-    half_ignore = None
-    if mask is not None:
-        m = np.ascontiguousarray(mask[: 2 * h2, : 2 * w2]).view(np.uint8)
-        m = cv2.threshold(m, 0, 255, cv2.THRESH_BINARY)[1]  # so one masked pixel of four still counts
-        m = cv2.resize(m, (w2, h2), interpolation=cv2.INTER_AREA)
-        half_ignore = cv2.threshold(m, 0, 1, cv2.THRESH_BINARY)[1].view(bool)
-    return half, half_ignore
+    h2, w2 = out.shape
+    cv2.resize(grey[: 2 * h2, : 2 * w2], (w2, h2), dst=out, interpolation=cv2.INTER_AREA)
+
+
+def _halve_mask(mask: np.ndarray | None) -> np.ndarray | None:
+    """The half-frame mask, (H // 2, W // 2) uint8, 255 where masked (a cv2 operand), or None.
+
+    A half pixel (see :func:`_halve`) is masked if any of its four is: the
+    mask's rows read as 16-bit pairs of pixels, or-ed over pairs of rows (no
+    full-size temporary: a fresh one costs its page faults).
+    """
+    if mask is None:
+        return None
+    h, w = mask.shape
+    pairs = np.ascontiguousarray(mask[: h // 2 * 2, : w // 2 * 2]).view(np.uint16)  # (H', W // 2)
+    return cv2.compare(cv2.bitwise_or(pairs[0::2], pairs[1::2]), 0, cv2.CMP_NE)
 
 
 def _background(half: np.ndarray, params: BlobParams) -> np.ndarray:
@@ -324,108 +492,137 @@ def _background(half: np.ndarray, params: BlobParams) -> np.ndarray:
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def _noise_sigma(
-    image: np.ndarray, background: np.ndarray, mask: np.ndarray | None, params: BlobParams, scale: int
-) -> float:
-    """Robust σ (grey levels) of ``image`` minus background on a sparse grid.
+def _noise_step(half_shape: tuple[int, int], scale: int) -> int:
+    """Even step, pixels, of the sparse grid :func:`_noise_sigma` samples.
 
-    ``background`` is on the half grid; ``scale`` is 2 for the full frame
-    (pixel ``(r, c)`` then reads background ``(r // 2, c // 2)``), 1 for the
-    half frame. ``mask`` (bool, of ``image``'s shape) marks pixels to leave out.
-    The median absolute deviation comes from the histogram of the
-    differences (511 bins) rather than from the samples themselves.
+    ``scale`` is 2 for full frames, 1 for half frames (``half_shape`` (h, w));
+    about 5000 samples. Even, so a full-frame grid maps onto the half grid:
+    full pixel ``(r, c)`` reads background ``(r // 2, c // 2)``.
     """
-    hb, wb = background.shape
-    step = 2 * max(1, int(np.sqrt(hb * wb * scale * scale / 5000) / 2))  # even, so it maps onto the half grid
-    img = image[: hb * scale : step, : wb * scale : step]
-    bg = background[:: step // scale, :: step // scale][: img.shape[0], : img.shape[1]]
-    g = img.astype(np.int16) - bg + np.int16(255)  # 0 .. 510
-    if mask is not None:
-        g = g[~mask[: hb * scale : step, : wb * scale : step]]
-    if g.size == 0:
-        return float(params.min_noise_sigma)
-    counts = np.bincount(g.ravel(), minlength=511)
+    hb, wb = half_shape
+    return 2 * max(1, int(np.sqrt(hb * wb * scale * scale / 5000) / 2))
+
+
+def _differences(image: np.ndarray, background: np.ndarray, ignore: np.ndarray | None) -> np.ndarray:
+    """Samples of B images minus their background, (B, M) int16 grey levels in -255 .. 255.
+
+    ``image`` and ``background`` (B, r, c) uint8 are sampled on the grid of
+    :func:`_noise_step`; ``ignore`` (r, c) bool marks samples to leave out.
+    """
+    g = np.subtract(image, background, dtype=np.int16).reshape(image.shape[0], -1)
+    if ignore is None:
+        return g
+    return np.take(g, np.flatnonzero(~ignore.ravel()), axis=1)  # a boolean index is several times slower
+
+
+def _noise_sigma(differences: list[np.ndarray], params: BlobParams) -> np.ndarray:
+    """Robust σ (G, B), grey levels, of G sets of B images' differences from background.
+
+    ``differences`` are G arrays (B, M_g) int16 (:func:`_differences`). The
+    median absolute deviation comes from each row's histogram (511 bins)
+    rather than from the samples themselves; all G·B histograms are one
+    ``bincount``, bins offset by 511 per row. No samples (all masked) gives
+    ``min_noise_sigma``.
+    """
+    g, b = len(differences), differences[0].shape[0]
+    offset = 511 * np.arange(g * b).reshape(g, b, 1) + 255  # the difference 0 is bin 255 of its row
+    flat = np.concatenate([(d + o).ravel() for d, o in zip(differences, offset)])
+    counts = np.bincount(flat, minlength=511 * g * b).reshape(g * b, 511)
     centre = _histogram_median(counts)  # median of the differences, plus 255
-    deviation = np.rint(np.abs(np.arange(511) - centre)).astype(np.intp)
-    mad = _histogram_median(np.bincount(deviation, weights=counts, minlength=511))
-    return float(max(_MAD_TO_SIGMA * mad, params.min_noise_sigma))
+    deviation = np.rint(np.abs(np.arange(511) - centre[:, None])).astype(np.intp)
+    deviation += offset.reshape(-1, 1) - 255
+    spread = np.bincount(deviation.ravel(), weights=counts.ravel(), minlength=counts.size).reshape(g * b, 511)
+    sigma = np.maximum(_MAD_TO_SIGMA * _histogram_median(spread), float(params.min_noise_sigma))
+    sigma[np.repeat([d.shape[1] == 0 for d in differences], b)] = params.min_noise_sigma  # all masked
+    return sigma.reshape(g, b)
 
 
-def _histogram_median(counts: np.ndarray) -> float:
-    """Median of small non-negative integers from their histogram ``counts`` (K,).
+def _histogram_median(counts: np.ndarray) -> np.ndarray:
+    """Medians (B,) of small non-negative integers from their histograms ``counts`` (B, K).
 
-    Returns the (interpolated) value, as an index offset: for a histogram of
-    ``g + 255`` it is the median of ``g`` plus 255. Linear interpolation
+    Returns each (interpolated) value, as an index offset: for a histogram
+    of ``g + 255`` it is the median of ``g`` plus 255. Linear interpolation
     inside the median bin (values spread over ``[k - 0.5, k + 0.5)``) keeps
     it continuous, which matters when the noise spans only a few grey levels.
     """
-    cum = np.cumsum(counts)
-    half = cum[-1] / 2.0
-    k = int(np.searchsorted(cum, half))
-    below = cum[k - 1] if k > 0 else 0
-    return float(k - 0.5 + (half - below) / max(counts[k], 1))
+    cum = np.cumsum(counts, axis=1)
+    half = cum[:, -1:] / 2.0
+    k = np.argmax(cum >= half, axis=1)  # the first bin that reaches half
+    rows = np.arange(counts.shape[0])
+    in_bin = counts[rows, k]
+    below = cum[rows, k] - in_bin  # all of the bins before k (exact: sums of integers)
+    return k - 0.5 + (half[:, 0] - below) / np.maximum(in_bin, 1)
 
 
 _NEIGHBOURS = np.array([[-1, -1], [-1, 0], [-1, 1], [0, -1], [0, 1], [1, -1], [1, 0], [1, 1]])  # row-major
 _PLUS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]])  # the plus-shaped 5-pixel neighbourhood
 
 
-def _seeds(half: np.ndarray, foreground: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Local maxima of the half frame among its foreground pixels.
+def _seeds(half: np.ndarray, foreground: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local maxima of the half frames among their foreground pixels.
 
     A foreground pixel is a maximum when no foreground pixel among its eight
     neighbours is brighter (background neighbours count as lower) and, so
     that a plateau gives one seed, none of the four before it in row-major
     order is as bright: the first pixel of a plateau wins. Only the (few)
     foreground pixels and their neighbours are read: no whole-image pass
-    beyond ``cv2.findNonZero``.
+    beyond one ``cv2.findNonZero`` over the stack.
 
     Parameters
     ----------
-    half : ndarray of shape (h, w), uint8
-        The half frame, C-contiguous.
-    foreground : ndarray of shape (h, w), uint8
-        1 at foreground pixels, 0 elsewhere, C-contiguous.
+    half : ndarray of shape (B, h, w), uint8
+        The half frames, C-contiguous.
+    foreground : ndarray of shape (B, h, w), uint8
+        Not 0 at foreground pixels, 0 elsewhere, C-contiguous.
 
     Returns
     -------
+    frame : ndarray of shape (S,), int
+        Each seed's frame, ascending.
     seeds : ndarray of shape (S, 2), int
-        Half-frame ``(row, col)`` of each seed, in row-major order.
+        Half-frame ``(row, col)`` of each seed, in row-major order within a frame.
     value : ndarray of shape (S,)
         Half-frame grey level (a 2 × 2 mean of the frame) at the seed.
     """
-    h, w = half.shape
-    pts = cv2.findNonZero(foreground)
+    b, h, w = half.shape
+    pts = cv2.findNonZero(foreground.reshape(b * h, w))
     if pts is None:
-        return np.zeros((0, 2), np.int64), np.zeros(0)
+        return np.zeros(0, np.int64), np.zeros((0, 2), np.int64), np.zeros(0)
     pts = pts.reshape(-1, 2).astype(np.int64)
-    rows, cols = pts[:, 1:], pts[:, :1]  # (F, 1)
+    frame = pts[:, 1] // h
+    first_row = (frame * h)[:, None]  # of the frame in the (B·h, w) stack
+    rows, cols = pts[:, 1:] - first_row, pts[:, :1]  # (F, 1)
     nr, nc = rows + _NEIGHBOURS[:, 0], cols + _NEIGHBOURS[:, 1]  # (F, 8)
-    flat = _clamp(nr, 0, h - 1) * w + _clamp(nc, 0, w - 1)
+    flat = (_clamp(nr, 0, h - 1) + first_row) * w + _clamp(nc, 0, w - 1)
     # A neighbour's level, 0 (below any foreground pixel, which is at least
     # level + 1 above a non-negative background) where it is background or
     # outside the frame.
-    nb_val = half.ravel().take(flat) * foreground.ravel().take(flat)
+    nb_val = half.ravel().take(flat) * (foreground.ravel().take(flat) > 0)
     if rows.min() == 0 or cols.min() == 0 or rows.max() == h - 1 or cols.max() == w - 1:
         nb_val *= (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
-    value = half[rows, cols]  # (F, 1)
+    value = half.ravel().take(pts[:, 1:] * w + cols)  # (F, 1)
     is_max = (value > nb_val[:, :4]).all(axis=1) & (value >= nb_val[:, 4:]).all(axis=1)
-    return np.concatenate([rows, cols], axis=1)[is_max], value[is_max, 0].astype(float)
+    return frame[is_max], np.concatenate([rows, cols], axis=1)[is_max], value[is_max, 0].astype(float)
 
 
 def _drop_shoulders(
-    half: np.ndarray, seeds: np.ndarray, value: np.ndarray, reach: float, min_dip: np.ndarray
+    half: np.ndarray,
+    frame: np.ndarray,
+    seeds: np.ndarray,
+    value: np.ndarray,
+    reach: float,
+    min_dip: np.ndarray,
 ) -> np.ndarray:
     """Indices of seeds that are separate blobs, not noise maxima on a brighter blob.
 
-    A seed is dropped when a brighter seed within ``reach`` half-frame pixels
-    is joined to it by a straight path whose level (plus-shaped 5-pixel mean
-    of the half frame) never dips more than ``min_dip`` (per seed, grey
-    levels) below both ends. Of equal seeds the later one is the dimmer.
+    A seed (half-frame ``(row, col)`` (S, 2) in the half frame (B, h, w) of
+    its ``frame`` (S,)) is dropped when a brighter seed of its frame within
+    ``reach`` half-frame pixels is joined to it by a straight path whose
+    level (plus-shaped 5-pixel mean of the half frame) never dips more than
+    ``min_dip`` (per seed, grey levels) below both ends. Of equal seeds the
+    later one is the dimmer.
     """
-    if seeds.shape[0] < 2:
-        return np.arange(seeds.shape[0])
-    pairs = _pairs_within(seeds, reach)
+    pairs = _pairs_within(seeds, reach, frame)
     if pairs.size == 0:
         return np.arange(seeds.shape[0])
     i, j = pairs[:, 0], pairs[:, 1]
@@ -438,10 +635,10 @@ def _drop_shoulders(
     # Plus-shaped 5-pixel means of the half frame along the path (noise σ/4,
     # about 4 full pixels of smoothing): a noisy flat top does not fake a dip,
     # a real gap between spots a few pixels apart survives.
-    hh, hw = half.shape
-    rows = _clamp(path[..., :1] + _PLUS[:, 0], 0, hh - 1)  # (K, T, 5)
+    _, hh, hw = half.shape
+    rows = _clamp(path[..., :1] + _PLUS[:, 0], 0, hh - 1) + (frame[dim] * hh)[:, None, None]  # (K, T, 5)
     cols = _clamp(path[..., 1:] + _PLUS[:, 1], 0, hw - 1)
-    level = half[rows, cols].sum(axis=2, dtype=np.float32) / np.float32(5.0)
+    level = half.reshape(-1, hw)[rows, cols].sum(axis=2, dtype=np.float32) / np.float32(5.0)
     # A saddle is a low between the two ends.
     dip = np.minimum(level[:, 0], level[:, -1]) - level.min(axis=1)
     joined = dip < min_dip[dim]
@@ -453,33 +650,43 @@ def _drop_shoulders(
 _BRUTE_FORCE_POINTS = 256
 
 
-def _pairs_within(points: np.ndarray, radius: float) -> np.ndarray:
+def _pairs_within(points: np.ndarray, radius: float, frame: np.ndarray | None = None) -> np.ndarray:
     """Index pairs ``(i, j)``, ``i < j``, of points (N, 2) closer than ``radius``: (K, 2) int.
 
-    Brute force for the usual few points (a k-d tree costs more to build than
-    it saves), a k-d tree beyond ``_BRUTE_FORCE_POINTS``.
+    A pair has ``du² + dv² <= radius²`` and, with ``frame`` (N,) int, both
+    points in one frame. Brute force for the usual few points (a k-d tree
+    costs more to build than it saves), a k-d tree beyond
+    ``_BRUTE_FORCE_POINTS``; the tree only proposes pairs and the same test
+    decides, so the pairs do not depend on the path (nor on the batch size).
     """
     points = np.asarray(points, float)
     if points.shape[0] > _BRUTE_FORCE_POINTS:
-        return cKDTree(points).query_pairs(radius, output_type="ndarray")
+        if frame is not None:  # frames apart along a third axis: no candidates across frames
+            tree = cKDTree(np.column_stack([points, frame * (2.0 * radius + 1.0)]))
+        else:
+            tree = cKDTree(points)
+        i, j = tree.query_pairs(radius * (1 + 1e-9) + 1e-9, output_type="ndarray").T
+        du, dv = (points[i] - points[j]).T
+        close = du * du + dv * dv <= radius * radius
+        if frame is not None:
+            close &= frame[i] == frame[j]
+        return np.stack([i[close], j[close]], axis=1)
     du = points[:, :1] - points[:, 0]
     dv = points[:, 1:] - points[:, 1]
-    i, j = np.nonzero(du * du + dv * dv <= radius * radius)
+    close = du * du + dv * dv <= radius * radius
+    if frame is not None:
+        close &= frame[:, None] == frame
+    i, j = np.nonzero(close)
     upper = i < j
     return np.stack([i[upper], j[upper]], axis=1)
 
 
-def _nearest(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
-    """Index (M,) of the nearest of ``points`` (N, 2) to each of ``queries`` (M, 2)."""
-    if points.shape[0] > _BRUTE_FORCE_POINTS or points.shape[0] * queries.shape[0] > 1_000_000:
-        return cKDTree(points).query(queries)[1]
-    d2 = ((queries[:, None, :] - points[None, :, :]) ** 2).sum(axis=2)
-    return np.argmin(d2, axis=1)
+def _thin(points: np.ndarray, value: np.ndarray, radius: float, frame: np.ndarray) -> np.ndarray:
+    """Indices of points (N, 2) with no brighter point of their ``frame`` (N,) within ``radius``.
 
-
-def _thin(points: np.ndarray, value: np.ndarray, radius: float) -> np.ndarray:
-    """Indices of points with no brighter point within ``radius`` (ties: lower index wins)."""
-    pairs = _pairs_within(points, radius)
+    Ties: the lower index wins.
+    """
+    pairs = _pairs_within(points, radius, frame)
     keep = np.ones(points.shape[0], bool)
     if pairs.size:
         i, j = pairs[:, 0], pairs[:, 1]
@@ -490,77 +697,131 @@ def _thin(points: np.ndarray, value: np.ndarray, radius: float) -> np.ndarray:
 
 
 def _measure(
-    grey: np.ndarray,
+    frames: list[np.ndarray],
     above: np.ndarray,
-    foreground: np.ndarray,
     mask: np.ndarray | None,
+    frame: np.ndarray,
     seeds: np.ndarray,
     seed_value: np.ndarray,
-    sigma: float,
+    sigma: np.ndarray,
     params: BlobParams,
-) -> Blobs:
-    """Aperture centroids, merging and tests for all seeds at once (full resolution).
+) -> list[Blobs]:
+    """Aperture centroids, merging and tests for all seeds of all frames at once (full resolution).
 
-    ``above`` is the half frame above its background (uint8, saturated at 0),
-    ``foreground`` its bool foreground, ``seeds`` (S, 2) half-frame
-    ``(row, col)`` and ``seed_value`` (S,) their half-frame grey levels.
+    Parameters
+    ----------
+    frames : list of B ndarrays of shape (H, W), uint8
+        The frames.
+    above : ndarray of shape (B, h, w), uint8
+        Half frames above their background at foreground pixels, 0 elsewhere.
+    mask : ndarray of shape (H, W), bool, optional
+        Pixels to ignore, in every frame.
+    frame : ndarray of shape (S,), int
+        Each seed's frame, ascending.
+    seeds : ndarray of shape (S, 2), int
+        Half-frame ``(row, col)``.
+    seed_value : ndarray of shape (S,)
+        Half-frame grey levels at the seeds.
+    sigma : ndarray of shape (B,)
+        Noise σ of each frame, grey levels.
+    params : BlobParams
+        Detection options.
+
+    Returns
+    -------
+    list of B Blobs
     """
-    h, w = grey.shape
-    radius, centre = _aperture_radius(above, foreground, seeds, params)
+    radius, centre = _aperture_radius(above, frame, seeds, params)
     # On a flat top (a saturated spot, a motion streak) the seed can sit at
     # one end; once more from the own pixels' centroid.
-    hh, hw = foreground.shape
+    hh, hw = above.shape[1:]
     moved = _clamp(np.rint((centre[:, ::-1] - 0.5) / 2), 0, np.array([hh - 1, hw - 1])).astype(np.int64)
     far = np.flatnonzero(np.abs(moved - seeds).max(axis=1) > 1)
     if far.size:
-        radius[far], centre[far] = _aperture_radius(above, foreground, moved[far], params)
-    if centre.shape[0] > 1:
-        # Close pairs: keep each aperture on its own side of the midline.
-        d = centre[:, None, :] - centre[None, :, :]
-        d2 = np.einsum("ijk,ijk->ij", d, d)
-        np.fill_diagonal(d2, np.inf)
-        radius = np.minimum(radius, np.maximum(0.5 * np.sqrt(d2.min(axis=1)) + 1.0, 2.0))
+        radius[far], centre[far] = _aperture_radius(above, frame[far], moved[far], params)
+    radius = _part_close_pairs(centre, radius, frame)
     # One batch of windows, gathered at the start centres, big enough for the
-    # largest aperture, its background ring and the centroid's walk.
-    half_side = int(np.ceil(radius.max() + 1.0 + params.ring_width_px + 2.5))
-    win = _Windows.gather(grey, foreground, mask, np.rint(centre).astype(np.int64), half_side)
+    # largest aperture.
+    start = np.rint(centre).astype(np.int64)
+    win = _Windows.gather(frames, above, mask, frame, start, _half_side(radius.max(), params))
     start_distance = win.distance(centre)
     signal, local_bg = _subtract_background(win, start_distance, centre, radius, params)
+    seed_sigma = sigma[frame]
     c = _iterate_centroid(
         signal, win, start_distance, centre, radius, 1.5, int(params.max_iterations),
-        params.centroid_floor_sigma * sigma,
+        params.centroid_floor_sigma * seed_sigma, frame,
     )
     ap = _aperture(win, win.distance(c), radius)
     if params.refine == "gaussian":
         c = _gaussian_refine(signal, ap, win, c, radius)
-    centre = c
     measured = _shape_figures(signal, ap, win, c)
-    flux = measured["flux"]
-    contrast = (seed_value - local_bg) / sigma
+    measured["uv"] = c
+    measured["contrast"] = (seed_value - local_bg) / seed_sigma
+    keep = _accept(measured, frame, frames[0].shape, params)
+    if log.isEnabledFor(logging.DEBUG):  # the noise range costs numpy calls
+        log.debug(
+            "detect_blobs: %d frames, %d seeds, %d blobs, noise %.2f-%.2f",
+            len(frames), seeds.shape[0], keep.size, sigma.min(), sigma.max(),
+        )
+    bounds = np.searchsorted(frame[keep], np.arange(len(frames) + 1))
+    return [
+        Blobs(**{name: measured[name][keep[a:b]] for name in _FIGURES}, noise_sigma=float(s))
+        for a, b, s in zip(bounds[:-1], bounds[1:], sigma)
+    ]
 
+
+_FIGURES = ("uv", "diameter", "peak", "elongation", "flux", "contrast")  # the per-blob fields of Blobs
+
+
+def _half_side(radius: float, params: BlobParams) -> int:
+    """Half side, px, of a window holding an aperture of ``radius`` px, its ring and the centroid's walk."""
+    return int(np.ceil(radius + 1.0 + params.ring_width_px + 2.5))
+
+
+def _part_close_pairs(centre: np.ndarray, radius: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """Aperture radii (S,) px limited so close pairs keep to their own side of the midline.
+
+    A blob's radius is at most half the distance to the nearest centre
+    (``centre`` (S, 2) px) of its frame plus 1 px, and at least 2 px. Only
+    pairs nearer than ``2 (radius - 1)`` can lower it, so only those are searched.
+    """
+    pairs = _pairs_within(centre, 2.0 * (radius.max() - 1.0), frame)
+    if pairs.size == 0:
+        return radius
+    i, j = pairs.T
+    du, dv = (centre[i] - centre[j]).T
+    cap = np.maximum(0.5 * np.sqrt(du * du + dv * dv) + 1.0, 2.0)
+    radius = radius.copy()
+    np.minimum.at(radius, i, cap)
+    np.minimum.at(radius, j, cap)
+    return radius
+
+
+def _accept(
+    measured: dict[str, np.ndarray], frame: np.ndarray, shape: tuple[int, int], params: BlobParams
+) -> np.ndarray:
+    """Indices of the accepted blobs, by frame and brightest (by flux) first within a frame.
+
+    Seeds of one frame whose centroids converged within ``merge_distance_px``
+    are one blob, the brightest's; the size, shape and contrast tests and
+    the frame's bounds (``shape`` (H, W)) reject the rest.
+    """
+    h, w = shape
+    flux, centre, diameter = measured["flux"], measured["uv"], measured["diameter"]
     order = np.argsort(-flux, kind="stable")
-    keep = order[_thin(centre[order], -np.arange(order.size, dtype=float), params.merge_distance_px)]
+    rank = -np.arange(order.size, dtype=float)  # brighter is higher
+    keep = order[_thin(centre[order], rank, params.merge_distance_px, frame[order])]
     ok = (
         (flux[keep] > 0)
-        & (contrast[keep] >= params.min_contrast_sigma)
-        & (measured["diameter"][keep] >= params.min_diameter_px)
-        & (measured["diameter"][keep] <= params.max_diameter_px)
+        & (measured["contrast"][keep] >= params.min_contrast_sigma)
+        & (diameter[keep] >= params.min_diameter_px)
+        & (diameter[keep] <= params.max_diameter_px)
         & (measured["elongation"][keep] <= params.max_elongation)
         & (centre[keep, 0] >= -0.5) & (centre[keep, 0] <= w - 0.5)
         & (centre[keep, 1] >= -0.5) & (centre[keep, 1] <= h - 0.5)
     )
-    keep = keep[ok]
-    keep = keep[np.argsort(-flux[keep], kind="stable")]
-    log.debug("detect_blobs: %d seeds, %d blobs, noise %.2f", seeds.shape[0], keep.size, sigma)
-    return Blobs(
-        uv=centre[keep],
-        diameter=measured["diameter"][keep],
-        peak=measured["peak"][keep],
-        elongation=measured["elongation"][keep],
-        flux=flux[keep],
-        contrast=contrast[keep],
-        noise_sigma=float(sigma),
-    )
+    keep = keep[ok]  # still brightest first
+    return keep[np.argsort(frame[keep], kind="stable")]
 
 
 def _clamp(a: np.ndarray, lo: float | np.ndarray, hi: float | np.ndarray) -> np.ndarray:
@@ -569,8 +830,8 @@ def _clamp(a: np.ndarray, lo: float | np.ndarray, hi: float | np.ndarray) -> np.
 
 
 @functools.lru_cache(maxsize=64)
-def _moment_basis(s: int) -> np.ndarray:
-    """Monomials ``1, du, dv, du², du·dv, dv²`` of the offsets ``-s .. s`` squared, (K·K, 6) float32.
+def _moment_basis(s: int, dtype: type = np.float32) -> np.ndarray:
+    """Monomials ``1, du, dv, du², du·dv, dv²`` of the offsets ``-s .. s`` squared, (K·K, 6) of ``dtype``.
 
     K = 2 s + 1; the grid is row-major
     (``dv`` along rows, ``du`` along columns), matching an (N, K, K) window
@@ -578,7 +839,7 @@ def _moment_basis(s: int) -> np.ndarray:
     window's raw moments in one matrix product. The entries are integers
     below 2²⁴, exact in float32. Cached (read-only): built once per size.
     """
-    offset = np.arange(-s, s + 1, dtype=np.float32)
+    offset = np.arange(-s, s + 1, dtype=dtype)
     dv, du = np.meshgrid(offset, offset, indexing="ij")
     du, dv = du.ravel(), dv.ravel()
     basis = np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)
@@ -607,7 +868,7 @@ class _Windows:
         False outside the frame and on the mask.
     fg : ndarray of shape (N, K, K), bool
         The half-frame foreground flag of each pixel.
-    basis : ndarray of shape (K·K, 6), float32
+    basis : ndarray of shape (K·K, 6), float64
         :func:`_moment_basis` of the window's half side.
     """
 
@@ -620,16 +881,24 @@ class _Windows:
 
     @classmethod
     def gather(
-        cls, grey: np.ndarray, foreground: np.ndarray, mask: np.ndarray | None, base: np.ndarray, s: int
+        cls,
+        frames: list[np.ndarray],
+        above: np.ndarray,
+        mask: np.ndarray | None,
+        frame: np.ndarray,
+        base: np.ndarray,
+        s: int,
     ) -> _Windows:
-        """Windows of side ``2 s + 1`` around the pixels ``base`` (N, 2) ``(u, v)``, int.
+        """Windows of side ``2 s + 1`` around the pixels ``base`` (N, 2) ``(u, v)``, int, of ``frame`` (N,).
 
-        Row and column indices are formed and clamped per window ((N, K)
-        each) and broadcast into one flat index, so each full-size array
-        costs one ``take``. ``grey``, ``foreground`` (half frame, bool) and
-        ``mask`` must be C-contiguous.
+        ``frames`` are the B full frames (H, W), ``above`` (B, h, w) uint8 the
+        half frames, not 0 where foreground; ``mask`` (H, W) shared; all C-contiguous;
+        ``frame`` ascending. Row and column indices are formed and clamped per
+        window ((N, K) each) and broadcast into one flat index, so each array
+        costs one ``take`` (the frames one per frame: stacking them would
+        cost more than the takes).
         """
-        h, w = grey.shape
+        h, w = frames[0].shape
         off = np.arange(-s, s + 1)
         cols = base[:, :1] + off  # (N, K) u
         rows = base[:, 1:] + off  # (N, K) v
@@ -638,15 +907,21 @@ class _Windows:
         flat = (ri * w)[:, :, None] + ci[:, None, :]
         if mask is not None:
             np.greater(valid, mask.ravel().take(flat), out=valid)  # valid and not masked
-        fh, fw = foreground.shape
-        flat_half = (np.minimum(ri // 2, fh - 1) * fw)[:, :, None] + np.minimum(ci // 2, fw - 1)[:, None, :]
+        value = np.empty(flat.shape, np.uint8)
+        bounds = np.searchsorted(frame, np.arange(len(frames) + 1))
+        for f, (a, b) in enumerate(pairwise(bounds)):
+            if b > a:
+                np.take(frames[f].ravel(), flat[a:b], out=value[a:b], mode="clip")  # indices already clamped
+        _, fh, fw = above.shape
+        half_rows = np.minimum(ri // 2, fh - 1) + (frame * fh)[:, None]  # rows of the (B·h, w) stack
+        flat_half = (half_rows * fw)[:, :, None] + np.minimum(ci // 2, fw - 1)[:, None, :]
         return cls(
             base=base.astype(float),
             offset=off.astype(np.float32),
-            value=grey.ravel().take(flat).astype(np.float32),
+            value=value.astype(np.float32),
             valid=valid,
-            fg=foreground.ravel().take(flat_half),
-            basis=_moment_basis(s),
+            fg=above.ravel().take(flat_half) > 0,
+            basis=_moment_basis(s, np.float64),
         )
 
     def offsets(self, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -662,12 +937,32 @@ class _Windows:
     def moments(self, weight: np.ndarray, order: int = 2) -> np.ndarray:
         """Raw moments ``Σ w·(1, du, dv[, du², du·dv, dv²])`` of weights (N, K, K) float32 about ``base``.
 
-        One float32 matrix product; returns (N, 3) for ``order`` 1, (N, 6)
-        for 2, as float64. (Sums of integers, as in the background fit,
-        are exact; for the centroid the float32 sums cost about 1e-5 px.)
+        Returns (N, 3) for ``order`` 1, (N, 6) for 2. A float64 matrix
+        product: float32's would cost about 1e-5 px on the centroid, and its
+        result for a window depends on the other windows of the batch and on
+        the window size (how BLAS blocks the sum); float64's, here, on neither.
         """
         basis = self.basis[:, :3] if order == 1 else self.basis
-        return (weight.reshape(weight.shape[0], -1) @ basis).astype(float)
+        return _product(weight.reshape(weight.shape[0], -1).astype(float), basis)
+
+
+_BLAS_ONE_THREAD = 65536 * 4  # OpenBLAS's default threshold for a threaded gemm (SMP_THRESHOLD_MIN × 4)
+
+
+def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` of a (N, M) and b (M, P), in row blocks of under ``_BLAS_ONE_THREAD`` multiply-adds.
+
+    OpenBLAS hands a larger product (a batch of 16 frames' windows) to more
+    threads; on a busy machine waiting for them cost 5–13 ms a call, far
+    more than the product.
+    """
+    rows = max(1, _BLAS_ONE_THREAD // b.size)
+    if a.shape[0] <= rows:
+        return a @ b
+    out = np.empty((a.shape[0], b.shape[1]), np.result_type(a, b))
+    for start in range(0, a.shape[0], rows):
+        np.matmul(a[start : start + rows], b, out=out[start : start + rows])
+    return out
 
 
 def _iterate_centroid(
@@ -678,32 +973,38 @@ def _iterate_centroid(
     radius: np.ndarray,
     walk: float,
     iterations: int,
-    floor: float,
+    floor: np.ndarray,
+    frame: np.ndarray,
 ) -> np.ndarray:
     """Iterate the aperture centroid to its fixed point, (N, 2) px.
 
-    The weights are the signal (N, K, K) less ``floor`` (grey levels), clipped
-    at zero: a symmetric blob stays symmetric, so the centre is unbiased,
-    while the faint rim, where background texture and noise are most of the
-    signal, drops out. ``start_distance`` is :meth:`_Windows.distance` at the
-    start ``centre`` (N, 2). A centre that would leave its window (further
-    than ``walk`` px from where it started) stays where it was.
+    The weights are the signal (N, K, K) less ``floor`` (N,) grey levels,
+    clipped at zero: a symmetric blob stays symmetric, so the centre is
+    unbiased, while the faint rim, where background texture and noise are
+    most of the signal, drops out. ``start_distance`` is
+    :meth:`_Windows.distance` at the start ``centre`` (N, 2). A centre that
+    would leave its window (further than ``walk`` px from where it started)
+    stays where it was. The blobs of a frame (``frame`` (N,)) stop
+    together, once none of them moved 2e-3 px: a further step would still move
+    them a little, so a frame stops exactly when it would alone.
     """
     start = centre
-    floored = signal - np.float32(floor)
+    floored = signal - floor.astype(np.float32)[:, None, None]
     np.maximum(floored, np.float32(0.0), out=floored)  # 0 at invalid pixels, as the signal
     distance = start_distance
+    moving = np.ones(centre.shape[0], bool)
     for k in range(iterations):
         weight = _aperture(win, distance, radius, floored)
         m = win.moments(weight, order=1)
         good = m[:, :1] > 0
         new = np.where(good, win.base + m[:, 1:] / np.where(good, m[:, :1], 1.0), centre)
         d = new - start
-        new = np.where((np.einsum("ij,ij->i", d, d) <= walk * walk)[:, None], new, centre)
-        step = np.abs(new - centre).max(initial=0.0)
+        new = np.where(((np.einsum("ij,ij->i", d, d) <= walk * walk) & moving)[:, None], new, centre)
+        step = np.abs(new - centre).max(axis=1)  # 0 for the stopped
         centre = new
-        if step < 2e-3 or k + 1 == iterations:
+        if step.max() < 2e-3 or k + 1 == iterations:
             break
+        moving &= np.bincount(frame, step >= 2e-3)[frame] > 0  # a frame goes on while any of its blobs moves
         distance = win.distance(centre)
     return centre
 
@@ -732,7 +1033,7 @@ def _own_grid(reach: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
 
 def _aperture_radius(
     above: np.ndarray,
-    foreground: np.ndarray,
+    frame: np.ndarray,
     seeds: np.ndarray,
     params: BlobParams,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -745,10 +1046,11 @@ def _aperture_radius(
 
     Parameters
     ----------
-    above : ndarray of shape (h, w), uint8
-        Half frame above its background, saturated at 0, grey levels; C-contiguous.
-    foreground : ndarray of shape (h, w), bool
-        Half-frame foreground; C-contiguous.
+    above : ndarray of shape (B, h, w), uint8
+        Half frames above their background (grey levels) at foreground
+        pixels, 0 elsewhere; C-contiguous.
+    frame : ndarray of shape (S,), int
+        Each seed's frame.
     seeds : ndarray of shape (S, 2), int
         Half-frame ``(row, col)``.
     params : BlobParams
@@ -765,7 +1067,7 @@ def _aperture_radius(
         Background-subtracted intensity-weighted centroid ``(u, v)`` of the own
         pixels in full-frame px, where the aperture centroid starts.
     """
-    h, w = foreground.shape
+    h, w = above.shape[1:]
     reach = params.max_diameter_px / 4
     r, disc, ring, ring_of = _own_grid(reach)
     n = seeds.shape[0]
@@ -779,29 +1081,25 @@ def _aperture_radius(
         flat = (_clamp(rows, 0, h - 1) * w)[:, :, None] + _clamp(cols, 0, w - 1)[:, None, :]
         inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
         inside &= disc
-    fg = foreground.ravel().take(flat)
-    fg &= inside  # (S, K, K)
-    if n > 1:
-        pairs = _pairs_within(seeds, 2 * reach)
-        if pairs.size:
-            crowded = np.zeros(n, bool)
-            crowded[pairs.ravel()] = True
-            own, i, j = np.nonzero(fg & crowded[:, None, None])
-            pix = np.stack([rows[own, i], cols[own, j]], axis=1).astype(float)
-            lost = _nearest(seeds.astype(float), pix) != own
-            fg[own[lost], i[lost], j[lost]] = False
+    flat += (frame * (h * w))[:, None, None]  # into the (B, h, w) stack
+    weight = above.ravel().take(flat)  # (S, K, K) grey levels above background, 0 off the foreground
+    fg = weight > 0
+    fg &= inside
+    pairs = _pairs_within(seeds, 2 * reach, frame)
+    if pairs.size:
+        _disown(fg, rows, cols, seeds, pairs)
     # Own pixels end at the first empty ring around the seed: foreground
     # beyond a gap belongs to something else (texture, another spot). Ring
     # r + 1 is always empty, so there is always a first gap.
     own = np.empty((2, n, ring.size), np.float32)  # [0]: own pixels, [1]: their weights
     np.copyto(own[0], fg.reshape(n, -1))
-    counts = own[0] @ ring_of  # (S, r + 2) own pixels per ring
+    counts = _product(own[0], ring_of)  # (S, r + 2) own pixels per ring
     first_gap = (counts[:, 1:] == 0).argmax(axis=1) + 1
     own[0] *= ring.ravel() < first_gap[:, None]
-    np.multiply(above.ravel().take(flat.reshape(n, -1)), own[0], out=own[1])  # grey levels above background
+    np.multiply(weight.reshape(n, -1), own[0], out=own[1])
     # Raw moments about the seed of the own pixels (to second order) and of
     # their weights, in one product; integers, exact in float32.
-    m = (own.reshape(2 * n, -1) @ _moment_basis(r)).astype(float)
+    m = _product(own.reshape(2 * n, -1), _moment_basis(r)).astype(float)
     mf, mw = m[:n], m[n:]
     total = mw[:, :1]
     shift = np.where(total > 0, mw[:, 1:3] / np.maximum(total, 1e-12), 0.0)  # (S, 2) (du, dv), half px
@@ -819,6 +1117,25 @@ def _aperture_radius(
     radius = _clamp(extent + params.aperture_margin_px, 2.0, 2 * reach + params.aperture_margin_px)
     centre_half = seeds[:, ::-1] + shift
     return radius, 2.0 * centre_half + 0.5
+
+
+def _disown(fg: np.ndarray, rows: np.ndarray, cols: np.ndarray, seeds: np.ndarray, pairs: np.ndarray) -> None:
+    """Clear, in place, the pixels of ``fg`` (S, K, K) bool nearer to another seed than to their own.
+
+    Window ``s`` covers half-frame rows ``rows[s]`` (K,) and columns
+    ``cols[s]`` (K,) around ``seeds[s]`` (row, col); of equally near seeds the
+    lower index keeps the pixel. A pixel within reach of its seed can only be
+    nearer to a seed within twice the reach, so only the ``pairs`` (P, 2) of
+    seeds that close (within one frame) are compared: exact integer distances.
+    """
+    own, other = np.concatenate([pairs, pairs[:, ::-1]]).T  # both ways round
+    dr, dc = rows[own] - seeds[own, :1], cols[own] - seeds[own, 1:]  # (2P, K) from the own seed
+    er, ec = rows[own] - seeds[other, :1], cols[own] - seeds[other, 1:]  # from the other
+    d_own = (dr * dr)[:, :, None] + (dc * dc)[:, None, :]
+    d_other = (er * er)[:, :, None] + (ec * ec)[:, None, :]
+    lost = (d_other < d_own) | ((d_other == d_own) & (other < own)[:, None, None])
+    p, i, j = np.nonzero(lost & fg[own])
+    fg[own[p], i, j] = False
 
 
 def _aperture(
@@ -848,7 +1165,8 @@ def _subtract_background(
     it; foreground and invalid pixels are left out. The plane
     ``a + b·du + c·dv`` (offsets from the window's centre pixel) solves the
     normal equations built from the ring's moments. With fewer than 12 ring
-    pixels the ring's median is used as a flat background instead.
+    pixels the ring's median is used as a flat background instead, and
+    without any the median of the blob's own square (:func:`_own_square`).
 
     Returns
     -------
@@ -877,7 +1195,8 @@ def _subtract_background(
     coef[~fit] = 0.0
     for k in np.flatnonzero(~fit):  # rare: a blob crowded by others or by the mask
         ring_values = win.value[k][ring_all[k]]
-        coef[k] = (np.median(ring_values) if ring_values.size else np.median(win.value[k]), 0.0, 0.0)
+        values = ring_values if ring_values.size else _own_square(win, k, radius[k], params)
+        coef[k] = (np.median(values), 0.0, 0.0)
     c = coef.astype(np.float32)
     off = win.offset[None, :]
     plane = (c[:, :1] + c[:, 2:3] * off)[:, :, None] + (c[:, 1:2] * off)[:, None, :]
@@ -885,6 +1204,17 @@ def _subtract_background(
     signal *= win.valid
     shift = centre - win.base
     return signal, coef[:, 0] + coef[:, 1] * shift[:, 0] + coef[:, 2] * shift[:, 1]
+
+
+def _own_square(win: _Windows, k: int, radius: float, params: BlobParams) -> np.ndarray:
+    """Grey levels of the central square of window ``k`` that a blob of ``radius`` px alone needs, (L, L).
+
+    The blob's own window, not the batch's (sized by its largest blob), so
+    that the fallback background does not depend on the other blobs.
+    """
+    s = (win.offset.size - 1) // 2
+    own = min(s, _half_side(radius, params))
+    return win.value[k, s - own : s + own + 1, s - own : s + own + 1]
 
 
 def _shape_figures(
@@ -902,7 +1232,7 @@ def _shape_figures(
     # The largest signal inside the aperture: outside it, -inf is added
     # (a masked maximum in numpy is an order of magnitude slower).
     outside = cv2.threshold(aperture.reshape(n, -1), 0.0, np.inf, cv2.THRESH_BINARY_INV)[1]
-    peak = (signal.reshape(n, -1) - outside).max(axis=1)
+    peak = (signal.reshape(n, -1) - outside).max(axis=1).astype(float)
     above = inside & (signal >= (0.5 * peak).astype(np.float32)[:, None, None])
     diameter = 2.0 * np.sqrt(np.count_nonzero(above.reshape(n, -1), axis=1) / np.pi)
     m = win.moments(np.maximum(weight, np.float32(0.0)))

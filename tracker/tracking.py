@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Literal
@@ -69,6 +70,7 @@ from typing import Literal
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
+from scipy.linalg import lapack
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
@@ -301,6 +303,51 @@ class Tracks2D:
         return np.stack([self.u, self.v], axis=1)
 
 
+_IDENTITY_2 = np.eye(2)
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """Inverse of a (2, 2) innovation covariance, for filterpy's ``KalmanFilter.inv``.
+
+    LAPACK's gesv solve of ``S X = I``, the one ``np.linalg.inv`` runs, called
+    through scipy's direct wrapper: ``np.linalg.inv``'s checks around it cost
+    ~10 µs, paid by every track's update in every frame. With the same LAPACK
+    (OpenBLAS in both the numpy and scipy wheels) the result is the same to
+    the bit; it is returned in C order, as ``np.linalg.inv`` returns it, so
+    filterpy's products with it are the same too.
+    """
+    _, _, inverse, info = lapack.dgesv(S, _IDENTITY_2)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"innovation covariance {S.tolist()} is singular")
+    return np.ascontiguousarray(inverse)
+
+
+def _order(params: TrackingParams) -> int:
+    """Entries per axis in the state: 3 (``u, u', u''``) or 2 (``u, u'``)."""
+    return 3 if params.model == "acceleration" else 2
+
+
+def _transition(dt: float, params: TrackingParams, cache: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Transition F and process noise Q of a step of ``dt`` s; ``cache`` holds them by step.
+
+    One ``cache`` serves a whole run: building F and Q costs more than the
+    predictions of a frame's tracks.
+    """
+    # Frame times come from a fitted line, so consecutive steps differ in
+    # the last bits; rounding to 1 ns lets one (F, Q) serve a whole segment.
+    dt = round(dt, 9)
+    if dt not in cache:
+        n = _order(params)
+        f1 = np.eye(n)
+        for k in range(1, n):
+            f1 += np.diag(np.full(n - k, dt**k / np.prod(np.arange(1, k + 1))), k)
+        cache[dt] = (
+            np.kron(np.eye(2), f1),
+            Q_continuous_white_noise(dim=n, dt=dt, spectral_density=params.process_noise, block_size=2),
+        )
+    return cache[dt]
+
+
 class _Track:
     """A Kalman filter with a name, a life and its rows."""
 
@@ -312,12 +359,12 @@ class _Track:
         self.confirmed = manual
         self.hits = 1
         self.last_seen = time
-        self.time = time
-        self.order = 3 if params.model == "acceleration" else 2
+        self.order = _order(params)
         self.kf = KalmanFilter(dim_x=2 * self.order, dim_z=2)
         self.kf.H = np.zeros((2, 2 * self.order))
         self.kf.H[0, 0] = self.kf.H[1, self.order] = 1.0
         self.kf.R = np.eye(2) * params.measurement_sigma_px**2
+        self.kf.inv = _inverse
         self.backlog: list[Assignment] = []
         self.seed(uv, sigma_px, params, keep_motion=False)
 
@@ -331,33 +378,30 @@ class _Track:
         self.kf.update(np.asarray(uv, float).reshape(2, 1), R=np.eye(2) * sigma_px**2)
         self.kf.x[0, 0], self.kf.x[n, 0] = float(uv[0]), float(uv[1])
 
-    def predict(self, time: float, params: TrackingParams, cache: dict) -> None:
-        """Move the filter to ``time`` (s); ``cache`` holds (F, Q) by time step."""
-        # Frame times come from a fitted line, so consecutive steps differ in
-        # the last bits; rounding to 1 ns lets one (F, Q) serve a whole segment.
-        dt = round(time - self.time, 9)
-        key = (self.order, dt)
-        if key not in cache:
-            n = self.order
-            f1 = np.eye(n)
-            for k in range(1, n):
-                f1 += np.diag(np.full(n - k, dt**k / np.prod(np.arange(1, k + 1))), k)
-            cache[key] = (
-                np.kron(np.eye(2), f1),
-                Q_continuous_white_noise(dim=n, dt=dt, spectral_density=params.process_noise, block_size=2),
-            )
-        F, Q = cache[key]
-        self.kf.predict(F=F, Q=Q)
-        self.time = time
+    def predict(self, F: np.ndarray, Q: np.ndarray) -> None:
+        """Move the filter one step on, with transition ``F`` and process noise ``Q``."""
+        # Set as the filter's own F and Q: a Q passed to predict() is checked
+        # for being a scalar on every call.
+        self.kf.F, self.kf.Q = F, Q
+        self.kf.predict()
 
     @property
     def uv(self) -> np.ndarray:
         """Current position estimate (2,), px."""
         return np.array([self.kf.x[0, 0], self.kf.x[self.order, 0]])
 
-    def innovation_cov(self) -> np.ndarray:
-        """Covariance (2, 2) of the innovation of a detection, px²."""
-        return self.kf.H @ self.kf.P @ self.kf.H.T + self.kf.R
+    def prediction(self) -> tuple[float, float, float, float, float, float]:
+        """Position ``u, v`` (px) and innovation covariance ``S = H P Hᵀ + R`` (px²).
+
+        Returns ``u, v, S_uu, S_uv, S_vu, S_vv``. H only picks ``u`` and ``v``
+        out of the state, so H P Hᵀ is P's (u, v) block: read here rather than
+        multiplied out per track each frame.
+        """
+        x, P, R, n = self.kf.x, self.kf.P, self.kf.R, self.order
+        # item() gives Python floats, which numpy turns into an array faster.
+        return (x.item(0), x.item(n),
+                P.item(0, 0) + R.item(0, 0), P.item(0, n) + R.item(0, 1),
+                P.item(n, 0) + R.item(1, 0), P.item(n, n) + R.item(1, 1))
 
 
 def _normalise_manual(manual) -> dict[int, list[ManualPoint]]:
@@ -391,29 +435,33 @@ def _normalise_manual(manual) -> dict[int, list[ManualPoint]]:
 
 
 def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float
-            ) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
+            ) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Gated Hungarian assignment of ``tracks`` to detections ``dets`` (N, 2).
 
     Returns
     -------
     pairs : list of (track index, detection index)
-    d2 : ndarray of shape (T, N)
-        Squared Mahalanobis distances.
     in_gate : ndarray of shape (T, N), bool
     """
     if not tracks or dets.shape[0] == 0:
-        return [], np.zeros((len(tracks), dets.shape[0])), np.zeros((len(tracks), dets.shape[0]), bool)
-    pred = np.stack([t.uv for t in tracks])  # (T, 2)
-    S = np.stack([t.innovation_cov() for t in tracks])  # (T, 2, 2)
-    Si = np.linalg.inv(S)
-    y = dets[None, :, :] - pred[:, None, :]  # (T, N, 2)
-    d2 = np.einsum("tni,tij,tnj->tn", y, Si, y)
-    dist = np.hypot(y[..., 0], y[..., 1])
-    in_gate = (d2 <= gate) | (dist <= min_gate_px)
-    cost = np.where(in_gate, d2 + np.log(np.linalg.det(S))[:, None], _INFEASIBLE)
+        return [], np.zeros((len(tracks), dets.shape[0]), bool)
+    u, v, s_uu, s_uv, s_vu, s_vv = np.array([t.prediction() for t in tracks]).T[:, :, None]  # each (T, 1)
+    yu, yv = dets[:, 0] - u, dets[:, 1] - v  # innovations, (T, N)
+    # yᵀ S⁻¹ y and det S with the 2 × 2 inverse written out: for a handful of
+    # tracks, np.linalg.inv and det cost more than all the arithmetic.
+    det = s_uu * s_vv - s_uv * s_vu
+    d2 = (s_vv * yu * yu - (s_uv + s_vu) * yu * yv + s_uu * yv * yv) / det
+    in_gate = (d2 <= gate) | (np.hypot(yu, yv) <= min_gate_px)
+    cost = np.where(in_gate, d2 + np.log(det), _INFEASIBLE)
     rows, cols = linear_sum_assignment(cost)
-    pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if in_gate[r, c]]
-    return pairs, d2, in_gate
+    pairs = [(r, c) for r, c in zip(rows.tolist(), cols.tolist()) if in_gate[r, c]]
+    return pairs, in_gate
+
+
+def _untaken(free: list[int], pairs: list[tuple[int, int]]) -> list[int]:
+    """The detections of ``free`` left after ``pairs`` (track, position in ``free``)."""
+    taken = {b for _, b in pairs}
+    return [j for b, j in enumerate(free) if b not in taken]
 
 
 def link_iter(
@@ -451,17 +499,18 @@ def link_iter(
     numbers = itertools.count()
     gate = float(chi2.ppf(params.gate_probability, df=2))
     tracks: list[_Track] = []
+    steps: dict = {}
     last_time = -np.inf
     seen_frames: set[int] = set()
 
     for fd in frames:
         t, frame = float(fd.time), int(fd.frame)
-        if not np.isfinite(t) or t <= last_time:
+        if not math.isfinite(t) or t <= last_time:
             raise InputError(
                 f"frame {frame} has time {t} s, not after the previous frame's {last_time} s; "
                 "pass frames in increasing time."
             )
-        last_time = t
+        step, last_time = t - last_time, t
         seen_frames.add(frame)
         dets = np.asarray(fd.uv, float)
         if dets.size == 0:
@@ -470,12 +519,16 @@ def link_iter(
             raise InputError(
                 f"frame {frame}: detections have shape {dets.shape}; pass an (N, 2) array of (u, v) px."
             )
-        dets = dets[np.all(np.isfinite(dets), axis=1)]
-        free = np.ones(dets.shape[0], bool)
+        if not np.isfinite(dets).all():
+            dets = dets[np.isfinite(dets).all(axis=1)]
+        free = list(range(dets.shape[0]))  # detections no track has taken, in order
         rows: list[Assignment] = []
-        steps: dict = {}
-        for tr in tracks:
-            tr.predict(t, params, steps)
+        if tracks:
+            # Every track was moved to, or started at, the previous frame's
+            # time, so all take the same step.
+            F, Q = _transition(step, params, steps)
+            for tr in tracks:
+                tr.predict(F, Q)
 
         # 1. Manual points of this frame.
         fixed: set[int] = set()
@@ -495,30 +548,25 @@ def link_iter(
                 tr.seed(uv, params.manual_sigma_px, params, keep_motion=True)
             tr.last_seen = t
             fixed.add(tr.number)
-            if dets.shape[0]:
-                d = np.hypot(*(dets - uv).T)
-                near = np.flatnonzero(free & (d <= params.manual_match_px))
-                if near.size:
-                    free[near[np.argmin(d[near])]] = False
+            if free:
+                d = np.hypot(*(dets[free] - uv).T)
+                if d.min() <= params.manual_match_px:
+                    del free[int(np.argmin(d))]
             rows.append(Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "manual"))
 
         # 2-3. Confirmed tracks, with the merged-blob check.
         confirmed = [tr for tr in tracks if tr.confirmed and tr.number not in fixed]
-        idx = np.flatnonzero(free)
-        pairs, d2, in_gate = _assign(confirmed, dets[idx], gate, params.min_gate_px)
-        taken = {a: b for a, b in pairs}
-        withheld = _ambiguous(confirmed, taken, in_gate, params.merge_distance_px)
-        for a, b in pairs:
-            free[idx[b]] = False
-        hit_tracks: dict[int, int] = {confirmed[a].number: idx[b] for a, b in pairs if a not in withheld}
+        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px)
+        withheld = _ambiguous(confirmed, dict(pairs), in_gate, params.merge_distance_px)
+        hit_tracks: dict[int, int] = {confirmed[a].number: free[b] for a, b in pairs if a not in withheld}
+        free = _untaken(free, pairs)
 
         # 4. Tentative tracks, then births.
         tentative = [tr for tr in tracks if not tr.confirmed]
-        idx = np.flatnonzero(free)
-        pairs_t, _, _ = _assign(tentative, dets[idx], gate, params.min_gate_px)
-        for a, b in pairs_t:
-            free[idx[b]] = False
-            hit_tracks[tentative[a].number] = idx[b]
+        if tentative:
+            pairs, _ = _assign(tentative, dets[free], gate, params.min_gate_px)
+            hit_tracks.update((tentative[a].number, free[b]) for a, b in pairs)
+            free = _untaken(free, pairs)
 
         # 5. Manual "not visible": no detection for that target here.
         for tr in tracks:
@@ -532,7 +580,8 @@ def link_iter(
                 continue
             if tr.number in hit_tracks:
                 uv = dets[hit_tracks[tr.number]]
-                tr.kf.update(uv.reshape(2, 1))
+                # With H given, filterpy takes z as the column it is and skips reshaping it.
+                tr.kf.update(uv.reshape(2, 1), H=tr.kf.H)
                 tr.last_seen = t
                 tr.hits += 1
                 row = Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "detected")
@@ -557,7 +606,7 @@ def link_iter(
                 rows.append(Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "predicted"))
                 survivors.append(tr)
             # an unconfirmed track that misses is dropped
-        for j in np.flatnonzero(free):
+        for j in free:
             tr = _Track(next(numbers), "", False, dets[j], t, params, params.measurement_sigma_px)
             tr.backlog.append(Assignment(frame, t, tr.number, "", float(dets[j, 0]), float(dets[j, 1]), "detected"))
             if params.confirm_hits <= 1:
@@ -591,13 +640,10 @@ def _track_for_manual(tracks: list[_Track], name: str, uv: np.ndarray, params: T
 def _ambiguous(confirmed: list[_Track], taken: dict[int, int], in_gate: np.ndarray, merge_px: float) -> set[int]:
     """Track indices whose detection a close, unassigned neighbour could equally own."""
     withheld: set[int] = set()
-    if not taken:
-        return withheld
-    pred = np.stack([t.uv for t in confirmed])
     unassigned = [b for b in range(len(confirmed)) if b not in taken]
     for a, det in taken.items():
         for b in unassigned:
-            if in_gate[b, det] and np.hypot(*(pred[a] - pred[b])) < merge_px:
+            if in_gate[b, det] and np.hypot(*(confirmed[a].uv - confirmed[b].uv)) < merge_px:
                 withheld.add(a)
     return withheld
 

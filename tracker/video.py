@@ -51,6 +51,10 @@ _GREY_FORMATS = frozenset({"Y800", "GREY", "Y8  "})
 #: Planar YUV formats whose first plane is 8-bit luma (used with luma_direct=True).
 _LUMA_FORMATS = _GREY_FORMATS | {"I420", "IYUV", "YV12"}
 
+#: Limited-range ("TV", 16–235) luma to full-range grey (0–255), as FFmpeg's
+#: own YUV → RGB conversion scales it: a lookup table for cv2.LUT.
+_LIMITED_TO_FULL = np.clip(np.rint((np.arange(256) - 16) * 255 / 219), 0, 255).astype(np.uint8)
+
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
 #: Codecs written through imageio-ffmpeg's bundled ffmpeg: encoder arguments.
@@ -114,13 +118,17 @@ class VideoReader:
         Decoder threads for FFmpeg (``CAP_PROP_N_THREADS``); None keeps
         OpenCV's default (one per core).
     luma_direct : bool or None, optional
-        None (default): grey-coded videos (FFV1/MJPG written grey) are read
-        without any conversion, and MJPG (full-range JPEG) by its luma plane;
-        everything else is decoded to BGR and converted with ``cv2.cvtColor``. True: also take the luma plane of
-        planar YUV 4:2:0 videos (H.264, most MJPG) as the grey image — about
-        twice as fast, but it is the raw ``Y`` plane, which for
-        limited-range video spans 16–235 rather than 0–255 (and OpenCV logs a
-        warning when it opens such a stream). False: always via BGR.
+        None (default): grey-coded videos (FFV1 written grey) are read
+        without any conversion, and MJPG (full-range JPEG) by its luma
+        channel alone: each frame's JPEG is taken from the container as it is
+        and decoded by libjpeg straight to grey (``cv2.imdecode``), which
+        skips the colour channels' decoding altogether;
+        planar YUV 4:2:0 videos (H.264, MPEG-4, whose luma is limited range
+        by convention) by their luma plane, stretched from 16–235 to 0–255 —
+        the grey image BGR → grey gives, to a grey level, without the colour
+        conversion; everything else is decoded to BGR and converted with
+        ``cv2.cvtColor``. True: take the raw luma plane of planar YUV 4:2:0
+        videos as it is (16–235 for limited range). False: always via BGR.
 
     Raises
     ------
@@ -158,18 +166,27 @@ class VideoReader:
             raise VideoError(f"{self.path}: the container reports no image size; the file is not a readable video")
         pixel_format = code.to_bytes(4, "little").decode("ascii", errors="replace") if code > 0 else ""
         self.info = VideoInfo(self.path, width, height, fps if np.isfinite(fps) and fps > 0 else 0.0, max(count, 0), pixel_format)
+        mjpeg = codec > 0 and codec.to_bytes(4, "little") == b"MJPG"
+        # JPEG (MJPG) is full-range YCbCr by definition (JFIF), so its luma
+        # channel is the grey image BGR → grey would give. Decoding the JPEG
+        # to grey decodes that channel only: a fifth faster than taking the
+        # luma plane of FFmpeg's full decode, and half the cost of BGR → grey.
+        self._jpeg = luma_direct is None and mjpeg
+        # The luma plane of limited-range YUV, stretched by a table: a third of
+        # the cost of FFmpeg's conversion to BGR and OpenCV's back to grey.
+        self._stretch = luma_direct is None and not mjpeg and pixel_format in _LUMA_FORMATS - _GREY_FORMATS
         if luma_direct is None:
-            # JPEG (MJPG) is full-range YCbCr by definition (JFIF), so its luma
-            # plane is the grey image BGR → grey would give, at half the cost.
-            mjpeg = codec > 0 and codec.to_bytes(4, "little") == b"MJPG"
-            self._luma = pixel_format in _GREY_FORMATS or (mjpeg and pixel_format in _LUMA_FORMATS)
+            self._luma = pixel_format in _GREY_FORMATS or self._stretch
         else:
             self._luma = bool(luma_direct) and pixel_format in _LUMA_FORMATS
         self._closed = False
 
-    def _open(self) -> cv2.VideoCapture:
+    def _open(self, packets: bool = False) -> cv2.VideoCapture:
+        """A capture of the file; with ``packets``, one that returns each frame's coded bytes undecoded."""
         params = [] if self.threads is None else [cv2.CAP_PROP_N_THREADS, int(self.threads)]
-        if self._luma:
+        if packets:
+            params += [cv2.CAP_PROP_FORMAT, -1]
+        elif self._luma:
             params += [cv2.CAP_PROP_CONVERT_RGB, 0]
         with _quiet_opencv():
             capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, params)
@@ -196,9 +213,10 @@ class VideoReader:
         index : int
             Frame number from 0 in decoding order (SPEC §2).
         grey : ndarray of shape (H, W), uint8
-            The frame in grey levels: as decoded for grey-coded videos (and
-            the luma plane of YUV 4:2:0 ones with ``luma_direct=True``), else
-            BGR converted with ITU-R BT.601 weights.
+            The frame in grey levels (see ``luma_direct`` for how
+            each kind of video is read). A new array each time:
+            the reader never writes into a frame it has yielded, so a caller
+            may keep a few.
 
         Raises
         ------
@@ -209,6 +227,9 @@ class VideoReader:
         """
         if self._closed:
             raise VideoError(f"{self.path}: reader is closed; open a new VideoReader")
+        if self._jpeg:
+            yield from self._jpeg_frames()
+            return
         capture = self._open()
         index = 0
         # OpenCV warns (once, on some early frame) that it passes yuvj420p's luma
@@ -224,17 +245,43 @@ class VideoReader:
                         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
                     elif self._luma and frame.shape[0] > self.info.height:
                         frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
+                    if self._stretch:
+                        frame = cv2.LUT(frame, _LIMITED_TO_FULL)
                     if frame.shape != (self.info.height, self.info.width):
                         raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
                     yield index, frame
                     index += 1
             finally:
                 capture.release()
+        self._check_count(index)
+
+    def _jpeg_frames(self) -> Iterator[tuple[int, np.ndarray]]:
+        """MJPG frames: each frame's JPEG from the container, decoded to grey by libjpeg."""
+        capture = self._open(packets=True)
+        index = 0
+        try:
+            while True:
+                ok, packet = capture.read()
+                if not ok or packet is None or packet.size == 0:
+                    break
+                frame = cv2.imdecode(packet.reshape(-1), cv2.IMREAD_GRAYSCALE)
+                if frame is None:  # a cut or damaged JPEG: the file is bad from here on
+                    break
+                if frame.shape != (self.info.height, self.info.width):
+                    raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+                yield index, frame
+                index += 1
+        finally:
+            capture.release()
+        self._check_count(index)
+
+    def _check_count(self, decoded: int) -> None:
+        """VideoError when no frame, or fewer than the container announced, decoded."""
         expected = self.info.frame_count_hint
-        if index == 0:
+        if decoded == 0:
             raise VideoError(f"{self.path}: no frame could be decoded (decoding failed at frame 0); the file is corrupt or truncated")
-        if expected and index < expected:
-            raise VideoError(f"{self.path}: decoding failed at frame {index} of {expected} announced; the file is truncated or corrupt from there on, re-copy or re-record it")
+        if expected and decoded < expected:
+            raise VideoError(f"{self.path}: decoding failed at frame {decoded} of {expected} announced; the file is truncated or corrupt from there on, re-copy or re-record it")
 
 
 def read_all_frames(path) -> np.ndarray:

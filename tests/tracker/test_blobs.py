@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from tracker.blobs import BlobParams, Blobs, detect_blobs
+from tracker.blobs import BlobParams, Blobs, detect_blobs, detect_blobs_batch
 from tracker.errors import ConfigError, InputError
 from tracker.lights import PanelLocation, panel_mask
 from tracker.render.spots import draw_spots
@@ -250,7 +250,8 @@ def test_seeds_match_a_brute_force_local_maximum_search():
     rng = np.random.default_rng(8)
     half = rng.integers(0, 6, (24, 30)).astype(np.uint8) * 40  # many plateaus, values at the border
     foreground = (rng.random(half.shape) < 0.6).astype(np.uint8) & (half > 0)
-    seeds, value = _seeds(half, foreground)
+    frame, seeds, value = _seeds(half[None], foreground[None])
+    assert not frame.any()
     expected = []
     h, w = half.shape
     for r in range(h):
@@ -270,12 +271,98 @@ def test_seeds_match_a_brute_force_local_maximum_search():
 
 
 def test_one_masked_pixel_of_four_masks_the_half_pixel():
-    from tracker.blobs import _halve
+    from tracker.blobs import _halve_mask
 
-    grey = np.zeros((16, 16), np.uint8)
     mask = np.zeros((16, 16), bool)
     mask[5, 7] = True
-    _, half_ignore = _halve(grey, mask)
     expected = np.zeros((8, 8), bool)
     expected[2, 3] = True
-    np.testing.assert_array_equal(half_ignore, expected)
+    np.testing.assert_array_equal(_halve_mask(mask) > 0, expected)
+
+
+def varied_frames(rng):
+    """Frames that exercise every path of the measurement: one shape, ``SHAPE``."""
+
+    def grey(img, sigma=2.0):
+        return np.clip(np.rint(img + rng.normal(0, sigma, SHAPE)), 0, 255).astype(np.uint8)
+
+    frames = [render(rng, 2.0)[0], render(rng, 5.0, blur_frac=0.5)[0]]
+    img = np.full(SHAPE, 50.0, np.float32)  # cut by the border, in the corner, and one inside
+    draw_spots(img, np.array([[1.0, 100.0], [318.5, 255.0], [0.2, 0.4], [160.0, 128.0]]), 8.0, 120.0)
+    frames.append(grey(img))
+    img = np.full(SHAPE, 50.0, np.float32)  # close pairs (one under the mask of the test below)
+    draw_spots(img, np.array([[150.0, 128.0], [162.0, 128.5], [60.0, 60.0], [68.0, 63.0]]), 8.0, 120.0)
+    frames.append(grey(img))
+    img = np.full(SHAPE, 60.0, np.float32)  # a saturated flat top (peak 400) and a large faint disc
+    draw_spots(img, np.array([[150.3, 120.7], [60.0, 200.0]]), np.array([18.0, 28.0]), np.array([400.0, 40.0]))
+    frames.append(grey(img))
+    frames.append(grey(textured_background(SHAPE, rng), 5.0))  # no blobs
+    img = textured_background(SHAPE, rng)  # crowded: 48 small spots, jittered grid
+    yy, xx = np.mgrid[20:256:40, 20:320:40]
+    centres = np.stack([xx.ravel(), yy.ravel()], axis=1) + rng.uniform(-8, 8, (xx.size, 2))
+    draw_spots(img, centres, rng.uniform(3.0, 9.0, xx.size), rng.uniform(60, 180, xx.size))
+    frames.append(grey(img))
+    return frames
+
+
+def assert_same_blobs(got, expected):
+    assert len(got) == len(expected)
+    np.testing.assert_allclose(got.uv, expected.uv, rtol=0, atol=1e-9)
+    for name in ("diameter", "peak", "elongation", "flux", "contrast"):
+        np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=1e-9, atol=0)
+    assert got.noise_sigma == expected.noise_sigma
+
+
+@pytest.mark.parametrize(
+    "params",
+    [BlobParams(), BlobParams(refine="gaussian"), BlobParams(max_iterations=1), BlobParams(max_iterations=8)],
+    ids=["centroid", "gaussian", "one-iteration", "eight-iterations"],
+)
+@pytest.mark.parametrize("masked", [False, True])
+def test_batch_gives_each_frame_what_it_gives_alone(params, masked):
+    frames = varied_frames(np.random.default_rng(9))
+    mask = None
+    if masked:
+        mask = np.zeros(SHAPE, bool)
+        mask[40:80, 40:80] = True  # over one of a close pair
+        mask[200:, 280:] = True  # over the corner spot
+        yy, xx = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]]
+        mask |= np.abs(np.hypot(xx - 160, yy - 128) - 14.5) < 7.5  # all the background ring of one spot
+    alone = [detect_blobs(f, params, mask) for f in frames]
+    assert sum(len(b) for b in alone) > 60
+    assert min(len(b) for b in alone) == 0
+    in_order = detect_blobs_batch(frames, params, mask)
+    reversed_array = detect_blobs_batch(np.stack(frames[::-1]), params, mask)[::-1]
+    for batch in (in_order, reversed_array):
+        assert len(batch) == len(frames)
+        for got, expected in zip(batch, alone):
+            assert_same_blobs(got, expected)
+
+
+def test_pair_search_by_tree_gives_what_brute_force_gives(monkeypatch):
+    import tracker.blobs
+
+    frames = varied_frames(np.random.default_rng(10))
+    brute = detect_blobs_batch(frames)
+    monkeypatch.setattr(tracker.blobs, "_BRUTE_FORCE_POINTS", 4)
+    for got, expected in zip(detect_blobs_batch(frames), brute):
+        assert_same_blobs(got, expected)
+
+
+def test_batch_of_no_frames_is_empty():
+    assert detect_blobs_batch([]) == []
+
+
+@pytest.mark.parametrize(
+    "frames, mask, names",
+    [
+        ([np.zeros((20, 20), np.uint8), np.zeros((20, 24), np.uint8)], None, "frame 1"),
+        ([np.zeros((20, 20), np.uint8), np.zeros((20, 20, 3), np.uint8)], None, "frame 1"),
+        ([np.zeros((20, 20), np.float32)], None, "frame 0"),
+        (np.zeros((2, 4, 20), np.uint8), None, "frame 0"),
+        ([np.zeros((20, 20), np.uint8)] * 2, np.zeros((10, 10), bool), "mask"),
+    ],
+)
+def test_bad_batches_are_rejected(frames, mask, names):
+    with pytest.raises(InputError, match=names):
+        detect_blobs_batch(frames, mask=mask)

@@ -69,6 +69,21 @@ def test_mjpg_round_trip_is_close(tmp_path):
     assert np.abs(decoded.astype(int) - np.stack(frames)).max() <= 3
 
 
+@pytest.mark.parametrize("codec, name", [("MJPG", "cam1.avi"), ("mp4v", "cam1.mp4")])
+def test_fast_grey_reading_matches_bgr_to_grey(tmp_path, codec, name):
+    # MJPG is decoded by libjpeg straight to grey, mp4v (limited-range YUV)
+    # read by its stretched luma plane: both must give what BGR -> grey gives.
+    path = tmp_path / name
+    _write(path, codec)
+    fast = read_all_frames(path).astype(int)
+    with VideoReader(path, luma_direct=False) as video:
+        via_bgr = np.stack([grey for _, grey in video.frames()]).astype(int)
+    assert fast.shape == via_bgr.shape == (COUNT, HEIGHT, WIDTH)
+    assert np.abs(fast - via_bgr).max() <= 2
+    assert np.abs(fast - via_bgr).mean() < 1.0
+    assert fast.min() < 10 and fast.max() > 245  # full range, not 16-235
+
+
 def test_ffmpeg_codecs_need_the_bundled_ffmpeg(tmp_path):
     path = tmp_path / "cam1.mkv"
     if importlib.util.find_spec("imageio_ffmpeg") is None:

@@ -7,6 +7,7 @@ all. Nothing here computes anything new.
 
 from __future__ import annotations
 
+import concurrent.futures
 from typing import Sequence
 
 import numpy as np
@@ -81,23 +82,53 @@ def _angles_table(angles) -> AnglesTable:
     return AnglesTable(time=angles.times, unfiltered=stack(angles.unfiltered), filtered=stack(angles.filtered))
 
 
-def write_all(trial, result, named_tracks, options) -> None:
-    """Every output file of ``cine3d process``."""
+def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
+    """Every output file of ``cine3d process``.
+
+    With ``plotter`` (a :class:`tracker.stages.scanning.WorkerPool`), the
+    plots are drawn in its worker while this process writes the tables.
+    """
     structure = options.structure
+    plots = _draw_plots(result, structure, plotter)
     write_2d(trial, result.camera_results, named_tracks, structure)
     trial.save_calibration(_calibration(result, structure))
-    points = result.points
-    trial.save_points3d(_points_table(points), unit=structure.unit)
-    if len(points.times):
-        views = render_trajectories(points.times, points.names, points.filtered, structure_points=structure.points)
-        for view, png in views.items():
-            trial.save_plot(f"trajectories_{view}", png)
+    trial.save_points3d(_points_table(result.points), unit=structure.unit)
     if result.angles is not None:
-        angles = _angles_table(result.angles)
-        trial.save_angles(angles)
-        trial.save_plot("angles", render_angles(angles.time, angles.unfiltered, angles.filtered))
+        trial.save_angles(_angles_table(result.angles))
     trial.save_report(result.report.render(header={
         "cameras": ", ".join(result.cameras),
         "videos": ", ".join(str(v) for v in options.videos),
         "structure": f"{len(structure.names)} control points",
     }))
+    for future in plots:
+        for name, png in future.result().items():
+            trial.save_plot(name, png)
+
+
+def _draw_plots(result, structure: Structure, plotter) -> list[concurrent.futures.Future]:
+    """Futures of ``{plot name: PNG bytes}``: drawn by ``plotter``'s worker, or here and now."""
+    draw = plotter.submit if plotter is not None else _now
+    plots = []
+    points = result.points
+    if len(points.times):
+        plots.append(draw(_trajectory_plots, points.times, points.names, points.filtered, structure.points))
+    if result.angles is not None:
+        angles = _angles_table(result.angles)
+        plots.append(draw(_angle_plots, angles.time, angles.unfiltered, angles.filtered))
+    return plots
+
+
+def _trajectory_plots(times, names, points, structure_points) -> dict[str, bytes]:
+    views = render_trajectories(times, names, points, structure_points=structure_points)
+    return {f"trajectories_{view}": png for view, png in views.items()}
+
+
+def _angle_plots(times, unfiltered, filtered) -> dict[str, bytes]:
+    return {"angles": render_angles(times, unfiltered, filtered)}
+
+
+def _now(fn, *args) -> concurrent.futures.Future:
+    """``fn(*args)`` called now, as a finished Future."""
+    future: concurrent.futures.Future = concurrent.futures.Future()
+    future.set_result(fn(*args))
+    return future

@@ -3,15 +3,17 @@
 Stages, each writing its result into the output folder:
 
 1. scan every video once (lights + blobs; cached) — :mod:`tracker.stages.scanning`;
-2. per camera, in the same worker process right after its scan: calibration
+2. per camera, in the same process right after its scan: calibration
    frames, control-point identification, target tracking —
-   :mod:`tracker.stages.track`;
+   :mod:`tracker.stages.track` (this process and one worker process per
+   further core each take a camera at a time);
 3. DLT calibration and leave-out validation of the control points —
    :mod:`solver.validation`;
 4. cross-camera naming — :mod:`tracker.stages.naming`;
 5. time matching, intersection, filtering — :mod:`tracker.stages.reconstruct`;
 6. ankle angles (with a JCA file) — :mod:`tracker.stages.angles`;
-7. report and plots.
+7. report and plots (the plots in a worker process, while this one writes
+   the rest).
 
 Only stage 1 is slow; everything after it runs from the cached scans, so
 editing the corrections file and re-running never decodes again.
@@ -20,9 +22,10 @@ editing the corrections file and re-running never decodes again.
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -37,7 +40,7 @@ from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rena
 from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
-from tracker.stages.scanning import CameraOutcome, scan_and_track
+from tracker.stages.scanning import CameraOutcome, WorkerPool, scan_and_track, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
 
 log = logging.getLogger(__name__)
@@ -129,10 +132,9 @@ def run_cameras(
     names: Sequence[str],
     trial,
     *,
-    workers: int | None = None,
-    when_idle: Callable[[], None] | None = None,
+    pool: WorkerPool | None = None,
 ) -> list[CameraOutcome]:
-    """Every camera's scan, identification and tracking, one worker process per camera.
+    """Every camera's scan, identification and tracking, the cameras in parallel.
 
     Parameters
     ----------
@@ -141,12 +143,10 @@ def run_cameras(
         The cameras' names (:func:`camera_names`).
     trial : TrialFolder or MemoryTrial
         Holds the scan caches.
-    workers : int, optional
-        Worker processes (:func:`tracker.stages.scanning.run_camera_jobs`);
-        1 runs everything in this process.
-    when_idle : callable, optional
-        Run in a thread once the first worker is done
-        (:func:`tracker.stages.scanning.run_camera_jobs`).
+    pool : WorkerPool, optional
+        Worker processes that take cameras alongside this process
+        (:func:`tracker.stages.scanning.run_camera_jobs`); without it every
+        camera runs here.
 
     Returns
     -------
@@ -161,8 +161,13 @@ def run_cameras(
     manual = [_manual_for(options.corrections, name, i + 1) for i, name in enumerate(names)]
     return scan_and_track(
         options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
-        show_progress=options.show_progress, workers=workers, when_idle=when_idle,
+        show_progress=options.show_progress, pool=pool,
     )
+
+
+def _spare_cores(n_cameras: int) -> int:
+    """Worker processes worth starting for ``n_cameras``: one per core beyond this process's."""
+    return min(n_cameras, os.cpu_count() or 1) - 1
 
 
 def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
@@ -214,8 +219,6 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
     Cine3dError
         For any user-caused problem, with a one-line message.
     """
-    from tracker.stages import outputs
-
     if len(options.videos) < 2:
         raise ConfigError("cine3d process needs videos of at least two cameras; for one camera use cine3d track")
     if options.calibration_videos is not None and len(options.calibration_videos) != len(options.videos):
@@ -226,12 +229,24 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
     names = camera_names(options.videos)
     if options.corrections is not None:
         options.corrections.check_cameras(names)
+    with worker_pool(_spare_cores(len(names))) as pool:
+        return _run_stages(options, names, trial, pool)
+
+
+def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: WorkerPool | None) -> ProcessResult:
+    """The stages of :func:`run_process`, with ``pool``'s workers helping where they can."""
+    from tracker.stages import outputs
+
     report = Report()
-    with timed_stage("scan", report) as stage:  # identification and tracking too, in the same workers
-        # the plots' matplotlib import (write stage) runs on the core the first finished camera frees
-        outcomes = run_cameras(options, names, trial, when_idle=import_matplotlib)
+    with timed_stage("scan", report) as stage:  # identification and tracking too, in the same lanes
+        outcomes = run_cameras(options, names, trial, pool=pool)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         describe.scans(stage, [o.motion for o in outcomes], calibration)
+    # A worker that scanned renders the plots at the end; it imports
+    # matplotlib now, while this process calibrates and reconstructs.
+    plotter = pool if pool is not None and pool.started else None
+    if plotter is not None:
+        plotter.submit(import_matplotlib)
     with timed_stage("calibrate", report) as stage:
         calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)
@@ -264,7 +279,7 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
         report=report,
     )
     with timed_stage("write", report):
-        outputs.write_all(trial, result, named, options)
+        outputs.write_all(trial, result, named, options, plotter=plotter)
     return result
 
 

@@ -5,8 +5,9 @@ the slowest one. Each camera is one job that scans its video (and its
 separate calibration video, if any) and then, in the same worker process,
 identifies the control points and tracks the targets from that scan, so the
 cameras' identification and tracking run in parallel with each other and
-overlap the other cameras' decoding. Up to the number of cores run at once;
-progress goes through a queue to one progress bar.
+overlap the other cameras' decoding. Up to the number of cores run at once:
+this process is one lane and worker processes are the others, the longest
+videos first; progress goes through a queue to one progress bar.
 
 A scan is cached in the trial folder with a fingerprint of the video file and
 the detection options, so a re-run whose videos did not change reads the
@@ -24,6 +25,7 @@ finished first.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import hashlib
 import logging
@@ -32,8 +34,9 @@ import os
 import queue as queue_module
 import threading
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
+import cv2
 from tqdm import tqdm
 
 from solver.errors import Cine3dError
@@ -53,7 +56,16 @@ from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ScanJob", "CameraJob", "CameraOutcome", "video_fingerprint", "run_camera_jobs", "scan_and_track"]
+__all__ = [
+    "ScanJob",
+    "CameraJob",
+    "CameraOutcome",
+    "WorkerPool",
+    "worker_pool",
+    "video_fingerprint",
+    "run_camera_jobs",
+    "scan_and_track",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,15 +202,64 @@ def _run_camera(job: CameraJob, params: TrackParams) -> CameraOutcome:
     return CameraOutcome(motion, calibration, calibrated, result)
 
 
-def _frame_total(jobs: Sequence[ScanJob]) -> int | None:
+def _frame_count(job: CameraJob) -> int:
+    """Frames the container announces for the videos the job decodes (0 where it does not say)."""
     total = 0
-    for job in jobs:
-        with VideoReader(job.path) as reader:
-            count = reader.info.frame_count_hint
-        if not count:
-            return None
-        total += int(count)
+    for scan_job, fresh in zip(job.scan_jobs, job.fresh):
+        if not fresh:
+            with VideoReader(scan_job.path) as reader:
+                total += int(reader.info.frame_count_hint)
     return total
+
+
+class WorkerPool:
+    """Spawned worker processes kept for a whole run, and the queue their progress comes back on.
+
+    The cameras' jobs use them first; later stages can hand them work too
+    (:meth:`submit`), once :attr:`started` says the workers have paid for
+    their imports.
+
+    Attributes
+    ----------
+    executor : concurrent.futures.ProcessPoolExecutor
+    progress : multiprocessing.Queue
+        Frames decoded, as the workers report them.
+    size : int
+        Worker processes.
+    started : bool
+        True once a job was handed to the workers (they start on the first one).
+    """
+
+    def __init__(self, executor: concurrent.futures.ProcessPoolExecutor, progress, size: int) -> None:
+        self.executor = executor
+        self.progress = progress
+        self.size = size
+        self.started = False
+
+    def submit(self, fn: Callable, *args, **kwargs) -> concurrent.futures.Future:
+        """Run ``fn(*args, **kwargs)`` in a worker (arguments and result are pickled)."""
+        self.started = True
+        return self.executor.submit(fn, *args, **kwargs)
+
+
+@contextlib.contextmanager
+def worker_pool(size: int) -> Iterator[WorkerPool | None]:
+    """``size`` worker processes for the duration of the block, or None when ``size`` < 1.
+
+    Spawned, not forked: a forked worker inherits whatever locks this
+    process's threads (OpenCV's, BLAS's, a caller's) held at that moment and
+    can hang on them. Spawning costs each worker about a second of CPU for
+    its imports, once, and only when the first job arrives.
+    """
+    if size < 1:
+        yield None
+        return
+    context = multiprocessing.get_context("spawn")
+    progress = context.Queue()
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress,)
+    ) as executor:
+        yield WorkerPool(executor, progress, size)
 
 
 def run_camera_jobs(
@@ -206,10 +267,9 @@ def run_camera_jobs(
     params: TrackParams,
     *,
     show_progress: bool = True,
-    workers: int | None = None,
-    when_idle: Callable[[], None] | None = None,
+    pool: WorkerPool | None = None,
 ) -> list[CameraOutcome]:
-    """Run every camera's job, in parallel worker processes where it decodes.
+    """Run every camera's job, in parallel where it decodes.
 
     Parameters
     ----------
@@ -217,15 +277,11 @@ def run_camera_jobs(
     params : TrackParams
     show_progress : bool
         A tqdm bar on stderr over all frames being decoded.
-    workers : int, optional
-        Worker processes; default min(jobs that decode, CPU count). 1 runs
-        everything in this process. Jobs whose scans are all cached always
-        run in this process, while the workers decode.
-    when_idle : callable, optional
-        With workers: called once, in a thread of this process, when the
-        first worker has finished and a core is free while the others still
-        run (e.g. to import what the later stages need); waited for before
-        returning.
+    pool : WorkerPool, optional
+        With it, this process and the pool's workers each take a job at a
+        time, the longest videos first. Without it (or with only one video to
+        decode) everything runs here. Jobs whose scans are all cached run
+        here first.
 
     Returns
     -------
@@ -239,16 +295,17 @@ def run_camera_jobs(
     """
     outcomes: dict[int, CameraOutcome] = {}
     cached = [i for i, job in enumerate(jobs) if job.cached]
-    todo = [i for i, job in enumerate(jobs) if not job.cached]
-    decoding = [s for i in todo for s, ok in zip(jobs[i].scan_jobs, jobs[i].fresh) if not ok]
-    bar = tqdm(total=_frame_total(decoding) if todo else 0, unit="frame", desc="decoding",
+    frames = {i: _frame_count(job) for i, job in enumerate(jobs) if not job.cached}
+    # The longest first, so that the lanes finish close together.
+    todo = sorted(frames, key=lambda i: -frames[i])
+    total = sum(frames.values()) if all(frames.values()) else None
+    bar = tqdm(total=total if todo else 0, unit="frame", desc="decoding",
                disable=not show_progress or not todo, leave=False)
-    n_workers = workers or min(len(todo), os.cpu_count() or 1)
     try:
-        if n_workers <= 1 or not todo:
+        if pool is None or len(todo) <= 1:
             _run_here(jobs, cached + todo, params, bar, outcomes)
         else:
-            _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes, when_idle)
+            _run_lanes(jobs, todo, cached, params, bar, pool, outcomes)
     finally:
         bar.close()
     return [outcomes[i] for i in range(len(jobs))]
@@ -268,46 +325,65 @@ def _run_here(jobs, order, params, bar, outcomes) -> None:
         _progress_queue = None
 
 
-def _run_pool(jobs, todo, cached, params, bar, n_workers, outcomes, when_idle=None) -> None:
-    """Run ``jobs[todo]`` in worker processes and ``jobs[cached]`` here meanwhile."""
-    # spawn, not fork: a forked worker inherits whatever locks this process's
-    # threads (OpenCV's, BLAS's, a caller's) held at that moment and can hang
-    # on them; re-importing costs each worker about 2 s of CPU once.
-    context = multiprocessing.get_context("spawn")
-    progress_queue = context.Queue()
+def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes) -> None:
+    """Run ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
+
+    Each lane takes the next job in ``todo`` when it is free. This process is
+    a lane of its own because it has imported everything already, and it
+    takes the first (longest) job since the workers start a second later.
+    The other lanes are threads that each hand their jobs to the pool and
+    wait.
+    """
+    global _progress_queue
+    waiting = list(reversed(todo))  # pop() takes the next
+    lock = threading.Lock()
+    failures: dict[int, BaseException] = {}
+
+    def next_job() -> int | None:
+        with lock:
+            return waiting.pop() if waiting else None
+
+    def record(i: int, run: Callable[[], CameraOutcome]) -> None:
+        try:
+            outcomes[i] = run()
+        except Exception as error:  # raised below in job order, once every lane is done
+            failures[i] = error
+
+    def remote_lane() -> None:
+        while (i := next_job()) is not None:
+            record(i, pool.submit(_run_camera, jobs[i], params).result)
+
     stop = threading.Event()
 
-    def pump():
+    def pump() -> None:
         while not stop.is_set():
             try:
-                bar.update(progress_queue.get(timeout=0.1))
+                bar.update(pool.progress.get(timeout=0.1))
             except queue_module.Empty:
                 continue
 
     pumper = threading.Thread(target=pump, daemon=True)
-    idle = threading.Thread(target=when_idle, daemon=True) if when_idle is not None else None
-    failures: dict[int, BaseException] = {}
+    threads_before = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # like the workers: one job per core already fills the cores
+    _progress_queue = pool.progress
     try:
-        with concurrent.futures.ProcessPoolExecutor(
-            max_workers=n_workers, mp_context=context, initializer=_init_worker, initargs=(progress_queue,)
-        ) as pool:
-            futures = {pool.submit(_run_camera, jobs[i], params): i for i in todo}
-            pumper.start()
-            for i in cached:
-                outcomes[i] = _run_camera(jobs[i], params)
-            for done, future in enumerate(concurrent.futures.as_completed(futures), start=1):
-                if idle is not None and idle.ident is None and done < len(futures):
-                    idle.start()  # a core is free while the other workers finish
-                try:
-                    outcomes[futures[future]] = future.result()
-                except Exception as error:  # raised below in job order, once every worker is done
-                    failures[futures[future]] = error
+        first = next_job()
+        lanes = [threading.Thread(target=remote_lane, daemon=True) for _ in range(pool.size)]
+        for lane in lanes:
+            lane.start()
+        pumper.start()
+        for i in cached + [first]:
+            record(i, lambda i=i: _run_camera(jobs[i], params))
+        while (i := next_job()) is not None:
+            record(i, lambda i=i: _run_camera(jobs[i], params))
+        for lane in lanes:
+            lane.join()
     finally:
+        _progress_queue = None
+        cv2.setNumThreads(threads_before)
         stop.set()
         if pumper.is_alive():
             pumper.join()
-        if idle is not None and idle.ident is not None:
-            idle.join()
     if failures:
         raise failures[min(failures)]
 
@@ -322,8 +398,7 @@ def scan_and_track(
     trial,
     *,
     show_progress: bool = True,
-    workers: int | None = None,
-    when_idle: Callable[[], None] | None = None,
+    pool: WorkerPool | None = None,
 ) -> list[CameraOutcome]:
     """Every camera's scan (or ``trial``'s cache of it), identification and tracking.
 
@@ -343,7 +418,7 @@ def scan_and_track(
         Holds the scan caches and the manifest of their fingerprints; the
         fingerprints are recorded once every scan succeeded.
     show_progress : bool
-    workers, when_idle
+    pool : WorkerPool, optional
         See :func:`run_camera_jobs`.
 
     Returns
@@ -379,7 +454,7 @@ def scan_and_track(
         )
         for i in range(n)
     ]
-    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, workers=workers, when_idle=when_idle)
+    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, pool=pool)
     for stage, fingerprint in fingerprints:
         trial.record(stage, fingerprint)
     return outcomes

@@ -33,7 +33,7 @@ def run_track(
     names = camera_names([video])
     if corrections is not None:
         corrections.check_cameras(names)
-    outcomes = run_cameras(options, names, trial, workers=1)
+    outcomes = run_cameras(options, names, trial)
     finished(outcomes, "identify")
     (result,) = finished(outcomes, "track")
     outputs.write_2d(trial, [result], [result.tracks], structure)

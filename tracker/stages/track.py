@@ -25,7 +25,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from solver.structure import Structure
-from tracker.blobs import BlobParams, detect_blobs
+from tracker.blobs import BlobParams, detect_blobs_batch
 from tracker.controlpoints import (
     Identification,
     count_static_frames,
@@ -176,6 +176,11 @@ class CameraIdentification:
     fixed: dict[str, tuple[float, float]] | None
 
 
+#: Frames whose blobs are measured together (:func:`tracker.blobs.detect_blobs_batch`):
+#: the per-call cost is shared, the memory held is a few frames.
+_BLOB_BATCH = 8
+
+
 def scan_video(
     path: str | Path,
     camera: str,
@@ -207,7 +212,18 @@ def scan_video(
     panel = mask = lights = None
     offsets, uv, diameter, peak = [0], [], [], []
     shape = (0, 0)
-    pending = 0
+    batch: list[np.ndarray] = []
+
+    def detect() -> None:
+        for blobs in detect_blobs_batch(batch, params.blobs, mask):
+            uv.append(blobs.uv)
+            diameter.append(blobs.diameter)
+            peak.append(blobs.peak)
+            offsets.append(offsets[-1] + len(blobs.uv))
+        if progress is not None:
+            progress(len(batch))
+        batch.clear()
+
     with VideoReader(path) as reader:
         for index, grey in reader.frames():
             if panel is None:
@@ -216,17 +232,11 @@ def scan_video(
                 mask = panel_mask(grey.shape, panel)
                 lights = LightReader(panel)  # samples the lamps now, decodes them all at the end
             lights.add(grey)
-            blobs = detect_blobs(grey, params.blobs, mask)
-            uv.append(blobs.uv)
-            diameter.append(blobs.diameter)
-            peak.append(blobs.peak)
-            offsets.append(offsets[-1] + len(blobs.uv))
-            pending += 1
-            if progress is not None and pending == 25:
-                progress(pending)
-                pending = 0
-    if progress is not None and pending:
-        progress(pending)
+            batch.append(grey)  # each frame the reader yields is a new array
+            if len(batch) == _BLOB_BATCH:
+                detect()
+    if batch:
+        detect()
     timeline = _build_timeline(lights.readings() if lights is not None else [], path)
     return Scan(
         camera=camera,
