@@ -18,12 +18,14 @@ texture std 8, two distractors, the timing-light panel masked) at noise
 Timing is CPU time of this process (``time.process_time``) with OpenCV held to
 one thread, so it reads as "ms on one core" even on a shared machine.
 
-    python benchmarks/bench_blobs.py --batch-frames FRAMES.npz [--repeats 3]
+    python benchmarks/bench_blobs.py --batch-frames VIDEO_OR_FRAMES.npz [--repeats 3]
 
 times :func:`detect_blobs` frame by frame against :func:`detect_blobs_batch`
-in batches of 4, 8 and 16 on the same frames (an ``.npz`` with ``frames``
-(B, H, W) uint8 and optionally ``mask`` (H, W) bool), in one run, repeated,
-and checks that every frame's blobs are the same both ways.
+in batches of 4, 8 and 16 on the same frames, in one run, repeated, and checks
+that every frame's blobs are the same both ways. The frames are 100 motion
+frames of a video (e.g. ``cam2.mkv`` of a ``bench_process --keep DIR`` render,
+the panel masked) or an ``.npz`` with ``frames`` (B, H, W) uint8 and
+optionally ``mask`` (H, W) bool.
 """
 
 from __future__ import annotations
@@ -138,11 +140,34 @@ def largest_difference(batched, alone):
     return duv, rel
 
 
+def batch_frames(path, count: int = 100, first: int = 300, step: int = 3):
+    """Frames (list of (H, W) uint8) and mask for :func:`batch_timing`.
+
+    From an ``.npz`` (``frames``, optional ``mask``), or from a video: every
+    ``step``-th frame from ``first`` on (the motion, past the calibration
+    sequence), ``count`` of them, with the timing-light panel masked.
+    """
+    if str(path).endswith(".npz"):
+        data = np.load(path)
+        return [np.ascontiguousarray(f) for f in data["frames"]], data.get("mask")
+    from tracker.lights import find_panel
+    from tracker.video import VideoReader
+
+    frames = []
+    with VideoReader(path) as video:
+        for index, grey in video.frames():
+            if index == 0:
+                mask = panel_mask(grey.shape, find_panel(grey))
+            if index >= first and (index - first) % step == 0:
+                frames.append(grey)
+            if len(frames) == count:
+                break
+    return frames, mask
+
+
 def batch_timing(path, repeats, sizes=(4, 8, 16)):
     """ms/frame of detect_blobs frame by frame and of detect_blobs_batch per batch size, and equality."""
-    data = np.load(path)
-    frames = [np.ascontiguousarray(f) for f in data["frames"]]
-    mask = data.get("mask")
+    frames, mask = batch_frames(path)
     alone = [detect_blobs(f, mask=mask) for f in frames]
     same, duv, rel = True, 0.0, 0.0
     for size in sizes:
@@ -177,7 +202,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--targets", type=int, default=12)
     ap.add_argument("--render-frames", type=int, default=60)
-    ap.add_argument("--batch-frames", help="time batches on the frames of this .npz (frames, mask) only")
+    ap.add_argument("--batch-frames", help="time batches on 100 frames of this video, or of this .npz (frames, mask), only")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     cv2.setNumThreads(1)

@@ -51,9 +51,9 @@ _GREY_FORMATS = frozenset({"Y800", "GREY", "Y8  "})
 #: Planar YUV formats whose first plane is 8-bit luma (used with luma_direct=True).
 _LUMA_FORMATS = _GREY_FORMATS | {"I420", "IYUV", "YV12"}
 
-#: Limited-range ("TV", 16–235) luma to full-range grey (0–255), as FFmpeg's
-#: own YUV → RGB conversion scales it: a lookup table for cv2.LUT.
-_LIMITED_TO_FULL = np.clip(np.rint((np.arange(256) - 16) * 255 / 219), 0, 255).astype(np.uint8)
+#: Limited-range ("TV") luma: black at 16, white at 235. Stretched to full
+#: range (0–255) as FFmpeg's own YUV → RGB conversion scales it.
+_LIMITED_BLACK, _LIMITED_SPAN = 16, 219
 
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
@@ -172,8 +172,8 @@ class VideoReader:
         # to grey decodes that channel only: a fifth faster than taking the
         # luma plane of FFmpeg's full decode, and half the cost of BGR → grey.
         self._jpeg = luma_direct is None and mjpeg
-        # The luma plane of limited-range YUV, stretched by a table: a third of
-        # the cost of FFmpeg's conversion to BGR and OpenCV's back to grey.
+        # The luma plane of limited-range YUV, stretched: a fraction of the
+        # cost of FFmpeg's conversion to BGR and OpenCV's back to grey.
         self._stretch = luma_direct is None and not mjpeg and pixel_format in _LUMA_FORMATS - _GREY_FORMATS
         if luma_direct is None:
             self._luma = pixel_format in _GREY_FORMATS or self._stretch
@@ -246,7 +246,7 @@ class VideoReader:
                     elif self._luma and frame.shape[0] > self.info.height:
                         frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
                     if self._stretch:
-                        frame = cv2.LUT(frame, _LIMITED_TO_FULL)
+                        frame = _stretch_limited(frame)
                     if frame.shape != (self.info.height, self.info.width):
                         raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
                     yield index, frame
@@ -282,6 +282,14 @@ class VideoReader:
             raise VideoError(f"{self.path}: no frame could be decoded (decoding failed at frame 0); the file is corrupt or truncated")
         if expected and decoded < expected:
             raise VideoError(f"{self.path}: decoding failed at frame {decoded} of {expected} announced; the file is truncated or corrupt from there on, re-copy or re-record it")
+
+
+def _stretch_limited(luma: np.ndarray) -> np.ndarray:
+    """Limited-range luma (H, W) uint8 as full-range grey: ``round((Y − 16) · 255 / 219)``, saturated.
+
+    Two saturating OpenCV passes; cv2.LUT gives the same bytes at 1.5× the cost.
+    """
+    return cv2.multiply(cv2.subtract(luma, _LIMITED_BLACK), 1.0, scale=255 / _LIMITED_SPAN)
 
 
 def read_all_frames(path) -> np.ndarray:

@@ -176,3 +176,11 @@ def test_closed_reader_and_writer_errors(tmp_path):
     with VideoWriter(tmp_path / "y.mkv", WIDTH, HEIGHT, 100.0) as writer:
         with pytest.raises(VideoError, match="frame 0 is"):
             writer.write(np.zeros((HEIGHT, WIDTH), np.float32))
+
+
+def test_limited_range_stretch_is_exact_for_every_level():
+    from tracker.video import _stretch_limited
+
+    luma = np.tile(np.arange(256, dtype=np.uint8), (3, 2))
+    expected = np.clip(np.rint((np.arange(256) - 16) * 255 / 219), 0, 255)
+    np.testing.assert_array_equal(_stretch_limited(luma), np.tile(expected, (3, 2)))

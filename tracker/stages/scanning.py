@@ -29,6 +29,7 @@ import contextlib
 import dataclasses
 import hashlib
 import logging
+import logging.handlers
 import multiprocessing
 import os
 import queue as queue_module
@@ -38,6 +39,7 @@ from typing import Callable, Iterator, Sequence
 
 import cv2
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from solver.errors import Cine3dError
 from solver.structure import Structure
@@ -159,12 +161,21 @@ def video_fingerprint(path: Path, params: TrackParams) -> str:
 _progress_queue = None
 
 
-def _init_worker(progress_queue) -> None:
+def _init_worker(progress_queue, log_queue, log_level: int) -> None:
+    """A worker's set-up: its progress queue, its log records sent to the main process, one OpenCV thread."""
     global _progress_queue
     _progress_queue = progress_queue
-    import cv2
-
+    root = logging.getLogger()
+    root.handlers[:] = [logging.handlers.QueueHandler(log_queue)]
+    root.setLevel(log_level)
     cv2.setNumThreads(1)  # one process per camera already fills the cores
+
+
+class _Relay(logging.Handler):
+    """Hands a worker's log record to this process's logger of the same name (and so its handlers)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        logging.getLogger(record.name).handle(record)
 
 
 def _report(n: int) -> None:
@@ -255,11 +266,19 @@ def worker_pool(size: int) -> Iterator[WorkerPool | None]:
         yield None
         return
     context = multiprocessing.get_context("spawn")
-    progress = context.Queue()
-    with concurrent.futures.ProcessPoolExecutor(
-        max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress,)
-    ) as executor:
-        yield WorkerPool(executor, progress, size)
+    progress, records = context.Queue(), context.Queue()
+    # The workers log what this process would, through it: one stream on
+    # stderr, in step with the progress bar.
+    relay = logging.handlers.QueueListener(records, _Relay())
+    relay.start()
+    level = logging.getLogger().getEffectiveLevel()
+    try:
+        with concurrent.futures.ProcessPoolExecutor(
+            max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress, records, level)
+        ) as executor:
+            yield WorkerPool(executor, progress, size)
+    finally:
+        relay.stop()
 
 
 def run_camera_jobs(
@@ -302,10 +321,11 @@ def run_camera_jobs(
     bar = tqdm(total=total if todo else 0, unit="frame", desc="decoding",
                disable=not show_progress or not todo, leave=False)
     try:
-        if pool is None or len(todo) <= 1:
-            _run_here(jobs, cached + todo, params, bar, outcomes)
-        else:
-            _run_lanes(jobs, todo, cached, params, bar, pool, outcomes)
+        with logging_redirect_tqdm():  # log lines above the bar, not through it
+            if pool is None or len(todo) <= 1:
+                _run_here(jobs, cached + todo, params, bar, outcomes)
+            else:
+                _run_lanes(jobs, todo, cached, params, bar, pool, outcomes)
     finally:
         bar.close()
     return [outcomes[i] for i in range(len(jobs))]

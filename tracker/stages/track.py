@@ -178,7 +178,7 @@ class CameraIdentification:
 
 #: Frames whose blobs are measured together (:func:`tracker.blobs.detect_blobs_batch`):
 #: the per-call cost is shared, the memory held is a few frames.
-_BLOB_BATCH = 8
+_BLOB_BATCH = 16
 
 
 def scan_video(
