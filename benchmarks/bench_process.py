@@ -6,7 +6,9 @@ Renders the standard trial (1280×1024, camera 1 at 100 frames/s, camera 2 at
 120 frames/s) in the given codec, then in one run measures:
 
 - bare decoding of both videos, one process per camera (the floor);
-- ``cine3d process`` end to end with the demo's corrections and JCA files;
+- ``cine3d process`` end to end with the demo's corrections and JCA files,
+  called in this process (``run_process``) and then as a command from the
+  shell (Python's start-up and imports included);
 - frames per second per camera, the ratio of process to bare decoding, the
   share of the time decoding takes, and the peak memory of a process;
 - 3D RMS error against the render's truth inside the control volume, the
@@ -23,6 +25,8 @@ import concurrent.futures
 import multiprocessing
 import resource
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -49,6 +53,17 @@ def bare_decoding(paths) -> tuple[float, int]:
         start = time.perf_counter()
         frames = sum(pool.map(_decode, [str(p) for p in paths]))
     return time.perf_counter() - start, frames
+
+
+def command_line_seconds(videos, folder: Path, corrections: Path, jca: Path) -> float:
+    """Wall-clock seconds of ``cine3d process`` run as a user runs it, into a fresh folder."""
+    out = folder / "out_command"
+    shutil.rmtree(out, ignore_errors=True)
+    command = [sys.executable, "-m", "tracker.cli", "process", *map(str, videos), "--out", str(out),
+               "--corrections", str(corrections), "--jca", str(jca), "--quiet"]
+    start = time.perf_counter()
+    subprocess.run(command, check=True)
+    return time.perf_counter() - start
 
 
 def main() -> None:
@@ -92,12 +107,16 @@ def main() -> None:
     peak_mb = max(resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     comparison = compare_with_truth(result, truth, options.structure, jca)
 
+    command_s = command_line_seconds(truth.video_paths, folder, corrections, jca_path)
+
     slowest = max(frames_per_camera)
     print(f"codec {args.codec}, {args.seconds:g} s of motion, frames per camera {frames_per_camera}")
     print(f"bare decoding (both cameras in parallel): {decode_s:.2f} s = {slowest / decode_s:.0f} frames/s per camera")
     stages = ", ".join(f"{s.name} {s.seconds:.2f}" for s in result.report.stages)
     print(f"process end to end: {process_s:.2f} s = {slowest / process_s:.0f} frames/s per camera "
           f"(stages, s: {stages})")
+    print(f"the command line, from the shell (Python's start and imports included): {command_s:.2f} s = "
+          f"{slowest / command_s:.0f} frames/s per camera")
     print(f"ratio process / decoding throughput: {decode_s / process_s:.2f}; "
           f"decoding is {100 * decode_s / process_s:.0f} % of the run")
     print(f"peak memory of one process: {peak_mb:.0f} MB")

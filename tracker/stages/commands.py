@@ -13,7 +13,6 @@ from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError
-from tracker.stages.reconstruct import ReconstructParams
 
 __all__ = ["process_command", "track_command", "demo_command", "load_options"]
 
@@ -45,6 +44,7 @@ def _jca(path: Path | None, unit: str):
 def load_options(args: argparse.Namespace):
     """``ProcessOptions`` from the ``process`` command's arguments."""
     from tracker.stages.process import ProcessOptions
+    from tracker.stages.reconstruct import ReconstructParams
 
     try:
         reconstruct = ReconstructParams(
@@ -72,11 +72,15 @@ def _say(args, text: str) -> None:
 
 def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
-    from tracker.stages.process import run_process
-    from tracker.trial import TrialFolder
+    from tracker.stages.workers import spare_cores, worker_pool
 
-    options = load_options(args)
-    result = run_process(options, TrialFolder(options.out))
+    # The workers start first and import the pipeline while this process does.
+    with worker_pool(spare_cores(len(args.videos))) as pool:
+        from tracker.stages.process import run_process
+        from tracker.trial import TrialFolder
+
+        options = load_options(args)
+        result = run_process(options, TrialFolder(options.out), pool=pool)
     _say(args, summary(result, options.out))
     return 0
 

@@ -22,6 +22,7 @@ from tracker.formats.atomic import atomic_write_text
 from tracker.formats.jca_toml import read_jca_toml
 from tracker.stages.checks import outside_volume
 from tracker.stages.process import ProcessOptions, run_process
+from tracker.stages.workers import spare_cores, worker_pool
 
 log = logging.getLogger(__name__)
 
@@ -152,18 +153,19 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True) -> st
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
     scene = standard_trial(size, codec="MJPG")  # what lab cameras write; decodes ~8x faster than FFV1
-    log.info("rendering the standard trial (%s) into %s", size, videos)
-    truth = render_trial(scene, videos, show_progress=show_progress)
-    corrections_path, jca_path = write_demo_inputs(out, truth)
-    jca = read_jca_toml(jca_path)
-    options = ProcessOptions(
-        videos=tuple(truth.video_paths),
-        out=out,
-        corrections=read_corrections(corrections_path),
-        jca=jca,
-        show_progress=show_progress,
-    )
-    result = run_process(options, trial)
+    with worker_pool(spare_cores(len(scene.cameras))) as pool:  # the workers import while the trial renders
+        log.info("rendering the standard trial (%s) into %s", size, videos)
+        truth = render_trial(scene, videos, show_progress=show_progress)
+        corrections_path, jca_path = write_demo_inputs(out, truth)
+        jca = read_jca_toml(jca_path)
+        options = ProcessOptions(
+            videos=tuple(truth.video_paths),
+            out=out,
+            corrections=read_corrections(corrections_path),
+            jca=jca,
+            show_progress=show_progress,
+        )
+        result = run_process(options, trial, pool=pool)
     comparison = compare_with_truth(result, truth, options.structure, jca)
     return _demo_text(out, result, comparison, truth)
 

@@ -85,7 +85,7 @@ def _angles_table(angles) -> AnglesTable:
 def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
     """Every output file of ``cine3d process``.
 
-    With ``plotter`` (a :class:`tracker.stages.scanning.WorkerPool`), the
+    With ``plotter`` (a :class:`tracker.stages.workers.WorkerPool`), the
     plots are drawn in its worker while this process writes the tables.
     """
     structure = options.structure

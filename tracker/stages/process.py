@@ -40,7 +40,8 @@ from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rena
 from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
-from tracker.stages.scanning import CameraOutcome, WorkerPool, scan_and_track, worker_pool
+from tracker.stages.scanning import CameraOutcome, scan_and_track
+from tracker.stages.workers import WorkerPool, spare_cores, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
 
 log = logging.getLogger(__name__)
@@ -165,11 +166,6 @@ def run_cameras(
     )
 
 
-def _spare_cores(n_cameras: int) -> int:
-    """Worker processes worth starting for ``n_cameras``: one per core beyond this process's."""
-    return min(n_cameras, os.cpu_count() or 1) - 1
-
-
 def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
     """Every camera's result of ``phase``, raising the first camera's error in it.
 
@@ -205,7 +201,7 @@ def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Str
     return cameras
 
 
-def run_process(options: ProcessOptions, trial) -> ProcessResult:
+def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None) -> ProcessResult:
     """Run the whole chain and write every output into ``trial``'s folder.
 
     Parameters
@@ -213,6 +209,11 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
     options : ProcessOptions
     trial : TrialFolder or MemoryTrial
         The output folder (:mod:`tracker.trial`).
+    pool : WorkerPool, optional
+        Worker processes to use (one per core beyond this process's, see
+        :func:`tracker.stages.workers.spare_cores`); without it the run
+        starts its own. A caller that opens the pool early lets the workers
+        import while it does.
 
     Raises
     ------
@@ -229,7 +230,9 @@ def run_process(options: ProcessOptions, trial) -> ProcessResult:
     names = camera_names(options.videos)
     if options.corrections is not None:
         options.corrections.check_cameras(names)
-    with worker_pool(_spare_cores(len(names))) as pool:
+    if pool is not None:
+        return _run_stages(options, names, trial, pool)
+    with worker_pool(spare_cores(len(names))) as pool:
         return _run_stages(options, names, trial, pool)
 
 
@@ -242,11 +245,10 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         outcomes = run_cameras(options, names, trial, pool=pool)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         describe.scans(stage, [o.motion for o in outcomes], calibration)
-    # A worker that scanned renders the plots at the end; it imports
-    # matplotlib now, while this process calibrates and reconstructs.
-    plotter = pool if pool is not None and pool.started else None
-    if plotter is not None:
-        plotter.submit(import_matplotlib)
+    # A worker draws the plots at the end; it imports matplotlib now, while
+    # this process calibrates and reconstructs.
+    if pool is not None:
+        pool.submit(import_matplotlib)
     with timed_stage("calibrate", report) as stage:
         calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)
@@ -279,7 +281,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         report=report,
     )
     with timed_stage("write", report):
-        outputs.write_all(trial, result, named, options, plotter=plotter)
+        outputs.write_all(trial, result, named, options, plotter=pool)
     return result
 
 

@@ -24,18 +24,14 @@ finished first.
 
 from __future__ import annotations
 
-import concurrent.futures
-import contextlib
 import dataclasses
 import hashlib
 import logging
-import logging.handlers
-import multiprocessing
 import os
 import queue as queue_module
 import threading
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
+from typing import Callable, Sequence
 
 import cv2
 from tqdm import tqdm
@@ -53,6 +49,7 @@ from tracker.stages.track import (
     track_camera,
 )
 from tracker.errors import VideoError
+from tracker.stages.workers import WorkerPool, progress_to, report_progress
 from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
 
@@ -62,8 +59,6 @@ __all__ = [
     "ScanJob",
     "CameraJob",
     "CameraOutcome",
-    "WorkerPool",
-    "worker_pool",
     "video_fingerprint",
     "run_camera_jobs",
     "scan_and_track",
@@ -158,38 +153,13 @@ def video_fingerprint(path: Path, params: TrackParams) -> str:
     return digest.hexdigest()
 
 
-_progress_queue = None
-
-
-def _init_worker(progress_queue, log_queue, log_level: int) -> None:
-    """A worker's set-up: its progress queue, its log records sent to the main process, one OpenCV thread."""
-    global _progress_queue
-    _progress_queue = progress_queue
-    root = logging.getLogger()
-    root.handlers[:] = [logging.handlers.QueueHandler(log_queue)]
-    root.setLevel(log_level)
-    cv2.setNumThreads(1)  # one process per camera already fills the cores
-
-
-class _Relay(logging.Handler):
-    """Hands a worker's log record to this process's logger of the same name (and so its handlers)."""
-
-    def emit(self, record: logging.LogRecord) -> None:
-        logging.getLogger(record.name).handle(record)
-
-
-def _report(n: int) -> None:
-    if _progress_queue is not None:
-        _progress_queue.put(n)
-
-
 def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
     from tracker.formats.scan_npz import load_scan, save_scan
 
     if fresh:
         log.info("%s: reusing the scan of %s", job.camera, job.path)
         return load_scan(job.cache)
-    scan = scan_video(job.path, job.camera, params, progress=_report)
+    scan = scan_video(job.path, job.camera, params, progress=report_progress)
     save_scan(job.cache, scan)
     return scan
 
@@ -221,64 +191,6 @@ def _frame_count(job: CameraJob) -> int:
             with VideoReader(scan_job.path) as reader:
                 total += int(reader.info.frame_count_hint)
     return total
-
-
-class WorkerPool:
-    """Spawned worker processes kept for a whole run, and the queue their progress comes back on.
-
-    The cameras' jobs use them first; later stages can hand them work too
-    (:meth:`submit`), once :attr:`started` says the workers have paid for
-    their imports.
-
-    Attributes
-    ----------
-    executor : concurrent.futures.ProcessPoolExecutor
-    progress : multiprocessing.Queue
-        Frames decoded, as the workers report them.
-    size : int
-        Worker processes.
-    started : bool
-        True once a job was handed to the workers (they start on the first one).
-    """
-
-    def __init__(self, executor: concurrent.futures.ProcessPoolExecutor, progress, size: int) -> None:
-        self.executor = executor
-        self.progress = progress
-        self.size = size
-        self.started = False
-
-    def submit(self, fn: Callable, *args, **kwargs) -> concurrent.futures.Future:
-        """Run ``fn(*args, **kwargs)`` in a worker (arguments and result are pickled)."""
-        self.started = True
-        return self.executor.submit(fn, *args, **kwargs)
-
-
-@contextlib.contextmanager
-def worker_pool(size: int) -> Iterator[WorkerPool | None]:
-    """``size`` worker processes for the duration of the block, or None when ``size`` < 1.
-
-    Spawned, not forked: a forked worker inherits whatever locks this
-    process's threads (OpenCV's, BLAS's, a caller's) held at that moment and
-    can hang on them. Spawning costs each worker about a second of CPU for
-    its imports, once, and only when the first job arrives.
-    """
-    if size < 1:
-        yield None
-        return
-    context = multiprocessing.get_context("spawn")
-    progress, records = context.Queue(), context.Queue()
-    # The workers log what this process would, through it: one stream on
-    # stderr, in step with the progress bar.
-    relay = logging.handlers.QueueListener(records, _Relay())
-    relay.start()
-    level = logging.getLogger().getEffectiveLevel()
-    try:
-        with concurrent.futures.ProcessPoolExecutor(
-            max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress, records, level)
-        ) as executor:
-            yield WorkerPool(executor, progress, size)
-    finally:
-        relay.stop()
 
 
 def run_camera_jobs(
@@ -333,16 +245,12 @@ def run_camera_jobs(
 
 def _run_here(jobs, order, params, bar, outcomes) -> None:
     """Run ``jobs[order]`` one after the other in this process."""
-    global _progress_queue
     local: "queue_module.SimpleQueue[int]" = queue_module.SimpleQueue()
-    _progress_queue = local
-    try:
+    with progress_to(local):
         for i in order:
             outcomes[i] = _run_camera(jobs[i], params)
             while not local.empty():
                 bar.update(local.get())
-    finally:
-        _progress_queue = None
 
 
 def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes) -> None:
@@ -354,7 +262,6 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes) -> N
     The other lanes are threads that each hand their jobs to the pool and
     wait.
     """
-    global _progress_queue
     waiting = list(reversed(todo))  # pop() takes the next
     lock = threading.Lock()
     failures: dict[int, BaseException] = {}
@@ -385,21 +292,20 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes) -> N
     pumper = threading.Thread(target=pump, daemon=True)
     threads_before = cv2.getNumThreads()
     cv2.setNumThreads(1)  # like the workers: one job per core already fills the cores
-    _progress_queue = pool.progress
     try:
         first = next_job()
         lanes = [threading.Thread(target=remote_lane, daemon=True) for _ in range(pool.size)]
         for lane in lanes:
             lane.start()
         pumper.start()
-        for i in cached + [first]:
-            record(i, lambda i=i: _run_camera(jobs[i], params))
-        while (i := next_job()) is not None:
-            record(i, lambda i=i: _run_camera(jobs[i], params))
+        with progress_to(pool.progress):
+            for i in cached + [first]:
+                record(i, lambda i=i: _run_camera(jobs[i], params))
+            while (i := next_job()) is not None:
+                record(i, lambda i=i: _run_camera(jobs[i], params))
         for lane in lanes:
             lane.join()
     finally:
-        _progress_queue = None
         cv2.setNumThreads(threads_before)
         stop.set()
         if pumper.is_alive():

@@ -1,0 +1,118 @@
+"""Worker processes for a run, and what they report back: progress and log records.
+
+A worker is spawned, not forked: a forked worker inherits whatever locks this
+process's threads (OpenCV's, BLAS's, a caller's) held at that moment and can
+hang on them. Spawning costs each worker about a second of CPU for its
+imports, so :func:`worker_pool` starts the workers at once and each imports
+the scanning stage while this process is still busy with its own start —
+``cine3d process`` opens the pool before it imports the pipeline. This module
+itself imports nothing heavy for that reason.
+
+The workers' log records go through a queue to this process's loggers of the
+same names, so one stream on stderr carries every camera's messages (above
+the progress bar); their progress (frames decoded) comes back on another
+queue.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import logging
+import logging.handlers
+import multiprocessing
+import os
+from typing import Callable, Iterator
+
+__all__ = ["WorkerPool", "worker_pool", "spare_cores", "report_progress", "progress_to"]
+
+_progress = None  # where report_progress() puts frame counts: a queue, or None
+
+
+def report_progress(frames: int) -> None:
+    """Count ``frames`` more frames done, on whichever queue this process reports to."""
+    if _progress is not None:
+        _progress.put(frames)
+
+
+@contextlib.contextmanager
+def progress_to(queue) -> Iterator[None]:
+    """Within the block, :func:`report_progress` in this process puts its counts on ``queue``."""
+    global _progress
+    previous, _progress = _progress, queue
+    try:
+        yield
+    finally:
+        _progress = previous
+
+
+class WorkerPool:
+    """Spawned worker processes kept for a whole run, and the queue their progress comes back on.
+
+    The cameras' jobs use them first; later stages hand them work too
+    (:meth:`submit`), such as drawing the plots.
+
+    Attributes
+    ----------
+    executor : concurrent.futures.ProcessPoolExecutor
+    progress : multiprocessing.Queue
+        Frames decoded, as the workers report them.
+    size : int
+        Worker processes.
+    """
+
+    def __init__(self, executor: concurrent.futures.ProcessPoolExecutor, progress, size: int) -> None:
+        self.executor = executor
+        self.progress = progress
+        self.size = size
+
+    def submit(self, fn: Callable, *args, **kwargs) -> concurrent.futures.Future:
+        """Run ``fn(*args, **kwargs)`` in a worker (arguments and result are pickled)."""
+        return self.executor.submit(fn, *args, **kwargs)
+
+
+def spare_cores(n_cameras: int) -> int:
+    """Worker processes worth starting for ``n_cameras``: one per core beyond this process's."""
+    return max(min(n_cameras, os.cpu_count() or 1) - 1, 0)
+
+
+@contextlib.contextmanager
+def worker_pool(size: int) -> Iterator[WorkerPool | None]:
+    """``size`` worker processes, started now, for the duration of the block; None when ``size`` < 1."""
+    if size < 1:
+        yield None
+        return
+    context = multiprocessing.get_context("spawn")
+    progress, records = context.Queue(), context.Queue()
+    relay = logging.handlers.QueueListener(records, _Relay())
+    relay.start()
+    level = logging.getLogger().getEffectiveLevel()
+    try:
+        with concurrent.futures.ProcessPoolExecutor(
+            max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress, records, level)
+        ) as executor:
+            for _ in range(size):
+                executor.submit(int)  # a worker starts (and imports) on its first job: now
+            yield WorkerPool(executor, progress, size)
+    finally:
+        relay.stop()
+
+
+def _init_worker(progress_queue, log_queue, log_level: int) -> None:
+    """A worker's set-up: progress and log records sent to the main process, one OpenCV thread, the imports."""
+    global _progress
+    _progress = progress_queue
+    root = logging.getLogger()
+    root.handlers[:] = [logging.handlers.QueueHandler(log_queue)]
+    root.setLevel(log_level)
+    import cv2
+
+    cv2.setNumThreads(1)  # one process per core already fills the cores
+    import tracker.stages.scanning  # noqa: F401  (the cameras' work; imported now, not on the first camera)
+
+
+class _Relay(logging.Handler):
+    """Hands a worker's log record to this process's logger of the same name (and so its handlers)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        logging.getLogger(record.name).handle(record)
