@@ -9,7 +9,9 @@ Renders the standard trial (1280×1024, camera 1 at 100 frames/s, camera 2 at
 - ``cine3d process`` end to end with the demo's corrections and JCA files,
   called in this process (``run_process``) and then as a command from the
   shell (Python's start-up and imports included);
-- frames per second per camera, the ratio of process to bare decoding, the
+- how much faster than real time (the time the cameras filmed over the time
+  the run took), frames per second per camera, the ratio of process to bare
+  decoding, the
   share of the time decoding takes, and the peak memory of a process;
 - 3D RMS error against the render's truth inside the control volume, the
   coverage (samples seen by ≥ 2 cameras that have a 3D value) and the
@@ -110,13 +112,17 @@ def main() -> None:
     command_s = command_line_seconds(truth.video_paths, folder, corrections, jca_path)
 
     slowest = max(frames_per_camera)
+    # How long the videos last (frames over rate, the longest camera); the
+    # pause between the calibration sequence and the motion is not filmed.
+    filmed_s = max(len(c.frame_times) / c.rate_hz for c in truth.cameras)
     print(f"codec {args.codec}, {args.seconds:g} s of motion, frames per camera {frames_per_camera}")
     print(f"bare decoding (both cameras in parallel): {decode_s:.2f} s = {slowest / decode_s:.0f} frames/s per camera")
     stages = ", ".join(f"{s.name} {s.seconds:.2f}" for s in result.report.stages)
-    print(f"process end to end: {process_s:.2f} s = {slowest / process_s:.0f} frames/s per camera "
-          f"(stages, s: {stages})")
+    print(f"filmed: {filmed_s:.2f} s of video per camera")
+    print(f"process end to end: {process_s:.2f} s = {filmed_s / process_s:.2f} x real time, "
+          f"{slowest / process_s:.0f} frames/s per camera (stages, s: {stages})")
     print(f"the command line, from the shell (Python's start and imports included): {command_s:.2f} s = "
-          f"{slowest / command_s:.0f} frames/s per camera")
+          f"{filmed_s / command_s:.2f} x real time, {slowest / command_s:.0f} frames/s per camera")
     print(f"ratio process / decoding throughput: {decode_s / process_s:.2f}; "
           f"decoding is {100 * decode_s / process_s:.0f} % of the run")
     print(f"peak memory of one process: {peak_mb:.0f} MB")

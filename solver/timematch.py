@@ -155,16 +155,28 @@ def time_match(
     out = np.full((base.shape[0], values_2d.shape[1]), np.nan)
     timed = ~np.isnan(times_arr)
     valid = np.isfinite(values_2d) & timed[:, None]
-    patterns, column_pattern = np.unique(valid.T, axis=0, return_inverse=True)
-    column_pattern = np.asarray(column_pattern).reshape(-1)
-    for pattern_index, rows in enumerate(patterns):
-        columns = np.flatnonzero(column_pattern == pattern_index)
+    for columns in _same_rows(valid):
+        rows = valid[:, columns[0]]
         if not rows.any():
             continue
         obs_times, obs_values = _merge_duplicates(times_arr[rows], values_2d[np.ix_(rows, columns)])
         gap = _resolve_max_gap(obs_times, max_gap)
         out[:, columns] = _match_sorted(obs_times, obs_values, base, method, gap)
     return out[:, 0] if squeeze else out
+
+
+def _same_rows(valid: np.ndarray) -> list[list[int]]:
+    """The columns of ``valid`` (M, K) bool grouped by their pattern of valid rows.
+
+    Each column's pattern is packed to bytes and grouped in a dict:
+    ``np.unique(valid.T, axis=0)`` does the same through a structured view of
+    M fields, which costs milliseconds a call.
+    """
+    packed = np.packbits(valid, axis=0)
+    groups: dict[bytes, list[int]] = {}
+    for k in range(valid.shape[1]):
+        groups.setdefault(packed[:, k].tobytes(), []).append(k)
+    return list(groups.values())
 
 
 def _check_inputs(times, values, base_times, method, max_gap):

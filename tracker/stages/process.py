@@ -22,10 +22,9 @@ editing the corrections file and re-running never decodes again.
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -134,6 +133,7 @@ def run_cameras(
     trial,
     *,
     pool: WorkerPool | None = None,
+    then: Callable[[], object] | None = None,
 ) -> list[CameraOutcome]:
     """Every camera's scan, identification and tracking, the cameras in parallel.
 
@@ -148,6 +148,8 @@ def run_cameras(
         Worker processes that take cameras alongside this process
         (:func:`tracker.stages.scanning.run_camera_jobs`); without it every
         camera runs here.
+    then : callable, optional
+        Handed to the workers once no camera is left for them.
 
     Returns
     -------
@@ -162,7 +164,7 @@ def run_cameras(
     manual = [_manual_for(options.corrections, name, i + 1) for i, name in enumerate(names)]
     return scan_and_track(
         options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
-        show_progress=options.show_progress, pool=pool,
+        show_progress=options.show_progress, pool=pool, then=then,
     )
 
 
@@ -242,13 +244,11 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
 
     report = Report()
     with timed_stage("scan", report) as stage:  # identification and tracking too, in the same lanes
-        outcomes = run_cameras(options, names, trial, pool=pool)
+        # A worker draws the plots at the end: it imports matplotlib as soon
+        # as it has no camera left, while this process finishes its own.
+        outcomes = run_cameras(options, names, trial, pool=pool, then=import_matplotlib)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         describe.scans(stage, [o.motion for o in outcomes], calibration)
-    # A worker draws the plots at the end; it imports matplotlib now, while
-    # this process calibrates and reconstructs.
-    if pool is not None:
-        pool.submit(import_matplotlib)
     with timed_stage("calibrate", report) as stage:
         calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)

@@ -27,8 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from solver.dlt import DLTCamera
-from solver.errors import InputError
-from solver.filtering import butterworth_filter, residual_analysis_cutoff
+from solver.filtering import butterworth_filter, residual_analysis
 from solver.intersection import intersect
 from solver.timematch import common_time_base, time_match
 from tracker.tracking import Tracks2D
@@ -166,19 +165,36 @@ def _filter(points: np.ndarray, rate_hz: float, cutoff_hz: float | None):
     cutoffs = np.full(points.shape[1], np.nan)
     if cutoff_hz == 0 or len(points) < 4:
         return filtered, cutoffs
-    trial = np.linspace(0.02, 0.9, 45) * rate_hz / 2  # trial cutoffs of Winter's residual analysis, Hz
-    for p in range(points.shape[1]):
-        if np.isfinite(points[:, p, 0]).sum() < 4:
-            continue
-        cutoff = cutoff_hz
-        if cutoff is None:
-            try:
-                cutoff = float(np.median(residual_analysis_cutoff(points[:, p], rate_hz, cutoffs=trial)))
-            except InputError:  # too short for Winter's analysis: left unfiltered (cutoff NaN, reported)
-                continue
-        cutoffs[p] = cutoff
-        filtered[:, p] = butterworth_filter(points[:, p], rate_hz, cutoff)
+    samples = np.isfinite(points[:, :, 0]).sum(axis=0)  # (P,)
+    if cutoff_hz is None:
+        cutoffs = _winter_cutoffs(points, rate_hz, samples >= _MIN_WINTER_SAMPLES)
+    else:
+        cutoffs[samples >= 4] = cutoff_hz
+    for p in np.flatnonzero(np.isfinite(cutoffs)):
+        filtered[:, p] = butterworth_filter(points[:, p], rate_hz, cutoffs[p])
     return filtered, cutoffs
+
+
+#: Fewest samples of a target Winter's residual analysis is run on
+#: (:func:`solver.filtering.residual_analysis`); a shorter one is left unfiltered.
+_MIN_WINTER_SAMPLES = 30
+
+
+def _winter_cutoffs(points: np.ndarray, rate_hz: float, analysed: np.ndarray) -> np.ndarray:
+    """Per target, the median over x, y, z of Winter's cutoff, Hz (P,); NaN where not ``analysed``.
+
+    One residual analysis over the coordinates of all the analysed targets
+    at once: each column is analysed on its own, but the trial filters run
+    once for all of them.
+    """
+    cutoffs = np.full(points.shape[1], np.nan)
+    if not analysed.any():
+        return cutoffs
+    trial = np.linspace(0.02, 0.9, 45) * rate_hz / 2  # trial cutoffs, Hz
+    columns = points[:, analysed].reshape(points.shape[0], -1)  # (T, 3 × analysed targets)
+    chosen = residual_analysis(columns, rate_hz, cutoffs=trial).cutoff
+    cutoffs[analysed] = np.median(np.reshape(chosen, (-1, 3)), axis=1)
+    return cutoffs
 
 
 def reconstruct(

@@ -199,6 +199,7 @@ def run_camera_jobs(
     *,
     show_progress: bool = True,
     pool: WorkerPool | None = None,
+    then: Callable[[], object] | None = None,
 ) -> list[CameraOutcome]:
     """Run every camera's job, in parallel where it decodes.
 
@@ -213,6 +214,10 @@ def run_camera_jobs(
         time, the longest videos first. Without it (or with only one video to
         decode) everything runs here. Jobs whose scans are all cached run
         here first.
+    then : callable, optional
+        With ``pool``: handed to the workers as soon as no camera is left for
+        them, while this process may still be scanning (e.g. an import a
+        later stage needs there).
 
     Returns
     -------
@@ -235,9 +240,11 @@ def run_camera_jobs(
     try:
         with logging_redirect_tqdm():  # log lines above the bar, not through it
             if pool is None or len(todo) <= 1:
+                if pool is not None and then is not None:
+                    pool.submit(then)  # the workers have nothing else to do
                 _run_here(jobs, cached + todo, params, bar, outcomes)
             else:
-                _run_lanes(jobs, todo, cached, params, bar, pool, outcomes)
+                _run_lanes(jobs, todo, cached, params, bar, pool, outcomes, then)
     finally:
         bar.close()
     return [outcomes[i] for i in range(len(jobs))]
@@ -253,7 +260,7 @@ def _run_here(jobs, order, params, bar, outcomes) -> None:
                 bar.update(local.get())
 
 
-def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes) -> None:
+def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then=None) -> None:
     """Run ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
 
     Each lane takes the next job in ``todo`` when it is free. This process is
@@ -279,6 +286,8 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes) -> N
     def remote_lane() -> None:
         while (i := next_job()) is not None:
             record(i, pool.submit(_run_camera, jobs[i], params).result)
+        if then is not None:
+            pool.submit(then)
 
     stop = threading.Event()
 
@@ -325,6 +334,7 @@ def scan_and_track(
     *,
     show_progress: bool = True,
     pool: WorkerPool | None = None,
+    then: Callable[[], object] | None = None,
 ) -> list[CameraOutcome]:
     """Every camera's scan (or ``trial``'s cache of it), identification and tracking.
 
@@ -345,6 +355,7 @@ def scan_and_track(
         fingerprints are recorded once every scan succeeded.
     show_progress : bool
     pool : WorkerPool, optional
+    then : callable, optional
         See :func:`run_camera_jobs`.
 
     Returns
@@ -380,7 +391,7 @@ def scan_and_track(
         )
         for i in range(n)
     ]
-    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, pool=pool)
+    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, pool=pool, then=then)
     for stage, fingerprint in fingerprints:
         trial.record(stage, fingerprint)
     return outcomes
