@@ -37,7 +37,7 @@ def scans(stage, motion, calibration) -> None:
             stage.warn(text)
 
 
-def calibration(stage, names, calibrated, dlt, validation) -> None:
+def calibration(stage, names, calibrated, dlt) -> None:
     """Per camera: control points found, RMS residual, identification margin."""
     for name, cal, camera in zip(names, calibrated, dlt):
         ident = cal.identification
@@ -48,9 +48,13 @@ def calibration(stage, names, calibrated, dlt, validation) -> None:
             "max_residual_px": round(float(np.nanmax(camera.residuals)), 4),
             "runner_up_rms_px": round(float(ident.runner_up_rms), 3),
         })
-    stage.figure("validation", validation)
     for text in checks.calibration_warnings(names, calibrated, dlt):
         stage.warn(text)
+
+
+def validation(stage, figures: dict) -> None:
+    """The leave-out validation of the control points (:func:`checks.validate_calibration`)."""
+    stage.figure("validation", figures)
 
 
 def tracking(stage, results) -> None:

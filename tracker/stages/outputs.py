@@ -17,6 +17,7 @@ from tracker.formats.calibration_json import Calibration, CameraCalibration
 from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
 from tracker.stages.plots import render_angles, render_trajectories
 from tracker.stages.track import CameraResult, control_point_rows
+from tracker.stages.workers import run_soon
 
 __all__ = ["timestamps_table", "tracks2d_table", "write_2d", "write_all"]
 
@@ -107,14 +108,13 @@ def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
 
 def _draw_plots(result, structure: Structure, plotter) -> list[concurrent.futures.Future]:
     """Futures of ``{plot name: PNG bytes}``: drawn by ``plotter``'s worker, or here and now."""
-    draw = plotter.submit if plotter is not None else _now
     plots = []
     points = result.points
     if len(points.times):
-        plots.append(draw(_trajectory_plots, points.times, points.names, points.filtered, structure.points))
+        plots.append(run_soon(plotter, _trajectory_plots, points.times, points.names, points.filtered, structure.points))
     if result.angles is not None:
         angles = _angles_table(result.angles)
-        plots.append(draw(_angle_plots, angles.time, angles.unfiltered, angles.filtered))
+        plots.append(run_soon(plotter, _angle_plots, angles.time, angles.unfiltered, angles.filtered))
     return plots
 
 
@@ -125,10 +125,3 @@ def _trajectory_plots(times, names, points, structure_points) -> dict[str, bytes
 
 def _angle_plots(times, unfiltered, filtered) -> dict[str, bytes]:
     return {"angles": render_angles(times, unfiltered, filtered)}
-
-
-def _now(fn, *args) -> concurrent.futures.Future:
-    """``fn(*args)`` called now, as a finished Future."""
-    future: concurrent.futures.Future = concurrent.futures.Future()
-    future.set_result(fn(*args))
-    return future

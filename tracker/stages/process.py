@@ -40,7 +40,7 @@ from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
-from tracker.stages.workers import WorkerPool, spare_cores, worker_pool
+from tracker.stages.workers import WorkerPool, run_soon, spare_cores, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
 
 log = logging.getLogger(__name__)
@@ -249,11 +249,14 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         outcomes = run_cameras(options, names, trial, pool=pool, then=import_matplotlib)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         describe.scans(stage, [o.motion for o in outcomes], calibration)
-    with timed_stage("calibrate", report) as stage:
+    with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)
-        validation = checks.validate_calibration([c.identification for c in calibrated], options.structure)
-        describe.calibration(stage, names, calibrated, dlt, validation)
+        describe.calibration(calibrate_stage, names, calibrated, dlt)
+        # The leave-out validation feeds only the report and calibration.json:
+        # a worker works it out while this process names and reconstructs.
+        validating = run_soon(pool, checks.validate_calibration, [c.identification for c in calibrated],
+                              options.structure)
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
@@ -270,6 +273,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         with timed_stage("angles", report) as stage:
             angles = compute_angles(points, options.jca)
             describe.angles(stage, angles)
+    validation = validating.result()
+    describe.validation(calibrate_stage, validation)
     result = ProcessResult(
         cameras=names,
         camera_results=tuple(results),

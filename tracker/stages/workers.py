@@ -24,7 +24,7 @@ import multiprocessing
 import os
 from typing import Callable, Iterator
 
-__all__ = ["WorkerPool", "worker_pool", "spare_cores", "report_progress", "progress_to"]
+__all__ = ["WorkerPool", "worker_pool", "spare_cores", "run_soon", "report_progress", "progress_to"]
 
 _progress = None  # where report_progress() puts frame counts: a queue, or None
 
@@ -69,6 +69,15 @@ class WorkerPool:
     def submit(self, fn: Callable, *args, **kwargs) -> concurrent.futures.Future:
         """Run ``fn(*args, **kwargs)`` in a worker (arguments and result are pickled)."""
         return self.executor.submit(fn, *args, **kwargs)
+
+
+def run_soon(pool: WorkerPool | None, fn: Callable, *args) -> concurrent.futures.Future:
+    """``fn(*args)`` in one of ``pool``'s workers, or here and now without a pool: a Future either way."""
+    if pool is not None:
+        return pool.submit(fn, *args)
+    future: concurrent.futures.Future = concurrent.futures.Future()
+    future.set_result(fn(*args))
+    return future
 
 
 def spare_cores(n_cameras: int) -> int:
