@@ -1,6 +1,6 @@
 """Timing lights at full size: accuracy against truth and the per-frame cost.
 
-    python -m benchmarks.bench_lights [--seconds 3] [--standard]
+    python -m benchmarks.bench_lights [--seconds 3] [--standard] [--videos FOLDER]
 
 Part 1 renders, for noise σ = 2 and 5, a 1280×1024 panel-only video in memory
 (board where the standard trial's camera 1 has it, ±8 % lamp-to-lamp
@@ -16,7 +16,9 @@ of a single ``read_frame_time`` call.
 
 ``--standard`` also renders the full-size standard trial (``tracker.render``)
 to a temporary folder and times both cameras' videos from their lights,
-against the renderer's truth.
+against the renderer's truth. ``--videos FOLDER`` times only the videos of an
+already rendered trial folder (``truth.json`` beside them) — e.g. the standard
+trial re-encoded as H.264 or MJPEG, to see what the codec costs.
 """
 
 from __future__ import annotations
@@ -147,45 +149,65 @@ def corrupt_frame(frame, panel, corners, t_mid, exposure, kind):
     return np.clip(np.rint(image), 0, 255).astype(np.uint8)
 
 
-def run_standard() -> list[dict]:
-    from tracker.render import render_trial, standard_trial
+def time_camera(path, camera) -> dict:
+    """Read one video's lights with ``LightReader``, fit its timeline, compare with its truth."""
     from tracker.video import VideoReader
 
-    results = []
+    reader = None
+    with VideoReader(path) as video:
+        for _, grey in video.frames():
+            if reader is None:
+                reader = LightReader(find_panel(grey))
+            reader.add(grey)
+    timeline = build_timeline(reader.readings())
+    error_ms = (timeline.time - camera.frame_times) * 1000.0
+    error_ms -= np.round(error_ms / 10000.0) * 10000.0  # the first reading's 10 s ambiguity
+    good = timeline.flag == ""
+    reading_ms = (timeline.reading[good] - camera.frame_times[good]) * 1000.0
+    reading_ms -= np.round(reading_ms / 10000.0) * 10000.0
+    return {
+        "camera": camera.name,
+        "frames": len(error_ms),
+        "timed": int(np.isfinite(timeline.time).sum()),
+        "rms_ms": float(np.sqrt(np.mean(error_ms**2))),
+        "max_ms": float(np.abs(error_ms).max()),
+        "reading_rms_ms": reading_rms(timeline, camera.frame_times),
+        "reading_max_ms": float(np.abs(reading_ms).max()),
+        "flags": {str(f): int((timeline.flag == f).sum()) for f in set(timeline.flag) if f},
+        "segments": len(timeline.segments),
+        "exposure_ms": 1000 * timeline.exposure_s,
+        "true_exposure_ms": 1000 * camera.exposure_s,
+    }
+
+
+def run_standard() -> list[dict]:
+    from tracker.render import render_trial, standard_trial
+
     with tempfile.TemporaryDirectory() as folder:
         truth = render_trial(standard_trial("full", frame_faults=True), folder)
-        for camera in truth.cameras:
-            reader = None
-            with VideoReader(f"{folder}/{camera.video}") as video:
-                for _, grey in video.frames():
-                    if reader is None:
-                        reader = LightReader(find_panel(grey))
-                    reader.add(grey)
-            timeline = build_timeline(reader.readings())
-            error_ms = (timeline.time - camera.frame_times) * 1000.0
-            error_ms -= np.round(error_ms / 10000.0) * 10000.0  # the first reading's 10 s ambiguity
-            results.append(
-                {
-                    "camera": camera.name,
-                    "frames": len(error_ms),
-                    "timed": int(np.isfinite(timeline.time).sum()),
-                    "rms_ms": float(np.sqrt(np.mean(error_ms**2))),
-                    "max_ms": float(np.abs(error_ms).max()),
-                    "reading_rms_ms": reading_rms(timeline, camera.frame_times),
-                    "flags": {f: int((timeline.flag == f).sum()) for f in set(timeline.flag) if f},
-                    "segments": len(timeline.segments),
-                    "exposure_ms": 1000 * timeline.exposure_s,
-                    "true_exposure_ms": 1000 * camera.exposure_s,
-                }
-            )
-    return results
+        return [time_camera(f"{folder}/{camera.video}", camera) for camera in truth.cameras]
+
+
+def run_folder(folder) -> list[dict]:
+    """Every camera's video of a rendered trial folder (its ``truth.json`` beside them)."""
+    from tracker.render import load_truth
+
+    truth = load_truth(folder)
+    return [time_camera(f"{folder}/{camera.video}", camera) for camera in truth.cameras]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--standard", action="store_true", help="also time the full-size standard trial")
+    parser.add_argument(
+        "--videos", metavar="FOLDER", help="only time the videos of a rendered trial folder (e.g. re-encoded as H.264)"
+    )
     args = parser.parse_args()
+    if args.videos:
+        for result in run_folder(args.videos):
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in result.items()))
+        return
     configs = [
         dict(noise=2.0),
         dict(noise=5.0),

@@ -27,6 +27,19 @@ digit is the one whose time lies nearest it. Finally the decoded time's exact
 fractions (:func:`tracker.render.panel.lamp_fractions`) are compared with the
 observed ones; the worst misfit sets the confidence.
 
+Compressed video
+----------------
+H.264 (and, less, JPEG) leaves two artefacts on the lamps. A lamp that has just
+lit may read a few grey levels short of white (244-250): lamps from
+``NEAR_SATURATION_LEVEL`` up are read by complement where a full level is
+known. An unlit lamp may keep a few grey levels of a neighbouring frame's
+light (up to ~1.5 % of full): in the thousandths column a lamp fainter than
+``_FAINT_FRACTION`` counts only where it continues the run
+(:func:`_thousandths_run`), and the camera's lamp calibration learns how high
+its unlit lamps read at most (:attr:`LampCalibration.floor`), below which a
+lamp reads as off. Both still enter the misfit, so a real reflection or
+shadow still lowers the confidence.
+
 Orientation
 -----------
 The panel's long axis holds the digits. Row 0 is taken as the end of the long
@@ -77,7 +90,23 @@ logger = logging.getLogger(__name__)
 
 COLUMN_NAMES = ("seconds", "tenths", "hundredths", "thousandths")
 SATURATION_LEVEL = 250.0
-"""A lamp whose mean level reaches this is treated as saturated (8-bit video)."""
+"""A lamp whose mean level reaches this is clipped (8-bit video)."""
+NEAR_SATURATION_LEVEL = 235.0
+"""A lamp whose mean level reaches this may be clipped, and is read by complement
+where a full level is known. In compressed video a lamp that has just lit is
+coded as a large residual over its unlit image in the previous frame, and the
+quantised residual may fall short of white: the whole disc reads 244-250, not
+255 (x264 CRF 18, yuv420p; 248 for lamps of 10 px radius). Read by its level,
+such a lamp would seem lit ~65 % of the exposure. An unclipped lamp read by
+complement gets its own fraction (a column's fractions sum to 1), so nothing
+is lost but that one lamp's check."""
+_FAINT_FRACTION = 0.03
+"""A thousandths lamp lit for less of the exposure than this is believed only
+where it continues the run (:func:`_thousandths_run`): compression residue
+(an unlit lamp a few grey levels high) reaches ~1.5 % of full brightness."""
+_FULL_END_MS = 0.05
+"""An end lamp of the bright thousandths run read within this of 1 ms is taken
+as lit the whole millisecond, so a faint lamp beyond it may be light."""
 _SAMPLE_RADIUS = 0.6
 """Fraction of the lamp radius sampled: the inner disc, clear of the anti-aliased rim."""
 _MAX_SAMPLES = 48
@@ -244,11 +273,18 @@ class LampCalibration:
         grey levels (as if unclipped); NaN if it could not be learned.
     exposure_s : float
         Exposure duration, seconds; NaN if it could not be learned.
+    floor : ndarray of shape (4,)
+        Per column, how far above its unlit level an unlit lamp reads at most
+        in this video (1.25 x the 99th percentile over frames of the
+        largest), grey levels: lamps no brighter than this read as off. Zero for noise alone (the per-frame threshold
+        covers it); larger in compressed video, where unlit lamps keep part
+        of a neighbouring frame's light.
     """
 
     unlit: np.ndarray
     full: np.ndarray
     exposure_s: float
+    floor: np.ndarray = field(default_factory=lambda: np.zeros(N_COLUMNS))
 
 
 def _apply_homography(homography: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -419,6 +455,51 @@ def _finite_or_zero(x: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(x), x, 0.0)
 
 
+def _thousandths_run(thou: np.ndarray, given_ms: np.ndarray) -> np.ndarray:
+    """The thousandths lamps (F, 10) that make each frame's run, compression residue left out.
+
+    A lamp lit for ``_FAINT_FRACTION`` of the exposure or more is light:
+    compression residue is a few grey levels (an H.264 decoder leaves an
+    unlit lamp up to ~1.5 % of full brightness high where a neighbouring
+    frame lit it). A fainter lamp is light only where light may be: just
+    beyond an end of the bright run that was lit the whole millisecond
+    (``1 / E`` within ``_FULL_END_MS``); elsewhere — apart from the run, or
+    beyond an end lit part of its millisecond, where the exposure began or
+    ended — it is residue. Where this cannot be told (a bright run of one
+    lamp, or of two with the exposure unknown; bright lamps that are not one
+    run: a reflection, another time's panel) every lit lamp counts.
+
+    Parameters
+    ----------
+    thou : ndarray of shape (F, 10)
+        Thousandths lamps' lit fractions (0 below the detection threshold).
+    given_ms : ndarray of shape (F,)
+        Exposure, ms; NaN where unknown (then the bright run's interior
+        lamps, if any, tell it).
+
+    Returns
+    -------
+    ndarray of shape (F, 10), bool
+    """
+    rows = np.arange(len(thou))
+    lit = thou > 0
+    bright = thou >= _FAINT_FRACTION
+    starts = bright & ~np.roll(bright, 1, axis=1)
+    n_bright = bright.sum(axis=1)
+    k0 = np.argmax(starts, axis=1)
+    kn = (k0 + n_bright - 1) % N_ROWS
+    f0, fn = thou[rows, k0], thou[rows, kn]
+    with np.errstate(all="ignore"):
+        own_ms = (n_bright - 2) / (np.where(bright, thou, 0.0).sum(axis=1) - f0 - fn)
+    e_ms = np.where(np.isfinite(given_ms), given_ms, np.where(n_bright >= 3, own_ms, np.nan))
+    run = bright.copy()
+    before, after = (k0 - 1) % N_ROWS, (kn + 1) % N_ROWS
+    run[rows, before] |= lit[rows, before] & (np.abs(f0 * e_ms - 1.0) < _FULL_END_MS)
+    run[rows, after] |= lit[rows, after] & (np.abs(fn * e_ms - 1.0) < _FULL_END_MS)
+    decidable = (starts.sum(axis=1) == 1) & (n_bright >= 2) & (n_bright <= N_ROWS - 2) & np.isfinite(e_ms)
+    return np.where(decidable[:, None], run, lit)
+
+
 def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration | None) -> dict:
     """Decode many frames' lamp levels (F, 10, 4) at once; see the module docstring.
 
@@ -438,12 +519,21 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
             _row_median(levels[:, :, :3].reshape(n_frames, -1))[:, None, None], levels.shape
         )
     excess = levels - unlit
-    saturated = levels >= SATURATION_LEVEL
+    calibrated = calibration is not None and bool(np.all(np.isfinite(calibration.full)))
+    # Lamps near the top are read by complement wherever a full level is
+    # known: the camera's, or that of a frame column free of them. A frame
+    # with no such column (no calibration) reads only the surely clipped ones
+    # so, and the lamps between NEAR_SATURATION_LEVEL and SATURATION_LEVEL by
+    # their level.
+    saturated = levels >= NEAR_SATURATION_LEVEL
+    if not calibrated:
+        no_clean = saturated.any(axis=1).all(axis=1)
+        saturated = np.where(no_clean[:, None, None], levels >= SATURATION_LEVEL, saturated)
     coarse = excess[:, :, :3].reshape(n_frames, -1)
     noise = 1.4826 * _row_median(np.abs(coarse - _row_median(coarse)[:, None]))
     sums = excess.sum(axis=1)  # (F, 4)
     clean = ~saturated.any(axis=1) & (sums > 0)
-    if calibration is not None and np.all(np.isfinite(calibration.full)):
+    if calibrated:
         full_lamp = np.broadcast_to(np.asarray(calibration.full, dtype=float), levels.shape)
         full = np.full(n_frames, float(np.mean(calibration.full)))
     else:
@@ -454,8 +544,10 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
         hi = ordered[frames, np.minimum(n_clean // 2, N_COLUMNS - 1)]
         full = np.where(n_clean > 0, 0.5 * (lo + hi), np.nan)
         full_lamp = np.broadcast_to(full[:, None, None], levels.shape)
-    threshold = np.maximum(np.maximum(5.0 * noise, 0.01 * _finite_or_zero(full)), 1.0)
-    excess = np.where(excess > threshold[:, None, None], excess, 0.0)
+    threshold = np.maximum(np.maximum(5.0 * noise, 0.01 * _finite_or_zero(full)), 1.0)[:, None, None]
+    if calibration is not None:
+        threshold = np.maximum(threshold, np.asarray(calibration.floor, dtype=float))
+    excess = np.where(excess > threshold, excess, 0.0)
     # Column fractions: by the column's sum, or, with a saturated lamp, by the
     # full level with the saturated lamp taking the complement. With each
     # lamp's own full level learned (lamps differ), every fraction is by it:
@@ -466,15 +558,20 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
         by_sum = excess / excess.sum(axis=1)[:, None, :]
         rest = np.where(saturated, 0.0, by_full).sum(axis=1)
         complement = np.clip(1.0 - rest, 0.0, 1.0) / np.maximum(n_sat, 1)
-    if calibration is not None and np.all(np.isfinite(calibration.full)):
+    if calibrated:
         by_sum = by_full
     with_sat = np.where(saturated, complement[:, None, :], by_full)
     fractions = np.where((n_sat > 0)[:, None, :], with_sat, by_sum)
     fractions = _finite_or_zero(fractions)
 
-    # Thousandths: the run of lit lamps k0 .. k0 + n - 1 (mod 10).
-    thou = fractions[:, :, 3]
-    lit = thou > 0
+    # Thousandths: the run of lit lamps k0 .. k0 + n - 1 (mod 10). Faint
+    # residue left out of it still counts in the misfit (``fractions``).
+    if exposure_s is None:
+        given_ms = np.full(n_frames, np.nan)
+    else:
+        given_ms = np.broadcast_to(1000.0 * np.asarray(exposure_s, dtype=float), (n_frames,))
+    lit = _thousandths_run(fractions[:, :, 3], given_ms)
+    thou = np.where(lit, fractions[:, :, 3], 0.0)
     n_lit = lit.sum(axis=1)
     starts = lit & ~np.roll(lit, 1, axis=1)
     n_starts = starts.sum(axis=1)
@@ -489,10 +586,6 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
     fn = thou[frames, (k0 + n_lit - 1) % 10]
     with np.errstate(all="ignore"):
         estimate_ms = np.where(n_lit >= 3, (n_lit - 2) / (thou.sum(axis=1) - f0 - fn), np.nan)
-    if exposure_s is None:
-        given_ms = np.full(n_frames, np.nan)
-    else:
-        given_ms = np.broadcast_to(1000.0 * np.asarray(exposure_s, dtype=float), (n_frames,))
     # Two lamps and no exposure known: take the bound 1 / max(f) (exact when the
     # larger lamp was lit a whole millisecond).
     with np.errstate(all="ignore"):
@@ -669,6 +762,8 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
        interior (and lamps never unlit) take the level proportional to their
        other level with the ratio the measured lamps show — exact for lamps
        whose unlit glow and lit light scale alike.
+    5. ``floor`` per column: how far above ``unlit`` the lamps of step 1 read
+       at most (compression residue; :func:`_unlit_floor`).
 
     Parameters
     ----------
@@ -704,6 +799,7 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     model = lamp_fractions(times - half, times + half)  # (G, 10, 4)
     off = lamp_fractions(times - half - 0.5e-3, times + half + 0.5e-3) <= 0.0
     unlit = _learn_unlit(levels, off)
+    floor = _unlit_floor(levels, unlit, off)
     never_off = off.sum(axis=0) < 3
     unsaturated = levels < SATURATION_LEVEL
     full = np.full(unlit.shape, np.nan)
@@ -737,7 +833,7 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
         # Short exposures saturate the interior thousandths lamps; with the
         # full levels known they read by complement and give the exposure.
         every = np.stack([r.levels for r in readings])
-        again = decode_level_stack(every, calibration=LampCalibration(unlit, full, float("nan")))
+        again = decode_level_stack(every, calibration=LampCalibration(unlit, full, float("nan"), floor))
         estimates = np.array([r.exposure_estimate_s for r in again if r.confidence >= min_confidence])
         estimates = estimates[np.isfinite(estimates)]
         exposure = float(np.median(estimates)) if estimates.size else float("nan")
@@ -747,7 +843,27 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
         1000 * exposure,
         float(np.mean(full)),
     )
-    return LampCalibration(unlit=unlit, full=full, exposure_s=exposure)
+    return LampCalibration(unlit=unlit, full=full, exposure_s=exposure, floor=floor)
+
+
+def _unlit_floor(levels: np.ndarray, unlit: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Per column (4,), how high unlit lamps read over their unlit level, grey levels.
+
+    Per frame of ``levels`` (G, 10, 4), the largest excess over ``unlit``
+    (10, 4) of the column's lamps surely unlit (``off`` (G, 10, 4)); the
+    floor is 1.25 x the 99th percentile of that over the frames, the margin
+    cutting the top of the tail too. Frames, not lamps, are the samples: a
+    frame gone wrong as a whole (a panel from elsewhere read with confidence)
+    is then one outlier, not forty. Columns with fewer than 100 such frames
+    get 0.
+    """
+    excess = np.where(off, levels - unlit[None], -np.inf).max(axis=1)  # (G, 4)
+    floor = np.zeros(N_COLUMNS)
+    for column in range(N_COLUMNS):
+        samples = excess[:, column][np.isfinite(excess[:, column])]
+        if samples.size >= 100:
+            floor[column] = max(1.25 * float(np.percentile(samples, 99.0)), 0.0)
+    return floor
 
 
 def _learn_unlit(levels: np.ndarray, off: np.ndarray) -> np.ndarray:

@@ -43,13 +43,12 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from tracker.errors import TimingError
 from tracker.lights import (
-    LampCalibration,
     LightReading,
     decode_level_stack,
     learn_lamp_calibration,
@@ -368,7 +367,7 @@ def _build_timeline(
     exposure = _search_exposure(readings, calibration, options)
     if not np.isfinite(exposure):
         return timeline
-    calibration = LampCalibration(calibration.unlit, calibration.full, exposure)
+    calibration = replace(calibration, exposure_s=exposure)
     return _fit_readings(redecode(readings, calibration), exposure, **options)
 
 

@@ -177,6 +177,27 @@ def test_decode_estimates_exposure_from_interior_lamps(t_mid, exposure):
     assert abs(circular_error_ms(reading.time, t_mid)) < 10.0 * exposure  # 1 % of it
 
 
+@pytest.mark.parametrize(
+    "t_start, exposure, stray_row",
+    [
+        (1.23320, 2.5e-3, 8),  # lamps 3-5 lit, 3 and 5 in part; residue apart from the run
+        (1.23320, 2.5e-3, 6),  # residue just past the partly lit end lamp
+        (1.23395, 2.09e-3, None),  # real faint ends: lamp 3 lit 0.05 ms, lamp 6 0.04 ms
+    ],
+)
+def test_faint_compression_residue_is_not_taken_for_light(t_start, exposure, stray_row):
+    # H.264 leaves unlit lamps a few grey levels (here 4, 1.5 % of full) of a
+    # neighbouring frame's light. A lamp that faint counts only just beyond an
+    # end lamp lit the whole millisecond, where real faint ends are.
+    t_mid = t_start + exposure / 2
+    levels = noise_free_levels(t_mid, exposure)
+    if stray_row is not None:
+        levels[stray_row, 3] += 4.0
+    reading = decode_levels(levels, exposure_s=exposure)
+    assert abs(circular_error_ms(reading.time, t_mid)) < 1e-6
+    assert reading.confidence > 0.95
+
+
 def test_glint_on_a_lamp_gives_low_confidence_and_names_the_column(panel):
     t_mid = 2.3456
     image = render(t_mid, 0.004, seed=6)[0].astype(np.float32)
@@ -204,6 +225,37 @@ def test_short_saturating_exposure_is_read_after_learning_the_camera(panel):
     errors = circular_error_ms([r.time for r in readings], mids)
     assert np.all([r.confidence > 0.5 for r in readings])
     assert np.abs(errors).max() < 0.1
+
+
+def test_h264_video_reads_every_frame(tmp_path):
+    # x264 CRF 18 `veryfast`, yuv420p, as many lab cameras write: just-lit
+    # lamps read ~244-250, not 255, and unlit thousandths lamps keep a few
+    # grey levels of their neighbouring frames' light. Before the reader
+    # allowed for them, ~40 % of these frames were low-confidence or unreadable.
+    pytest.importorskip("imageio_ffmpeg")
+    from tracker.timeline import build_timeline
+    from tracker.video import VideoReader, VideoWriter
+
+    rate, exposure = 120.0, 2.5e-3
+    mids = 3.2 + np.arange(150) / rate
+    gain = np.random.default_rng(1).uniform(0.92, 1.08, size=(10, 4))
+    frames = panel_frames(
+        SHAPE, CORNERS, mids - exposure / 2, mids + exposure / 2, noise=2.0, spots=SPOTS, gain=gain, seed=9
+    )
+    path = tmp_path / "cam.mkv"
+    with VideoWriter(path, SHAPE[1], SHAPE[0], rate, codec="H264") as writer:
+        for frame in frames:
+            writer.write(frame)
+    reader = None
+    with VideoReader(path) as video:
+        for _, grey in video.frames():
+            if reader is None:
+                reader = LightReader(find_panel(grey))
+            reader.add(grey)
+    timeline = build_timeline(reader.readings())
+    assert np.all(timeline.flag == "")
+    error_ms = circular_error_ms(timeline.reading, mids)
+    assert np.sqrt(np.mean(error_ms**2)) < 0.1 and np.abs(error_ms).max() < 0.2
 
 
 def test_reader_batch_equals_single_frame_reads(panel):

@@ -145,6 +145,57 @@ def test_unreadable_frames_are_timed_from_their_neighbours():
     assert np.all(timeline.confidence[[10, 11]] <= 0.5)
 
 
+def compressed_levels(mids, exposure, residue_level, *, seed=0):
+    """Lamp levels as an H.264 decoder (x264, yuv420p) leaves them.
+
+    Half the clipped lamps read 244-250 instead of 255 (a lamp just lit is
+    coded as a large residual whose quantised DC falls short of white), and
+    every frame has one unlit thousandths lamp ``residue_level`` (scalar or
+    (F,)) grey levels high, residue of a neighbouring frame that lit it: in
+    even frames just past the run's end (partly lit), in odd frames one lamp
+    further on. Returns the levels (F, 10, 4) and the row of each frame's
+    residue.
+    """
+    rng = np.random.default_rng(seed)
+    fractions = lamp_fractions(mids - exposure / 2, mids + exposure / 2)
+    gain = rng.uniform(0.92, 1.08, size=(10, 4))
+    levels = lamp_levels(fractions, gain) + rng.normal(0.0, 0.5, fractions.shape)
+    short = (levels >= 255.0) & (rng.random(levels.shape) < 0.5)
+    levels = np.where(short, rng.uniform(244.0, 250.0, levels.shape), np.minimum(levels, 255.0))
+    lit = fractions[:, :, 3] > 0
+    end = np.argmax(lit & ~np.roll(lit, -1, axis=1), axis=1)
+    residue = (end + 1 + np.arange(len(mids)) % 2) % 10
+    levels[np.arange(len(mids)), residue, 3] += residue_level
+    return levels, residue
+
+
+# Residue of 4 grey levels (1.5 % of full) as x264 CRF 18 leaves; or, as
+# coarser compression does, 12 (4.6 %, above the faint-lamp rule) in every
+# third frame: the floor learned over the video takes it.
+@pytest.mark.parametrize("coarser", [False, True])
+def test_compression_artefacts_cost_no_frame_and_hide_no_misreading(coarser):
+    # Seen on H.264 video: fully lit lamps read 248 and were taken as lit 65 %
+    # of the exposure; a faint unlit thousandths lamp split or stretched the run.
+    rate, exposure = 120.0, 2.5e-3
+    mids = camera_times(2.3, rate, 120)
+    residue_level = np.where(coarser & (np.arange(mids.size) % 3 == 0), 12.0, 4.0)
+    levels, residue = compressed_levels(mids, exposure, residue_level)
+    timeline = build_timeline(decode_level_stack(levels))
+    assert np.all(timeline.flag == "")
+    assert_times(timeline.reading, mids, atol=0.02e-3)
+    assert timeline.exposure_s == pytest.approx(exposure, rel=0.01)
+    # What is not compression residue is still flagged: a reflection adding
+    # 12 % of full brightness to an unlit thousandths lamp, a shadow dimming
+    # a lit seconds lamp to 60 %.
+    glint, shadow = [30, 71], [52, 95]
+    levels[glint, residue[glint], 3] += 30.0
+    digit = np.floor(mids[shadow]).astype(int) % 10
+    levels[shadow, digit, 0] = 70.0 + 0.6 * 260.0  # lit 60 % as seen by a gain-1 lamp
+    timeline = build_timeline(decode_level_stack(levels))
+    assert np.all(timeline.flag[glint + shadow] != "")
+    assert np.all(np.delete(timeline.flag, glint + shadow) == "")
+
+
 def test_rendered_video_with_every_hazard():
     """Perspective, distractor spots, noise σ = 5, saturation, lamps ±8 % unlike,
     the 10 s wrap, a dropped and a duplicated frame, a clock jump, glints and a
