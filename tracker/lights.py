@@ -1155,7 +1155,7 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
             )
         if panels:
             panel = panels[0]
-            logger.info(
+            logger.debug(
                 "timing-light panel found: lamp radius %.1f px, lattice residual %.2f px",
                 panel.radius,
                 panel.residual_px,

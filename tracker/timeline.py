@@ -302,7 +302,7 @@ def build_timeline(
         recalibrate=recalibrate,
     )
     for fit in timeline.segments:
-        logger.info(
+        logger.debug(
             "timeline segment %d: frames %d-%d, %.4f frames/s, RMS %.3f ms, %d dropped, %d duplicated",
             fit.index,
             fit.first_frame,
@@ -313,8 +313,8 @@ def build_timeline(
             fit.n_duplicated,
         )
     n_flagged = int(np.isin(timeline.flag, ["misread", "unreadable", "low-confidence"]).sum())
-    if n_flagged:
-        logger.warning(
+    if n_flagged:  # the caller, which knows the camera, reports them
+        logger.debug(
             "timeline: %d of %d frames timed from their neighbours (misread or unreadable lights)",
             n_flagged,
             timeline.flag.size,

@@ -238,6 +238,8 @@ def scan_video(
     if batch:
         detect()
     timeline = _build_timeline(lights.readings() if lights is not None else [], path)
+    log.info("%s: %d frames; lights read, lamp radius %.1f px; %s", camera, len(offsets) - 1, panel.radius,
+             "; ".join(_segment_text(fit) for fit in timeline.segments))
     return Scan(
         camera=camera,
         path=str(path),
@@ -249,6 +251,12 @@ def scan_video(
         diameter=np.concatenate(diameter) if diameter else np.empty(0),
         peak=np.concatenate(peak) if peak else np.empty(0),
     )
+
+
+def _segment_text(fit) -> str:
+    """One timeline segment in a few words, for the log."""
+    return (f"frames {fit.first_frame}-{fit.last_frame} at {fit.rate:.4f} frames/s "
+            f"(RMS {fit.rms_ms:.3f} ms, {fit.n_dropped} dropped, {fit.n_duplicated} duplicated)")
 
 
 def _find_panel(grey: np.ndarray, path) -> object:
@@ -390,6 +398,8 @@ def track_camera(
     frames = frames[motion.timeline.flag[frames] != "duplicate"]
     targets = [m for m in manual if m.target not in structure.names]
     tracks = track_targets(motion, frames, targets, params)
+    log.info("%s: %d targets tracked through %d frames; %d static spot(s) dropped", motion.camera,
+             len(tracks.targets), len(frames), len(tracks.static_spots))
     return CameraResult(
         motion.camera, calibrated.scan, motion, calibrated.frames, frames,
         calibrated.identification, tracks, calibrated.fixed,
