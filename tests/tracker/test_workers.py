@@ -21,6 +21,7 @@ def test_workers_log_through_this_process(caplog):
         pool.submit(worker_log.debug, "below the level: %s", "cam9").result()
         pool.submit(report_progress, 25).result()
         assert pool.progress.get(timeout=5) == 25
+        assert pool.ready()  # started and imported: it ran jobs submitted after its start-up one
     assert [r.getMessage() for r in caplog.records if r.name == "tracker.stages.relay_test"] == [
         "from a worker: cam9"
     ]

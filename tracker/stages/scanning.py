@@ -264,10 +264,11 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then
     """Run ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
 
     Each lane takes the next job in ``todo`` when it is free. This process is
-    a lane of its own because it has imported everything already, and it
-    takes the first (longest) job since the workers start a second later.
-    The other lanes are threads that each hand their jobs to the pool and
-    wait.
+    a lane of its own because it has imported everything already. The first
+    (longest) job goes to this process unless the workers are already
+    started (a pool opened early, see :func:`tracker.stages.workers.worker_pool`):
+    a worker needs about a second to start. The other lanes are threads that
+    each hand their jobs to the pool and wait.
     """
     waiting = list(reversed(todo))  # pop() takes the next
     lock = threading.Lock()
@@ -283,9 +284,10 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then
         except Exception as error:  # raised below in job order, once every lane is done
             failures[i] = error
 
-    def remote_lane() -> None:
-        while (i := next_job()) is not None:
+    def remote_lane(i: int | None) -> None:
+        while i is not None:
             record(i, pool.submit(_run_camera, jobs[i], params).result)
+            i = next_job()
         if then is not None:
             pool.submit(then)
 
@@ -302,13 +304,16 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then
     threads_before = cv2.getNumThreads()
     cv2.setNumThreads(1)  # like the workers: one job per core already fills the cores
     try:
-        first = next_job()
-        lanes = [threading.Thread(target=remote_lane, daemon=True) for _ in range(pool.size)]
+        # The longest jobs go to whoever can start them soonest: workers that
+        # have finished their imports, else this process first.
+        ready = pool.ready()
+        here = None if ready else next_job()
+        lanes = [threading.Thread(target=remote_lane, args=(next_job(),), daemon=True) for _ in range(pool.size)]
         for lane in lanes:
             lane.start()
         pumper.start()
         with progress_to(pool.progress):
-            for i in cached + [first]:
+            for i in cached + ([] if here is None else [here]):
                 record(i, lambda i=i: _run_camera(jobs[i], params))
             while (i := next_job()) is not None:
                 record(i, lambda i=i: _run_camera(jobs[i], params))

@@ -65,6 +65,12 @@ class WorkerPool:
         self.executor = executor
         self.progress = progress
         self.size = size
+        # A worker starts (and imports) on its first job: one for each, now.
+        self._starting = [executor.submit(int) for _ in range(size)]
+
+    def ready(self) -> bool:
+        """True once every worker has started and imported what the cameras' work needs."""
+        return all(future.done() for future in self._starting)
 
     def submit(self, fn: Callable, *args, **kwargs) -> concurrent.futures.Future:
         """Run ``fn(*args, **kwargs)`` in a worker (arguments and result are pickled)."""
@@ -100,8 +106,6 @@ def worker_pool(size: int) -> Iterator[WorkerPool | None]:
         with concurrent.futures.ProcessPoolExecutor(
             max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress, records, level)
         ) as executor:
-            for _ in range(size):
-                executor.submit(int)  # a worker starts (and imports) on its first job: now
             yield WorkerPool(executor, progress, size)
     finally:
         relay.stop()
