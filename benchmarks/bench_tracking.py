@@ -17,6 +17,11 @@ Part 3: the project's standard render (``standard_trial("full")``, both
 cameras, first ``--standard-frames`` motion frames, panel masked) through
 ``detect_blobs`` and ``link`` against its truth.
 
+Parts 2 and 3 link twice: with positions only ("uv"), and with the blobs'
+``peak`` and ``diameter`` too ("sizes"), which adds the brightness test for
+merged blobs; "merged" counts the rows withheld as merged blobs, "bad"
+the detected rows more than 0.4 px from their target's truth.
+
     python benchmarks/bench_tracking.py [--seconds 5] [--targets 8] [--render-frames 100] [--standard-frames 200]
 
 Swaps: changes of the true target along one reported name. Fragments: extra
@@ -54,6 +59,30 @@ def paths(t, k, rng):
     p[:, 2] = np.stack([np.full_like(t, 640.0), 550 + 300 * swing], axis=1)
     p[:, 3] = np.stack([np.full_like(t, 648.0), 550 - 300 * swing], axis=1)
     return p
+
+
+def bad_rows(tracks, frames, truth, tol=0.4):
+    """Detected rows farther than ``tol`` px (but within 5 px) from the nearest true target."""
+    row = {f: i for i, f in enumerate(frames)}
+    count = 0
+    for r in np.flatnonzero(tracks.source == "detected"):
+        d = np.hypot(*(truth[row[tracks.frame[r]]] - [tracks.u[r], tracks.v[r]]).T).min()
+        count += int(tol < d < 5.0)
+    return count
+
+
+def link_both(fd, blobs, frames, truth, label):
+    """Link with positions only and with blob sizes; print one line each."""
+    for mode in ("uv", "sizes"):
+        if mode == "sizes":
+            fd = [FrameDetections(d.frame, d.time, d.uv, diameter=b.diameter, peak=b.peak) for d, b in zip(fd, blobs)]
+        t0 = time.process_time()
+        tracks = link(fd)
+        ms = (time.process_time() - t0) / len(fd) * 1e3
+        swaps, frags, _ = score(tracks, frames, truth)
+        print(f"{label} {mode:5s}: swaps {swaps}, fragments {frags}, targets {len(tracks.targets)}, "
+              f"static {len(tracks.static_spots)}, predicted rows {int((tracks.source == 'predicted').sum())}, "
+              f"merged {int(tracks.merged.sum())}, bad {bad_rows(tracks, frames, truth)}, link {ms:.2f} ms/frame")
 
 
 def score(tracks, frames, truth):
@@ -117,7 +146,7 @@ def part2(n_frames, seed=4):
     t = np.arange(n_frames) / FPS
     k = 6
     exposure = np.linspace(-0.25, 0.25, 5) / FPS
-    fd, truth, blob_cpu = [], [], 0.0
+    fd, truth, found, blob_cpu = [], [], [], 0.0
     path_rng = np.random.default_rng(seed + 1)
     state = path_rng.bit_generator.state
     for i in range(n_frames):
@@ -132,14 +161,11 @@ def part2(n_frames, seed=4):
         blobs = detect_blobs(grey)
         blob_cpu += time.process_time() - t0
         fd.append(FrameDetections(i, float(t[i]), blobs.uv))
+        found.append(blobs)
         truth.append(samples.mean(axis=1))
-    t0 = time.process_time()
-    tracks = link(fd)
-    track_cpu = time.process_time() - t0
-    swaps, frags, _ = score(tracks, np.arange(n_frames), np.array(truth))
-    print(f"part 2: {n_frames} rendered 1280x1024 frames, {k} targets (two crossing pairs), 1 reflection")
-    print(f"  swaps {swaps}, fragments {frags}, targets {len(tracks.targets)}, static {len(tracks.static_spots)}, "
-          f"detect {blob_cpu / n_frames * 1e3:.2f} ms/frame, link {track_cpu / n_frames * 1e3:.2f} ms/frame")
+    print(f"part 2: {n_frames} rendered 1280x1024 frames, {k} targets (two crossing pairs), 1 reflection, "
+          f"detect {blob_cpu / n_frames * 1e3:.2f} ms/frame")
+    link_both(fd, found, np.arange(n_frames), np.array(truth), "  ")
 
 
 def part3(n_frames):
@@ -152,22 +178,18 @@ def part3(n_frames):
         hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
         cv2.fillConvexPoly(mask, hull, 1)
         mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
-        fd, truth = [], []
+        fd, found, truth = [], [], []
         for fr in render_camera(scene, index):
             if fr.calibration:
                 continue
-            fd.append(FrameDetections(len(fd), fr.time, detect_blobs(fr.image, mask=mask).uv))
+            blobs = detect_blobs(fr.image, mask=mask)
+            fd.append(FrameDetections(len(fd), fr.time, blobs.uv))
+            found.append(blobs)
             truth.append(np.where(fr.visible[:, None], fr.target_uv, 1e6))
             if len(fd) >= n_frames:
                 break
-        t0 = time.process_time()
-        tracks = link(fd)
-        ms = (time.process_time() - t0) / len(fd) * 1e3
-        swaps, frags, _ = score(tracks, np.arange(len(fd)), np.array(truth))
-        print(f"part 3: standard render camera {index + 1}, {len(fd)} motion frames: swaps {swaps}, "
-              f"fragments {frags}, targets {len(tracks.targets)} of {len(scene.targets)}, "
-              f"static {len(tracks.static_spots)}, predicted rows {int((tracks.source == 'predicted').sum())}, "
-              f"link {ms:.2f} ms/frame")
+        print(f"part 3: standard render camera {index + 1}, {len(fd)} motion frames, {len(scene.targets)} targets")
+        link_both(fd, found, np.arange(len(fd)), np.array(truth), "  ")
 
 
 def main() -> None:

@@ -23,13 +23,32 @@ Each frame:
    on the cost ``d² + ln det S`` (``d`` the Mahalanobis distance of the
    innovation, ``S`` its covariance), pairs outside the chi-square gate
    excluded.
-3. A detection assigned to one track but also inside the gate of a second,
-   unassigned track whose prediction is within ``merge_distance_px`` is
-   ambiguous (two targets imaged as one blob while they pass each other):
-   neither track takes it, both coast.
+3. Merged blobs: two targets whose images overlap give one blob, its
+   centroid between them. A confirmed track's detection is withheld (the
+   track coasts; its row is ``predicted`` with ``merged`` set) when a
+   confirmed neighbour that got no detection is predicted within
+   ``merge_distance_px`` and has the detection in its gate, or pulls it:
+   the innovation towards that neighbour exceeds ``merge_pull_sigma``
+   standard deviations. The neighbour coasts too and is flagged. With blob
+   sizes (``FrameDetections.peak`` and ``.diameter``) a detection is also
+   withheld when its brightness ``peak × diameter²`` exceeds
+   ``merge_brightness`` × the track's reference (its brightest recent
+   detection): the second image may be a target with no track (ended, or
+   never born); unassigned neighbours within ``merge_distance_px`` are
+   flagged with it. A withheld detection is consumed (it starts no track).
 4. Tentative tracks are assigned to what is left in the same way; a track is
    confirmed after ``confirm_hits`` consecutive hits, a tentative track that
-   misses is dropped, remaining detections start tentative tracks.
+   misses is dropped, remaining detections start tentative tracks. With blob
+   sizes, a new track takes one target's brightness from the nearest
+   confirmed track within ``merge_distance_px`` (alive, or ended within
+   ``max_coast_s``); until it has a reference of its own, a detection
+   brighter than ``merge_brightness`` × that is two targets: the track
+   follows it (the filter is updated) but its row is ``predicted`` with
+   ``merged`` set, and the close confirmed tracks that got nothing are
+   flagged. (A track whose first detection was not that bright stops
+   checking ``max_coast_s`` after its birth, so a target truly brighter
+   than its neighbour loses no more.) :func:`link` drops a track left with
+   no measured row.
 5. A manual "not visible" point removes its target's assignment (the
    detection is consumed, the track coasts).
 6. Confirmed tracks without a detection coast: they emit their prediction
@@ -56,6 +75,20 @@ Decisions where the specification is silent:
 - A manual point with no track of its name takes the nearest
   program-named track within ``manual_match_px`` of it; otherwise it starts a
   new confirmed track.
+- Brightness, not size, tells a merged blob: ``peak × diameter²`` is
+  proportional to the blob's total light for a given profile, and motion
+  blur spreads the light without changing it (a streak 4× as long as the
+  target: diameter × 1.9–2.4, ``peak × diameter²`` × 0.85–1.12 in
+  ``detect_blobs`` on ``draw_spots`` streaks), while two equal targets
+  merged give 1.5–2.3× a single one. The reference is the brightest of the
+  track's last ``_BRIGHTNESS_HISTORY`` accepted detections, used only once
+  those are steady (the faintest ≥ ``_STEADY_BRIGHTNESS`` of the
+  brightest), so a target coming out from behind something, brighter each
+  frame, is not withheld and then stuck against an old, dim reference.
+  Measured over 54 views of the small standard render (a third camera at
+  110 frames/s all round the volume): 9502 single-target detections at
+  ≤ 1.28× that reference (99.9 % ≤ 1.23), merged ones 1.32–2.2× (median
+  1.89; saturated peaks keep the low end low): hence 1.4.
 """
 
 from __future__ import annotations
@@ -63,6 +96,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Literal
@@ -92,6 +126,11 @@ SOURCES = ("detected", "predicted", "manual")
 
 _INFEASIBLE = 1e12
 
+# Brightness reference of a track: its last accepted detections, used once
+# they are steady (see the module notes).
+_BRIGHTNESS_HISTORY = 5
+_STEADY_BRIGHTNESS = 0.6
+
 
 @dataclass(frozen=True)
 class FrameDetections:
@@ -105,11 +144,20 @@ class FrameDetections:
         Mid-exposure time of the frame, s (timing-light clock, unwrapped).
     uv : ndarray of shape (N, 2)
         Detected positions, px; rows with NaN are ignored.
+    diameter : ndarray of shape (N,), optional
+        Blob diameters (``Blobs.diameter``, FWHM-equivalent), px.
+    peak : ndarray of shape (N,), optional
+        Background-subtracted blob peaks (``Blobs.peak``), grey levels. With
+        ``diameter``, a blob far brighter (``peak × diameter²``) than the
+        track's recent detections is taken as two images merged. None (the
+        default) leaves only the neighbour test.
     """
 
     frame: int
     time: float
     uv: np.ndarray
+    diameter: np.ndarray | None = None
+    peak: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -162,7 +210,16 @@ class TrackingParams:
         must still accept a detection a fraction of a pixel off).
     merge_distance_px : float
         Two tracks whose predictions are closer than this may be imaged as one
-        blob; a detection both could take is then withheld from both, px.
+        blob; a detection one takes while the other gets none, lying in the
+        other's gate or pulled towards it, is then withheld from both, px.
+    merge_pull_sigma : float
+        A detection displaced from its track's prediction towards such a
+        neighbour by more than this many standard deviations of the
+        innovation (along the line to the neighbour) is the two merged.
+    merge_brightness : float
+        A detection whose ``peak × diameter²`` exceeds this many times the
+        brightest of the track's recent detections is two images merged
+        (used only when the frames give ``peak`` and ``diameter``; > 1).
     confirm_hits : int
         Consecutive hits that make a tentative track a target.
     max_coast_s : float
@@ -189,6 +246,8 @@ class TrackingParams:
     gate_probability: float = 0.9999
     min_gate_px: float = 1.5
     merge_distance_px: float = 10.0
+    merge_pull_sigma: float = 2.0
+    merge_brightness: float = 1.4
     confirm_hits: int = 3
     max_coast_s: float = 0.1
     manual_match_px: float = 10.0
@@ -220,6 +279,10 @@ class TrackingParams:
             raise ConfigError(
                 f"TrackingParams.static_fraction is {self.static_fraction}; give a value in (0, 1]."
             )
+        if self.merge_brightness <= 1:
+            raise ConfigError(
+                f"TrackingParams.merge_brightness is {self.merge_brightness}; give a ratio above 1 (default 1.4)."
+            )
         if not 0 < self.gate_probability < 1:
             raise ConfigError(
                 f"TrackingParams.gate_probability is {self.gate_probability}; give a value in (0, 1)."
@@ -243,6 +306,9 @@ class Assignment:
         Position, px.
     source : str
         ``detected``, ``predicted`` or ``manual``.
+    merged : bool
+        True on a ``predicted`` row whose detection was withheld as a merged
+        blob (see the module notes); False otherwise.
     """
 
     frame: int
@@ -252,6 +318,7 @@ class Assignment:
     u: float
     v: float
     source: str
+    merged: bool = False
 
 
 @dataclass(frozen=True)
@@ -270,6 +337,10 @@ class Tracks2D:
         ``detected``, ``predicted`` or ``manual``.
     static_spots : ndarray of shape (K, 2)
         Median positions of tracks dropped as static spots, px.
+    merged : ndarray of shape (R,), bool
+        True on the ``predicted`` rows where the target coasted because its
+        detection was withheld as a merged blob (two images in one); None
+        when constructing gives all False.
     """
 
     frame: np.ndarray
@@ -279,9 +350,19 @@ class Tracks2D:
     v: np.ndarray
     source: np.ndarray
     static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    merged: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.merged is None:
+            object.__setattr__(self, "merged", np.zeros(len(self.frame), bool))
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
+
+    def merged_frames(self) -> dict[str, np.ndarray]:
+        """Frames (int, sorted) withheld as merged blobs, per target that has any."""
+        return {str(name): np.sort(self.frame[self.merged & (self.target == name)])
+                for name in np.unique(self.target[self.merged])}
 
     @property
     def targets(self) -> tuple[str, ...]:
@@ -294,7 +375,7 @@ class Tracks2D:
         sel = self.target == name
         return Tracks2D(
             self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
-            self.source[sel], self.static_spots,
+            self.source[sel], self.static_spots, self.merged[sel],
         )
 
     @property
@@ -366,6 +447,11 @@ class _Track:
         self.kf.R = np.eye(2) * params.measurement_sigma_px**2
         self.kf.inv = _inverse
         self.backlog: list[Assignment] = []
+        self.brightness: deque[float] = deque(maxlen=_BRIGHTNESS_HISTORY)
+        # One target's brightness, from the neighbour a track was born beside.
+        self.inherited: float | None = None
+        self.born = time
+        self.born_merged = False
         self.seed(uv, sigma_px, params, keep_motion=False)
 
     def seed(self, uv: np.ndarray, sigma_px: float, params: TrackingParams, keep_motion: bool) -> None:
@@ -384,6 +470,13 @@ class _Track:
         # for being a scalar on every call.
         self.kf.F, self.kf.Q = F, Q
         self.kf.predict()
+
+    def reference_brightness(self) -> float | None:
+        """The brightest of the last detections (``peak × diameter²``), or None while they are unsteady."""
+        if len(self.brightness) < _BRIGHTNESS_HISTORY:
+            return None
+        brightest = max(self.brightness)
+        return brightest if min(self.brightness) >= _STEADY_BRIGHTNESS * brightest else None
 
     @property
     def uv(self) -> np.ndarray:
@@ -432,6 +525,32 @@ def _normalise_manual(manual) -> dict[int, list[ManualPoint]]:
         if len(set(names)) != len(names):
             raise InputError(f"manual corrections name a target twice in frame {frame}; keep one row per target.")
     return by_frame
+
+
+def _detections(fd: FrameDetections, frame: int) -> tuple[np.ndarray, list[float] | None]:
+    """A frame's finite positions (N, 2) px and their brightnesses ``peak × diameter²`` (or None)."""
+    dets = np.asarray(fd.uv, float)
+    if dets.size == 0:
+        dets = np.zeros((0, 2))
+    elif dets.ndim != 2 or dets.shape[1] != 2:
+        raise InputError(
+            f"frame {frame}: detections have shape {dets.shape}; pass an (N, 2) array of (u, v) px."
+        )
+    brightness = None
+    if fd.peak is not None and fd.diameter is not None:
+        peak, diameter = np.asarray(fd.peak, float).ravel(), np.asarray(fd.diameter, float).ravel()
+        if peak.shape != (len(dets),) or diameter.shape != (len(dets),):
+            raise InputError(
+                f"frame {frame}: {len(dets)} detections but {peak.size} peaks and {diameter.size} diameters; "
+                "give one of each per detection (or None)."
+            )
+        brightness = peak * diameter**2
+    finite = np.isfinite(dets).all(axis=1)
+    if not finite.all():
+        dets = dets[finite]
+        brightness = None if brightness is None else brightness[finite]
+    # A list: the tracker reads single values, which a list gives as Python floats, cheaply.
+    return dets, None if brightness is None else brightness.tolist()
 
 
 def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float
@@ -485,8 +604,9 @@ def link_iter(
     ------
     list of Assignment
         This frame's rows: one per confirmed track (``detected``,
-        ``predicted`` or ``manual``), plus the earlier rows of a track
-        confirmed in this frame.
+        ``predicted`` or ``manual``; ``merged`` on the ``predicted`` rows of
+        a merged blob), plus the earlier rows of a track confirmed in this
+        frame.
 
     Raises
     ------
@@ -502,6 +622,7 @@ def link_iter(
     steps: dict = {}
     last_time = -np.inf
     seen_frames: set[int] = set()
+    ended: list[tuple[float, float, float, float]] = []  # (time, u, v, brightness reference) of ended tracks
 
     for fd in frames:
         t, frame = float(fd.time), int(fd.frame)
@@ -512,15 +633,7 @@ def link_iter(
             )
         step, last_time = t - last_time, t
         seen_frames.add(frame)
-        dets = np.asarray(fd.uv, float)
-        if dets.size == 0:
-            dets = np.zeros((0, 2))
-        elif dets.ndim != 2 or dets.shape[1] != 2:
-            raise InputError(
-                f"frame {frame}: detections have shape {dets.shape}; pass an (N, 2) array of (u, v) px."
-            )
-        if not np.isfinite(dets).all():
-            dets = dets[np.isfinite(dets).all(axis=1)]
+        dets, brightness = _detections(fd, frame)
         free = list(range(dets.shape[0]))  # detections no track has taken, in order
         rows: list[Assignment] = []
         if tracks:
@@ -557,8 +670,9 @@ def link_iter(
         # 2-3. Confirmed tracks, with the merged-blob check.
         confirmed = [tr for tr in tracks if tr.confirmed and tr.number not in fixed]
         pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px)
-        withheld = _ambiguous(confirmed, dict(pairs), in_gate, params.merge_distance_px)
+        withheld, partners = _merged(confirmed, dict(pairs), in_gate, dets, free, brightness, params)
         hit_tracks: dict[int, int] = {confirmed[a].number: free[b] for a, b in pairs if a not in withheld}
+        merged = {confirmed[a].number for a in withheld | partners}  # tracks that coast for a merged blob
         free = _untaken(free, pairs)
 
         # 4. Tentative tracks, then births.
@@ -573,6 +687,23 @@ def link_iter(
             if tr.name in hidden and tr.number in hit_tracks:
                 del hit_tracks[tr.number]
 
+        # Births (4.) on merged blobs: one target's brightness from a track
+        # close by (alive or ended lately) tells two targets' images.
+        singles: dict[int, float] = {}
+        born_merged: set[int] = set()
+        if brightness is not None and free:
+            if ended:
+                ended = [e for e in ended if t - e[0] <= params.max_coast_s]
+            for j in free:
+                single, near = _single_brightness(dets[j], tracks, ended, params.merge_distance_px)
+                if single is not None:
+                    singles[j] = single
+                    if brightness[j] > params.merge_brightness * single:
+                        born_merged.add(j)
+                        merged.update(n for n in near if n not in hit_tracks)
+        if merged:
+            log.debug("frame %d: tracks %s coast for a merged blob", frame, sorted(merged))
+
         survivors: list[_Track] = []
         for tr in tracks:
             if tr.number in fixed:
@@ -584,7 +715,14 @@ def link_iter(
                 tr.kf.update(uv.reshape(2, 1), H=tr.kf.H)
                 tr.last_seen = t
                 tr.hits += 1
-                row = Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "detected")
+                if brightness is not None and _still_merged(tr, brightness[hit_tracks[tr.number]], t, params):
+                    # Born on a merged blob and still as bright: followed, not trusted.
+                    uv = tr.uv
+                    row = Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "predicted", True)
+                else:
+                    if brightness is not None:
+                        tr.brightness.append(brightness[hit_tracks[tr.number]])
+                    row = Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "detected")
                 if tr.confirmed:
                     rows.append(row)
                 else:
@@ -593,7 +731,7 @@ def link_iter(
                         tr.confirmed = True
                         tr.name = next(program_names)
                         rows.extend(
-                            Assignment(r.frame, r.time, r.track, tr.name, r.u, r.v, r.source)
+                            Assignment(r.frame, r.time, r.track, tr.name, r.u, r.v, r.source, r.merged)
                             for r in tr.backlog
                         )
                         tr.backlog = []
@@ -601,18 +739,27 @@ def link_iter(
             elif tr.confirmed:
                 if t - tr.last_seen > params.max_coast_s:
                     log.debug("track %s ends at frame %d (unseen %.3f s)", tr.name, frame, t - tr.last_seen)
+                    reference = tr.reference_brightness()
+                    if reference is not None:
+                        ended.append((t, *tr.uv.tolist(), reference))
                     continue
                 uv = tr.uv
-                rows.append(Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "predicted"))
+                rows.append(Assignment(frame, t, tr.number, tr.name, float(uv[0]), float(uv[1]), "predicted",
+                                       tr.number in merged and tr.name not in hidden))
                 survivors.append(tr)
             # an unconfirmed track that misses is dropped
         for j in free:
             tr = _Track(next(numbers), "", False, dets[j], t, params, params.measurement_sigma_px)
-            tr.backlog.append(Assignment(frame, t, tr.number, "", float(dets[j, 0]), float(dets[j, 1]), "detected"))
+            tr.inherited, tr.born_merged = singles.get(j), j in born_merged
+            if brightness is not None and not tr.born_merged:
+                tr.brightness.append(brightness[j])
+            source = "predicted" if j in born_merged else "detected"
+            row = Assignment(frame, t, tr.number, "", float(dets[j, 0]), float(dets[j, 1]), source, j in born_merged)
+            tr.backlog.append(row)
             if params.confirm_hits <= 1:
                 tr.confirmed = True
                 tr.name = next(program_names)
-                rows.append(Assignment(frame, t, tr.number, tr.name, *map(float, dets[j]), "detected"))
+                rows.append(Assignment(frame, t, tr.number, tr.name, row.u, row.v, row.source, row.merged))
                 tr.backlog = []
             survivors.append(tr)
         tracks = survivors
@@ -637,15 +784,123 @@ def _track_for_manual(tracks: list[_Track], name: str, uv: np.ndarray, params: T
     return best
 
 
-def _ambiguous(confirmed: list[_Track], taken: dict[int, int], in_gate: np.ndarray, merge_px: float) -> set[int]:
-    """Track indices whose detection a close, unassigned neighbour could equally own."""
+def _merged(confirmed: list[_Track], taken: dict[int, int], in_gate: np.ndarray, dets: np.ndarray,
+            free: list[int], brightness: list[float] | None, params: TrackingParams
+            ) -> tuple[set[int], set[int]]:
+    """Indices (into ``confirmed``) of the tracks whose detection is a merged blob, and of their partners.
+
+    Parameters
+    ----------
+    confirmed : list of _Track
+        Predicted to this frame.
+    taken : dict
+        {track index: position in ``free``} of the assignment.
+    in_gate : ndarray of shape (T, len(free)), bool
+        Gates of the assignment.
+    dets : ndarray of shape (M, 2)
+        The frame's detections, px.
+    free : list of int
+        The rows of ``dets`` the assignment was given.
+    brightness : list of float, or None
+        ``peak × diameter²`` per row of ``dets``.
+    params : TrackingParams
+
+    Returns
+    -------
+    withheld : set of int
+        Tracks whose assigned detection is withheld.
+    partners : set of int
+        The unassigned neighbours found merged into those detections (for
+        the brightness test: those predicted within ``merge_distance_px``).
+
+    Notes
+    -----
+    A detection is merged when its brightness is ``merge_brightness`` × the
+    track's reference (:meth:`_Track.reference_brightness`), or when a
+    confirmed neighbour with no detection, predicted within
+    ``merge_distance_px``, has it in its gate or pulls it: its innovation
+    ``y`` along the unit vector ``e`` to the neighbour exceeds
+    ``merge_pull_sigma`` · √(eᵀ S e), S the innovation covariance.
+    """
     withheld: set[int] = set()
+    partners: set[int] = set()
     unassigned = [b for b in range(len(confirmed)) if b not in taken]
-    for a, det in taken.items():
-        for b in unassigned:
-            if in_gate[b, det] and np.hypot(*(confirmed[a].uv - confirmed[b].uv)) < merge_px:
+    for a, column in taken.items():
+        track, det = confirmed[a], free[column]
+        if unassigned:
+            partner = _partner(track, [confirmed[b] for b in unassigned], in_gate[unassigned, column], dets[det],
+                               params)
+            if partner is not None:
                 withheld.add(a)
-    return withheld
+                partners.add(unassigned[partner])
+                continue
+        if brightness is not None:
+            reference = track.reference_brightness()
+            if reference is not None and brightness[det] > params.merge_brightness * reference:
+                withheld.add(a)
+                z = dets[det]
+                partners.update(b for b in unassigned if math.hypot(
+                    confirmed[b].kf.x.item(0) - z[0], confirmed[b].kf.x.item(confirmed[b].order) - z[1]
+                ) < params.merge_distance_px)
+    return withheld, partners
+
+
+def _still_merged(track: _Track, brightness: float, time: float, params: TrackingParams) -> bool:
+    """True if ``brightness`` is two targets' by the scale a young track took from a neighbour at birth.
+
+    The scale holds until the track has a reference of its own. For a track
+    born on a detection that was not itself merged, at most ``max_coast_s``
+    after its birth: a target truly brighter than the neighbour it was born
+    beside loses no more than that. A track born merged keeps it (the blob
+    of a long merge stays as bright until the targets part).
+    """
+    if track.inherited is None or track.reference_brightness() is not None:
+        return False
+    young = track.born_merged or time - track.born <= params.max_coast_s
+    return young and brightness > params.merge_brightness * track.inherited
+
+
+def _single_brightness(z: np.ndarray, tracks: list[_Track], ended: list[tuple[float, float, float, float]],
+                       merge_px: float) -> tuple[float | None, list[int]]:
+    """One target's brightness near ``z``, and the numbers of the confirmed tracks within ``merge_px``.
+
+    The brightness is the reference of the nearest confirmed track within
+    ``merge_px`` of ``z`` (predicted position), alive or ended lately
+    (``ended``: time, u, v, reference); None if there is none.
+    """
+    best, best_d, near = None, merge_px, []
+    for tr in tracks:
+        if tr.confirmed:
+            d = math.hypot(tr.kf.x.item(0) - z[0], tr.kf.x.item(tr.order) - z[1])
+            if d < merge_px:
+                near.append(tr.number)
+                reference = tr.reference_brightness()
+                if reference is not None and d < best_d:
+                    best, best_d = reference, d
+    for _, u, v, reference in ended:
+        d = math.hypot(u - z[0], v - z[1])
+        if d < best_d:
+            best, best_d = reference, d
+    return best, near
+
+
+def _partner(track: _Track, others: list[_Track], in_their_gates: np.ndarray, z: np.ndarray,
+             params: TrackingParams) -> int | None:
+    """Index into ``others`` (unassigned tracks) of one whose image merged into ``track``'s detection ``z``, or None."""
+    u, v, s_uu, s_uv, s_vu, s_vv = track.prediction()
+    for k, (other, in_gate) in enumerate(zip(others, in_their_gates.tolist())):
+        eu, ev = other.kf.x.item(0) - u, other.kf.x.item(other.order) - v
+        separation = math.hypot(eu, ev)
+        if separation >= params.merge_distance_px:
+            continue
+        if in_gate or separation == 0.0:
+            return k
+        eu, ev = eu / separation, ev / separation
+        pull = (z[0] - u) * eu + (z[1] - v) * ev
+        variance = s_uu * eu * eu + (s_uv + s_vu) * eu * ev + s_vv * ev * ev
+        if pull > params.merge_pull_sigma * math.sqrt(variance):
+            return k
+    return None
 
 
 def link(
@@ -668,7 +923,8 @@ def link(
     -------
     Tracks2D
         Rows sorted by frame then target; static spots dropped (when
-        ``params.drop_static``) and listed in ``static_spots``.
+        ``params.drop_static``) and listed in ``static_spots``; ``merged``
+        marks the rows withheld as merged blobs (logged at INFO, per target).
     """
     rows = [r for frame_rows in link_iter(frames, params, manual) for r in frame_rows]
     if not rows:
@@ -680,6 +936,7 @@ def link(
     u = np.array([r.u for r in rows])
     v = np.array([r.v for r in rows])
     source = np.array([r.source for r in rows])
+    merged = np.array([r.merged for r in rows], dtype=bool)
     names = np.array([r.target for r in rows], dtype=object)
 
     # A track's final name holds for its whole life (a manual point may have
@@ -709,6 +966,13 @@ def link(
                 static.append(centre)
     if static:
         log.info("link: %d static spot(s) dropped at %s", len(static), np.round(static, 1).tolist())
+    # A track born on a merged blob that never split has no measured row: it
+    # tells nothing of any one target.
+    unmeasured = np.bincount(inverse[measured], minlength=numbers.size) == 0
+    if unmeasured.any():
+        log.info("link: %d track(s) of merged blobs only dropped (frames %s)", int(unmeasured.sum()),
+                 "; ".join(_frame_runs(np.sort(frame[inverse == k])) for k in np.flatnonzero(unmeasured)))
+        keep_track &= ~unmeasured
     keep = keep_track[inverse]
 
     # Program names: T1, T2, ... by first appearance, skipping manual names.
@@ -724,7 +988,7 @@ def link(
 
     order = np.lexsort((target[keep].astype(str), frame[keep]))
     sel = np.flatnonzero(keep)[order]
-    return Tracks2D(
+    tracks = Tracks2D(
         frame=frame[sel],
         time=time[sel],
         target=target[sel].astype(str),
@@ -732,4 +996,17 @@ def link(
         v=v[sel],
         source=source[sel],
         static_spots=np.array(static).reshape(-1, 2),
+        merged=merged[sel],
     )
+    withheld = tracks.merged_frames()
+    if withheld:
+        log.info("link: merged blobs withheld (the targets coast, rows 'predicted'): %s",
+                 "; ".join(f"{name} frames {_frame_runs(f)}" for name, f in withheld.items()))
+    return tracks
+
+
+def _frame_runs(frames: np.ndarray) -> str:
+    """Sorted frame numbers as runs: ``"26-36, 40"``."""
+    breaks = np.flatnonzero(np.diff(frames) != 1) + 1
+    runs = np.split(frames, breaks)
+    return ", ".join(f"{r[0]}-{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs)

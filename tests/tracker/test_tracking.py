@@ -312,3 +312,166 @@ def test_standard_render_no_swaps(camera):
     assert fragments == 0
     assert set(names_of) == set(range(len(scene.targets)))
     assert len(tracks.targets) == len(scene.targets)
+
+
+def _crossing_render(n=40, speed=150.0, gap=1.5, diameter=6.0, seed=5):
+    """Two rendered targets crossing head-on (their blobs merge for a few frames) through detect_blobs."""
+    rng = np.random.default_rng(seed)
+    shape = (160, 240)
+    exposure = np.linspace(-0.25, 0.25, 5) / FPS
+    fd, truth = [], []
+    for i in range(n):
+        ts = i / FPS + exposure
+        samples = np.stack([
+            np.stack([90 + speed * ts, np.full_like(ts, 80.0)], axis=1),
+            np.stack([150 - speed * ts, np.full_like(ts, 80.0 + gap)], axis=1),
+        ])
+        img = np.full(shape, 45.0, np.float32)
+        draw_spots(img, samples, diameter, 140.0)
+        img += rng.normal(0, 3.0, shape).astype(np.float32)
+        blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+        fd.append(FrameDetections(i, i / FPS, blobs.uv, diameter=blobs.diameter, peak=blobs.peak))
+        truth.append(samples.mean(axis=1))
+    return fd, np.array(truth)
+
+
+def test_merged_blob_of_two_rendered_targets_is_withheld_from_both_and_reported():
+    fd, truth = _crossing_render()
+    one_blob = [d.frame for d in fd if len(d.uv) == 1]
+    assert 3 <= len(one_blob) <= 8  # the two images are one blob for a few frames
+    tracks = link(fd)
+    swaps, fragments, names_of = swaps_and_fragments(tracks, np.arange(len(fd)), truth)
+    assert swaps == 0 and fragments == 0
+    withheld = tracks.merged_frames()
+    for k in (0, 1):
+        (name,) = names_of[k]
+        rows = (tracks.target == name) & np.isin(tracks.frame, one_blob)
+        assert rows.sum() == len(one_blob)
+        assert np.all(tracks.source[rows] == "predicted") and np.all(tracks.merged[rows])
+        assert set(one_blob) <= set(withheld[name].tolist())
+        detected = (tracks.target == name) & (tracks.source == "detected")
+        err = np.hypot(tracks.u[detected] - truth[tracks.frame[detected], k, 0],
+                       tracks.v[detected] - truth[tracks.frame[detected], k, 1])
+        assert err.max() < 0.3
+    assert not tracks.merged[tracks.source != "predicted"].any()
+
+
+def _lone_target(n=40, brighter=(), pull_px=1.0, sizes=True):
+    """One target at 200 px/s with steady blobs; ``brighter`` frames: twice the light, pulled ``pull_px``."""
+    fd, truth = [], []
+    rng = np.random.default_rng(8)
+    for i in range(n):
+        uv = np.array([[50 + 2.0 * i, 60.0]])
+        truth.append(uv[0])
+        seen = uv + rng.normal(0, 0.05, uv.shape)
+        peak, diameter = np.array([140.0 * rng.uniform(0.95, 1.05)]), np.array([6.0 * rng.uniform(0.97, 1.03)])
+        if i in brighter:  # another, untracked image merged into it
+            seen = seen + [0.0, pull_px]
+            diameter = diameter * 1.45
+        kw = {"peak": peak, "diameter": diameter} if sizes else {}
+        fd.append(FrameDetections(i, i / FPS, seen, **kw))
+    return fd, np.array(truth)
+
+
+def test_a_blob_twice_as_bright_as_the_tracks_recent_ones_is_withheld():
+    merged = (20, 21, 22)
+    tracks = link(_lone_target(brighter=merged)[0])
+    assert tracks.targets == ("T1",)
+    assert np.all(tracks.source[np.isin(tracks.frame, merged)] == "predicted")
+    assert tracks.merged_frames()["T1"].tolist() == list(merged)
+    assert np.all(tracks.source[~np.isin(tracks.frame, merged)] == "detected")
+    # Without blob sizes the tracker cannot tell: the pulled blob is taken.
+    plain = link(_lone_target(brighter=merged, sizes=False)[0])
+    assert np.all(plain.source == "detected") and not plain.merged.any()
+
+
+def test_a_lone_target_whose_blob_grows_with_motion_blur_is_not_withheld():
+    """Speed rising to a streak 4× the target's diameter: the diameter doubles, the light does not."""
+    rng = np.random.default_rng(12)
+    shape, diameter, n = (160, 480), 5.0, 40
+    exposure = np.linspace(-0.5, 0.5, 21) / FPS
+    fd, truth, sizes = [], [], []
+    for i in range(n):
+        ts = i / FPS + exposure
+        x = 20 + 2500 * ts**2  # accelerating: streak 0.5 px at frame 0, ~20 px (4 diameters) at frame 39
+        samples = np.stack([x, 80 + 10 * np.sin(8 * ts)], axis=1)[None]
+        img = np.full(shape, 45.0, np.float32)
+        draw_spots(img, samples, diameter, 140.0)
+        img += rng.normal(0, 3.0, shape).astype(np.float32)
+        blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+        fd.append(FrameDetections(i, i / FPS, blobs.uv, diameter=blobs.diameter, peak=blobs.peak))
+        truth.append(samples.mean(axis=1))
+        sizes.append(blobs.diameter.max())
+    assert sizes[-1] > 1.8 * sizes[0]
+    tracks = link(fd)
+    assert len(tracks.targets) == 1 and len(tracks) == n
+    assert np.all(tracks.source == "detected") and not tracks.merged.any()
+
+
+def test_a_track_born_on_a_merged_blob_is_followed_but_not_trusted():
+    """Two targets stay one blob longer than the coast limit: a new track on it is not taken as a target."""
+    fd, truth = [], []
+    rng = np.random.default_rng(4)
+    together = range(30, 50)
+    for i in range(80):
+        a = np.array([40 + 3.0 * i, 100.0])
+        b = a + [0.0, 2.0 + 0.5 * max(together[0] - i, i - together[-1], 0)]
+        truth.append(np.stack([a, b]))
+        if i in together:
+            uv, peak, diameter = ((a + b) / 2)[None], np.array([150.0]), np.array([8.5])
+        else:
+            uv, peak, diameter = np.stack([a, b]), np.full(2, 140.0), np.full(2, 6.0)
+        uv = uv + rng.normal(0, 0.05, uv.shape)
+        fd.append(FrameDetections(i, i / FPS, uv, peak=peak * rng.uniform(0.95, 1.05, len(peak)),
+                                  diameter=diameter))
+    truth = np.array(truth)
+    tracks = link(fd)
+    inside = np.isin(tracks.frame, together)
+    assert inside.any() and np.all(tracks.source[inside] == "predicted") and np.all(tracks.merged[inside])
+    detected = tracks.source == "detected"
+    offsets = truth[tracks.frame[detected]] - tracks.uv[detected][:, None, :]  # (rows, 2 targets, 2)
+    err = np.hypot(offsets[..., 0], offsets[..., 1]).min(axis=1)
+    assert err.max() < 0.3
+
+
+def test_blob_sizes_must_match_the_detections():
+    fd = [FrameDetections(0, 0.0, np.zeros((2, 2)), diameter=np.ones(3), peak=np.ones(2))]
+    with pytest.raises(InputError, match="diameters"):
+        list(link_iter(fd))
+
+
+def test_tracks2d_without_merged_column_reads_all_false():
+    tracks = Tracks2D(np.arange(3), np.zeros(3), np.array(["A", "A", "B"]), np.zeros(3), np.zeros(3),
+                      np.array(["detected"] * 3))
+    assert tracks.merged.tolist() == [False, False, False]
+    assert tracks.for_target("A").merged.shape == (2,) and tracks.merged_frames() == {}
+
+
+def _pulled_blob(pull_px, separation_px=5.0, sizes=False):
+    """Two tracks side by side; in frames 30-32 one blob, ``pull_px`` from the first towards the second."""
+    rng = np.random.default_rng(6)
+    fd = []
+    for i in range(60):
+        a, b = np.array([40 + 2.0 * i, 100.0]), np.array([40 + 2.0 * i, 100.0 + separation_px])
+        one = i in (30, 31, 32)
+        uv = (a + [0.0, pull_px])[None] if one else np.stack([a, b])
+        kw = {"peak": np.full(len(uv), 150.0 if one else 140.0),
+              "diameter": np.full(len(uv), 8.0 if one else 6.0)} if sizes else {}
+        fd.append(FrameDetections(i, i / FPS, uv + rng.normal(0, 0.05, uv.shape), **kw))
+    return link(fd)
+
+
+def test_a_merged_blob_pulled_towards_an_unseen_neighbour_is_withheld():
+    """1.5 px from one track (inside its gate), 3.5 px from the other (outside its gate): pulled 2.3 σ."""
+    merged = [30, 31, 32]
+    tracks = _pulled_blob(1.5)
+    assert len(tracks.targets) == 2
+    rows = np.isin(tracks.frame, merged)
+    assert rows.sum() == 6 and np.all(tracks.source[rows] == "predicted") and np.all(tracks.merged[rows])
+    assert {k: v.tolist() for k, v in tracks.merged_frames().items()} == {n: merged for n in tracks.targets}
+    assert np.all(tracks.source[~rows] == "detected")
+    # 0.85 px off, 3.15 px from the other: within the prediction's own
+    # uncertainty (σ ≈ 0.65 px here), so only the blob's brightness tells.
+    assert (_pulled_blob(0.85, 4.0).source[rows] == "detected").any()
+    with_sizes = _pulled_blob(0.85, 4.0, sizes=True)
+    assert np.all(with_sizes.source[rows] == "predicted") and np.all(with_sizes.merged[rows])

@@ -21,6 +21,7 @@ __all__ = [
     "outside_volume",
     "timing_warnings",
     "calibration_warnings",
+    "merged_warnings",
     "point_warnings",
 ]
 
@@ -135,6 +136,29 @@ def timing_warnings(camera: str, scans) -> list[str]:
                 f"{scan.path} ({listing}; frames {shown}); their times come from the camera's fitted rate"
             )
     return out
+
+
+def merged_warnings(camera: str, tracks) -> list[str]:
+    """Targets whose image merged with another's in a camera, and in which frames.
+
+    ``tracks`` is the camera's Tracks2D with the final target names; its
+    ``merged`` rows are ``predicted``, so they never enter 3D.
+    """
+    out = []
+    for name, frames in tracks.merged_frames().items():
+        out.append(f"{camera}: target {name}: its image merged with another target's in {len(frames)} "
+                   f"frame(s) ({_frame_runs(frames)}); its position there is the tracker's prediction, "
+                   "not used in 3D")
+    return out
+
+
+def _frame_runs(frames: np.ndarray, shown: int = 4) -> str:
+    """Sorted frame numbers as runs, ``"33-43, 57"``; the first ``shown`` runs, then "…"."""
+    breaks = np.flatnonzero(np.diff(frames) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    stops = np.concatenate([breaks, [len(frames) - 1]])
+    runs = [f"{frames[a]}" if a == b else f"{frames[a]}-{frames[b]}" for a, b in zip(starts, stops)]
+    return ", ".join(runs[:shown]) + (", …" if len(runs) > shown else "")
 
 
 def calibration_warnings(names, calibrated, dlt) -> list[str]:

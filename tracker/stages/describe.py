@@ -68,13 +68,16 @@ def tracking(stage, results) -> None:
         })
 
 
-def naming(stage, result) -> None:
-    """Cross-camera names and how well each camera's rays met."""
+def naming(stage, result, cameras, named_tracks) -> None:
+    """Cross-camera names, how well each camera's rays met, and targets whose images merged."""
     stage.figure("cameras_per_target", dict(result.cameras_per_target))
     if result.costs:
         stage.figure("median_join_residual_px", round(float(np.median(list(result.costs.values()))), 3))
     for text in result.warnings:
         stage.warn(text)
+    for camera, tracks in zip(cameras, named_tracks):
+        for text in checks.merged_warnings(camera, tracks):
+            stage.warn(text)
 
 
 def points(stage, result, structure, cutoff_hz: float | None = None) -> None:

@@ -8,6 +8,8 @@ all. Nothing here computes anything new.
 from __future__ import annotations
 
 import concurrent.futures
+import functools
+import sys
 from typing import Sequence
 
 import numpy as np
@@ -17,7 +19,6 @@ from tracker.formats.calibration_json import Calibration, CameraCalibration
 from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
 from tracker.stages.plots import render_angles, render_trajectories
 from tracker.stages.track import CameraResult, control_point_rows
-from tracker.stages.workers import run_soon
 
 __all__ = ["timestamps_table", "tracks2d_table", "write_2d", "write_all"]
 
@@ -86,11 +87,12 @@ def _angles_table(angles) -> AnglesTable:
 def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
     """Every output file of ``cine3d process``.
 
-    With ``plotter`` (a :class:`tracker.stages.workers.WorkerPool`), the
-    plots are drawn in its worker while this process writes the tables.
+    With ``plotter`` (a :class:`tracker.stages.workers.WorkerPool`), its
+    worker draws the plots while this process writes the tables; the angles
+    plot is drawn here too if matplotlib is imported here already.
     """
     structure = options.structure
-    plots = _draw_plots(result, structure, plotter)
+    remote, here = _plan_plots(result, structure, plotter)
     write_2d(trial, result.camera_results, named_tracks, structure)
     trial.save_calibration(_calibration(result, structure))
     trial.save_points3d(_points_table(result.points), unit=structure.unit)
@@ -101,21 +103,33 @@ def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
         "videos": ", ".join(str(v) for v in options.videos),
         "structure": f"{len(structure.names)} control points",
     }))
-    for future in plots:
-        for name, png in future.result().items():
+    drawn = [draw() for draw in here] + [future.result() for future in remote]
+    for plots in drawn:
+        for name, png in plots.items():
             trial.save_plot(name, png)
 
 
-def _draw_plots(result, structure: Structure, plotter) -> list[concurrent.futures.Future]:
-    """Futures of ``{plot name: PNG bytes}``: drawn by ``plotter``'s worker, or here and now."""
-    plots = []
+def _plan_plots(result, structure: Structure, plotter) -> tuple[list[concurrent.futures.Future], list]:
+    """The plots to draw: Futures of ``{name: PNG}`` handed to ``plotter``, and calls to make here.
+
+    Without ``plotter`` everything is drawn here. With it, the worker draws
+    the trajectories; the angles too, unless matplotlib is imported here
+    already (this process was idle at the end of the scan), when they are
+    drawn here alongside.
+    """
+    jobs = []
     points = result.points
     if len(points.times):
-        plots.append(run_soon(plotter, _trajectory_plots, points.times, points.names, points.filtered, structure.points))
+        jobs.append(functools.partial(_trajectory_plots, points.times, points.names, points.filtered,
+                                      structure.points))
     if result.angles is not None:
         angles = _angles_table(result.angles)
-        plots.append(run_soon(plotter, _angle_plots, angles.time, angles.unfiltered, angles.filtered))
-    return plots
+        jobs.append(functools.partial(_angle_plots, angles.time, angles.unfiltered, angles.filtered))
+    if plotter is None:
+        return [], jobs
+    n_remote = 1 if "matplotlib.backends.backend_agg" in sys.modules else len(jobs)
+    remote = [plotter.submit(job.func, *job.args) for job in jobs[:n_remote]]
+    return remote, jobs[n_remote:]
 
 
 def _trajectory_plots(times, names, points, structure_points) -> dict[str, bytes]:

@@ -244,8 +244,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
 
     report = Report()
     with timed_stage("scan", report) as stage:  # identification and tracking too, in the same lanes
-        # A worker draws the plots at the end: it imports matplotlib as soon
-        # as it has no camera left, while this process finishes its own.
+        # The plots are drawn at the end: a lane imports matplotlib as soon as
+        # it has no camera left, while another finishes its own.
         outcomes = run_cameras(options, names, trial, pool=pool, then=import_matplotlib)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         describe.scans(stage, [o.motion for o in outcomes], calibration)
@@ -254,16 +254,16 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         dlt = _calibrate(calibrated, names, options.structure)
         describe.calibration(calibrate_stage, names, calibrated, dlt)
         # The leave-out validation feeds only the report and calibration.json:
-        # a worker works it out while this process names and reconstructs.
+        # an idle worker works it out while this process names and reconstructs.
         validating = run_soon(pool, checks.validate_calibration, [c.identification for c in calibrated],
-                              options.structure)
+                              options.structure, when_idle=True)
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
         naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
-        describe.naming(stage, naming)
+        describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names)
         points = reconstruct(dlt, named, options.reconstruct)

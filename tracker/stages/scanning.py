@@ -215,9 +215,10 @@ def run_camera_jobs(
         decode) everything runs here. Jobs whose scans are all cached run
         here first.
     then : callable, optional
-        With ``pool``: handed to the workers as soon as no camera is left for
-        them, while this process may still be scanning (e.g. an import a
-        later stage needs there).
+        With ``pool``: what a lane does once no camera is left for it, e.g.
+        an import a later stage needs there. The workers are handed it
+        always; this process calls it only while workers are still scanning
+        (when it would otherwise wait).
 
     Returns
     -------
@@ -286,7 +287,7 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then
 
     def remote_lane(i: int | None) -> None:
         while i is not None:
-            record(i, pool.submit(_run_camera, jobs[i], params).result)
+            record(i, lambda i=i: pool.submit(_run_camera, jobs[i], params).result())
             i = next_job()
         if then is not None:
             pool.submit(then)
@@ -317,6 +318,8 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then
                 record(i, lambda i=i: _run_camera(jobs[i], params))
             while (i := next_job()) is not None:
                 record(i, lambda i=i: _run_camera(jobs[i], params))
+        if then is not None and any(lane.is_alive() for lane in lanes):
+            then()  # this core is free while the workers finish
         for lane in lanes:
             lane.join()
     finally:

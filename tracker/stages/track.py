@@ -422,11 +422,14 @@ def track_targets(
     timeline = scan.timeline
     detections = []
     for i in frames:
-        uv = scan.frame_uv(int(i))
+        rows = slice(scan.offsets[i], scan.offsets[i + 1])
+        uv, diameter, peak = scan.uv[rows], scan.diameter[rows], scan.peak[rows]
         if exclude is not None and len(uv) and len(exclude):
-            near = np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1)
-            uv = uv[near > exclude_radius_px]
-        detections.append(FrameDetections(frame=int(i), time=float(timeline.time[i]), uv=uv))
+            keep = np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1) > exclude_radius_px
+            uv, diameter, peak = uv[keep], diameter[keep], peak[keep]
+        # The blobs' sizes let the tracker tell two targets' images merged into one.
+        detections.append(FrameDetections(frame=int(i), time=float(timeline.time[i]), uv=uv,
+                                          diameter=diameter, peak=peak))
     frame_set = {int(i) for i in frames}
     manual = [m for m in manual if m.frame in frame_set]
     return link(detections, params.tracking, manual=manual)

@@ -68,18 +68,31 @@ class WorkerPool:
         # A worker starts (and imports) on its first job: one for each, now.
         self._starting = [executor.submit(int) for _ in range(size)]
 
+        self._submitted = list(self._starting)
+
     def ready(self) -> bool:
         """True once every worker has started and imported what the cameras' work needs."""
         return all(future.done() for future in self._starting)
 
+    def idle(self) -> bool:
+        """True when every job handed to the workers so far is done."""
+        self._submitted = [future for future in self._submitted if not future.done()]
+        return not self._submitted
+
     def submit(self, fn: Callable, *args, **kwargs) -> concurrent.futures.Future:
         """Run ``fn(*args, **kwargs)`` in a worker (arguments and result are pickled)."""
-        return self.executor.submit(fn, *args, **kwargs)
+        future = self.executor.submit(fn, *args, **kwargs)
+        self._submitted.append(future)
+        return future
 
 
-def run_soon(pool: WorkerPool | None, fn: Callable, *args) -> concurrent.futures.Future:
-    """``fn(*args)`` in one of ``pool``'s workers, or here and now without a pool: a Future either way."""
-    if pool is not None:
+def run_soon(pool: WorkerPool | None, fn: Callable, *args, when_idle: bool = False) -> concurrent.futures.Future:
+    """``fn(*args)`` in one of ``pool``'s workers, or here and now: a Future either way.
+
+    Here and now without a pool, or with ``when_idle`` while the workers are
+    still busy (with work this process would otherwise wait for).
+    """
+    if pool is not None and not (when_idle and not pool.idle()):
         return pool.submit(fn, *args)
     future: concurrent.futures.Future = concurrent.futures.Future()
     future.set_result(fn(*args))
