@@ -1,19 +1,21 @@
-"""Every camera's 2D part, one worker process per camera, reusing cached scans.
+"""Every camera's 2D part, the cameras in parallel, reusing cached scans.
 
 Scanning (decode + lights + blobs) is the only stage that touches pixels and
 the slowest one. Each camera is one job that scans its video (and its
-separate calibration video, if any) and then, in the same worker process,
+separate calibration video, if any) and then, in the same process,
 identifies the control points and tracks the targets from that scan, so the
 cameras' identification and tracking run in parallel with each other and
 overlap the other cameras' decoding. Up to the number of cores run at once:
-this process is one lane and worker processes are the others, the longest
-videos first; progress goes through a queue to one progress bar.
+this process is one lane and worker processes (:mod:`tracker.stages.workers`)
+are the others, the longest videos first; progress goes through a queue to
+one progress bar.
 
 A scan is cached in the trial folder with a fingerprint of the video file and
 the detection options, so a re-run whose videos did not change reads the
 cache instead of decoding again; the cameras whose scans are all cached are
-identified and tracked in this process (a spawned worker's imports would
-cost more than the work).
+identified and tracked on the lanes too once the workers have started, and
+in this process while they are still starting (their start would cost more
+than the work).
 
 A user's error in identification or tracking is not raised in the worker but
 returned in the camera's :class:`CameraOutcome`, so that the caller raises
@@ -211,9 +213,10 @@ def run_camera_jobs(
         A tqdm bar on stderr over all frames being decoded.
     pool : WorkerPool, optional
         With it, this process and the pool's workers each take a job at a
-        time, the longest videos first. Without it (or with only one video to
-        decode) everything runs here. Jobs whose scans are all cached run
-        here first.
+        time, the longest videos first, then the cameras whose scans are all
+        cached (those run here first instead while the workers are still
+        starting). Without it, or with one job to share, everything runs
+        here.
     then : callable, optional
         With ``pool``: what a lane does once no camera is left for it, e.g.
         an import a later stage needs there. The workers are handed it
@@ -238,14 +241,17 @@ def run_camera_jobs(
     total = sum(frames.values()) if all(frames.values()) else None
     bar = tqdm(total=total if todo else 0, unit="frame", desc="decoding",
                disable=not show_progress or not todo, leave=False)
+    # Started workers share the cached cameras too (identification and
+    # tracking); a worker still starting up would only delay them.
+    shared, here_first = (todo + cached, []) if pool is not None and pool.ready() else (todo, cached)
     try:
         with logging_redirect_tqdm():  # log lines above the bar, not through it
-            if pool is None or len(todo) <= 1:
+            if pool is None or len(shared) <= 1:
                 if pool is not None and then is not None:
                     pool.submit(then)  # the workers have nothing else to do
                 _run_here(jobs, cached + todo, params, bar, outcomes)
             else:
-                _run_lanes(jobs, todo, cached, params, bar, pool, outcomes, then)
+                _run_lanes(jobs, shared, here_first, params, bar, pool, outcomes, then)
     finally:
         bar.close()
     return [outcomes[i] for i in range(len(jobs))]
@@ -261,8 +267,8 @@ def _run_here(jobs, order, params, bar, outcomes) -> None:
                 bar.update(local.get())
 
 
-def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then=None) -> None:
-    """Run ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
+def _run_lanes(jobs, todo, here_first, params, bar, pool: WorkerPool, outcomes, then=None) -> None:
+    """Run ``jobs[here_first]`` here, and ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
 
     Each lane takes the next job in ``todo`` when it is free. This process is
     a lane of its own because it has imported everything already. The first
@@ -314,7 +320,7 @@ def _run_lanes(jobs, todo, cached, params, bar, pool: WorkerPool, outcomes, then
             lane.start()
         pumper.start()
         with progress_to(pool.progress):
-            for i in cached + ([] if here is None else [here]):
+            for i in here_first + ([] if here is None else [here]):
                 record(i, lambda i=i: _run_camera(jobs[i], params))
             while (i := next_job()) is not None:
                 record(i, lambda i=i: _run_camera(jobs[i], params))
