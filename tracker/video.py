@@ -285,11 +285,14 @@ class VideoReader:
 
 
 def _stretch_limited(luma: np.ndarray) -> np.ndarray:
-    """Limited-range luma (H, W) uint8 as full-range grey: ``round((Y − 16) · 255 / 219)``, saturated.
+    """Limited-range luma (H, W) uint8 as full-range grey, in place: ``round((Y − 16) · 255 / 219)``, saturated.
 
-    Two saturating OpenCV passes; cv2.LUT gives the same bytes at 1.5× the cost.
+    Two saturating OpenCV passes; cv2.LUT gives the same bytes at 1.5× the
+    cost. In place, because a fresh 1.3 Mpx image per pass costs more in
+    page faults than the arithmetic (the frames are kept in batches).
     """
-    return cv2.multiply(cv2.subtract(luma, _LIMITED_BLACK), 1.0, scale=255 / _LIMITED_SPAN)
+    cv2.subtract(luma, _LIMITED_BLACK, dst=luma)
+    return cv2.multiply(luma, 1.0, dst=luma, scale=255 / _LIMITED_SPAN)
 
 
 def read_all_frames(path) -> np.ndarray:
