@@ -196,7 +196,7 @@ def _demo_text(out: Path, result, c: DemoComparison, truth) -> str:
         f"  {out / 'points3d.csv'}     3D trajectories (and points3d.c3d)",
         f"  {out / 'angles.csv'}       ankle angles, unfiltered and filtered",
         f"  {out / 'report.txt'}       what was done, with {len(result.warnings)} WARNING line(s)",
-        f"  {out}/*.png                trajectories and angles plots",
+        f"  {out / '*.png'}            trajectories and angles plots",
         f"  inputs a person would write: {out / 'corrections.csv'}, {out / 'jca.toml'}",
     ]
     return "\n".join(lines)
