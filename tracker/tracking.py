@@ -965,12 +965,12 @@ def link(
                 keep_track[k] = False
                 static.append(centre)
     if static:
-        log.info("link: %d static spot(s) dropped at %s", len(static), np.round(static, 1).tolist())
+        log.debug("link: %d static spot(s) dropped at %s", len(static), np.round(static, 1).tolist())
     # A track born on a merged blob that never split has no measured row: it
     # tells nothing of any one target.
     unmeasured = np.bincount(inverse[measured], minlength=numbers.size) == 0
     if unmeasured.any():
-        log.info("link: %d track(s) of merged blobs only dropped (frames %s)", int(unmeasured.sum()),
+        log.debug("link: %d track(s) of merged blobs only dropped (frames %s)", int(unmeasured.sum()),
                  "; ".join(_frame_runs(np.sort(frame[inverse == k])) for k in np.flatnonzero(unmeasured)))
         keep_track &= ~unmeasured
     keep = keep_track[inverse]
@@ -1000,7 +1000,7 @@ def link(
     )
     withheld = tracks.merged_frames()
     if withheld:
-        log.info("link: merged blobs withheld (the targets coast, rows 'predicted'): %s",
+        log.debug("link: merged blobs withheld (the targets coast, rows 'predicted'): %s",
                  "; ".join(f"{name} frames {_frame_runs(f)}" for name, f in withheld.items()))
     return tracks
 
