@@ -26,6 +26,7 @@ finished first.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import logging
@@ -295,8 +296,9 @@ def _run_lanes(jobs, todo, here_first, params, bar, pool: WorkerPool, outcomes, 
         while i is not None:
             record(i, lambda i=i: pool.submit(_run_camera, jobs[i], params).result())
             i = next_job()
-        if then is not None:
-            pool.submit(then)
+        if then is not None and not stop.is_set():
+            with contextlib.suppress(RuntimeError):  # the pool is shutting down: the run is ending
+                pool.submit(then)
 
     stop = threading.Event()
 
