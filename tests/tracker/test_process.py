@@ -6,6 +6,8 @@ intersection → filtering → angles.
 """
 
 import dataclasses
+import logging
+import time
 from pathlib import Path
 
 import cv2
@@ -20,6 +22,7 @@ from tracker.stages.demo import compare_with_truth, write_demo_inputs
 from tracker.stages.process import ProcessOptions, run_process
 from tracker.corrections import read_corrections
 from tracker.formats.jca_toml import read_jca_toml
+from tracker.stages.workers import worker_pool
 from tracker.trial import TrialFolder
 
 OUTPUTS = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d",
@@ -233,7 +236,7 @@ def test_three_cameras_name_and_intersect_together(tmp_path):
     assert comparison.rms_error < 0.1 and comparison.coverage >= 0.99 and comparison.invented == 0
 
 
-def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path):
+def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path, caplog):
     truth = render_trial(standard_trial("small", seed=6, calibration_videos=True), tmp_path / "videos")
     corrections, jca_path = write_demo_inputs(tmp_path, truth)
     out = tmp_path / "out"
@@ -248,6 +251,15 @@ def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path):
     written = (out / "points3d.csv").read_bytes()
     second = run_process(options, TrialFolder(out))  # every scan cached: identified and tracked here
     assert (out / "points3d.csv").read_bytes() == written
+    caplog.set_level(logging.INFO)
+    with worker_pool(1) as pool:  # started workers share the cached cameras
+        while not pool.ready():
+            time.sleep(0.05)
+        third = run_process(options, TrialFolder(out), pool=pool)
+    assert (out / "points3d.csv").read_bytes() == written
+    reused_in = {r.processName for r in caplog.records if "reusing the scan" in r.getMessage()}
+    assert "MainProcess" in reused_in and len(reused_in) == 2  # one camera here, one in the worker
+    assert [r.camera for r in third.camera_results] == [r.camera for r in first.camera_results]
     for a, b in zip(first.camera_results, second.camera_results):
         np.testing.assert_array_equal(a.identification.uv, b.identification.uv)
         np.testing.assert_array_equal(a.calibration_frames, b.calibration_frames)
