@@ -247,8 +247,7 @@ class VideoReader:
                         frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
                     if self._stretch:
                         frame = _stretch_limited(frame)
-                    if frame.shape != (self.info.height, self.info.width):
-                        raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+                    self._check_size(frame, index)
                     yield index, frame
                     index += 1
             finally:
@@ -267,13 +266,17 @@ class VideoReader:
                 frame = cv2.imdecode(packet.reshape(-1), cv2.IMREAD_GRAYSCALE)
                 if frame is None:  # a cut or damaged JPEG: the file is bad from here on
                     break
-                if frame.shape != (self.info.height, self.info.width):
-                    raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+                self._check_size(frame, index)
                 yield index, frame
                 index += 1
         finally:
             capture.release()
         self._check_count(index)
+
+    def _check_size(self, frame: np.ndarray, index: int) -> None:
+        """VideoError when a decoded frame is not the video's size."""
+        if frame.shape != (self.info.height, self.info.width):
+            raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
 
     def _check_count(self, decoded: int) -> None:
         """VideoError when no frame, or fewer than the container announced, decoded."""

@@ -128,7 +128,7 @@ def _plan_plots(result, structure: Structure, plotter) -> tuple[list[concurrent.
     if plotter is None:
         return [], jobs
     n_remote = 1 if "matplotlib.backends.backend_agg" in sys.modules else len(jobs)
-    remote = [plotter.submit(job.func, *job.args) for job in jobs[:n_remote]]
+    remote = [plotter.submit(job) for job in jobs[:n_remote]]
     return remote, jobs[n_remote:]
 
 
