@@ -27,12 +27,15 @@ inputs (video identity, options, corrections digest: see
 from __future__ import annotations
 
 import abc
+import contextlib
 import hashlib
 import io
 import json
 import logging
 import os
 import tempfile
+import uuid
+from collections.abc import Iterator, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -42,7 +45,9 @@ import numpy as np
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
 from tracker.formats.c3d import write_points_c3d
+from tracker.formats.output_set import JOURNAL, NEW, OLD, FolderLock, read_json, recover, remove_tree, sibling, switch_in
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
+from tracker.provenance import cine3d_version, file_fingerprint, file_sha256, fingerprint
 from tracker.formats.tables import (
     AnglesTable,
     Points3DTable,
@@ -74,57 +79,19 @@ FILE_NAMES: dict[str, str] = {
 """Artefact -> file name in the trial folder (SPEC §5)."""
 
 STAGES_FOLDER = "stages"
-MANIFEST = "manifest.json"
-_MIB = 1 << 20
+MANIFEST = "manifest.json"  # in stages/: per stage, the fingerprint of its inputs
+RUN_MANIFEST = "manifest.json"  # in the folder itself: the run that made the set (docs/files.md)
+RUN_MANIFEST_FORMAT = 1
 
 
-def fingerprint(*parts: Any) -> str:
-    """SHA-256 hex digest of JSON-able ``parts`` (canonical: sorted keys).
-
-    Parameters
-    ----------
-    *parts
-        Strings, numbers, lists, dicts (e.g. :func:`file_fingerprint`
-        results, option dataclasses turned into dicts, a corrections digest).
-        Anything else is hashed through its ``repr``.
-    """
-    text = json.dumps(parts, sort_keys=True, default=repr, separators=(",", ":"))
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+def _absolute(path: str | os.PathLike[str] | None) -> str | None:
+    return None if path is None else str(Path(path).resolve())
 
 
-def file_fingerprint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """A cheap identity of a (video) file: size, mtime and a hash of its ends.
-
-    Hashing the first and last MiB catches a replaced or re-encoded file
-    without reading a multi-gigabyte video.
-
-    Returns
-    -------
-    dict
-        ``{"path", "size", "mtime_ns", "sha256_ends"}``.
-
-    Raises
-    ------
-    ConfigError
-        If the file cannot be read.
-    """
-    path = Path(path)
-    try:
-        stat = path.stat()
-        digest = hashlib.sha256()
-        with open(path, "rb") as handle:
-            digest.update(handle.read(_MIB))
-            if stat.st_size > _MIB:
-                handle.seek(max(_MIB, stat.st_size - _MIB))
-                digest.update(handle.read(_MIB))
-    except OSError as err:
-        raise ConfigError(f"cannot read {path}: {err.strerror}; check the path") from err
-    return {
-        "path": str(path.resolve()),
-        "size": stat.st_size,
-        "mtime_ns": stat.st_mtime_ns,
-        "sha256_ends": digest.hexdigest(),
-    }
+def _is_output_name(name: str, listed: set[str]) -> bool:
+    """Whether a folder entry is a run's output (dropped when a new set comes in)."""
+    return (name in listed or name == RUN_MANIFEST or name in FILE_NAMES.values()
+            or (name.endswith(".png") and (name.startswith("trajectories_") or name == "angles.png")))
 
 
 def _digest(value: Any) -> str:
@@ -327,6 +294,114 @@ class _Artefacts(abc.ABC):
         if manifest.pop(stage, None) is not None:
             self._write_manifest(manifest)
 
+    # --- the run and its manifest ----------------------------------------
+    def note_video(self, path: str | os.PathLike[str], fingerprint_: str) -> None:
+        """Remember the :func:`file_fingerprint` of a video this run reads (for the run manifest)."""
+        self.__dict__.setdefault("_fingerprints", {})[str(Path(path).resolve())] = fingerprint_
+
+    @contextlib.contextmanager
+    def open_run(
+        self,
+        command: str,
+        videos: Sequence[str | os.PathLike[str]],
+        *,
+        cameras: Sequence[str],
+        calibration_videos: Sequence[str | os.PathLike[str]] | None = None,
+        corrections: str | os.PathLike[str] | None = None,
+        structure: str | os.PathLike[str] | None = None,
+        jca: str | os.PathLike[str] | None = None,
+        options: dict | None = None,
+    ) -> Iterator[None]:
+        """One run: the outputs saved in the block become the folder's set, whole, at its end.
+
+        Outputs saved in the block go to a staging area; leaving the block
+        without an exception writes ``manifest.json`` (:meth:`load_manifest`)
+        and switches the set in at once, dropping the files of an earlier
+        run that this run did not make. An exception (Ctrl-C too) discards
+        the staged outputs and leaves the earlier set as it was. The
+        ``stages/`` cache is written in place throughout. On disk a second
+        run into the same folder is refused while this one holds it.
+
+        Parameters
+        ----------
+        command : {"process", "track", "demo"}
+        videos : sequence of path
+            The motion videos, in camera order.
+        cameras : sequence of str
+            The cameras' names, in the same order.
+        calibration_videos : sequence of path, optional
+        corrections, structure, jca : path, optional
+            The person's input files (None: not given / the default).
+        options : dict, optional
+            The run's options (JSON-able).
+
+        Raises
+        ------
+        OutputError
+            Another run holds the folder, or the set cannot be written or
+            switched in (the earlier set stays).
+        """
+        run = {
+            "command": command,
+            "videos": [_absolute(v) for v in videos],
+            "calibration_videos": None if calibration_videos is None else [_absolute(v) for v in calibration_videos],
+            "cameras": list(cameras),
+            "corrections": _absolute(corrections),
+            "structure": _absolute(structure),
+            "jca": _absolute(jca),
+            "options": dict(options or {}),
+        }
+        with self._staged() as commit:
+            yield
+            commit(lambda files: self._run_manifest(run, files))
+
+    def _run_manifest(self, run: dict, files: dict[str, str]) -> dict[str, Any]:
+        """The manifest of ``run`` whose set holds ``files`` (relative name -> SHA-256)."""
+        noted = self.__dict__.get("_fingerprints", {})
+
+        def fingerprint_of(path: str | None) -> str | None:
+            return None if path is None else noted.get(path) or file_fingerprint(path)
+
+        calibration = run["calibration_videos"] or [None] * len(run["videos"])
+        cameras = [
+            {"name": name, "video": video, "fingerprint": fingerprint_of(video),
+             "calibration_video": cal, "calibration_fingerprint": fingerprint_of(cal)}
+            for name, video, cal in zip(run["cameras"], run["videos"], calibration)
+        ]
+        return {
+            "format": RUN_MANIFEST_FORMAT,
+            "cine3d_version": cine3d_version(),
+            "run_id": uuid.uuid4().hex,
+            "command": run["command"],
+            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "cameras": cameras,
+            "corrections": run["corrections"],
+            "structure": run["structure"],
+            "jca": run["jca"],
+            "options": run["options"],
+            "files": dict(sorted(files.items())),
+        }
+
+    @abc.abstractmethod
+    def _staged(self):
+        """Context manager of one run's staging; yields ``commit(build)``, ``build(files) -> manifest``."""
+
+    def load_manifest(self) -> dict[str, Any]:
+        """The run manifest ``manifest.json`` of the set in the folder (docs/files.md).
+
+        Raises
+        ------
+        ConfigError
+            If there is none (no run finished here) or it is unreadable.
+        """
+        manifest = self._load(RUN_MANIFEST, lambda path: read_json(Path(path)))
+        if manifest is None or manifest.get("format") != RUN_MANIFEST_FORMAT:
+            raise ConfigError(f"{RUN_MANIFEST} of the output folder is unreadable; run cine3d process again")
+        return manifest
+
+    def manifest_exists(self) -> bool:
+        return self._exists(RUN_MANIFEST)
+
 
 class TrialFolder(_Artefacts):
     """A trial's output folder on disk.
@@ -345,6 +420,7 @@ class TrialFolder(_Artefacts):
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         self.stages = self.path / STAGES_FOLDER
+        self._recover_if_interrupted()  # first: it may put stages/ back
         try:
             self.stages.mkdir(parents=True, exist_ok=True)
         except OSError as err:
@@ -354,6 +430,7 @@ class TrialFolder(_Artefacts):
             ) from err
         if not os.access(self.stages, os.W_OK | os.X_OK):
             raise OutputError(f"output folder {self.path} is not writable; choose an --out folder you can write")
+        self._staging: Path | None = None  # where a run's outputs go until they are switched in
 
     def __repr__(self) -> str:
         return f"TrialFolder({str(self.path)!r})"
@@ -370,17 +447,61 @@ class TrialFolder(_Artefacts):
         """Where plot ``name`` lives (``.png`` added when missing)."""
         return self.path / self._plot_key(name)
 
+    def _where(self, key: str) -> Path:
+        """The file of ``key``: in the staging folder while a run is open (``stages/`` always in place)."""
+        if self._staging is not None and not key.startswith(STAGES_FOLDER + "/"):
+            return self._staging / key
+        return self.path / key
+
     def _save(self, key: str, writer, value) -> None:
-        writer(self.path / key, value)
+        writer(self._where(key), value)
 
     def _load(self, key: str, reader):
-        path = self.path / key
+        path = self._where(key)
         if not path.exists():
             raise ConfigError(f"{path} does not exist; run the stage that makes it first")
         return reader(path)
 
     def _exists(self, key: str) -> bool:
-        return (self.path / key).is_file()
+        return self._where(key).is_file()
+
+    def _recover_if_interrupted(self) -> None:
+        """Bring back one whole set now if a run was stopped mid-switch (unless a run holds the folder)."""
+        folder = self.path.resolve()
+        if not folder.parent.is_dir() or not any(sibling(folder, s).exists() for s in (NEW, OLD, JOURNAL)):
+            return
+        with contextlib.suppress(OutputError), FolderLock(folder):
+            recover(folder, RUN_MANIFEST)
+
+    @contextlib.contextmanager
+    def _staged(self):
+        folder = self.path.resolve()
+        with FolderLock(folder):
+            recover(folder, RUN_MANIFEST)
+            staging = sibling(folder, NEW)
+            try:
+                staging.mkdir()
+            except OSError as err:
+                raise OutputError(
+                    f"cannot make the staging folder {staging}: {err.strerror}; "
+                    "choose an --out folder whose parent folder you can write"
+                ) from err
+            self._staging = staging
+            try:
+                yield lambda build: self._switch_in(folder, staging, build)
+            finally:
+                self._staging = None
+                remove_tree(staging)
+
+    def _switch_in(self, folder: Path, staging: Path, build) -> None:
+        """Write the manifest of the staged files, then make them the folder's set."""
+        files = {str(p.relative_to(staging)): file_sha256(p) for p in sorted(staging.rglob("*")) if p.is_file()}
+        manifest = build(files)
+        atomic_write_text(staging / RUN_MANIFEST, json.dumps(manifest, indent=2) + "\n")
+        earlier = read_json(folder / RUN_MANIFEST) or {}
+        listed = {name.split("/")[0] for name in earlier.get("files", {})}
+        switch_in(folder, staging, manifest["run_id"], lambda name: _is_output_name(name, listed))
+        logger.debug("switched in run %s: %d files in %s", manifest["run_id"], len(files), folder)
 
     def _manifest(self) -> dict[str, Any]:
         path = self.stages / MANIFEST
@@ -411,6 +532,7 @@ class MemoryTrial(_Artefacts):
         self.files: dict[str, bytes] = {}
         self.manifest: dict[str, Any] = {}
         self._scratch: tempfile.TemporaryDirectory | None = None
+        self._produced: set[str] | None = None  # the outputs saved by the open run
 
     def __repr__(self) -> str:
         return f"MemoryTrial({len(self.files)} files)"
@@ -437,6 +559,8 @@ class MemoryTrial(_Artefacts):
             path = Path(folder) / Path(key).name
             writer(path, value)
             self.files[key] = path.read_bytes()
+        if self._produced is not None:
+            self._produced.add(key)
 
     def _load(self, key: str, reader):
         if key not in self.files:
@@ -454,3 +578,23 @@ class MemoryTrial(_Artefacts):
 
     def _write_manifest(self, manifest: dict[str, Any]) -> None:
         self.manifest = json.loads(json.dumps(manifest))
+
+    @contextlib.contextmanager
+    def _staged(self):
+        before = dict(self.files)
+        self._produced = set()
+
+        def commit(build) -> None:
+            produced = {key: self.files[key] for key in sorted(self._produced)}
+            manifest = build({key: hashlib.sha256(data).hexdigest() for key, data in produced.items()})
+            cache = {key: data for key, data in self.files.items() if key.startswith(STAGES_FOLDER + "/")}
+            self.files = {**cache, **produced, RUN_MANIFEST: (json.dumps(manifest, indent=2) + "\n").encode()}
+
+        try:
+            yield commit
+        except BaseException:
+            cache = {key: data for key, data in self.files.items() if key.startswith(STAGES_FOLDER + "/")}
+            self.files = {**{k: v for k, v in before.items() if not k.startswith(STAGES_FOLDER + "/")}, **cache}
+            raise
+        finally:
+            self._produced = None

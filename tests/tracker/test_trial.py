@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -94,15 +95,20 @@ def test_manifest_survives_reopening_and_corruption(tmp_path):
     assert not TrialFolder(tmp_path / "out").is_fresh("calibrate", "f1")
 
 
-def test_file_fingerprint_sees_changes(tmp_path):
+def test_file_fingerprint_is_the_content(tmp_path):
     video = tmp_path / "cam1.avi"
-    video.write_bytes(bytes(range(256)) * 10_000)  # 2.5 MB: first and last MiB differ from the middle
-    first = file_fingerprint(video)
-    assert first["size"] == 2_560_000 and fingerprint(first) == fingerprint(file_fingerprint(video))
-    data = bytearray(video.read_bytes())
-    data[-1] ^= 0xFF  # same size; last MiB changed
+    data = bytearray(bytes(range(256)) * 40_000)  # 10 MB: more than one read of the hash
     video.write_bytes(bytes(data))
-    assert file_fingerprint(video)["sha256_ends"] != first["sha256_ends"]
+    first = file_fingerprint(video)
+    stat = video.stat()
+    copy = tmp_path / "elsewhere.avi"
+    copy.write_bytes(bytes(data))
+    assert first.startswith("blake2b:") and file_fingerprint(copy) == first  # the content, not the name
+    data[5_000_123] ^= 0x04  # one bit in the middle; same size, time stamp restored
+    video.write_bytes(bytes(data))
+    os.utime(video, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert video.stat().st_size == stat.st_size and video.stat().st_mtime_ns == stat.st_mtime_ns
+    assert file_fingerprint(video) != first
     with pytest.raises(ConfigError, match="cannot read"):
         file_fingerprint(tmp_path / "missing.avi")
 

@@ -24,7 +24,7 @@ from typing import IO
 
 from tracker.errors import OutputError
 
-__all__ = ["atomic_path", "atomic_open", "atomic_write_text", "atomic_write_bytes"]
+__all__ = ["atomic_path", "atomic_open", "atomic_write_text", "atomic_write_bytes", "fsync_folder"]
 
 logger = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ def _default_mode() -> int:
     return 0o666 & ~mask
 
 
-def _fsync_folder(folder: Path) -> None:
+def fsync_folder(folder: Path) -> None:
     """Flush the folder entry so the rename survives a power cut (POSIX only)."""
     if os.name != "posix":
         return
@@ -121,7 +121,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
-    _fsync_folder(folder)
+    fsync_folder(folder)
     logger.debug("wrote %s", final)
 
 

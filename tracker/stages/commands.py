@@ -9,6 +9,9 @@ returns the exit status.
 from __future__ import annotations
 
 import argparse
+import functools
+import signal
+import threading
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE
@@ -62,7 +65,32 @@ def load_options(args: argparse.Namespace):
         jca=_jca(args.jca, structure.unit),
         reconstruct=reconstruct,
         show_progress=not args.quiet,
+        structure_path=args.structure,
     )
+
+
+def _terminated(number, frame) -> None:
+    raise KeyboardInterrupt(f"signal {number}")
+
+
+def stops_cleanly(command):
+    """Run ``command`` with SIGTERM acting like Ctrl-C, so an ended run cleans up as an interrupted one.
+
+    Python's default for SIGTERM ends the process on the spot; as an
+    exception it lets the output folder discard the unfinished set and the
+    workers be stopped (see :mod:`tracker.formats.output_set`).
+    """
+    @functools.wraps(command)
+    def run(args: argparse.Namespace) -> int:
+        if threading.current_thread() is not threading.main_thread():
+            return command(args)
+        previous = signal.signal(signal.SIGTERM, _terminated)
+        try:
+            return command(args)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+
+    return run
 
 
 def _say(args, text: str) -> None:
@@ -70,6 +98,7 @@ def _say(args, text: str) -> None:
         print(text)
 
 
+@stops_cleanly
 def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
     from tracker.stages.workers import spare_cores, worker_pool
@@ -85,6 +114,7 @@ def process_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@stops_cleanly
 def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
     from tracker.stages.single import run_track
@@ -96,6 +126,7 @@ def track_command(args: argparse.Namespace) -> int:
         structure=_structure(args.structure),
         corrections=_corrections(args.corrections),
         show_progress=not args.quiet,
+        structure_path=args.structure,
     )
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
                f"{len(set(result.tracks.target))} targets; control points "
@@ -103,6 +134,7 @@ def track_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@stops_cleanly
 def demo_command(args: argparse.Namespace) -> int:
     """``cine3d demo``: render the standard trial and process it."""
     from tracker.stages.demo import run_demo

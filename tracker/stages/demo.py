@@ -165,7 +165,7 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True) -> st
             jca=jca,
             show_progress=show_progress,
         )
-        result = run_process(options, trial, pool=pool)
+        result = run_process(options, trial, pool=pool, command="demo")
     comparison = compare_with_truth(result, truth, options.structure, jca)
     return _demo_text(out, result, comparison, truth)
 

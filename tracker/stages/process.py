@@ -75,6 +75,8 @@ class ProcessOptions:
     naming : NamingParams
     reconstruct : ReconstructParams
     show_progress : bool
+    structure_path : Path or None
+        The file ``structure`` was read from (None: the default), for the run manifest.
     """
 
     videos: tuple[Path, ...]
@@ -87,6 +89,19 @@ class ProcessOptions:
     naming: NamingParams = field(default_factory=NamingParams)
     reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
     show_progress: bool = True
+    structure_path: Path | None = None
+
+    def manifest_record(self) -> dict:
+        """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
+        r = self.reconstruct
+        return {
+            "videos": self.videos,
+            "calibration_videos": self.calibration_videos,
+            "corrections": None if self.corrections is None else self.corrections.source,
+            "structure": self.structure_path,
+            "jca": None if self.jca is None else self.jca.source,
+            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
+        }
 
 
 @dataclass(frozen=True)
@@ -203,7 +218,8 @@ def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Str
     return cameras
 
 
-def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None) -> ProcessResult:
+def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None,
+                command: str = "process") -> ProcessResult:
     """Run the whole chain and write every output into ``trial``'s folder.
 
     Parameters
@@ -216,6 +232,8 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
         :func:`tracker.stages.workers.spare_cores`); without it the run
         starts its own. A caller that opens the pool early lets the workers
         import while it does.
+    command : str
+        The command named in the run manifest (``"demo"`` from the demo).
 
     Raises
     ------
@@ -232,10 +250,12 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
     names = camera_names(options.videos)
     if options.corrections is not None:
         options.corrections.check_cameras(names)
-    if pool is not None:
-        return _run_stages(options, names, trial, pool)
-    with worker_pool(spare_cores(len(names))) as pool:
-        return _run_stages(options, names, trial, pool)
+    # One output set: written whole at the end, or the earlier one stays.
+    with trial.open_run(command, cameras=names, **options.manifest_record()):
+        if pool is not None:
+            return _run_stages(options, names, trial, pool)
+        with worker_pool(spare_cores(len(names))) as pool:
+            return _run_stages(options, names, trial, pool)
 
 
 def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: WorkerPool | None) -> ProcessResult:

@@ -10,9 +10,10 @@ this process is one lane and worker processes (:mod:`tracker.stages.workers`)
 are the others, the longest videos first; progress goes through a queue to
 one progress bar.
 
-A scan is cached in the trial folder with a fingerprint of the video file and
-the detection options, so a re-run whose videos did not change reads the
-cache instead of decoding again; the cameras whose scans are all cached are
+A scan is cached in the trial folder under a key made of the video's content
+fingerprint and the detection options (:mod:`tracker.formats.scan_npz`), so
+a re-run whose videos did not change reads the cache instead of decoding
+again, and a cache that does not match or does not load is scanned again; the cameras whose scans are all cached are
 identified and tracked on the lanes too once the workers have started, and
 in this process while they are still starting (their start would cost more
 than the work).
@@ -28,9 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import logging
-import os
 import queue as queue_module
 import threading
 from pathlib import Path
@@ -70,11 +69,12 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class ScanJob:
-    """One video to scan: its camera name, path and cache file."""
+    """One video to scan: its camera name, path, cache file and cache key."""
 
     camera: str
     path: Path
     cache: Path
+    key: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,33 +137,26 @@ class CameraOutcome:
     phase: str = ""
 
 
-def video_fingerprint(path: Path, params: TrackParams) -> str:
-    """A hash of a video file's identity and the scan options.
+def video_fingerprint(content: str, params: TrackParams) -> str:
+    """The scan cache's key: a video's content fingerprint (:func:`tracker.trial.file_fingerprint`) and the scan options."""
+    from tracker.trial import fingerprint
 
-    Size, modification time and the first and last MiB of the file: cheap,
-    and changes whenever the video is replaced or re-encoded.
-    """
-    if not path.is_file():
-        raise VideoError(f"{path}: no such video file; check the path")
-    digest = hashlib.sha256()
-    stat = path.stat()
-    digest.update(f"{path.resolve()}|{stat.st_size}|{stat.st_mtime_ns}|{params!r}".encode())
-    with open(path, "rb") as handle:
-        digest.update(handle.read(1 << 20))
-        if stat.st_size > 1 << 20:
-            handle.seek(-(1 << 20), os.SEEK_END)
-            digest.update(handle.read(1 << 20))
-    return digest.hexdigest()
+    return fingerprint(content, repr(params))
 
 
 def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
-    from tracker.formats.scan_npz import load_scan, save_scan
+    from tracker.formats.scan_npz import CacheMiss, load_scan, save_scan
 
     if fresh:
-        log.info("%s: reusing the scan of %s", job.camera, job.path)
-        return load_scan(job.cache)
+        try:
+            scan = load_scan(job.cache, camera=job.camera, key=job.key)
+        except CacheMiss as miss:
+            log.info("%s: scanning %s again: %s", job.camera, job.path, miss)
+        else:
+            log.info("%s: reusing the scan of %s", job.camera, job.path)
+            return scan
     scan = scan_video(job.path, job.camera, params, progress=report_progress)
-    save_scan(job.cache, scan)
+    save_scan(job.cache, scan, job.key)
     return scan
 
 
@@ -367,8 +360,8 @@ def scan_and_track(
     structure : Structure
     params : TrackParams
     trial : TrialFolder or MemoryTrial
-        Holds the scan caches and the manifest of their fingerprints; the
-        fingerprints are recorded once every scan succeeded.
+        Holds the scan caches; each video's content fingerprint is noted
+        in it for the run manifest.
     show_progress : bool
     pool : WorkerPool, optional
     then : callable, optional
@@ -385,17 +378,24 @@ def scan_and_track(
     VideoError, TimingError
         A video cannot be read, or its timing lights cannot.
     """
-    scan_jobs, fresh, fingerprints = [], [], []
+    from tracker.formats.scan_npz import cache_matches
+    from tracker.trial import file_fingerprint
+
+    scan_jobs, fresh = [], []
     everything = list(videos) + list(calibration_videos or [])
     for i, video in enumerate(everything):
         camera = names[i % len(names)]
         kind = "scan" if i < len(videos) else "calscan"
-        stage = f"{kind}.{camera}"
-        fingerprint = video_fingerprint(Path(video), params)
-        job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"))
+        if not Path(video).is_file():
+            raise VideoError(f"{video}: no such video file; check the path")
+        content = file_fingerprint(video)
+        trial.note_video(video, content)
+        job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"),
+                      key=video_fingerprint(content, params))
         scan_jobs.append(job)
-        fresh.append(trial.is_fresh(stage, fingerprint) and job.cache.exists())
-        fingerprints.append((stage, fingerprint))
+        fresh.append(cache_matches(job.cache, camera=camera, key=job.key))
+        if not fresh[-1] and job.cache.exists():
+            log.info("%s: the cached scan of %s does not match it; scanning again", camera, video)
     n = len(videos)
     jobs = [
         CameraJob(
@@ -407,7 +407,4 @@ def scan_and_track(
         )
         for i in range(n)
     ]
-    outcomes = run_camera_jobs(jobs, params, show_progress=show_progress, pool=pool, then=then)
-    for stage, fingerprint in fingerprints:
-        trial.record(stage, fingerprint)
-    return outcomes
+    return run_camera_jobs(jobs, params, show_progress=show_progress, pool=pool, then=then)

@@ -24,17 +24,21 @@ def run_track(
     structure: Structure = THESIS_STRUCTURE,
     corrections=None,
     show_progress: bool = True,
+    structure_path: Path | None = None,
 ) -> CameraResult:
     """Track one video and write its timestamps.csv and tracks2d.csv into ``trial``."""
     from tracker.stages import outputs
 
     options = ProcessOptions(videos=(video,), out=trial.path, structure=structure, corrections=corrections,
-                             show_progress=show_progress)
+                             show_progress=show_progress, structure_path=structure_path)
     names = camera_names([video])
     if corrections is not None:
         corrections.check_cameras(names)
-    outcomes = run_cameras(options, names, trial)
-    finished(outcomes, "identify")
-    (result,) = finished(outcomes, "track")
-    outputs.write_2d(trial, [result], [result.tracks], structure)
+    record = options.manifest_record()
+    record["options"] = {}
+    with trial.open_run("track", cameras=names, **record):
+        outcomes = run_cameras(options, names, trial)
+        finished(outcomes, "identify")
+        (result,) = finished(outcomes, "track")
+        outputs.write_2d(trial, [result], [result.tracks], structure)
     return result

@@ -12,6 +12,11 @@ The workers' log records go through a queue to this process's loggers of the
 same names, so one stream on stderr carries every camera's messages (above
 the progress bar); their progress (frames decoded) comes back on another
 queue.
+
+A worker outlives no run: it watches its parent and exits as soon as the
+parent is gone (killed, even by SIGKILL, which leaves no chance to stop
+anyone), and a run that ends by an exception (Ctrl-C, SIGTERM, an error)
+stops its workers at once rather than waiting for their current camera.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ import logging
 import logging.handlers
 import multiprocessing
 import os
+import threading
+import time
 from typing import Callable, Iterator
 
 __all__ = ["WorkerPool", "worker_pool", "spare_cores", "run_soon", "report_progress", "progress_to"]
@@ -117,16 +124,40 @@ def worker_pool(size: int) -> Iterator[WorkerPool | None]:
     level = logging.getLogger().getEffectiveLevel()
     try:
         with concurrent.futures.ProcessPoolExecutor(
-            max_workers=size, mp_context=context, initializer=_init_worker, initargs=(progress, records, level)
+            max_workers=size, mp_context=context, initializer=_init_worker,
+            initargs=(progress, records, level, os.getpid()),
         ) as executor:
-            yield WorkerPool(executor, progress, size)
+            try:
+                yield WorkerPool(executor, progress, size)
+            except BaseException:
+                _stop_workers(executor)
+                raise
     finally:
         relay.stop()
 
 
-def _init_worker(progress_queue, log_queue, log_level: int) -> None:
-    """A worker's set-up: progress and log records sent to the main process, one OpenCV thread, the imports."""
+def _stop_workers(executor: concurrent.futures.ProcessPoolExecutor) -> None:
+    """End the workers now, whatever they are doing: the run is ending by an exception."""
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.terminate()
+
+
+_WATCH_S = 0.25
+"""How often a worker checks that its parent is still there, s."""
+
+
+def _watch_parent(parent: int) -> None:
+    """Exit this worker as soon as process ``parent`` is no longer its parent (it died)."""
+    while os.getppid() == parent:
+        time.sleep(_WATCH_S)
+    os._exit(1)
+
+
+def _init_worker(progress_queue, log_queue, log_level: int, parent: int) -> None:
+    """A worker's set-up: the parent watched, progress and log records sent to it, one OpenCV thread, the imports."""
     global _progress
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="parent-watch").start()
     _progress = progress_queue
     root = logging.getLogger()
     root.handlers[:] = [logging.handlers.QueueHandler(log_queue)]
