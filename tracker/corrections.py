@@ -111,6 +111,60 @@ class Corrections:
             for row in chosen
         ]
 
+    def check_frames(self, camera_names: Sequence[str], n_frames: Sequence[int]) -> None:
+        """Reject rows for a frame the camera's video does not have.
+
+        Parameters
+        ----------
+        camera_names : sequence of str
+            The trial's cameras in command-line order.
+        n_frames : sequence of int
+            Frames each camera's videos hold (the longer of the motion and
+            the calibration video).
+
+        Raises
+        ------
+        CorrectionsError
+            Naming the file, the line and the camera's last frame.
+        """
+        for row in self.rows:
+            camera = _resolve_camera(row.camera, camera_names)
+            if camera is None:
+                continue
+            count = n_frames[list(camera_names).index(camera)]
+            if row.frame >= count:
+                raise CorrectionsError(
+                    f"{self.source}:{row.line}: frame {row.frame} is beyond {camera}'s video "
+                    f"({count} frames, 0–{count - 1}); fix the frame number or delete the row"
+                )
+
+    def check_pixels(self, camera_names: Sequence[str], sizes: Sequence[tuple[int, int]]) -> None:
+        """Reject rows placing a target outside the camera's image.
+
+        Parameters
+        ----------
+        camera_names : sequence of str
+        sizes : sequence of (width, height)
+            Each camera's frame size, px. Pixel centres run from 0 to
+            ``width - 1``; a position may lie up to half a pixel beyond.
+
+        Raises
+        ------
+        CorrectionsError
+            Naming the file, the line and the image's size.
+        """
+        for row in self.rows:
+            camera = _resolve_camera(row.camera, camera_names)
+            if camera is None or row.uv is None:
+                continue
+            width, height = sizes[list(camera_names).index(camera)]
+            u, v = row.uv
+            if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5):
+                raise CorrectionsError(
+                    f"{self.source}:{row.line}: ({u:g}, {v:g}) is outside {camera}'s image "
+                    f"({width}×{height} px: u 0–{width - 1}, v 0–{height - 1}); fix the pixel or delete the row"
+                )
+
     def check_cameras(self, camera_names: Sequence[str]) -> None:
         """Reject rows naming a camera that is not in the trial.
 
@@ -183,6 +237,12 @@ def _parse_row(source: str, line: int, cells: list[str]) -> Correction:
         raise CorrectionsError(f"{source}:{line}: empty camera; write the video's file stem or its position")
     if not target:
         raise CorrectionsError(f"{source}:{line}: empty target; write the target's name")
+    for what, cell in (("camera", camera), ("target", target)):
+        if not cell.isprintable():
+            raise CorrectionsError(
+                f"{source}:{line}: {what} {cell!r} holds an unprintable character; "
+                "write the name in letters, digits and punctuation"
+            )
     try:
         frame = int(frame_text)
     except ValueError:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import signal
 import threading
 from pathlib import Path
@@ -44,11 +45,65 @@ def _jca(path: Path | None, unit: str):
     return read_jca_toml(path, length_unit=unit)
 
 
+MAX_TIME_BASE_SAMPLES = 1_000_000
+"""Most samples of the common time base a ``--time-step`` may ask for.
+
+A sample costs about a kilobyte per target through time matching and
+intersection, so a million samples of a few targets already need
+gigabytes; at 1000 samples/s it is a trial of 17 minutes.
+"""
+
+
+def _check_cutoff(cutoff: float | None) -> None:
+    if cutoff is not None and not (math.isfinite(cutoff) and cutoff >= 0):
+        raise ConfigError(f"--cutoff {cutoff}: give a finite frequency in Hz, > 0, or 0 for no filtering")
+
+
+def _longest_video_s(videos) -> float:
+    """The longest video's duration by its container, s (0 when no container says)."""
+    from tracker.video import VideoReader
+
+    longest = 0.0
+    for video in videos:
+        with VideoReader(video) as reader:
+            info = reader.info
+        if info.fps_hint > 0 and info.frame_count_hint > 0:
+            longest = max(longest, info.frame_count_hint / info.fps_hint)
+    return longest
+
+
+def _check_time_step(step: float | None, videos) -> None:
+    """Refuse a ``--time-step`` that is not a finite positive step within the trial, or needs too much memory."""
+    if step is None:
+        return
+    if not (math.isfinite(step) and step > 0):
+        raise ConfigError(f"--time-step {step}: give a finite step in seconds, > 0 (e.g. 0.01)")
+    longest = _longest_video_s(videos)
+    if longest > 0 and step >= longest:
+        raise ConfigError(
+            f"--time-step {step:g} s is as long as the trial or longer (the longest video lasts {longest:.3g} s); "
+            "give a step shorter than the trial, such as the frame interval"
+        )
+    if longest / step > MAX_TIME_BASE_SAMPLES:
+        raise ConfigError(
+            f"--time-step {step:g} s would make a time base of {longest / step:,.0f} samples over "
+            f"{longest:.3g} s, needing gigabytes of memory; give a step of at least "
+            f"{longest / MAX_TIME_BASE_SAMPLES:.2g} s"
+        )
+
+
+def check_numbers(args: argparse.Namespace) -> None:
+    """The ``process`` command's numeric options, checked before anything starts."""
+    _check_cutoff(args.cutoff)
+    _check_time_step(args.time_step, args.videos)
+
+
 def load_options(args: argparse.Namespace):
-    """``ProcessOptions`` from the ``process`` command's arguments."""
+    """``ProcessOptions`` from the ``process`` command's arguments, each checked before any work."""
     from tracker.stages.process import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
+    check_numbers(args)
     try:
         reconstruct = ReconstructParams(
             time_step_s=args.time_step, cutoff_hz=args.cutoff, method=args.time_matching
@@ -103,6 +158,7 @@ def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
     from tracker.stages.workers import spare_cores, worker_pool
 
+    check_numbers(args)
     # The workers start first and import the pipeline while this process does.
     with worker_pool(spare_cores(len(args.videos))) as pool:
         from tracker.stages.process import run_process

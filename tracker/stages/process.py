@@ -175,12 +175,30 @@ def run_cameras(
     ------
     VideoError, TimingError
         A video or its timing lights cannot be read.
+    CorrectionsError
+        A correction for a pixel outside the image (before any scan) or a
+        frame the video does not have (after the scans).
     """
-    manual = [_manual_for(options.corrections, name, i + 1) for i, name in enumerate(names)]
-    return scan_and_track(
+    corrections = options.corrections
+    if corrections is not None:
+        corrections.check_pixels(names, [frame_size(v) for v in options.videos])
+    manual = [_manual_for(corrections, name, i + 1) for i, name in enumerate(names)]
+    outcomes = scan_and_track(
         options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
         show_progress=options.show_progress, pool=pool, then=then,
     )
+    if corrections is not None:
+        corrections.check_frames(names, [max(o.motion.n_frames, o.calibration.n_frames if o.calibration else 0)
+                                         for o in outcomes])
+    return outcomes
+
+
+def frame_size(video: Path) -> tuple[int, int]:
+    """(width, height) of a video's frames, px, as its container says."""
+    from tracker.video import VideoReader
+
+    with VideoReader(video) as reader:
+        return reader.info.width, reader.info.height
 
 
 def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
@@ -285,7 +303,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
-        _check_shared_time(results, names)
+        _check_shared_time(results, names, options.reconstruct.time_step_s)
         points = reconstruct(dlt, named, options.reconstruct)
         describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
     angles = None
@@ -310,19 +328,27 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     return result
 
 
-def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str]) -> None:
-    """Raise when no two cameras' motion frames share any time on the lights."""
-    spans = []
-    for r in results:
+def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str], step: float | None = None) -> None:
+    """Raise when no two cameras' motion frames share any time on the lights, or ``step`` is longer than it."""
+    spans, listing = [], []
+    for name, r in zip(names, results):
         t = r.motion.timeline.time[r.motion_frames]
         t = t[np.isfinite(t)]
         if len(t):
             spans.append((t.min(), t.max()))
+            listing.append(f"{name} {t.min():.3f}–{t.max():.3f} s")
+        else:
+            listing.append(f"{name} no timed motion frames")
     starts = sorted(s for s, _ in spans)
     stops = sorted(e for _, e in spans)
     if len(spans) < 2 or starts[1] > stops[-2]:
-        listing = ", ".join(f"{n} {s:.3f}–{e:.3f} s" for n, (s, e) in zip(names, spans))
         raise TimingError(
-            f"the videos share no time on the timing lights ({listing}); "
+            f"the videos share no time on the timing lights ({', '.join(listing)}); "
             "give videos of the same trial, filmed at the same time"
+        )
+    shared = stops[-2] - starts[1]
+    if step is not None and step > shared / 2:
+        raise ConfigError(
+            f"--time-step {step:g} s leaves fewer than 3 samples in the {shared:.3g} s the cameras share "
+            f"({starts[1]:.3f}–{stops[-2]:.3f} s); give a step shorter than {shared / 2:.3g} s"
         )

@@ -127,19 +127,27 @@ def worker_pool(size: int) -> Iterator[WorkerPool | None]:
             max_workers=size, mp_context=context, initializer=_init_worker,
             initargs=(progress, records, level, os.getpid()),
         ) as executor:
+            pool = WorkerPool(executor, progress, size)
             try:
-                yield WorkerPool(executor, progress, size)
+                yield pool
             except BaseException:
-                _stop_workers(executor)
+                _stop_workers(pool)
                 raise
     finally:
         relay.stop()
 
 
-def _stop_workers(executor: concurrent.futures.ProcessPoolExecutor) -> None:
-    """End the workers now, whatever they are doing: the run is ending by an exception."""
-    executor.shutdown(wait=False, cancel_futures=True)
-    for process in list((getattr(executor, "_processes", None) or {}).values()):
+def _stop_workers(pool: WorkerPool) -> None:
+    """End the workers now, whatever they are doing: the run is ending by an exception.
+
+    Workers still starting are left to finish their start (about a second)
+    and are then shut down as usual: one stopped half-way through its start
+    would print a traceback of its own.
+    """
+    if not pool.ready():
+        return
+    pool.executor.shutdown(wait=False, cancel_futures=True)
+    for process in list((getattr(pool.executor, "_processes", None) or {}).values()):
         process.terminate()
 
 

@@ -1,0 +1,107 @@
+"""Every option and file value checked at the door: one line naming the option or file and line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from tracker.cli import main
+from tracker.corrections import parse_corrections
+from tracker.errors import CorrectionsError, TimingError
+from tracker.corrections import read_corrections
+from tracker.stages.process import ProcessOptions, _check_shared_time, run_cameras
+from tracker.trial import MemoryTrial
+from tracker.video import VideoWriter
+
+
+@pytest.fixture
+def videos(tmp_path):
+    """Two 64×48 videos of 20 frames at 100 frames/s (0.2 s): enough for the checks before any scan."""
+    paths = []
+    for name in ("cam1", "cam2"):
+        path = tmp_path / f"{name}.avi"
+        with VideoWriter(path, 64, 48, 100.0, codec="MJPG") as writer:
+            for i in range(20):
+                writer.write(np.full((48, 64), 10 * i, np.uint8))
+        paths.append(str(path))
+    return paths
+
+
+def _run(args, capsys) -> tuple[int, str]:
+    code = main(args + ["--quiet"])
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1"])
+def test_cutoff_must_be_finite_and_not_negative(videos, tmp_path, capsys, value):
+    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), f"--cutoff={value}"], capsys)
+    assert code == 2 and err.startswith(f"cine3d: error: --cutoff {float(value)}") and err.count("\n") == 1
+    assert not (tmp_path / "o" / "manifest.json").exists()
+
+
+@pytest.mark.parametrize("value, says", [
+    ("nan", "give a finite step"),
+    ("inf", "give a finite step"),
+    ("0", "give a finite step"),
+    ("-0.01", "give a finite step"),
+    ("5", "as long as the trial or longer (the longest video lasts 0.2 s)"),
+    ("1e-7", "time base of 2,000,000 samples over 0.2 s, needing gigabytes of memory; give a step of at least 2e-07 s"),
+])
+def test_time_step_is_refused_before_any_work(videos, tmp_path, capsys, value, says):
+    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), f"--time-step={value}"], capsys)
+    assert code == 2 and "--time-step" in err and says in err and err.count("\n") == 1
+    assert not (tmp_path / "o" / "stages").exists() or not any((tmp_path / "o" / "stages").iterdir())
+
+
+def test_a_correction_outside_the_image_names_file_and_line(videos, tmp_path):
+    corrections = tmp_path / "c.csv"
+    corrections.write_text("camera,frame,target,u,v\ncam1,3,A,10,10\ncam2,3,A,1e9,5\n")
+    options = ProcessOptions(videos=tuple(map(Path, videos)), out=tmp_path / "o",
+                             corrections=read_corrections(corrections), show_progress=False)
+    with pytest.raises(CorrectionsError) as error:
+        run_cameras(options, ["cam1", "cam2"], MemoryTrial())  # before any scan
+    assert str(error.value) == (f"{corrections}:3: (1e+09, 5) is outside cam2's image "
+                                "(64×48 px: u 0–63, v 0–47); fix the pixel or delete the row")
+
+
+def test_pixels_on_the_image_border_are_accepted():
+    rows = parse_corrections("camera,frame,target,u,v\ncam1,0,A,-0.5,47.5\ncam1,0,B,63.5,0\n")
+    rows.check_pixels(["cam1"], [(64, 48)])
+    with pytest.raises(CorrectionsError, match=r"<corrections>:2: \(-0.6, 47.5\) is outside cam1's image"):
+        parse_corrections("camera,frame,target,u,v\ncam1,0,A,-0.6,47.5\n").check_pixels(["cam1"], [(64, 48)])
+
+
+def test_a_correction_beyond_the_video_names_file_and_line():
+    rows = parse_corrections("camera,frame,target,u,v\ncam1,19,A,1,1\n2,20,A,1,1\n", source="c.csv")
+    rows.check_frames(["cam1", "cam2"], [20, 30])  # cam2 has frame 20
+    with pytest.raises(CorrectionsError, match=r"c.csv:3: frame 20 is beyond cam2's video \(20 frames, 0–19\)"):
+        rows.check_frames(["cam1", "cam2"], [20, 20])
+
+
+@pytest.mark.parametrize("name", ["A\x00", "A\x07B", "\u200bA", "A\x1bB"])
+def test_unprintable_target_names_are_refused(name):
+    text = 'camera,frame,target,u,v\ncam1,3,"' + name + '",1,2\n'
+    with pytest.raises(CorrectionsError, match=r"<corrections>:2: target .* holds an unprintable character"):
+        parse_corrections(text)
+
+
+def _result(times, motion):
+    return SimpleNamespace(motion=SimpleNamespace(timeline=SimpleNamespace(time=np.asarray(times, float))),
+                           motion_frames=np.asarray(motion, int))
+
+
+def test_a_camera_without_motion_frames_is_named_with_its_own_span():
+    calibration_only = _result([0.0, 0.1, 0.2], [])
+    other = _result([5.0, 5.1, 5.2], [0, 1, 2])
+    with pytest.raises(TimingError, match=r"\(cam1 no timed motion frames, cam2 5.000–5.200 s\)"):
+        _check_shared_time([calibration_only, other], ["cam1", "cam2"])
+
+
+def test_a_time_step_longer_than_the_shared_time_is_refused():
+    a, b = _result(np.arange(0, 1, 0.01), range(100)), _result(np.arange(0.5, 1.5, 0.01), range(100))
+    _check_shared_time([a, b], ["cam1", "cam2"], 0.2)
+    with pytest.raises(Exception, match=r"--time-step 0.3 s leaves fewer than 3 samples in the 0.49 s"):
+        _check_shared_time([a, b], ["cam1", "cam2"], 0.3)
