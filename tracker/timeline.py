@@ -115,7 +115,8 @@ class Timeline:
     ----------
     time : ndarray of shape (F,)
         Fitted mid-exposure time per frame, s, unwrapped forward from the
-        first reading.
+        first reading; NaN for a frame between two segments whose own
+        reading was not accepted (it may belong to either clock).
     confidence : ndarray of shape (F,)
         0–1: the reading's confidence for frames whose reading fits; lower for
         frames timed from their neighbours.
@@ -562,10 +563,11 @@ def _assemble(
     fake = twin & (change > duplicate_limit)
     accepted[fake] = False
     flag[fake] = "misread"
-    _place_unaccepted(accepted, segment_of, slot, conf)
+    untimed = _place_unaccepted(accepted, segment_of, slot, conf)
     offsets = np.array([line[0] for line in lines])
     periods = np.array([line[1] for line in lines])
     time = offsets[segment_of] + slot * periods[segment_of]
+    time[untimed] = np.nan  # between two segments: which clock it belongs to is not known
     residual_ms = np.where(np.isfinite(reading), (reading - time) * 1000.0, np.nan)
     # Unwrap readings that did not join a segment onto the fitted time, for display.
     lonely = ~np.isfinite(reading) & np.isfinite(raw_all)
@@ -641,14 +643,21 @@ def _least_squares_line(
     return float(t_ref + intercept), float(period)
 
 
-def _place_unaccepted(accepted, segment_of, slot, conf) -> None:
+def _place_unaccepted(accepted, segment_of, slot, conf) -> np.ndarray:
     """Give frames without an accepted reading a segment and slot from their neighbours (in place).
 
     Between two accepted frames of one segment whose slot gap equals their
     frame gap, a frame takes the slot its position implies (confidence 0.5);
     otherwise the slot is interpolated and rounded (0.3), or extrapolated from
-    the nearest accepted frame by frame count (0.2). Frames between two
-    segments go to the nearer one.
+    the nearest accepted frame by frame count (0.2). A frame between the
+    last accepted frame of one segment and the first of the next is placed
+    in the nearer one but gets no time: the break may lie before or after it,
+    and a time borrowed from the wrong segment is off by the clock's jump.
+
+    Returns
+    -------
+    ndarray of shape (F,), bool
+        The frames between two segments (confidence 0), whose time is NaN.
     """
     n_frames = accepted.size
     idx = np.arange(n_frames)
@@ -656,8 +665,9 @@ def _place_unaccepted(accepted, segment_of, slot, conf) -> None:
     if acc.size == 0:
         raise TimingError("no timing-light reading fits a frame grid; check the panel location and exposure")
     missing = ~accepted
+    untimed = np.zeros(n_frames, dtype=bool)
     if not missing.any():
-        return
+        return untimed
     before = np.searchsorted(acc, idx, side="right") - 1  # index into acc of previous accepted
     after = before + 1
     m = idx[missing]
@@ -681,4 +691,7 @@ def _place_unaccepted(accepted, segment_of, slot, conf) -> None:
     extrap_seg = np.where(use_before, sb, sa)
     slot[m] = np.where(same, interp_slot, extrap_slot)
     segment_of[m] = np.where(same, sb, extrap_seg)
-    conf[m] = np.where(exact, 0.5, np.where(same, 0.3, 0.2))
+    between = has_b & has_a & (sb != sa)
+    conf[m] = np.where(exact, 0.5, np.where(same, 0.3, np.where(between, 0.0, 0.2)))
+    untimed[m[between]] = True
+    return untimed

@@ -255,3 +255,21 @@ def test_rendered_video_with_every_hazard():
         assert segment.rate == pytest.approx(rate, rel=2e-4)
         assert segment.rms_ms < 0.1
     assert timeline.time[0] == pytest.approx(9.62, abs=0.2e-3)
+
+
+@pytest.mark.parametrize("covered", [range(30, 38), range(26, 30), range(29, 31)])
+def test_unreadable_frames_at_a_clock_jump_get_no_time(covered):
+    """Frames whose lights are covered around a segment break could belong to either clock: no time, never a borrowed one."""
+    first = camera_times(2.5, 100.0, 30)
+    second = camera_times(7.3217, 100.0, 30)
+    mids = np.r_[first, second]
+    readings = synthetic_readings(mids, 0.004, noise=0.5)
+    dark = decode_level_stack(np.full((1, 10, 4), 40.0))[0]
+    for f in covered:
+        readings[f] = dark
+    timeline = build_timeline(readings)
+    untimed = np.zeros(len(mids), bool)
+    untimed[list(covered)] = True
+    assert np.isnan(timeline.time[untimed]).all() and np.all(timeline.confidence[untimed] == 0)
+    assert all(flag == "unreadable" for flag in timeline.flag[untimed])
+    np.testing.assert_allclose(timeline.time[~untimed], mids[~untimed], atol=0.05e-3)

@@ -42,6 +42,7 @@ from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
 from tracker.stages.workers import WorkerPool, run_soon, spare_cores, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
+from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
 
@@ -299,12 +300,15 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
-        naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
+        # Rows without a time (untimed frames, see tracker.timeline) are written but never matched in time.
+        timed = [_timed(r.tracks) for r in results]
+        naming = name_targets(dlt, timed, names, options.naming)
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names, options.reconstruct.time_step_s)
-        points = reconstruct(dlt, named, options.reconstruct)
+        points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
+                             options.reconstruct)
         describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
     angles = None
     if options.jca is not None:
@@ -326,6 +330,15 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     with timed_stage("write", report):
         outputs.write_all(trial, result, named, options, plotter=pool)
     return result
+
+
+def _timed(tracks: Tracks2D) -> Tracks2D:
+    """The rows of ``tracks`` that have a time."""
+    keep = np.isfinite(tracks.time)
+    if keep.all():
+        return tracks
+    return Tracks2D(tracks.frame[keep], tracks.time[keep], tracks.target[keep], tracks.u[keep], tracks.v[keep],
+                    tracks.source[keep], tracks.static_spots, tracks.merged[keep])
 
 
 def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str], step: float | None = None) -> None:

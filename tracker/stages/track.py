@@ -17,6 +17,8 @@ again:
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -420,6 +422,7 @@ def track_targets(
     targets (e.g. the control points when a calibration frame is tracked).
     """
     timeline = scan.timeline
+    clock = _tracking_clock(timeline.time)
     detections = []
     for i in frames:
         rows = slice(scan.offsets[i], scan.offsets[i + 1])
@@ -428,11 +431,30 @@ def track_targets(
             keep = np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1) > exclude_radius_px
             uv, diameter, peak = uv[keep], diameter[keep], peak[keep]
         # The blobs' sizes let the tracker tell two targets' images merged into one.
-        detections.append(FrameDetections(frame=int(i), time=float(timeline.time[i]), uv=uv,
+        detections.append(FrameDetections(frame=int(i), time=float(clock[i]), uv=uv,
                                           diameter=diameter, peak=peak))
     frame_set = {int(i) for i in frames}
     manual = [m for m in manual if m.frame in frame_set]
-    return link(detections, params.tracking, manual=manual)
+    tracks = link(detections, params.tracking, manual=manual)
+    # Positions in untimed frames are kept (a person reads them in tracks2d.csv), without a time.
+    untimed = ~np.isfinite(timeline.time[tracks.frame]) if len(tracks) else np.zeros(0, bool)
+    if untimed.any():
+        tracks = dataclasses.replace(tracks, time=np.where(untimed, np.nan, tracks.time))
+    return tracks
+
+
+def _tracking_clock(time: np.ndarray) -> np.ndarray:
+    """Frame times for the tracker's steps: the timeline's, and for an untimed frame one interpolated by frame number.
+
+    The tracker needs a step between frames; a frame whose time is not
+    established (between two segments) gets one from its neighbours for
+    that use only — its rows leave the tracker without a time.
+    """
+    known = np.isfinite(time)
+    if known.all() or not known.any():
+        return time
+    frames = np.arange(len(time))
+    return np.where(known, time, np.interp(frames, frames[known], time[known]))
 
 
 def control_point_rows(
