@@ -35,6 +35,7 @@ from tracker.corrections import Corrections
 from tracker.errors import ConfigError, TimingError
 from tracker.stages import checks, describe
 from tracker.stages.angles import AnglesResult, compute_angles
+from tracker.stages.evidence import check_calibration_order
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
 from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
@@ -287,6 +288,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         # it has no camera left, while another finishes its own.
         outcomes = run_cameras(options, names, trial, pool=pool, then=import_matplotlib)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
+        if calibration is not None:
+            check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
         describe.scans(stage, [o.motion for o in outcomes], calibration)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
