@@ -16,6 +16,11 @@ for a decoding failure, the frame at which it happened:
   (truncated, or corrupt bytes that the decoder rejects);
 - a file in which no frame decodes at all.
 
+With ``frames(missing_ok=True)`` (the scan), a frame that does not decode
+or has another size than the video is yielded as ``None`` — a missing
+frame, recorded in :attr:`VideoReader.damaged` — and decoding goes on with
+the next; more than half the frames missing is still an error.
+
 Corrupt bytes that the codec does not detect (no checksum) decode as wrong
 pixels; no reader can tell those apart from real content.
 
@@ -54,6 +59,9 @@ _LUMA_FORMATS = _GREY_FORMATS | {"I420", "IYUV", "YV12"}
 #: Limited-range ("TV") luma: black at 16, white at 235. Stretched to full
 #: range (0–255) as FFmpeg's own YUV → RGB conversion scales it.
 _LIMITED_BLACK, _LIMITED_SPAN = 16, 219
+
+#: Reads tried after a failed one before the video is taken as ending there (``missing_ok``).
+_RETRIES = 8
 
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
@@ -205,28 +213,38 @@ class VideoReader:
         """Mark the reader closed (each :meth:`frames` call owns its decoder)."""
         self._closed = True
 
-    def frames(self) -> Iterator[tuple[int, np.ndarray]]:
+    def frames(self, missing_ok: bool = False) -> Iterator[tuple[int, np.ndarray | None]]:
         """Decode the frames one at a time.
+
+        Parameters
+        ----------
+        missing_ok : bool
+            Yield a frame that cannot be decoded, or has another size than
+            the video, as None (a missing frame, noted in :attr:`damaged`)
+            instead of raising, as long as at most half the frames are.
 
         Yields
         ------
         index : int
             Frame number from 0 in decoding order (SPEC §2).
-        grey : ndarray of shape (H, W), uint8
+        grey : ndarray of shape (H, W), uint8, or None
             The frame in grey levels (see ``luma_direct`` for how
             each kind of video is read). A new array each time:
             the reader never writes into a frame it has yielded, so a caller
-            may keep a few.
+            may keep a few. None for a missing frame (``missing_ok``).
 
         Raises
         ------
         VideoError
             If no frame decodes, or decoding stops before the frame count the
             container announces (names the first frame that failed), or a
-            frame has another size than the video.
+            frame has another size than the video (without ``missing_ok``),
+            or more than half the frames are missing.
         """
         if self._closed:
             raise VideoError(f"{self.path}: reader is closed; open a new VideoReader")
+        self.damaged: dict[int, str] = {}
+        self._missing_ok = missing_ok
         if self._jpeg:
             yield from self._jpeg_frames()
             return
@@ -240,19 +258,42 @@ class VideoReader:
                 while True:
                     ok, frame = capture.read()
                     if not ok or frame is None:
-                        break
+                        failed = self._skip_failed(capture, index)
+                        if failed is None:
+                            break
+                        for _ in range(failed[0]):
+                            yield index, None
+                            index += 1
+                        ok, frame = True, failed[1]
                     if frame.ndim == 3:
                         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
                     elif self._luma and frame.shape[0] > self.info.height:
                         frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
                     if self._stretch:
                         frame = _stretch_limited(frame)
-                    self._check_size(frame, index)
-                    yield index, frame
+                    yield index, self._checked(frame, index)
                     index += 1
             finally:
                 capture.release()
         self._check_count(index)
+
+    def _skip_failed(self, capture: cv2.VideoCapture, index: int):
+        """After a failed read at ``index``: (frames that failed, the next frame) if decoding resumes, else None.
+
+        Only with ``missing_ok`` and before the count the container announces
+        (a read past it is the end of the video); a few more reads are tried.
+        """
+        if not self._missing_ok or index >= self.info.frame_count_hint:
+            return None
+        for failed in range(1, _RETRIES + 1):
+            if index + failed >= self.info.frame_count_hint:
+                return None
+            ok, frame = capture.read()
+            if ok and frame is not None:
+                for i in range(index, index + failed):
+                    self.damaged[i] = "does not decode"
+                return failed, frame
+        return None
 
     def _jpeg_frames(self) -> Iterator[tuple[int, np.ndarray]]:
         """MJPG frames: each frame's JPEG from the container, decoded to grey by libjpeg."""
@@ -264,23 +305,34 @@ class VideoReader:
                 if not ok or packet is None or packet.size == 0:
                     break
                 frame = cv2.imdecode(packet.reshape(-1), cv2.IMREAD_GRAYSCALE)
-                if frame is None:  # a cut or damaged JPEG: the file is bad from here on
-                    break
-                self._check_size(frame, index)
-                yield index, frame
+                if frame is None:  # a cut or damaged JPEG
+                    if not self._missing_ok:
+                        break  # the file is bad from here on
+                    self.damaged[index] = "does not decode"
+                    yield index, None
+                else:
+                    yield index, self._checked(frame, index)
                 index += 1
         finally:
             capture.release()
         self._check_count(index)
 
-    def _check_size(self, frame: np.ndarray, index: int) -> None:
-        """VideoError when a decoded frame is not the video's size."""
-        if frame.shape != (self.info.height, self.info.width):
-            raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+    def _checked(self, frame: np.ndarray, index: int) -> np.ndarray | None:
+        """``frame``, or None (missing) when it is not the video's size: VideoError without ``missing_ok``."""
+        if frame.shape == (self.info.height, self.info.width):
+            return frame
+        size = f"{frame.shape[1]}x{frame.shape[0]} px"
+        if not self._missing_ok:
+            raise VideoError(f"{self.path}: frame {index} is {size}, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+        self.damaged[index] = f"is {size}"
+        return None
 
     def _check_count(self, decoded: int) -> None:
-        """VideoError when no frame, or fewer than the container announced, decoded."""
+        """VideoError when no frame, or fewer than the container announced, or too few whole frames decoded."""
         expected = self.info.frame_count_hint
+        if decoded and 2 * len(self.damaged) > decoded:
+            raise VideoError(f"{self.path}: {len(self.damaged)} of {decoded} frames cannot be decoded or have "
+                             "another size; the file is corrupt, re-copy or re-record it")
         if decoded == 0:
             raise VideoError(f"{self.path}: no frame could be decoded (decoding failed at frame 0); the file is corrupt or truncated")
         if expected and decoded < expected:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import inspect
 
+import cv2
 import numpy as np
 import pytest
 
@@ -184,3 +185,59 @@ def test_limited_range_stretch_is_exact_for_every_level():
     luma = np.tile(np.arange(256, dtype=np.uint8), (3, 2))
     expected = np.clip(np.rint((np.arange(256) - 16) * 255 / 219), 0, 255)
     np.testing.assert_array_equal(_stretch_limited(luma), np.tile(expected, (3, 2)))
+
+
+def _jpeg_spans(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) of each frame's JPEG in an MJPG file: SOI to EOI."""
+    spans, at = [], 0
+    while (start := data.find(b"\xff\xd8\xff", at)) >= 0:
+        end = data.find(b"\xff\xd9", start) + 2
+        spans.append((start, end))
+        at = end
+    return spans
+
+
+def _damage_mjpg(path, undecodable=(), resized=()) -> list[np.ndarray]:
+    """An MJPG video whose frames ``undecodable`` lost their JPEG start and ``resized`` are 16×16, same file size."""
+    frames = _write(path, "MJPG")
+    data = bytearray(path.read_bytes())
+    spans = _jpeg_spans(bytes(data))
+    assert len(spans) == COUNT
+    for index in undecodable:
+        start, _ = spans[index]
+        data[start : start + 4] = bytes(4)
+    for index in resized:
+        start, end = spans[index]
+        small = cv2.imencode(".jpg", np.full((16, 16), 128, np.uint8))[1].tobytes()
+        assert len(small) <= end - start
+        data[start:end] = small + bytes(end - start - len(small))
+    size = path.stat().st_size
+    path.write_bytes(bytes(data))
+    assert path.stat().st_size == size
+    return frames
+
+
+def test_undecodable_and_resized_frames_are_missing_frames(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    _damage_mjpg(path, undecodable=[5], resized=[9])
+    clean = tmp_path / "clean.mkv"
+    _write(clean, "MJPG")
+    reader = VideoReader(path)
+    got = list(reader.frames(missing_ok=True))
+    assert [i for i, _ in got] == list(range(COUNT))
+    assert [i for i, g in got if g is None] == [5, 9]
+    assert reader.damaged == {5: "does not decode", 9: "is 16x16 px"}
+    reference = [g for _, g in VideoReader(clean).frames()]
+    for i, grey in got:
+        if grey is not None:
+            np.testing.assert_array_equal(grey, reference[i])  # the rest decodes as if nothing happened
+    _damage_mjpg(tmp_path / "resized.mkv", resized=[9])
+    with pytest.raises(VideoError, match="frame 9 is 16x16 px"):  # without missing_ok: refused
+        list(VideoReader(tmp_path / "resized.mkv").frames())
+
+
+def test_a_video_mostly_damaged_is_refused(tmp_path):
+    path = tmp_path / "cam1.mkv"
+    _damage_mjpg(path, undecodable=range(0, COUNT, 2), resized=[1])
+    with pytest.raises(VideoError, match=r"cam1.mkv: 13 of 24 frames cannot be decoded or have another size"):
+        list(VideoReader(path).frames(missing_ok=True))

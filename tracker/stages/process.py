@@ -33,7 +33,7 @@ from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.corrections import Corrections
 from tracker.errors import ConfigError, TimingError
-from tracker.stages import checks, describe
+from tracker.stages import checks, damage, describe
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
@@ -291,6 +291,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         if calibration is not None:
             check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
         describe.scans(stage, [o.motion for o in outcomes], calibration)
+        for text in damage.damaged_warnings([o.motion for o in outcomes] + (calibration or [])):
+            stage.warn(text)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)
@@ -313,6 +315,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
                              options.reconstruct)
         describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
+        for text in damage.suspect_3d_warnings(points, results, named):
+            stage.warn(text)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:

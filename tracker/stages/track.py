@@ -226,20 +226,32 @@ def scan_video(
             progress(len(batch))
         batch.clear()
 
+    pending = 0  # missing frames before the first whole one
     with VideoReader(path) as reader:
-        for index, grey in reader.frames():
+        for index, grey in reader.frames(missing_ok=True):
+            if grey is None and panel is None:
+                pending += 1
+                continue
             if panel is None:
                 shape = grey.shape
                 panel = _find_panel(grey, path)
                 mask = panel_mask(grey.shape, panel)
                 lights = LightReader(panel)  # samples the lamps now, decodes them all at the end
+                batch.extend(np.zeros(shape, np.uint8) for _ in range(pending))
+                for blank in batch:
+                    lights.add(blank)
+            # A missing frame is a black one here: no lamp reads, no blob; it is flagged below.
+            grey = np.zeros(shape, np.uint8) if grey is None else grey
             lights.add(grey)
             batch.append(grey)  # each frame the reader yields is a new array
-            if len(batch) == _BLOB_BATCH:
+            if len(batch) >= _BLOB_BATCH:
                 detect()
+        damaged = dict(reader.damaged)
     if batch:
         detect()
-    timeline = _build_timeline(lights.readings() if lights is not None else [], path)
+    timeline = _mark_damaged(_build_timeline(lights.readings() if lights is not None else [], path), damaged)
+    for index, why in sorted(damaged.items()):
+        log.debug("%s: frame %d of %s %s: missing", camera, index, path, why)
     log.info("%s: %d frames; lights read, lamp radius %.1f px; %s", camera, len(offsets) - 1, panel.radius,
              "; ".join(_segment_text(fit) for fit in timeline.segments))
     return Scan(
@@ -253,6 +265,18 @@ def scan_video(
         diameter=np.concatenate(diameter) if diameter else np.empty(0),
         peak=np.concatenate(peak) if peak else np.empty(0),
     )
+
+
+def _mark_damaged(timeline: Timeline, damaged: dict[int, str]) -> Timeline:
+    """``timeline`` with the frames that did not decode flagged ``damaged`` (confidence 0)."""
+    if not damaged:
+        return timeline
+    frames = np.array(sorted(damaged))
+    flag = timeline.flag.astype(object)
+    flag[frames] = "damaged"
+    confidence = timeline.confidence.copy()
+    confidence[frames] = 0.0
+    return dataclasses.replace(timeline, flag=flag.astype(str), confidence=confidence)
 
 
 def _segment_text(fit) -> str:
