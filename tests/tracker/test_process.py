@@ -7,6 +7,8 @@ intersection → filtering → angles.
 
 import dataclasses
 import logging
+import os
+import signal
 import time
 from pathlib import Path
 
@@ -263,3 +265,88 @@ def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path, caplog):
     for a, b in zip(first.camera_results, second.camera_results):
         np.testing.assert_array_equal(a.identification.uv, b.identification.uv)
         np.testing.assert_array_equal(a.calibration_frames, b.calibration_frames)
+
+
+DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
+
+
+def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path, monkeypatch):
+    """The run in ``processed`` scanned on two lanes (this process and a worker); here everything runs in one."""
+    out, _, _, _, options = processed
+    import tracker.stages.process as process
+
+    monkeypatch.setattr(process, "spare_cores", lambda n: 0)
+    alone = tmp_path / "alone"
+    run_process(dataclasses.replace(options, out=alone), TrialFolder(alone))
+    for name in DATA_FILES:
+        assert (alone / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
+    import shutil
+
+    out, _, _, _, options = processed
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    first = {name: (again / name).read_bytes() for name in DATA_FILES}
+    run_process(dataclasses.replace(options, out=again), TrialFolder(again))
+    assert {name: (again / name).read_bytes() for name in DATA_FILES} == first
+    assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(out).load_manifest()["run_id"]
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered, processed, tmp_path, sig):
+    import shutil
+    import subprocess
+    import sys
+
+    _, truth, corrections, _ = rendered
+    out = tmp_path / "out"
+    shutil.copytree(processed[0], out)
+    shutil.rmtree(out / "stages")  # so that the run decodes
+    before = {name: (out / name).read_bytes() for name in DATA_FILES}
+    root = Path(__file__).resolve().parents[2]
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tracker.cli", "process", *map(str, truth.video_paths), "--out", str(out),
+         "--corrections", str(corrections)],
+        cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, stderr=subprocess.DEVNULL)
+    try:
+        # Mid-scan: the workers are up, the staging folder is there, no scan is cached yet.
+        deadline = time.monotonic() + 60
+        while not (len(_children(child.pid)) >= 2 and (tmp_path / ".out.cine3d-new").is_dir()):
+            assert time.monotonic() < deadline and child.poll() is None, "the run never started scanning"
+            time.sleep(0.02)
+        assert not list((out / "stages").glob("*.scan.npz"))
+        workers = _children(child.pid)
+        os.kill(child.pid, sig)
+        code = child.wait(timeout=60)
+    finally:
+        child.kill()
+    assert code == (-9 if sig == signal.SIGKILL else 130)
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(w) for w in workers)
+    TrialFolder(out)  # what the next start does: recovers, if anything is left to recover
+    assert {name: (out / name).read_bytes() for name in DATA_FILES} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.cine3d-lock", "out"]
