@@ -11,11 +11,13 @@ import hashlib
 import importlib.metadata
 import json
 import os
+import uuid
+from datetime import datetime, timezone
 from typing import Any
 
 from tracker.errors import ConfigError
 
-__all__ = ["fingerprint", "file_fingerprint", "file_sha256", "cine3d_version"]
+__all__ = ["fingerprint", "file_fingerprint", "file_sha256", "cine3d_version", "run_manifest"]
 
 _CHUNK = 4 << 20  # bytes per read
 
@@ -79,3 +81,43 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
         while block := handle.read(_CHUNK):
             digest.update(block)
     return digest.hexdigest()
+
+
+def run_manifest(run: dict, files: dict[str, str], noted: dict[str, str], format_: int) -> dict[str, Any]:
+    """A run manifest (docs/files.md, ``manifest.json``).
+
+    Parameters
+    ----------
+    run : dict
+        ``command``, ``videos``, ``calibration_videos`` (absolute paths or
+        None), ``cameras``, ``corrections``, ``structure``, ``jca``,
+        ``options``, as :meth:`tracker.trial.TrialFolder.open_run` gathers them.
+    files : dict
+        Relative name -> SHA-256 of every file of the set.
+    noted : dict
+        Absolute video path -> :func:`file_fingerprint` already computed
+        this run; the others are computed here.
+    format_ : int
+    """
+    def fingerprint_of(path: str | None) -> str | None:
+        return None if path is None else noted.get(path) or file_fingerprint(path)
+
+    calibration = run["calibration_videos"] or [None] * len(run["videos"])
+    cameras = [
+        {"name": name, "video": video, "fingerprint": fingerprint_of(video),
+         "calibration_video": cal, "calibration_fingerprint": fingerprint_of(cal)}
+        for name, video, cal in zip(run["cameras"], run["videos"], calibration)
+    ]
+    return {
+        "format": format_,
+        "cine3d_version": cine3d_version(),
+        "run_id": uuid.uuid4().hex,
+        "command": run["command"],
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "cameras": cameras,
+        "corrections": run["corrections"],
+        "structure": run["structure"],
+        "jca": run["jca"],
+        "options": run["options"],
+        "files": dict(sorted(files.items())),
+    }

@@ -15,6 +15,11 @@ twin with the same methods, for tests. Layout of a trial folder::
     DIR/stages/              per-camera intermediate files a re-run reuses:
         <camera>.timestamps.csv, <camera>.tracks2d.csv, <name>.npz, ...
         manifest.json        per stage: the fingerprint of its inputs
+    DIR/manifest.json        the run that made the set: inputs, options, files
+
+A run (:meth:`TrialFolder.open_run`) writes its outputs into a staging
+folder and switches them in as one set at its end
+(:mod:`tracker.formats.output_set`), under a lock on the folder.
 
 The manifest makes re-runs cheap: a stage computes a fingerprint of its
 inputs (video identity, options, corrections digest: see
@@ -34,7 +39,6 @@ import json
 import logging
 import os
 import tempfile
-import uuid
 from collections.abc import Iterator, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
@@ -47,7 +51,7 @@ from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
 from tracker.formats.c3d import write_points_c3d
 from tracker.formats.output_set import JOURNAL, NEW, OLD, FolderLock, read_json, recover, remove_tree, sibling, switch_in
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
-from tracker.provenance import cine3d_version, file_fingerprint, file_sha256, fingerprint
+from tracker.provenance import file_fingerprint, file_sha256, fingerprint, run_manifest
 from tracker.formats.tables import (
     AnglesTable,
     Points3DTable,
@@ -357,30 +361,7 @@ class _Artefacts(abc.ABC):
 
     def _run_manifest(self, run: dict, files: dict[str, str]) -> dict[str, Any]:
         """The manifest of ``run`` whose set holds ``files`` (relative name -> SHA-256)."""
-        noted = self.__dict__.get("_fingerprints", {})
-
-        def fingerprint_of(path: str | None) -> str | None:
-            return None if path is None else noted.get(path) or file_fingerprint(path)
-
-        calibration = run["calibration_videos"] or [None] * len(run["videos"])
-        cameras = [
-            {"name": name, "video": video, "fingerprint": fingerprint_of(video),
-             "calibration_video": cal, "calibration_fingerprint": fingerprint_of(cal)}
-            for name, video, cal in zip(run["cameras"], run["videos"], calibration)
-        ]
-        return {
-            "format": RUN_MANIFEST_FORMAT,
-            "cine3d_version": cine3d_version(),
-            "run_id": uuid.uuid4().hex,
-            "command": run["command"],
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "cameras": cameras,
-            "corrections": run["corrections"],
-            "structure": run["structure"],
-            "jca": run["jca"],
-            "options": run["options"],
-            "files": dict(sorted(files.items())),
-        }
+        return run_manifest(run, files, self.__dict__.get("_fingerprints", {}), RUN_MANIFEST_FORMAT)
 
     @abc.abstractmethod
     def _staged(self):

@@ -217,17 +217,25 @@ _WORKERS = textwrap.dedent("""
 """)
 
 
-def _children(pid: int) -> list[int]:
+def children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid``."""
     found = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    found.append(int(entry.name))
             except OSError:
                 continue
-            if int(fields[1]) == pid:
-                found.append(int(entry.name))
     return found
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def test_workers_exit_when_their_parent_is_killed(tmp_path):
@@ -238,16 +246,14 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
     child = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline() == "started\n"
-        workers = _children(child.pid)
+        workers = children(child.pid)
         assert workers  # the worker and multiprocessing's resource tracker
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=5)
         deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline and any(Path(f"/proc/{w}").exists() for w in workers):
+        while time.monotonic() < deadline and any(alive(w) for w in workers):
             time.sleep(0.05)
-        alive = [w for w in workers if Path(f"/proc/{w}").exists()
-                 and Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"]
-        assert not alive
+        assert not any(alive(w) for w in workers)
     finally:
         child.kill()
         child.stdout.close()

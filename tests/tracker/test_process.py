@@ -27,6 +27,8 @@ from tracker.formats.jca_toml import read_jca_toml
 from tracker.stages.workers import worker_pool
 from tracker.trial import TrialFolder
 
+from tests.tracker.test_output_set import alive, children
+
 OUTPUTS = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d",
            "angles.csv", "report.txt", "trajectories_3d.png", "trajectories_views.png", "angles.png")
 
@@ -294,26 +296,6 @@ def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
     assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(out).load_manifest()["run_id"]
 
 
-def _children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid``."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                    found.append(int(entry.name))
-            except OSError:
-                continue
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
-    except OSError:
-        return False
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered, processed, tmp_path, sig):
     import shutil
@@ -333,20 +315,20 @@ def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered
     try:
         # Mid-scan: the workers are up, the staging folder is there, no scan is cached yet.
         deadline = time.monotonic() + 60
-        while not (len(_children(child.pid)) >= 2 and (tmp_path / ".out.cine3d-new").is_dir()):
+        while not (len(children(child.pid)) >= 2 and (tmp_path / ".out.cine3d-new").is_dir()):
             assert time.monotonic() < deadline and child.poll() is None, "the run never started scanning"
             time.sleep(0.02)
         assert not list((out / "stages").glob("*.scan.npz"))
-        workers = _children(child.pid)
+        workers = children(child.pid)
         os.kill(child.pid, sig)
         code = child.wait(timeout=60)
     finally:
         child.kill()
     assert code == (-9 if sig == signal.SIGKILL else 130)
     deadline = time.monotonic() + 10
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not any(_alive(w) for w in workers)
+    assert not any(alive(w) for w in workers)
     TrialFolder(out)  # what the next start does: recovers, if anything is left to recover
     assert {name: (out / name).read_bytes() for name in DATA_FILES} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.cine3d-lock", "out"]

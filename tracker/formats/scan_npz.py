@@ -38,7 +38,7 @@ class CacheMiss(Exception):
 
 
 def _version() -> str:
-    from tracker.trial import cine3d_version
+    from tracker.provenance import cine3d_version
 
     return cine3d_version()
 
