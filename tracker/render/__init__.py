@@ -2,11 +2,15 @@
 
 ``standard_trial(size)`` builds the demo scene, ``render_trial(scene, folder)``
 writes ``cam1.mkv``, ``cam2.mkv`` … and ``truth.npz`` / ``truth.json``, and
-``load_truth(folder)`` reads the truth back. ``draw_spots`` draws soft round
+``load_truth(folder)`` reads the truth back. ``realistic_trial(seed, size)``
+builds the same trial filmed in a lab room (photographs on the walls,
+clutter, limbs, fuzzy pom-poms, flicker, noise, MJPEG) and
+``render_realistic_trial(scene, folder)`` renders it with the same truth. ``draw_spots`` draws soft round
 spots at sub-pixel positions (also used by tests of the detectors).
 """
 
 from tracker.render.cameras import CoefficientCamera, PinholeCamera, look_at
+from tracker.render.realistic import RealisticScene, realistic_trial, render_realistic_trial
 from tracker.render.motion import RigidBody, Target, Trajectory, target_positions
 from tracker.render.scene import CameraSetup, Occlusion, Scene
 from tracker.render.spots import draw_spots
@@ -20,6 +24,7 @@ __all__ = [
     "CoefficientCamera",
     "Occlusion",
     "PinholeCamera",
+    "RealisticScene",
     "RigidBody",
     "Scene",
     "Target",
@@ -28,6 +33,8 @@ __all__ = [
     "draw_spots",
     "load_truth",
     "look_at",
+    "realistic_trial",
+    "render_realistic_trial",
     "render_camera",
     "render_trial",
     "standard_trial",

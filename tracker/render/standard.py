@@ -104,20 +104,24 @@ def _axis_angle(axis: int, angle_rad: np.ndarray) -> Rotation:
     return Rotation.from_rotvec(vectors)
 
 
-def _standard_motion(t0: float, duration: float) -> tuple[RigidBody, RigidBody]:
-    """Keyframed shank and foot trajectories over ``[t0 - 0.05, t0 + duration + 0.05]`` s."""
+def _standard_motion(t0: float, duration: float, period_s: float = STANDARD_PERIOD_S, scale: float = 1.0) -> tuple[RigidBody, RigidBody]:
+    """Keyframed shank and foot trajectories over ``[t0 - 0.05, t0 + duration + 0.05]`` s.
+
+    ``period_s`` is the cycle's period; ``scale`` multiplies every amplitude
+    (translations and angles; 1 gives exactly the standard motion).
+    """
     times = np.arange(t0 - 0.05, t0 + duration + 0.05 + 1e-9, _KEYFRAME_STEP_S)
-    phase = 2.0 * np.pi * (times - t0) / STANDARD_PERIOD_S
+    phase = 2.0 * np.pi * (times - t0) / period_s
     ankle = np.column_stack([
-        17.0 + 5.0 * np.sin(phase),
-        15.5 + 1.0 * np.sin(phase + 1.0),
-        -31.0 + 2.0 * np.cos(phase),
+        17.0 + 5.0 * scale * np.sin(phase),
+        15.5 + 1.0 * scale * np.sin(phase + 1.0),
+        -31.0 + 2.0 * scale * np.cos(phase),
     ])
     deg = np.deg2rad
-    shank_rot = _axis_angle(2, deg(10.0) * np.sin(phase + 0.4)) * _axis_angle(1, deg(12.0) * np.sin(phase + 2.0))
-    alpha = deg(15.0) * np.sin(phase + 0.5)
-    beta = deg(8.0) * np.sin(2.0 * phase)
-    gamma = deg(6.0) * np.sin(phase + 2.0)
+    shank_rot = _axis_angle(2, deg(10.0 * scale) * np.sin(phase + 0.4)) * _axis_angle(1, deg(12.0 * scale) * np.sin(phase + 2.0))
+    alpha = deg(15.0 * scale) * np.sin(phase + 0.5)
+    beta = deg(8.0 * scale) * np.sin(2.0 * phase)
+    gamma = deg(6.0 * scale) * np.sin(phase + 2.0)
     foot_rot = shank_rot * _axis_angle(1, -alpha) * _axis_angle(0, -beta) * _axis_angle(2, gamma)
     shank = RigidBody("shank", Trajectory(times, ankle, shank_rot.as_rotvec()))
     foot = RigidBody("foot", Trajectory(times, ankle, foot_rot.as_rotvec()))

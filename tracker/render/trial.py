@@ -303,18 +303,18 @@ def _truth_for(scene: Scene, index: int, video: str, frames: list) -> CameraTrut
     )
 
 
-def _render_camera_files(scene: Scene, index: int, out: Path, separate: bool, bar) -> tuple:
+def _render_camera_files(scene: Scene, index: int, out: Path, separate: bool, bar, renderer, writer) -> tuple:
     """Render camera ``index`` into its file(s); return (main CameraTruth, calibration CameraTruth or None)."""
     camera = scene.cameras[index]
     ext = VIDEO_CODECS[scene.codec]
     main_name = camera.name + ext
     cal_name = camera.name + "_cal" + ext
     rows: dict[str, list] = {main_name: [], cal_name: []}
-    writers = {main_name: VideoWriter(out / main_name, camera.width, camera.height, camera.rate_hz, scene.codec)}
+    writers = {main_name: writer(out / main_name, camera.width, camera.height, camera.rate_hz, scene.codec)}
     if separate:
-        writers[cal_name] = VideoWriter(out / cal_name, camera.width, camera.height, camera.rate_hz, scene.codec)
+        writers[cal_name] = writer(out / cal_name, camera.width, camera.height, camera.rate_hz, scene.codec)
     with _EncoderThread(writers) as encoder:
-        for frame in render_camera(scene, index):
+        for frame in renderer(scene, index):
             name = cal_name if (separate and frame.calibration) else main_name
             encoder.put(name, frame.image)
             rows[name].append((frame.time, frame.calibration, frame.nominal_index, frame.target_uv, frame.visible))
@@ -331,6 +331,8 @@ def render_trial(
     calibration_videos: bool | None = None,
     show_progress: bool = False,
     workers: int | None = None,
+    renderer=render_camera,
+    writer=VideoWriter,
 ) -> TrialTruth:
     """Render every camera's video(s) into ``out_dir`` and save the truth beside them.
 
@@ -349,6 +351,14 @@ def render_trial(
         Cameras rendered at the same time, each on its own thread (numpy and
         OpenCV release the GIL for the heavy work). Default: up to 2.
         The output does not depend on it.
+    renderer : callable, optional
+        ``renderer(scene, index)`` yields the camera's :class:`RenderedFrame`
+        s in file order (default :func:`render_camera`; the realistic preset
+        passes its own).
+    writer : callable, optional
+        ``writer(path, width, height, fps, codec)`` → an object with
+        ``write(grey)`` and ``close()`` (default
+        :class:`~tracker.video.VideoWriter`).
 
     Returns
     -------
@@ -363,7 +373,7 @@ def render_trial(
     total = sum(len(c.file_order()) for c in scene.cameras)
     with tqdm(total=total, disable=not show_progress, unit="frame", desc="render") as bar:
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render") as pool:
-            results = list(pool.map(lambda i: _render_camera_files(scene, i, out, separate, bar), range(count)))
+            results = list(pool.map(lambda i: _render_camera_files(scene, i, out, separate, bar, renderer, writer), range(count)))
     mains = [main for main, _ in results]
     cals = [cal for _, cal in results if cal is not None]
     truth = TrialTruth(
