@@ -2,7 +2,7 @@
 
     cine3d process VIDEO1 VIDEO2 [VIDEO ...] --out DIR [options]
     cine3d track VIDEO --out DIR [--structure S.csv] [--corrections C.csv]
-    cine3d demo [--out DIR]
+    cine3d demo [--out DIR] [--size full|small] [--scene standard|realistic] [--seed N]
 
 A user's mistake (a :class:`~solver.errors.Cine3dError`) prints one line
 ``cine3d: error: …`` on stderr and exits with status 2; ``--debug`` shows the
@@ -66,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help="output folder (default: ./cine3d-demo)")
     demo.add_argument("--size", choices=("full", "small"), default="full",
                       help="full: 1280×1024 cameras; small: a quick 320×256 run")
+    demo.add_argument("--scene", choices=("standard", "realistic"), default="standard",
+                      help="standard: the idealized render; realistic: the same trial filmed in a lab room "
+                           "(posters, clutter, limbs, flicker, noise, MJPEG quality 65)")
+    demo.add_argument("--seed", type=int, default=0, metavar="N",
+                      help="seed of the render (views, room, clutter, noise; default 0)")
     _common(demo)
     return parser
 

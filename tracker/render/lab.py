@@ -38,7 +38,7 @@ from tracker.render.raycast import pixel_rays
 from tracker.render.motion import body_poses, target_positions
 from tracker.render.trial import RenderedFrame, _on_board, gaussian_noise
 
-__all__ = ["Optics", "clutter_rows", "flicker_level", "render_lab_camera", "static_images"]
+__all__ = ["LabCamera", "Optics", "clutter_rows", "flicker_level", "render_lab_camera", "static_images"]
 
 log = logging.getLogger(__name__)
 
@@ -212,43 +212,58 @@ def _sensor(image, optics, vignette, rng) -> np.ndarray:
     return image.astype(np.uint8)
 
 
+class LabCamera:
+    """One camera of a :class:`~tracker.render.realistic.RealisticScene`, ready to render any frame.
+
+    Making it renders the static images (room, clutter, structure) once;
+    :meth:`frame` then renders one nominal frame. Noise comes from a
+    generator seeded by ``(scene seed, camera index, frame)``, so a frame
+    does not depend on which frames were rendered before it.
+    """
+
+    def __init__(self, lab, index: int) -> None:
+        self.lab, self.index = lab, index
+        self.camera = lab.scene.cameras[index]
+        self.optics = lab.optics[index]
+        camera = self.camera
+        self.calibration_base, self.motion_base, self.clutter = static_images(lab, index)
+        self.lamp_gain = np.random.default_rng([lab.scene.seed, index, 8]).uniform(0.9, 1.1, size=(10, 4))
+        self.leds = clutter_rows(camera.model, lab.leds, camera.width, camera.height)
+        self.vignette = _vignette(camera.width, camera.height, self.optics.vignetting)
+        v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
+        self.rays = pixel_rays(camera.model, u, v)
+        self.times = camera.nominal_times()
+
+    def frame(self, nominal: int) -> RenderedFrame:
+        """Render nominal frame ``nominal`` (calibration frames first)."""
+        lab, camera, optics = self.lab, self.camera, self.optics
+        t_mid = float(self.times[nominal])
+        exposure = camera.exposure_s
+        calibration = nominal < camera.calibration_frames
+        image = (self.calibration_base if calibration else self.motion_base).copy()
+        n = len(lab.scene.targets)
+        uv, visible = np.full((n, 2), np.nan), np.zeros(n, dtype=bool)
+        if not calibration:
+            uv, visible = _motion_frame(lab, self.index, image, self.rays, t_mid)
+        image *= np.float32(flicker_level(optics, t_mid - exposure / 2, t_mid + exposure / 2))
+        if (np.floor((t_mid + lab.blink_phase) / lab.blink_period_s * 2.0) % 2) == 0:
+            _draw_clutter(image, self.leds)
+        draw_panel(image, camera.panel_corners, t_mid - exposure / 2, t_mid + exposure / 2, gain=self.lamp_gain)
+        rng = np.random.default_rng([lab.scene.seed, self.index, 9, int(nominal)])
+        return RenderedFrame(int(nominal), t_mid, bool(calibration), _sensor(image, optics, self.vignette, rng), uv, visible)
+
+
 def render_lab_camera(lab, index: int):
     """Render one camera of a :class:`~tracker.render.realistic.RealisticScene` in file order.
 
     Yields
     ------
     RenderedFrame
+        Dropped frames are skipped, duplicated ones yielded twice.
     """
-    scene = lab.scene
-    camera = scene.cameras[index]
-    optics = lab.optics[index]
-    rng = np.random.default_rng([scene.seed, index, 8])
-    calibration_base, motion_base, _ = static_images(lab, index)
-    lamp_gain = rng.uniform(0.9, 1.1, size=(10, 4))
-    leds = clutter_rows(camera.model, lab.leds, camera.width, camera.height)
-    vignette = _vignette(camera.width, camera.height, optics.vignetting)
-    v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
-    rays = pixel_rays(camera.model, u, v)
-    times = camera.nominal_times()
-    exposure = camera.exposure_s
-    n = len(scene.targets)
-    rendered: dict[int, RenderedFrame] = {}
-    for nominal in camera.file_order():
-        if nominal in rendered:
-            yield rendered.pop(nominal)
-            continue
-        t_mid = float(times[nominal])
-        calibration = nominal < camera.calibration_frames
-        image = (calibration_base if calibration else motion_base).copy()
-        uv, visible = np.full((n, 2), np.nan), np.zeros(n, dtype=bool)
-        if not calibration:
-            uv, visible = _motion_frame(lab, index, image, rays, t_mid)
-        image *= np.float32(flicker_level(optics, t_mid - exposure / 2, t_mid + exposure / 2))
-        on = (np.floor((t_mid + lab.blink_phase) / lab.blink_period_s * 2.0) % 2) == 0
-        if on:
-            _draw_clutter(image, leds)
-        draw_panel(image, camera.panel_corners, t_mid - exposure / 2, t_mid + exposure / 2, gain=lamp_gain)
-        frame = RenderedFrame(int(nominal), t_mid, bool(calibration), _sensor(image, optics, vignette, rng), uv, visible)
-        if nominal in camera.duplicated_frames:
-            rendered[nominal] = frame
-        yield frame
+    camera = LabCamera(lab, index)
+    previous = None
+    for nominal in camera.camera.file_order():
+        if previous is None or previous.nominal_index != nominal:
+            previous = camera.frame(int(nominal))
+        yield previous

@@ -62,27 +62,47 @@ class Solid:
             raise InputError(f"Solid on {self.body}: semi-axes must be > 0 cm, got {self.semi_axes}")
 
 
-def fit_semi_axis(point, centre, semi_axes, axis: int) -> float:
-    """The semi-axis along ``axis`` that puts ``point`` on an ellipsoid's surface.
+def _distance_to_ellipsoid(point: np.ndarray, centre: np.ndarray, semi_axes: np.ndarray) -> float:
+    """Distance from an outside point to an ellipsoid's surface, cm (dense sampling of the surface)."""
+    theta, phi = np.meshgrid(np.linspace(0, np.pi, 181), np.linspace(-np.pi, np.pi, 361), indexing="ij")
+    surface = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1) * semi_axes + centre
+    return float(np.sqrt(((surface - point) ** 2).sum(axis=-1).min()))
+
+
+def fit_semi_axis(point, centre, semi_axes, axis: int, distance: float) -> float:
+    """The semi-axis along ``axis`` that puts an ellipsoid's surface ``distance`` from ``point``.
+
+    Used to rest a pom-pom of radius ``distance`` centred at ``point`` on a
+    shoe: the surface touches its sphere without cutting it.
 
     Parameters
     ----------
     point, centre : array_like of shape (3,)
-        cm, body frame.
+        cm, body frame; ``point`` outside the ellipsoid.
     semi_axes : array_like of shape (3,)
-        The other two semi-axes are used; the one at ``axis`` is solved for.
+        The other two semi-axes are kept; the one at ``axis`` is solved for.
     axis : int
+    distance : float
+        cm.
 
     Returns
     -------
     float
-        cm.
+        cm (bisection to 1e-4 cm).
     """
-    q = (np.asarray(point, float) - np.asarray(centre, float)) / np.asarray(semi_axes, float)
-    rest = 1.0 - (np.sum(q**2) - q[axis] ** 2)
-    if rest <= 0:
-        raise InputError("fit_semi_axis: the point is outside the reach of the other two semi-axes")
-    return float(abs(point[axis] - centre[axis]) / np.sqrt(rest))
+    point, centre = np.asarray(point, float), np.asarray(centre, float)
+    semi = np.asarray(semi_axes, float).copy()
+    low, high = 0.05, 100.0
+    for _ in range(40):
+        semi[axis] = (low + high) / 2.0
+        inside = np.sum(((point - centre) / semi) ** 2) < 1.0
+        if inside or _distance_to_ellipsoid(point, centre, semi) < distance:
+            high = semi[axis]
+        else:
+            low = semi[axis]
+        if high - low < 1e-4:
+            break
+    return float(low)
 
 
 def pixel_rays(model, us: np.ndarray, vs: np.ndarray) -> np.ndarray:

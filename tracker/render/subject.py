@@ -80,13 +80,11 @@ def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[S
     # Shank: elliptic cylinder on the tibial axis; D, E on its posterior skin, F on the lateral.
     shank_ax = (-d[0] - r["D"], f[1] - r["F"], 1.0)
     shoe_centre = np.array([5.0, 0.0, a[2]])
-    shoe_x = shoe_centre[0] - a[0] - r["A"]
-    shoe_semi = [shoe_x, 1.0, 3.6]
-    c_skin = c - np.array([0.0, r["C"], 0.0])
-    shoe_semi[1] = fit_semi_axis(c_skin, shoe_centre, shoe_semi, 1)
-    collar_centre = np.array([b[0] + 4.5, 0.0, b[2] - 2.0])
+    shoe_semi = [shoe_centre[0] - a[0] - r["A"], 3.0, 3.6]
+    shoe_semi[1] = fit_semi_axis(c, shoe_centre, shoe_semi, 1, r["C"])
+    collar_centre = np.array([b[0] + 4.5, 0.0, b[2]])
     collar_semi = [1.0, shoe_semi[1] * 0.92, 5.0]
-    collar_semi[0] = fit_semi_axis(b + np.array([r["B"], 0.0, 0.0]), collar_centre, collar_semi, 0)
+    collar_semi[0] = fit_semi_axis(b, collar_centre, collar_semi, 0, r["B"])
     return (
         Solid(shank, "cylinder", (0.0, 0.0, 0.0), shank_ax, (1.0, 30.0), SKIN_ALBEDO, 0.06),
         Solid(shank, "ellipsoid", (0.6, 0.0, 33.0), (shank_ax[0] + 1.8, shank_ax[1] + 1.6, 14.5), albedo=SKIN_ALBEDO, texture=0.06),

@@ -104,10 +104,10 @@ def track_command(args: argparse.Namespace) -> int:
 
 
 def demo_command(args: argparse.Namespace) -> int:
-    """``cine3d demo``: render the standard trial and process it."""
+    """``cine3d demo``: render the standard (or the realistic) trial and process it."""
     from tracker.stages.demo import run_demo
 
-    report = run_demo(Path(args.out), size=args.size, show_progress=not args.quiet)
+    report = run_demo(Path(args.out), size=args.size, show_progress=not args.quiet, scene=args.scene, seed=args.seed)
     _say(args, report)
     return 0
 

@@ -1,4 +1,10 @@
-"""``cine3d demo``: render the standard trial, process it, say how close it came.
+"""``cine3d demo``: render a trial, process it, say how close it came.
+
+``--scene standard`` (default) renders the standard trial, ``--scene
+realistic`` the same trial filmed in a lab room
+(:func:`tracker.render.realistic_trial`: posters and clutter, a bare leg and
+a dark shoe, a second leg passing in front of one camera, mains flicker,
+noise, MJPEG at quality 65).
 
 The standard trial (:func:`tracker.render.standard_trial`): two
 unsynchronized cameras at different rates, the calibration sequence then the
@@ -18,6 +24,7 @@ import numpy as np
 
 from solver.jca import ankle_angles
 from tracker.corrections import read_corrections
+from tracker.errors import InputError
 from tracker.formats.atomic import atomic_write_text
 from tracker.formats.jca_toml import read_jca_toml
 from tracker.stages.checks import outside_volume
@@ -26,7 +33,7 @@ from tracker.stages.workers import spare_cores, worker_pool
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DemoComparison", "compare_with_truth", "write_demo_inputs", "run_demo"]
+__all__ = ["DemoComparison", "compare_with_truth", "write_demo_inputs", "render_demo_trial", "run_demo"]
 
 
 @dataclass(frozen=True)
@@ -138,24 +145,53 @@ def write_demo_inputs(folder: Path, truth) -> tuple[Path, Path]:
     return corrections, jca_path
 
 
-def run_demo(out: Path, *, size: str = "full", show_progress: bool = True) -> str:
-    """Render the standard trial into ``out/videos``, process it into ``out``.
+def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed: int = 0, show_progress: bool = False):
+    """Render the demo's trial into ``videos``; return its :class:`~tracker.render.TrialTruth`.
+
+    Parameters
+    ----------
+    videos : Path
+    size : {"full", "small"}
+    scene : {"standard", "realistic"}
+    seed : int
+    show_progress : bool
+    """
+    from tracker.render import realistic_trial, render_realistic_trial, render_trial, standard_trial
+
+    log.info("rendering the %s trial (%s, seed %d) into %s", scene, size, seed, videos)
+    if scene == "realistic":
+        return render_realistic_trial(realistic_trial(seed, size), videos, show_progress=show_progress)
+    if scene != "standard":
+        raise InputError(f"demo: unknown scene {scene!r}; use 'standard' or 'realistic'")
+    # MJPG: what lab cameras write; decodes ~8x faster than FFV1.
+    return render_trial(standard_trial(size, seed=seed, codec="MJPG"), videos, show_progress=show_progress)
+
+
+def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene: str = "standard", seed: int = 0) -> str:
+    """Render the demo's trial into ``out/videos``, process it into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+    size : {"full", "small"}
+    show_progress : bool
+    scene : {"standard", "realistic"}
+        Which trial (:func:`render_demo_trial`).
+    seed : int
+        Seed of the render.
 
     Returns
     -------
     str
         What to tell the user: where everything is and how close it came.
     """
-    from tracker.render import render_trial, standard_trial
     from tracker.trial import TrialFolder
 
     trial = TrialFolder(out)
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
-    scene = standard_trial(size, codec="MJPG")  # what lab cameras write; decodes ~8x faster than FFV1
-    with worker_pool(spare_cores(len(scene.cameras))) as pool:  # the workers import while the trial renders
-        log.info("rendering the standard trial (%s) into %s", size, videos)
-        truth = render_trial(scene, videos, show_progress=show_progress)
+    with worker_pool(spare_cores(2)) as pool:  # the workers import while the trial renders
+        truth = render_demo_trial(videos, size=size, scene=scene, seed=seed, show_progress=show_progress)
         corrections_path, jca_path = write_demo_inputs(out, truth)
         jca = read_jca_toml(jca_path)
         options = ProcessOptions(
