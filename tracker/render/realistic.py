@@ -52,7 +52,7 @@ _ROOM = (-300.0, 330.0, -220.0, 340.0, FLOOR_Z, 230.0)
 _CENTRE = np.array([17.5, 17.5, -15.0])
 _MOTION_S = {"small": 1.2, "full": 2.0}
 _POSTERS = ("astronaut", "coffee", "rocket", "chelsea", "hubble_deep_field", "coins", "clock", "camera", "text", "page", "immunohistochemistry")
-_OCCLUDER_GAP_CM = 35.0
+_OCCLUDER_GAP_CM = 18.0
 _OCCLUDER_HEIGHT_CM = 12.0  # the target's line of sight crosses the other shank this far above its ankle
 _OCCLUDER_HALF_WIDTH_CM = 3.0  # semi-axis of that shank across the line of sight
 
@@ -132,15 +132,17 @@ def _views(rng: np.random.Generator, count: int) -> list[dict]:
 
 def _room(rng: np.random.Generator, views: list, models: list) -> tuple[Room, np.ndarray]:
     """Materials, posters and their drawing pins on the walls the cameras face; lamps under the ceiling."""
-    walls = ("brick", "gravel", "moon")
-    pick = rng.permutation(3)
+    # Brick, or painted plaster (gravel seen large and faint), on the two walls the cameras face.
+    plaster = ("gravel", 320.0, 0.58, 0.12)
+    brick = ("brick", 110.0, 0.45, 0.65)
+    first = rng.random() < 0.5
     materials = {
-        "wall_y0": (walls[pick[0]], 130.0, 0.5, 0.7 if walls[pick[0]] == "brick" else 0.25),
-        "wall_x1": (walls[pick[1]], 130.0, 0.55, 0.7 if walls[pick[1]] == "brick" else 0.25),
-        "wall_x0": ("moon", 200.0, 0.55, 0.15),
-        "wall_y1": ("moon", 200.0, 0.55, 0.15),
-        "floor": (("gravel", "grass")[rng.integers(2)], 70.0, 0.33, 0.7),
-        "ceiling": ("moon", 300.0, 0.7, 0.05),
+        "wall_y0": brick if first else plaster,
+        "wall_x1": plaster if first else brick,
+        "wall_x0": plaster,
+        "wall_y1": plaster,
+        "floor": (("gravel", "grass")[rng.integers(2)], 110.0, 0.32, 0.35),
+        "ceiling": ("gravel", 400.0, 0.7, 0.05),
     }
     posters, pins = [], []
     images = rng.permutation(len(_POSTERS))

@@ -89,7 +89,7 @@ def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[S
         Solid(shank, "cylinder", (0.0, 0.0, 0.0), shank_ax, (1.0, 30.0), SKIN_ALBEDO, 0.06),
         Solid(shank, "ellipsoid", (0.6, 0.0, 33.0), (shank_ax[0] + 1.8, shank_ax[1] + 1.6, 14.5), albedo=SKIN_ALBEDO, texture=0.06),
         Solid(shank, "ellipsoid", (0.8, 0.0, 47.0), (shank_ax[0] + 2.2, shank_ax[1] + 2.4, 6.0), albedo=SKIN_ALBEDO, texture=0.06),
-        Solid(shank, "cylinder", (1.0, 0.0, 0.0), (shank_ax[0] + 3.6, shank_ax[1] + 3.4, 1.0), (48.0, 100.0), 0.16, 0.2),  # dark shorts
+        Solid(shank, "cylinder", (1.0, 0.0, 0.0), (shank_ax[0] + 3.6, shank_ax[1] + 3.4, 1.0), (48.0, 100.0), 0.16, 0.08),  # dark shorts
         Solid(foot, "ellipsoid", tuple(shoe_centre), tuple(shoe_semi), albedo=SHOE_ALBEDO, texture=0.25),
         Solid(foot, "ellipsoid", tuple(collar_centre), tuple(collar_semi), albedo=SHOE_ALBEDO, texture=0.25),
     )
@@ -101,7 +101,7 @@ def occluder_solids(body: str) -> tuple[Solid, ...]:
         Solid(body, "cylinder", (0.0, 0.0, 0.0), (3.6, 3.0, 1.0), (1.0, 30.0), SKIN_ALBEDO * 0.9, 0.06),
         Solid(body, "ellipsoid", (0.6, 0.0, 33.0), (5.4, 4.6, 14.5), albedo=SKIN_ALBEDO * 0.9, texture=0.06),
         Solid(body, "ellipsoid", (0.8, 0.0, 47.0), (5.8, 5.4, 6.0), albedo=SKIN_ALBEDO * 0.9, texture=0.06),
-        Solid(body, "cylinder", (1.0, 0.0, 0.0), (7.2, 6.4, 1.0), (48.0, 100.0), 0.16, 0.2),
+        Solid(body, "cylinder", (1.0, 0.0, 0.0), (7.2, 6.4, 1.0), (48.0, 100.0), 0.16, 0.08),
         Solid(body, "ellipsoid", (5.0, 0.0, -6.0), (12.0, 4.3, 3.8), albedo=SHOE_ALBEDO, texture=0.25),
         Solid(body, "ellipsoid", (-2.0, 0.0, -1.5), (4.5, 4.0, 5.0), albedo=SHOE_ALBEDO, texture=0.25),
     )
