@@ -208,3 +208,23 @@ def test_bad_arguments_are_one_line_errors():
         realistic_trial(size="huge")
     with pytest.raises(InputError, match="frame rates"):
         realistic_trial(rates_hz=(100, 100, 100))
+
+
+def test_h264_is_written_at_the_crf_asked(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    import cv2
+
+    rng = np.random.default_rng(1)
+    frames = [cv2.GaussianBlur(rng.integers(0, 255, (64, 80)).astype(np.uint8), (0, 0), 3) for _ in range(4)]
+    sizes = {}
+    for crf in (18, 34):
+        path = tmp_path / f"v{crf}.mkv"
+        with LabVideoWriter(path, 80, 64, 100.0, "H264", quality=crf) as writer:
+            for frame in frames:
+                writer.write(frame)
+        decoded = read_all_frames(path)
+        assert len(decoded) == 4
+        error = np.abs(decoded.astype(float) - np.array(frames, dtype=float)).mean()
+        assert error < (3 if crf == 18 else 10)
+        sizes[crf] = path.stat().st_size
+    assert sizes[34] < sizes[18]
