@@ -124,8 +124,8 @@ def renamed(points, identity: dict, truth) -> SimpleNamespace:
     return SimpleNamespace(points=SimpleNamespace(names=tuple(truth.target_names), times=points.times, points=columns), angles=None)
 
 
-def time_errors_ms(out: Path, truth) -> tuple[float, float]:
-    """RMS and largest error of the frames' times in ``timestamps.csv``, ms.
+def time_errors_ms(out: Path, truth) -> tuple[float, float, list[str]]:
+    """RMS and largest error of the frames' times in ``timestamps.csv``, ms, and the frames off by > 1 ms.
 
     When the run stopped before writing it, the lights are read again the way
     ``bench_lights`` reads them (the same reader and timeline as ``process``).
@@ -139,16 +139,19 @@ def time_errors_ms(out: Path, truth) -> tuple[float, float]:
         from benchmarks.bench_lights import time_camera
 
         found = [time_camera(path, camera) for path, camera in zip(truth.video_paths, truth.cameras)]
-        return float(np.sqrt(np.mean([f["rms_ms"] ** 2 for f in found]))), max(f["max_ms"] for f in found)
-    errors = []
+        return float(np.sqrt(np.mean([f["rms_ms"] ** 2 for f in found]))), max(f["max_ms"] for f in found), []
+    errors, off = [], []
     for camera in truth.cameras:
         rows = table.camera == Path(camera.video).stem
-        error = (table.time[rows][np.argsort(table.frame[rows])] - camera.frame_times) * 1000.0
+        order = np.argsort(table.frame[rows])
+        error = (table.time[rows][order] - camera.frame_times) * 1000.0
         error -= np.round(error / 10000.0) * 10000.0  # the clock's 10 s wrap
+        flags = table.flag[rows][order]
+        off += [f"{camera.name} frame {k} {error[k]:+.1f} ms ({flags[k] or 'not flagged'})" for k in np.flatnonzero(np.abs(error) > 1.0)]
         errors.append(error)
     error = np.concatenate(errors)
     error = error[np.isfinite(error)]
-    return float(np.sqrt(np.mean(error**2))), float(np.abs(error).max())
+    return float(np.sqrt(np.mean(error**2))), float(np.abs(error).max()), off
 
 
 def score(result, truth, out: Path, seconds: float) -> dict:
@@ -156,8 +159,8 @@ def score(result, truth, out: Path, seconds: float) -> dict:
     from solver.structure import THESIS_STRUCTURE
     from tracker.stages.demo import compare_with_truth
 
-    rms_ms, max_ms = time_errors_ms(out, truth)
-    figures = {"time_rms_ms": rms_ms, "time_max_ms": max_ms, "run_s": seconds}
+    rms_ms, max_ms, off = time_errors_ms(out, truth)
+    figures = {"time_rms_ms": rms_ms, "time_max_ms": max_ms, "time_off": off, "run_s": seconds}
     if result is None or result.points is None:
         return figures
     match = match_targets(result.points, truth)
@@ -169,6 +172,8 @@ def score(result, truth, out: Path, seconds: float) -> dict:
 
 def _line(name: str, failure: str, f: dict, reference_s: float) -> str:
     timing = f"time error {f['time_rms_ms']:.3f} ms RMS ({f['time_max_ms']:.3f} max)"
+    if f["time_off"]:
+        timing += "; off by > 1 ms: " + ", ".join(f["time_off"])
     ratio = f"run {f['run_s']:.1f} s = {f['run_s'] / reference_s:.2f} × the standard trial's"
     if failure:
         return f"{name}: {failure}\n    {timing}; stopped after {f['run_s']:.1f} s"
