@@ -1,6 +1,6 @@
 """``cine3d process`` on realistic renders, with no input but the videos, scored against their truth.
 
-    python -m benchmarks.bench_realistic [--scenes 3] [--seconds 2] [--size full|small] [--keep DIR]
+    python -m benchmarks.bench_realistic [--scenes 3] [--seconds 2] [--size full|small] [--codec MJPG|H264] [--keep DIR]
 
 Renders ``--scenes`` realistic trials (seeds 0, 1, …; :func:`tracker.render.realistic_trial`)
 and the idealized standard trial of the same size and length, runs ``process``
@@ -41,15 +41,15 @@ import numpy as np
 MATCH_CM = 2.0
 
 
-def render(folder: Path, scene: str, seed: int, size: str, seconds: float):
+def render(folder: Path, scene: str, seed: int, size: str, seconds: float, codec: str = "MJPG"):
     """Render (or reuse, if ``folder`` holds one) a trial; return its truth."""
     from tracker.render import load_truth, realistic_trial, render_realistic_trial, render_trial, standard_trial
 
     if (folder / "truth.json").exists():
         return load_truth(folder)
     if scene == "standard":
-        return render_trial(standard_trial(size, motion_seconds=seconds, codec="MJPG"), folder)
-    return render_realistic_trial(realistic_trial(seed, size, motion_seconds=seconds), folder)
+        return render_trial(standard_trial(size, motion_seconds=seconds, codec=codec), folder)
+    return render_realistic_trial(realistic_trial(seed, size, motion_seconds=seconds, codec=codec), folder)
 
 
 def process(truth, out: Path) -> tuple[object | None, float, str]:
@@ -189,6 +189,8 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=3, help="realistic scenes (seeds 0 … N-1)")
     parser.add_argument("--seconds", type=float, default=2.0, help="motion length, s")
     parser.add_argument("--size", choices=("full", "small"), default="full")
+    parser.add_argument("--codec", choices=("MJPG", "H264"), default="MJPG",
+                        help="MJPG at JPEG quality 65 (default) or H264 at CRF 26 (needs imageio-ffmpeg)")
     parser.add_argument("--keep", type=Path, help="render into this folder and keep it (a later run reuses the renders)")
     args = parser.parse_args()
 
@@ -199,14 +201,14 @@ def main() -> None:
     for scene, seed in runs:
         name = "standard" if scene == "standard" else f"realistic seed {seed}"
         start = time.perf_counter()
-        truth = render(folder / f"{scene}{seed}" / "videos", scene, seed, args.size, args.seconds)
+        truth = render(folder / f"{scene}{seed}" / "videos", scene, seed, args.size, args.seconds, args.codec)
         render_s = time.perf_counter() - start
         result, run_s, failure = process(truth, folder / f"{scene}{seed}" / "out")
         figures = score(result, truth, folder / f"{scene}{seed}" / "out", run_s)
         reference_s = reference_s or run_s
         line = _line(name, failure, figures, reference_s) + f" (rendered in {render_s:.1f} s)"
         print(line, flush=True)
-    print(f"\n{args.size}, {args.seconds:g} s of motion, {args.scenes} realistic scenes; renders in {folder}")
+    print(f"\n{args.size}, {args.seconds:g} s of motion, {args.codec}, {args.scenes} realistic scenes; renders in {folder}")
     if args.keep is None:
         shutil.rmtree(folder)
 

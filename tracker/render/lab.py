@@ -180,7 +180,9 @@ def _motion_frame(lab, index, image, rays, t_mid) -> tuple[np.ndarray, np.ndarra
     centres = target_positions(scene.bodies, scene.targets, instants)  # (S, n, 3)
     radii = np.array([t.diameter_cm / 2.0 for t in scene.targets])
     bodies = scene.bodies + lab.extra_bodies
-    limb_samples = min(len(instants), _MAX_LIMB_SAMPLES)
+    # The limbs are cast at two instants only when the targets' images travel more than 2 px.
+    travel_px = len(instants) * _BLUR_STEP_PX
+    limb_samples = min(len(instants), _MAX_LIMB_SAMPLES if travel_px > 2.0 else 1)
     limb_times = instants[np.round(np.linspace(0, len(instants) - 1, limb_samples)).astype(int)]
     poses = body_poses(bodies, limb_times)
     def pose_at(k):

@@ -11,6 +11,7 @@ caller to the pixels a solid can cover (:func:`solid_bounds`).
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -183,12 +184,9 @@ def intersect(solid: Solid, rotation, translation, origin, dirs) -> tuple[np.nda
     return t, normal
 
 
-def solid_bounds(solid: Solid, rotation, translation, model) -> np.ndarray:
-    """Image bounding box of a solid in a pose: ``(u_min, v_min, u_max, v_max)`` px (NaN if behind).
-
-    The eight corners of the solid's body-frame box are projected (a
-    cylinder's box spans its ``z_range``, clipped to ±200 cm).
-    """
+@functools.lru_cache(maxsize=256)
+def _box_corners(solid: Solid) -> np.ndarray:
+    """The 8 corners of a solid's body-frame box (a cylinder's spans its ``z_range``, clipped to ±200 cm)."""
     half = np.asarray(solid.semi_axes, dtype=float).copy()
     centre = np.asarray(solid.centre, dtype=float).copy()
     if solid.kind == "cylinder":
@@ -196,7 +194,16 @@ def solid_bounds(solid: Solid, rotation, translation, model) -> np.ndarray:
         centre[2], half[2] = (lo + hi) / 2.0, (hi - lo) / 2.0
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
     corners = centre + signs * half
-    world = corners @ np.asarray(rotation, float).T + translation
+    corners.flags.writeable = False
+    return corners
+
+
+def solid_bounds(solid: Solid, rotation, translation, model) -> np.ndarray:
+    """Image bounding box of a solid in a pose: ``(u_min, v_min, u_max, v_max)`` px (NaN if behind).
+
+    The eight corners of the solid's body-frame box are projected.
+    """
+    world = _box_corners(solid) @ np.asarray(rotation, float).T + translation
     uv = model.project(world)
     if not np.all(np.isfinite(uv)):
         return np.full(4, np.nan)
