@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 DEFAULT_QUALITY = {"MJPG": 65, "H264": 26}
 
 
-class LabVideoWriter:
+class LabVideoWriter(VideoWriter):
     """Write grey ``uint8 (H, W)`` frames as MJPEG at a JPEG quality or H.264 at a CRF.
 
     Parameters
@@ -38,30 +38,29 @@ class LabVideoWriter:
     fps : float
     codec : str
         "MJPG" or "H264" are compressed at ``quality``; any other codec is
-        written by :class:`~tracker.video.VideoWriter`.
+        written as :class:`~tracker.video.VideoWriter` writes it.
     quality : int or None, optional
         JPEG quality for MJPG (default 65), CRF for H264 (default 26).
     """
 
     def __init__(self, path, width: int, height: int, fps: float, codec: str, quality: int | None = None) -> None:
-        self.path = Path(path)
-        self.size = (int(width), int(height))
-        self.codec = codec
         self.quality = DEFAULT_QUALITY.get(codec) if quality is None else int(quality)
-        self._pipe = None
-        self._fallback = None
-        if codec not in DEFAULT_QUALITY:
-            self._fallback = VideoWriter(path, width, height, fps, codec)
-            return
+        self._jpeg = False
         try:
             import imageio_ffmpeg
         except ImportError:
-            if codec == "H264":
-                raise VideoError(f"{self.path}: codec H264 needs the imageio-ffmpeg package (pip install 'cine3d[bench]'); or choose MJPG") from None
-            log.warning("%s: imageio-ffmpeg missing, MJPEG written at OpenCV's own quality, not %d", self.path, self.quality)
-            self._fallback = VideoWriter(path, width, height, fps, codec)
+            imageio_ffmpeg = None
+        if codec not in DEFAULT_QUALITY or imageio_ffmpeg is None:
+            if codec == "MJPG":
+                log.warning("%s: imageio-ffmpeg missing, MJPEG written at OpenCV's own quality, not %d", path, self.quality)
+            super().__init__(path, width, height, fps, codec)  # H264 without imageio-ffmpeg: its one-line error
             return
-        if codec == "MJPG":
+        self.path = Path(path)
+        self.size = (int(width), int(height))
+        self.frames_written = 0
+        self._writer = None
+        self._jpeg = codec == "MJPG"
+        if self._jpeg:
             source = ["-f", "mjpeg", "-framerate", f"{fps}", "-i", "-", "-c:v", "copy"]
         else:
             source = ["-f", "rawvideo", "-pix_fmt", "gray", "-s", f"{width}x{height}", "-r", f"{fps}", "-i", "-",
@@ -71,32 +70,14 @@ class LabVideoWriter:
 
     def write(self, grey: np.ndarray) -> None:
         """Append one frame: ndarray (H, W) uint8."""
-        if self._fallback is not None:
-            self._fallback.write(grey)
+        if not self._jpeg:
+            super().write(grey)
             return
         width, height = self.size
         if grey.shape != (height, width) or grey.dtype != np.uint8:
-            raise VideoError(f"{self.path}: a frame is {grey.dtype} {grey.shape}, the writer takes uint8 ({height}, {width})")
-        if self.codec == "MJPG":
-            ok, data = cv2.imencode(".jpg", grey, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
-            if not ok:
-                raise VideoError(f"{self.path}: libjpeg could not compress a frame")
-            self._pipe.stdin.write(data.tobytes())
-        else:
-            self._pipe.stdin.write(np.ascontiguousarray(grey).tobytes())
-
-    def close(self) -> None:
-        """Finish the file (idempotent)."""
-        if self._fallback is not None:
-            self._fallback.close()
-        if self._pipe is not None:
-            pipe, self._pipe = self._pipe, None
-            _, err = pipe.communicate()
-            if pipe.returncode != 0:
-                raise VideoError(f"{self.path}: ffmpeg failed writing the video ({err.decode(errors='replace').strip()[:200]}); choose FFV1")
-
-    def __enter__(self) -> "LabVideoWriter":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+            raise VideoError(f"{self.path}: frame {self.frames_written} is {grey.dtype} {grey.shape}, the writer takes uint8 ({height}, {width})")
+        ok, data = cv2.imencode(".jpg", grey, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            raise VideoError(f"{self.path}: libjpeg could not compress frame {self.frames_written}")
+        self._pipe.stdin.write(data.tobytes())
+        self.frames_written += 1

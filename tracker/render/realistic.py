@@ -23,19 +23,18 @@ from __future__ import annotations
 
 import functools
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tracker.errors import InputError
 from tracker.render.lab import Optics, clutter_rows, render_lab_camera
 from tracker.render.encode import LabVideoWriter
 from tracker.render.motion import RigidBody, Trajectory, target_positions
 from tracker.render.rig import structure_segments
 from tracker.render.room import Poster, Room
 from tracker.render.scene import CameraSetup, Scene
-from tracker.render.standard import _PANELS, _SIZES, _camera_model, _standard_motion, _targets, FOOT_WIDTH_CM, SHANK_WIDTH_CM
+from tracker.render.standard import _PANELS, _camera_model, _checked_options, _standard_motion, _targets, FOOT_WIDTH_CM, SHANK_WIDTH_CM
 from tracker.render.subject import PomPom, occluder_solids, subject_solids
 from tracker.render.trial import render_trial
 
@@ -252,15 +251,8 @@ def realistic_trial(
     (faster), with the shutter open half of every frame interval (longer
     blur). Timing: calibration and motion start as in the standard trial.
     """
-    if size not in _SIZES:
-        raise InputError(f"realistic_trial: size must be 'small' or 'full', got {size!r}")
-    rates = tuple(float(r) for r in rates_hz)
-    if not 1 <= len(rates) <= 2:
-        raise InputError(f"realistic_trial: give 1 or 2 frame rates, got {len(rates)}")
-    spec = _SIZES[size]
-    duration = float(_MOTION_S[size] if motion_seconds is None else motion_seconds)
-    if duration <= 0:
-        raise InputError("realistic_trial: motion_seconds must be > 0")
+    default_s = _MOTION_S.get(size, 1.0) if motion_seconds is None else motion_seconds
+    spec, rates, duration = _checked_options("realistic_trial", size, rates_hz, default_s)
     rng = np.random.default_rng([seed, 8])
     cal_start, motion_t0 = (3.2, 4.05) if size == "small" else (6.2, 8.9)
     foot, shank = _standard_motion(motion_t0, duration, period_s=float(rng.uniform(0.42, 0.55)), scale=1.3)

@@ -158,6 +158,19 @@ def _camera_model(spec: dict, size: dict, distortion) -> PinholeCamera:
     )
 
 
+def _checked_options(caller: str, size: str, rates_hz, duration) -> tuple[dict, tuple, float]:
+    """The size's parameters, the frame rates and the motion length, checked (one-line errors naming ``caller``)."""
+    if size not in _SIZES:
+        raise InputError(f"{caller}: size must be 'small' or 'full', got {size!r}")
+    rates = tuple(float(r) for r in rates_hz)
+    if not 1 <= len(rates) <= 2:
+        raise InputError(f"{caller}: give 1 or 2 frame rates, got {len(rates)}")
+    duration = float(duration)
+    if duration <= 0:
+        raise InputError(f"{caller}: motion_seconds must be > 0")
+    return _SIZES[size], rates, duration
+
+
 def standard_trial(
     size: str = "small",
     *,
@@ -210,15 +223,8 @@ def standard_trial(
     0.05 s in the middle of the motion. Distractor spots: two in camera 1,
     one in camera 2.
     """
-    if size not in _SIZES:
-        raise InputError(f"standard_trial: size must be 'small' or 'full', got {size!r}")
-    rates = tuple(float(r) for r in rates_hz)
-    if not 1 <= len(rates) <= 2:
-        raise InputError(f"standard_trial: give 1 or 2 frame rates, got {len(rates)}")
-    spec = _SIZES[size]
-    duration = float(spec["motion_s"] if motion_seconds is None else motion_seconds)
-    if duration <= 0:
-        raise InputError("standard_trial: motion_seconds must be > 0")
+    default_s = _SIZES.get(size, {}).get("motion_s", 1.0) if motion_seconds is None else motion_seconds
+    spec, rates, duration = _checked_options("standard_trial", size, rates_hz, default_s)
     cal_start, motion_t0 = (3.2, 4.05) if size == "small" else (6.2, 8.9)
     foot, shank = _standard_motion(motion_t0, duration)
     targets = _targets(spec["target_cm"])
