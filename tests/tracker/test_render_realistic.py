@@ -228,3 +228,22 @@ def test_h264_is_written_at_the_crf_asked(tmp_path):
         assert error < (3 if crf == 18 else 10)
         sizes[crf] = path.stat().st_size
     assert sizes[34] < sizes[18]
+
+
+def test_a_shoe_on_the_floor_shades_the_floor_under_it_and_nowhere_far(lab):
+    from tracker.render.room import floor_points
+    from tracker.render.subject import floor_shadows
+
+    camera = lab.scene.cameras[0]
+    floor_xy = floor_points(lab.room, camera.model, camera.width, camera.height)
+    seen = np.argwhere(np.isfinite(floor_xy[..., 0]))
+    row, col = seen[len(seen) // 2]
+    x, y = floor_xy[row, col]
+    shoe = [s for s in lab.solids if s.body == "foot" and s.semi_axes[0] > 8][0]
+    # Stand the foot so that its shoe's sole touches the floor above the pixel's floor point.
+    translation = np.array([x, y, lab.floor_z + shoe.semi_axes[2]]) - np.asarray(shoe.centre)
+    image = np.full((camera.height, camera.width), 100.0, np.float32)
+    floor_shadows(image, floor_xy, camera.model, lab.solids[:6], {"foot": (np.eye(3), translation), "shank": (np.eye(3), translation + 500)}, lab.floor_z)
+    assert image[row, col] == pytest.approx(100 * (1 - 0.6), abs=1.0)
+    far = np.linalg.norm(floor_xy - [x, y], axis=2) > 60
+    assert np.all(image[far] == 100.0)

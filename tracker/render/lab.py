@@ -31,9 +31,9 @@ import numpy as np
 
 from tracker.render.panel import draw_panel
 from tracker.render.rig import draw_beads, draw_segments
-from tracker.render.room import defocus, render_room
+from tracker.render.room import defocus, floor_points, render_room
 from tracker.render.spots import draw_spots
-from tracker.render.subject import render_dynamic, target_visibility
+from tracker.render.subject import floor_shadows, render_dynamic, target_visibility
 from tracker.render.raycast import pixel_rays
 from tracker.render.motion import body_poses, target_positions
 from tracker.render.trial import RenderedFrame, _on_board, gaussian_noise
@@ -172,8 +172,8 @@ def _inside(camera, path: np.ndarray, radius_px: np.ndarray) -> np.ndarray:
                       & (path[..., 1] - r >= -0.5) & (path[..., 1] + r <= camera.height - 0.5), axis=1)
 
 
-def _motion_frame(lab, index, image, rays, t_mid) -> tuple[np.ndarray, np.ndarray]:
-    """Draw the subject into ``image``; return truth uv (n, 2) px and visibility (n,)."""
+def _motion_frame(lab, index, image, rays, floor_xy, t_mid) -> tuple[np.ndarray, np.ndarray]:
+    """Draw the subject and its shadows into ``image``; return truth uv (n, 2) px and visibility (n,)."""
     scene = lab.scene
     camera = scene.cameras[index]
     instants = _exposure_samples(scene, camera, t_mid)
@@ -187,6 +187,7 @@ def _motion_frame(lab, index, image, rays, t_mid) -> tuple[np.ndarray, np.ndarra
     poses = body_poses(bodies, limb_times)
     def pose_at(k):
         return {name: (rot[k], trans[k]) for name, (rot, trans) in poses.items()}
+    floor_shadows(image, floor_xy, camera.model, lab.solids, pose_at(0), lab.floor_z)
     render_dynamic(image, camera.model, rays, lab.solids, pose_at, centres, radii, lab.pompoms, lab.light, limb_samples)
     path = camera.model.project(centres).transpose(1, 0, 2)  # (n, S, 2)
     uv = path.mean(axis=1)
@@ -234,6 +235,7 @@ class LabCamera:
         self.vignette = _vignette(camera.width, camera.height, self.optics.vignetting)
         v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
         self.rays = pixel_rays(camera.model, u, v)
+        self.floor_xy = floor_points(lab.room, camera.model, camera.width, camera.height)
         self.times = camera.nominal_times()
 
     def frame(self, nominal: int) -> RenderedFrame:
@@ -246,7 +248,7 @@ class LabCamera:
         n = len(lab.scene.targets)
         uv, visible = np.full((n, 2), np.nan), np.zeros(n, dtype=bool)
         if not calibration:
-            uv, visible = _motion_frame(lab, self.index, image, self.rays, t_mid)
+            uv, visible = _motion_frame(lab, self.index, image, self.rays, self.floor_xy, t_mid)
         image *= np.float32(flicker_level(optics, t_mid - exposure / 2, t_mid + exposure / 2))
         if (np.floor((t_mid + lab.blink_phase) / lab.blink_period_s * 2.0) % 2) == 0:
             _draw_clutter(image, self.leds)

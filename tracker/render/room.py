@@ -25,7 +25,7 @@ import numpy as np
 from tracker.errors import InputError
 from tracker.render.raycast import pixel_rays
 
-__all__ = ["Poster", "Room", "photo", "render_room", "defocus"]
+__all__ = ["Poster", "Room", "photo", "render_room", "floor_points", "defocus"]
 
 log = logging.getLogger(__name__)
 
@@ -219,6 +219,18 @@ def render_room(room: Room, model, width: int, height: int, supersample: int = 2
     image = cv2.resize(value, (width, height), interpolation=cv2.INTER_AREA)
     depth = cv2.resize(depth, (width, height), interpolation=cv2.INTER_AREA)
     return image, depth
+
+
+def floor_points(room: Room, model, width: int, height: int) -> np.ndarray:
+    """The floor point (x, y) cm seen at each pixel centre, ndarray (H, W, 2); NaN where a wall is seen."""
+    v, u = np.mgrid[0:height, 0:width].astype(np.float32)
+    dirs = pixel_rays(model, u, v)
+    c = model.centre.astype(np.float32)
+    t, which = _box_hits(c, dirs, room)
+    points = c[:2] + t[..., None] * dirs[..., :2]
+    floor = [name for _, _, name in _PLANES].index("floor")
+    points[which != floor] = np.nan
+    return points
 
 
 def defocus(image: np.ndarray, depth: np.ndarray, *, f_px: float, aperture_cm: float, focus_cm: float) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 
 from tracker.render.raycast import Solid, fit_semi_axis, intersect, segment_blocked, solid_bounds
 
-__all__ = ["PomPom", "subject_solids", "occluder_solids", "render_dynamic", "target_visibility"]
+__all__ = ["PomPom", "subject_solids", "occluder_solids", "floor_shadows", "render_dynamic", "target_visibility"]
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +105,47 @@ def occluder_solids(body: str) -> tuple[Solid, ...]:
         Solid(body, "ellipsoid", (5.0, 0.0, -6.0), (12.0, 4.3, 3.8), albedo=SHOE_ALBEDO, texture=0.25),
         Solid(body, "ellipsoid", (-2.0, 0.0, -1.5), (4.5, 4.0, 5.0), albedo=SHOE_ALBEDO, texture=0.25),
     )
+
+
+def floor_shadows(image, floor_xy, model, solids, poses, floor_z: float) -> None:
+    """Darken the floor under each shoe in place: a soft elliptical shadow, fainter and wider with height.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), float32
+    floor_xy : ndarray of shape (H, W, 2)
+        Floor point seen at each pixel, cm (NaN where the floor is not seen).
+    model : camera model
+    solids : sequence of Solid
+        The shoes are the ellipsoids longer than 8 cm with :data:`SHOE_ALBEDO`.
+    poses : dict
+        ``{body: (R, p)}`` at the instant.
+    floor_z : float
+        cm.
+    """
+    height, width = image.shape
+    for solid in solids:
+        if solid.kind != "ellipsoid" or solid.albedo != SHOE_ALBEDO or solid.semi_axes[0] < 8.0:
+            continue
+        rotation, translation = poses[solid.body]
+        centre = rotation @ np.asarray(solid.centre) + translation
+        lift = max(float(centre[2] - solid.semi_axes[2] - floor_z), 0.0)
+        along = rotation[:2, 0] / max(np.linalg.norm(rotation[:2, 0]), 1e-9)
+        across = np.array([-along[1], along[0]])
+        size = np.array(solid.semi_axes[:2]) + 0.35 * lift + 1.5
+        corners = [centre[:2] + 2.5 * (a * size[0] * along + b * size[1] * across) for a in (-1, 1) for b in (-1, 1)]
+        uv = model.project(np.column_stack([corners, np.full(4, floor_z)]))
+        if not np.all(np.isfinite(uv)):
+            continue
+        u0, v0 = np.maximum(np.floor(uv.min(axis=0)).astype(int), 0)
+        u1, v1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + 1, [width, height])
+        if u0 >= u1 or v0 >= v1:
+            continue
+        offset = floor_xy[v0:v1, u0:u1] - centre[:2]
+        q = (offset @ along / size[0]) ** 2 + (offset @ across / size[1]) ** 2
+        strength = 0.6 * np.exp(-lift / 35.0)
+        shade = 1.0 - strength * np.exp(-1.5 * np.nan_to_num(q, nan=np.inf))
+        image[v0:v1, u0:u1] *= shade.astype(np.float32)
 
 
 def _texture(points: np.ndarray, amplitude: float) -> np.ndarray:
