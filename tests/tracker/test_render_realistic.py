@@ -243,7 +243,7 @@ def test_a_shoe_on_the_floor_shades_the_floor_under_it_and_nowhere_far(lab):
     # Stand the foot so that its shoe's sole touches the floor above the pixel's floor point.
     translation = np.array([x, y, lab.floor_z + shoe.semi_axes[2]]) - np.asarray(shoe.centre)
     image = np.full((camera.height, camera.width), 100.0, np.float32)
-    floor_shadows(image, floor_xy, camera.model, lab.solids[:6], {"foot": (np.eye(3), translation), "shank": (np.eye(3), translation + 500)}, lab.floor_z)
+    floor_shadows(image, floor_xy, camera.model, [s for s in lab.solids if s.body in ("foot", "shank")], {"foot": (np.eye(3), translation), "shank": (np.eye(3), translation + 500)}, lab.floor_z)
     assert image[row, col] == pytest.approx(100 * (1 - 0.6), abs=1.0)
     far = np.linalg.norm(floor_xy - [x, y], axis=2) > 60
     assert np.all(image[far] == 100.0)

@@ -29,6 +29,7 @@ log = logging.getLogger(__name__)
 
 SKIN_ALBEDO = 0.5
 SHOE_ALBEDO = 0.07
+SOLE_ALBEDO = 0.45
 _RIM_POINTS = 8
 _RIM_FRACTION = 0.97
 
@@ -61,7 +62,7 @@ class PomPom:
 
 
 def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[Solid, ...]:
-    """Shank, calf, knee, thigh, shoe and shoe collar sized so that the standard targets sit tangent on them.
+    """Shank, calf, knee, shorts, shoe, sole and shoe collar sized so that the standard targets sit tangent on them.
 
     Parameters
     ----------
@@ -91,6 +92,7 @@ def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[S
         Solid(shank, "ellipsoid", (0.8, 0.0, 47.0), (shank_ax[0] + 2.2, shank_ax[1] + 2.4, 6.0), albedo=SKIN_ALBEDO, texture=0.06),
         Solid(shank, "cylinder", (1.0, 0.0, 0.0), (shank_ax[0] + 3.6, shank_ax[1] + 3.4, 1.0), (48.0, 100.0), 0.16, 0.08),  # dark shorts
         Solid(foot, "ellipsoid", tuple(shoe_centre), tuple(shoe_semi), albedo=SHOE_ALBEDO, texture=0.25),
+        Solid(foot, "ellipsoid", (shoe_centre[0], 0.0, shoe_centre[2] - 2.9), (shoe_semi[0] + 0.3, shoe_semi[1] + 0.25, 1.1), albedo=SOLE_ALBEDO, texture=0.1),
         Solid(foot, "ellipsoid", tuple(collar_centre), tuple(collar_semi), albedo=SHOE_ALBEDO, texture=0.25),
     )
 
@@ -103,6 +105,7 @@ def occluder_solids(body: str) -> tuple[Solid, ...]:
         Solid(body, "ellipsoid", (0.8, 0.0, 47.0), (5.8, 5.4, 6.0), albedo=SKIN_ALBEDO * 0.9, texture=0.06),
         Solid(body, "cylinder", (1.0, 0.0, 0.0), (7.2, 6.4, 1.0), (48.0, 100.0), 0.16, 0.08),
         Solid(body, "ellipsoid", (5.0, 0.0, -6.0), (12.0, 4.3, 3.8), albedo=SHOE_ALBEDO, texture=0.25),
+        Solid(body, "ellipsoid", (5.0, 0.0, -9.0), (12.3, 4.55, 1.1), albedo=SOLE_ALBEDO, texture=0.1),
         Solid(body, "ellipsoid", (-2.0, 0.0, -1.5), (4.5, 4.0, 5.0), albedo=SHOE_ALBEDO, texture=0.25),
     )
 
