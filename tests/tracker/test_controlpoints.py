@@ -301,7 +301,7 @@ def test_fixed_points_place_missed_beads_and_hide_others():
 
 
 def test_differences_are_described_as_cycles():
-    from tracker.controlpoints import _describe_differences
+    from tracker.controlpoints.geometry import _describe_differences
 
     names = ("A", "B", "C", "D", "E")
     winner = np.array([0, 1, 2, 3, -1])
@@ -312,7 +312,7 @@ def test_differences_are_described_as_cycles():
 
 
 def test_growth_offers_a_bead_the_fit_left_out():
-    import tracker.controlpoints as cp
+    import tracker.controlpoints.search as cp
 
     rng = np.random.default_rng(60)
     camera = random_camera(rng, THESIS_STRUCTURE.points)
