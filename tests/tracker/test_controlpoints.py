@@ -336,7 +336,7 @@ def test_bad_input_is_refused_with_a_reason():
     rng = np.random.default_rng(50)
     camera = random_camera(rng, THESIS_STRUCTURE.points)
     points, _, _ = observe(rng, camera, THESIS_STRUCTURE)
-    with pytest.raises(CalibrationError, match="only 5 candidate points"):
+    with pytest.raises(CalibrationError, match="only 5 bead candidates"):
         identify_control_points(points[:5], THESIS_STRUCTURE, camera_name="cam1")
     with pytest.raises(InputError, match="'CP13' is not in the structure"):
         identify_control_points(points, THESIS_STRUCTURE, fixed={"CP13": (1.0, 2.0)})
@@ -349,8 +349,10 @@ def test_bad_input_is_refused_with_a_reason():
     line = np.column_stack([np.linspace(0, 100, 8), np.linspace(0, 50, 8)])
     with pytest.raises(CalibrationError, match="collinear"):
         identify_control_points(line, THESIS_STRUCTURE)
-    with pytest.raises(CalibrationError, match="matches only"):
+    with pytest.raises(CalibrationError, match="were found") as refused:
         identify_control_points(rng.uniform(0, 500, (10, 2)), THESIS_STRUCTURE)
+    assert "corrections file" in str(refused.value)
+    assert "identify_control_points" not in str(refused.value)
 
 
 def test_too_few_beads_for_a_check_is_refused_not_guessed():
@@ -358,7 +360,7 @@ def test_too_few_beads_for_a_check_is_refused_not_guessed():
     rng = np.random.default_rng(51)
     camera = random_camera(rng, THESIS_STRUCTURE.points)
     points, _, _ = observe(rng, camera, THESIS_STRUCTURE, noise=0.3, hidden=6)
-    with pytest.raises(CalibrationError, match="matches only 6 of 12"):
+    with pytest.raises(CalibrationError, match="only 6 of the structure's 12 beads"):
         identify_control_points(points, THESIS_STRUCTURE)
 
 

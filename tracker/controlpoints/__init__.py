@@ -49,6 +49,7 @@ The search (see ``docs/control-points.md`` for the reasoning and the figures):
 """
 
 
+from tracker.controlpoints.candidates import bead_likeness
 from tracker.controlpoints.identify import identify_control_points
 from tracker.controlpoints.results import Candidate, Identification
 from tracker.controlpoints.static import (
@@ -64,4 +65,5 @@ __all__ = [
     "Candidate",
     "Identification",
     "identify_control_points",
+    "bead_likeness",
 ]

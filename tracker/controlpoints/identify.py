@@ -4,14 +4,25 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from solver.dlt import calibrate_dlt
+from solver.dlt import DLTCamera, calibrate_dlt
 from solver.errors import CalibrationError, InputError
 from tracker.controlpoints.geometry import _MIN_DLT_POINTS, _describe_differences, _similarity
 from tracker.controlpoints.results import Candidate, Identification
-from tracker.controlpoints.search import _grow, _hypotheses, _prepare_fixed, _refine, _score
+from tracker.controlpoints.placed import identify_from_placed
+from tracker.controlpoints.search import (
+    _grow,
+    _hypotheses,
+    _leave_worst_out,
+    _prepare_fixed,
+    _refine,
+    _regional_hypotheses,
+    _score,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -32,6 +43,7 @@ def identify_control_points(
     keep_per_subset: int = 80,
     max_candidates: int = 300,
     max_points: int = 40,
+    priority=None,
 ) -> Identification:
     """Decide which image point is which control point, with no help.
 
@@ -78,7 +90,13 @@ def identify_control_points(
     max_candidates : int, default 300
         Candidates kept between refinement iterations.
     max_points : int, default 40
-        More image points than this is refused (clean the detections first).
+        At most this many image points are searched: beyond it the least
+        bead-like are dropped (lowest ``priority``, else the points in the
+        sparsest surroundings); placed points are always kept.
+    priority : array_like of shape (N,), optional
+        How bead-like each image point is (larger is more; e.g. from
+        :func:`tracker.controlpoints.bead_candidates`); used only to drop
+        points beyond ``max_points``.
 
     Returns
     -------
@@ -89,15 +107,21 @@ def identify_control_points(
     InputError
         Malformed arguments.
     CalibrationError
-        Too few, collinear or too many points; the best assignment matches
+        Too few or collinear points; the best assignment matches
         fewer than ``min_matched`` points or leaves more than ``max_rms_px``;
         or the assignment is ambiguous (the message names the best
         candidates, how they differ, and the corrections rows that settle it).
 
     Notes
     -----
-    The search and the decision rule are described in the module docstring
-    and, with measured success rates, in ``docs/control-points.md``. Time is
+    With six or more points placed in ``fixed`` no search is made: the
+    placed points calibrate the camera and detections join where it
+    projects their bead within ``gate_px / 2`` (:mod:`.placed`). Otherwise
+    the search and the decision rule are described in the package docstring
+    and, with measured success rates, in ``docs/control-points.md``; with
+    more than ``M + 6`` image points the hypotheses come from compact
+    neighbourhoods of the image (clutter spread over a room cannot spoil
+    them). Time is
     about 0.35 s for the 12-point thesis structure on one unloaded core and
     grows as ``M (M-1) (M-2) (M-3)`` with the number of structure points.
 
@@ -110,12 +134,60 @@ def identify_control_points(
     """
     names = tuple(structure.names)
     xyz = np.asarray(structure.points, dtype=np.float64)
+    img = _checked_points(image_points, xyz, names, max_rms_px, min_ratio, gate_px,
+                          noise_floor_px)
+    label = camera_name or "CAMERA"
+    prefix = "" if camera_name is None else f"{camera_name}: "
+    hint = (f"place control points in the corrections file (rows such as "
+            f"'{label},{frame},{names[0]},u,v')")
+    keep = _most_bead_like(img, priority, fixed, len(names), max_points, gate_px / 2.0)
+    points, original, allowed, manual, hidden = _prepare_fixed(names, img[keep], fixed,
+                                                               gate_px / 2.0)
+    original = np.where(original >= 0, keep[np.maximum(original, 0)], -1)
+    m = len(names)
+    if manual.sum() >= _MIN_DLT_POINTS:
+        n_detected = int((original >= 0).sum())
+        placed_uv = np.full((m, 2), np.nan)
+        placed_uv[manual] = points[n_detected + np.arange(manual.sum())]
+        found = identify_from_placed(names, xyz, points[:n_detected], placed_uv, hidden,
+                                     gate_px=gate_px / 2.0, max_rms_px=max_rms_px,
+                                     label=label, frame=frame)
+        index = np.asarray(found.image_index)
+        return replace(found, image_index=np.where(index >= 0, original[np.maximum(index, 0)],
+                                                   -1))
+    if len(points) < _MIN_DLT_POINTS:
+        raise CalibrationError(
+            f"{prefix}only {len(points)} bead candidates in the calibration frames, a DLT "
+            f"needs {_MIN_DLT_POINTS}; make the structure's beads visible or {hint}."
+        )
+    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if singular[-1] <= 1e-6 * max(singular[0], 1e-300):
+        raise CalibrationError(
+            f"{prefix}the {len(points)} bead candidates in the calibration frames are "
+            f"collinear or coincide, so they cannot be the structure's beads; {hint}."
+        )
+    search = _search(xyz, points, allowed, allowed & manual[:, None], gate_px=gate_px,
+                     n_subsets=n_subsets, keep_per_subset=keep_per_subset,
+                     max_candidates=max_candidates)
+    if not search.valid.any():
+        raise CalibrationError(
+            f"{prefix}no assignment of the {len(points)} bead candidates to the structure "
+            f"gives a valid camera; check the structure file, or place at least 6 control "
+            f"points in the corrections file (rows such as '{label},{frame},{names[0]},u,v')."
+        )
+    rules = _Rules(max_rms_px, min_ratio, noise_floor_px,
+                   min(7, m) if min_matched is None else min_matched)
+    return _decide(search, xyz, names, points, original, manual, rules, gate_px,
+                   label=label, prefix=prefix, frame=frame, hint=hint)
+
+
+def _checked_points(image_points, xyz, names, max_rms_px, min_ratio, gate_px,
+                    noise_floor_px) -> np.ndarray:
+    """The image points as an (N, 2) float array, the arguments checked."""
+    where = "identify_control_points"
     img = np.asarray(image_points, dtype=np.float64)
     if img.size == 0:
         img = img.reshape(0, 2)
-    where = "identify_control_points" if camera_name is None else \
-        f"{camera_name}: identify_control_points"
-    label = camera_name or "CAMERA"
     if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) != len(names):
         raise InputError(
             f"{where}: structure points must have shape ({len(names)}, 3), got {xyz.shape}."
@@ -131,46 +203,76 @@ def identify_control_points(
             f"{where}: need max_rms_px > 0, min_ratio >= 1, gate_px > 0, "
             f"noise_floor_px >= 0; got {max_rms_px}, {min_ratio}, {gate_px}, {noise_floor_px}."
         )
-    if len(img) > max_points:
-        raise CalibrationError(
-            f"{where}: {len(img)} candidate points in frame {frame}, more than "
-            f"{max_points}; keep only the static constellation (static_constellation) "
-            "or raise max_points."
-        )
+    return img
 
-    points, original, allowed, manual, _ = _prepare_fixed(
-        names, img, fixed, gate_px / 2.0)
-    m = len(names)
-    forced = allowed & manual[:, None]
-    if len(points) < _MIN_DLT_POINTS:
-        raise CalibrationError(
-            f"{where}: only {len(points)} candidate points in frame {frame}, a DLT "
-            f"needs {_MIN_DLT_POINTS}; make the structure's beads visible or place "
-            f"them in the corrections file ('{label},{frame},{names[0]},u,v')."
-        )
 
-    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
-    if singular[-1] <= 1e-6 * max(singular[0], 1e-300):
-        raise CalibrationError(
-            f"{where}: the {len(points)} candidate points in frame {frame} are collinear "
-            f"or coincide, so they cannot be the structure's beads; check the detections "
-            f"or place control points in the corrections file ('{label},{frame},"
-            f"{names[0]},u,v')."
-        )
+def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
+                    snap_px: float) -> np.ndarray:
+    """Indices (sorted) of the at most ``max_points`` image points worth searching.
+
+    Without a ``priority`` the points in the densest surroundings (smallest
+    radius holding ``m`` points) are kept: the structure's beads stand close
+    together, clutter is spread over the room. Detections within ``snap_px``
+    of a placed point are kept whatever their rank (the placed point takes
+    them over).
+    """
+    n = len(img)
+    if n <= max_points:
+        return np.arange(n)
+    if priority is not None:
+        rank = -np.asarray(priority, dtype=np.float64).reshape(n)
+    else:
+        distance, _ = cKDTree(img).query(img, k=min(m, n))
+        rank = distance[:, -1]
+    keep = np.zeros(n, dtype=bool)
+    keep[np.argsort(rank, kind="stable")[:max_points]] = True
+    placed = [v for v in (fixed or {}).values() if np.isfinite(np.asarray(v, float)).all()]
+    if placed:
+        distance, _ = cKDTree(np.asarray(placed, float).reshape(-1, 2)).query(img, k=1)
+        keep |= distance <= snap_px
+    return np.flatnonzero(keep)
+
+
+@dataclass(frozen=True, eq=False)
+class _Search:
+    """Refined assignments with their residuals, in normalised image units."""
+
+    xyz_h: np.ndarray  # (M, 4)
+    uv_n: np.ndarray  # (N, 2)
+    scale: float  # normalised units per px
+    assignment: np.ndarray  # (C, M) int
+    residual2: np.ndarray  # (C, M)
+    valid: np.ndarray  # (C,) bool
+
+
+def _search(xyz, points, allowed, forced, *, gate_px, n_subsets, keep_per_subset,
+            max_candidates) -> _Search:
+    """Hypotheses, refinement and growth (see the package docstring)."""
+    m = len(xyz)
     centre_3d, scale_3d = _similarity(xyz)
-    centre_2d, scale_2d = _similarity(points)
     xyz_n = (xyz - centre_3d) * scale_3d
-    uv_n = (points - centre_2d) * scale_2d
     xyz_h = np.column_stack([xyz_n, np.ones(m)])
+    region_size = m + 6
+    if len(points) <= region_size:
+        centre_2d, scale_2d = _similarity(points)
+        uv_n = (points - centre_2d) * scale_2d
+        # Gate for the affine stage: perspective makes a 4-point affine camera
+        # miss the other points by a fraction of the constellation's size.
+        affine_gate_n = max(0.25, 2.0 * gate_px * scale_2d)
+        initial, trusted = _hypotheses(xyz_n, uv_n, allowed, forced, n_subsets=n_subsets,
+                                       keep_per_subset=keep_per_subset, gate_n=affine_gate_n)
+    else:
+        initial, trusted, affine_gate_px = _regional_hypotheses(
+            xyz_n, points, allowed, forced, gate_px=gate_px, region_size=region_size,
+            n_regions=6, n_subsets=max(8, n_subsets // 2), keep_per_subset=keep_per_subset)
+        used = np.unique(initial[initial >= 0]) if initial.size else np.arange(len(points))
+        centre_2d, scale_2d = _similarity(points[used] if len(used) >= 4 else points)
+        uv_n = (points - centre_2d) * scale_2d
+        affine_gate_n = affine_gate_px * scale_2d
     gate_n = gate_px * scale_2d
-
-    # Gate for the affine stage: perspective makes a 4-point affine camera
-    # miss the other points by a fraction of the constellation's size.
-    affine_gate_n = max(0.25, 2.0 * gate_n)
-    initial, trusted = _hypotheses(
-        xyz_n, uv_n, allowed, forced, n_subsets=n_subsets,
-        keep_per_subset=keep_per_subset, gate_n=affine_gate_n,
-    )
+    if len(initial) == 0:
+        empty = np.empty((0, m))
+        return _Search(xyz_h, uv_n, scale_2d, initial, empty, np.zeros(0, dtype=bool))
     gates = [*np.geomspace(affine_gate_n, gate_n, 4), gate_n]
     assignment, residual2, valid, _ = _refine(
         xyz_h, uv_n, initial, trusted, allowed, forced, gates, max_candidates)
@@ -185,80 +287,188 @@ def identify_control_points(
                                       return_index=True)
         residual2 = np.concatenate([residual2, grown[1]])[first]
         valid = np.concatenate([valid, grown[2]])[first]
-    if not valid.any():
-        raise CalibrationError(
-            f"{where}: no assignment of the {len(points)} points in frame {frame} to "
-            f"the structure gives a valid DLT; check the structure file, or place "
-            f"at least 6 control points in the corrections file "
-            f"('{label},{frame},{names[0]},u,v')."
-        )
+    return _Search(xyz_h, uv_n, scale_2d, assignment, residual2, valid)
 
-    scored = _score(assignment, residual2 / scale_2d**2, valid, gate_px)
-    winner = assignment[scored.best]
-    n_w = int(scored.n_matched[scored.best])
-    runner_up = scored.rivals[0] if len(scored.rivals) else None
-    # A rival matching nothing leaves exactly the gate on the winner's footing,
-    # which bounds every rival's figure; it stands in when none was found.
-    runner_up_rms = float(scored.footing[runner_up]) if runner_up is not None else gate_px
+
+@dataclass(frozen=True)
+class _Rules:
+    """The acceptance rule (see :func:`identify_control_points`)."""
+
+    max_rms_px: float
+    min_ratio: float
+    noise_floor_px: float
+    min_matched: int
+
+
+def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules,
+            gate_px: float, *, label: str, prefix: str, frame: int,
+            hint: str) -> Identification:
+    """Accept the best assignment, or refuse with what the user can do.
+
+    The plain rule first (the best conflicting assignment leaves at least
+    ``min_ratio`` times the winner's RMS). When only the ratio fails, the
+    same rule on every candidate refitted without its worst point
+    (:func:`_leave_worst_out`): one bead detected a few pixels off then no
+    longer brings the true assignment close to a rotated one. A point that
+    fit leaves far off is left out of the calibration.
+    """
+    m = len(names)
+    scored = _score(search.assignment, search.residual2 / search.scale**2, search.valid,
+                    gate_px)
+    plain = _verdict(scored, search.assignment, xyz, points, rules)
+    chosen, dropped, dropped_px = plain, -1, np.nan
+    if plain.problem == "ambiguous":
+        robust, dropped, dropped_px = _robust_verdict(search, scored, xyz, points, rules, gate_px)
+        if robust is not None and robust.problem == "":
+            chosen = robust
+    logger.info(
+        "%sframe %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
+        "(%d refined candidates)%s", prefix, frame, chosen.n_matched, m, chosen.camera.rms,
+        chosen.runner_up_rms, len(search.assignment),
+        " after leaving one point out" if chosen is not plain else "")
+    if chosen.problem:
+        raise _refusal(plain, search.assignment, names, manual, rules, label=label,
+                       prefix=prefix, frame=frame, hint=hint)
+    winner = search.assignment[chosen.best].copy()
+    uv = chosen.uv
+    camera = chosen.camera
+    if chosen is not plain and dropped >= 0 and not (
+            dropped_px <= max(1.0, 4.0 * chosen.rms)):
+        logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
+                       prefix, names[dropped], dropped_px)
+        winner[dropped] = -1
+        uv = uv.copy()
+        uv[dropped] = np.nan
+        camera = calibrate_dlt(xyz, uv)
     candidates = tuple(
         Candidate(
-            assignment=tuple(int(original[i]) if i >= 0 else -1 for i in assignment[c]),
-            rms=float(scored.footing[c]),
+            assignment=tuple(int(original[i]) if i >= 0 else -1 for i in search.assignment[c]),
+            rms=float(chosen.footing[c]),
             fit_rms=float(scored.fit_rms[c]),
             n_matched=int(scored.n_matched[c]),
-            differences="" if c == scored.best else _describe_differences(
-                names, winner, assignment[c]),
+            differences="" if c == chosen.best else _describe_differences(
+                names, search.assignment[chosen.best], search.assignment[c]),
         )
-        for c in [scored.best, *scored.rivals[:4]]
+        for c in [chosen.best, *chosen.rivals[:4]]
+    )
+    image_index = np.where(winner >= 0, original[np.maximum(winner, 0)], -1)
+    return Identification(
+        names=tuple(names), uv=uv, camera=camera, rms=camera.rms,
+        runner_up_rms=chosen.runner_up_rms, matched=winner >= 0,
+        manual=manual & (winner >= 0), image_index=np.where(manual, -1, image_index),
+        candidates=candidates,
     )
 
-    uv = np.full((m, 2), np.nan)
+
+@dataclass(frozen=True, eq=False)
+class _Verdict:
+    """One reading of the ranked candidates: the winner and what is wrong with it."""
+
+    best: int  # index into the search's candidates
+    rivals: np.ndarray  # (R,) conflicting candidates, best first
+    footing: np.ndarray  # (C,) px, on the winner's footing
+    n_matched: int
+    uv: np.ndarray  # (M, 2) the winner's image points, px
+    camera: DLTCamera  # fitted to all of them
+    rms: float  # the figure the ratio test uses, px
+    runner_up_rms: float
+    problem: str  # "", "few", "rms" or "ambiguous"
+
+
+def _verdict(scored, assignment, xyz, points, rules: _Rules, *, index=None, rms=None,
+             spare: int = 0) -> _Verdict:
+    """Apply the acceptance rule to ``scored`` (see :func:`_decide`).
+
+    ``index`` maps ``scored``'s candidates to ``assignment``'s rows; ``rms``
+    replaces the winner's plain RMS and ``spare`` points are not counted
+    toward ``min_matched`` (the robust reading, one point left out).
+    """
+    index = np.arange(len(assignment)) if index is None else index
+    best, rivals = int(index[scored.best]), index[scored.rivals]
+    footing = np.full(len(assignment), np.inf)
+    footing[index] = scored.footing
+    winner = assignment[best]
+    n_w = int(scored.n_matched[scored.best])
+    # A rival matching nothing leaves exactly the gate on the winner's footing,
+    # which bounds every rival's figure; it stands in when none was found.
+    runner_up_rms = float(footing[rivals[0]]) if len(rivals) else scored.gate
+    uv = np.full((len(xyz), 2), np.nan)
     uv[winner >= 0] = points[winner[winner >= 0]]
     camera = calibrate_dlt(xyz, uv)
-    rms = camera.rms
-    image_index = np.where(winner >= 0, original[np.maximum(winner, 0)], -1)
-    logger.info(
-        "%s frame %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
-        "(%d refined candidates)", where, frame, n_w, m, rms, runner_up_rms,
-        len(assignment),
-    )
+    rms = camera.rms if rms is None else rms
+    problem = ""
+    if n_w - spare < max(rules.min_matched, _MIN_DLT_POINTS):
+        problem = "few"
+    elif rms > rules.max_rms_px:
+        problem = "rms"
+    elif len(rivals) and runner_up_rms < rules.min_ratio * max(rms, rules.noise_floor_px):
+        problem = "ambiguous"
+    return _Verdict(best, rivals, footing, n_w, uv, camera, rms, runner_up_rms, problem)
 
-    hint = f"place control points in the corrections file ('{label},{frame},{names[0]},u,v')"
-    if min_matched is None:
-        min_matched = min(7, m)
-    if n_w < max(min_matched, _MIN_DLT_POINTS):
-        raise CalibrationError(
-            f"{where}: best assignment in frame {frame} matches only {n_w} of {m} control "
-            f"points (at least {min_matched} needed to check an assignment); make more "
-            f"beads visible or {hint}."
+
+def _robust_verdict(search: _Search, scored, xyz, points, rules: _Rules,
+                    gate_px: float, top: int = 100) -> tuple[_Verdict | None, int, float]:
+    """The acceptance rule on the best candidates refitted without their worst point.
+
+    Returns
+    -------
+    verdict : _Verdict or None
+        None when no candidate has a point to spare.
+    dropped : int
+        The winner's point left out of its refit.
+    dropped_px : float
+        That point's residual under the refit, px.
+    """
+    cost = np.where(search.valid, np.minimum(search.residual2, (gate_px * search.scale) ** 2)
+                    .sum(axis=1), np.inf)
+    index = np.argsort(cost, kind="stable")[:top]
+    index = index[np.isfinite(cost[index])]
+    assignment = search.assignment[index]
+    refit, dropped, residual2 = _leave_worst_out(search.xyz_h, search.uv_n, assignment,
+                                                 gate_px * search.scale)
+    if not np.isfinite(refit).any():
+        return None, -1, np.nan
+    residual_px2 = residual2 / search.scale**2
+    counted = residual_px2.copy()
+    rows = np.flatnonzero(dropped >= 0)
+    counted[rows, dropped[rows]] = 0.0
+    scored_r = _score(assignment, counted, np.isfinite(refit), gate_px)
+    n_w = int(scored_r.n_matched[scored_r.best])
+    # Put every footing on the winner's n_w - 1 points that were fitted.
+    scored_r = replace(scored_r, footing=scored_r.footing * np.sqrt(n_w / max(n_w - 1, 1)))
+    winner = scored_r.best
+    verdict = _verdict(scored_r, search.assignment, xyz, points, rules, index=index,
+                       rms=float(scored_r.footing[winner]), spare=1)
+    j = int(dropped[winner])
+    return verdict, j, float(np.sqrt(residual_px2[winner, j])) if j >= 0 else np.nan
+
+
+def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, label: str,
+             prefix: str, frame: int, hint: str) -> CalibrationError:
+    """The one-line error for a refused identification, saying what to add."""
+    m = len(names)
+    winner = assignment[verdict.best]
+    if verdict.problem == "few":
+        return CalibrationError(
+            f"{prefix}only {verdict.n_matched} of the structure's {m} beads were found in "
+            f"the calibration frames (at least {rules.min_matched} are needed to check "
+            f"which is which); make more beads visible or {hint}."
         )
-    if rms > max_rms_px:
-        raise CalibrationError(
-            f"{where}: best assignment in frame {frame} matches {n_w} of {m} control "
-            f"points with {rms:.2f} px RMS (limit {max_rms_px:g} px); check the beads' "
-            f"detections (a bead merged with another spot?) or {hint}."
+    if verdict.problem == "rms":
+        return CalibrationError(
+            f"{prefix}the best assignment of the beads in frame {frame} leaves "
+            f"{verdict.rms:.2f} px RMS (limit {rules.max_rms_px:g} px): a bead merged with "
+            f"another spot, or clutter taken for beads; {hint}."
         )
-    if runner_up is not None and runner_up_rms < min_ratio * max(rms, noise_floor_px):
-        disputed = [j for j in range(m) if winner[j] >= 0 and not manual[j]
-                    and assignment[runner_up][j] != winner[j]]
-        rows = "; ".join(
-            f"'{label},{frame},{names[j]},{uv[j, 0]:.2f},{uv[j, 1]:.2f}'"
-            for j in (disputed or list(np.flatnonzero(winner >= 0)))[:2])
-        prefix = "" if camera_name is None else f"{camera_name}: "
-        raise CalibrationError(
-            f"{prefix}control points ambiguous in frame {frame}: best "
-            f"assignment {rms:.2f} px RMS, next {runner_up_rms:.2f} px "
-            f"({candidates[1].differences}); add rows such as {rows} (each the "
-            f"point's true name and position) to the corrections file to settle it."
-        )
-    return Identification(
-        names=names,
-        uv=uv,
-        camera=camera,
-        rms=rms,
-        runner_up_rms=runner_up_rms,
-        matched=winner >= 0,
-        manual=manual & (winner >= 0),
-        image_index=np.where(manual, -1, image_index),
-        candidates=candidates,
+    rival = assignment[verdict.rivals[0]]
+    disputed = [j for j in range(m) if winner[j] >= 0 and not manual[j]
+                and rival[j] != winner[j]]
+    rows = "; ".join(
+        f"'{label},{frame},{names[j]},{verdict.uv[j, 0]:.2f},{verdict.uv[j, 1]:.2f}'"
+        for j in (disputed or list(np.flatnonzero(winner >= 0)))[:2])
+    return CalibrationError(
+        f"{prefix}control points ambiguous in frame {frame}: best assignment "
+        f"{verdict.rms:.2f} px RMS, next {verdict.runner_up_rms:.2f} px "
+        f"({_describe_differences(names, winner, rival)}); add rows such as {rows} (each "
+        f"the point's true name and position) to the corrections file to settle it."
     )

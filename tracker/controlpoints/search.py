@@ -19,6 +19,7 @@ from tracker.controlpoints.geometry import (
     _image_subsets,
     _project_batch,
     _right_handed,
+    _similarity,
     _structure_tuples,
 )
 
@@ -374,6 +375,7 @@ class _Scores:
     footing: np.ndarray  # (C,) RMS px on the winner's footing
     fit_rms: np.ndarray  # (C,) plain RMS px over each one's matched points
     n_matched: np.ndarray  # (C,) int
+    gate: float  # px: the footing of a rival that matches nothing
 
 
 def _score(
@@ -414,4 +416,158 @@ def _score(
     others = order[1:]
     rivals = others[_conflicts(assignment[best], assignment[others]) & valid[others]]
     return _Scores(best=best, rivals=rivals, footing=footing, fit_rms=fit_rms,
-                   n_matched=n_matched)
+                   n_matched=n_matched, gate=gate_px)
+
+
+def _regions(uv: np.ndarray, m: int, size: int, count: int) -> list[np.ndarray]:
+    """Compact neighbourhoods of the image points that may hold the structure.
+
+    The structure's beads are ``m`` points close together; clutter (posters'
+    highlights, objects on shelves) is spread over the room. Each point's
+    ``size`` nearest neighbours form a neighbourhood, ranked by the radius
+    that holds ``m`` of them (the densest first); a neighbourhood sharing
+    more than three quarters of its points with one already taken is
+    skipped.
+
+    Parameters
+    ----------
+    uv : ndarray of shape (N, 2)
+        Image points, px.
+    m : int
+        Number of structure points.
+    size : int
+        Points per neighbourhood (at least ``m``).
+    count : int
+        Most neighbourhoods returned.
+
+    Returns
+    -------
+    list of ndarray of int
+        Each a sorted index array into ``uv`` of length ``min(size, N)``.
+    """
+    size = min(size, len(uv))
+    distance, index = cKDTree(uv).query(uv, k=size)
+    radius = distance[:, min(m, size) - 1]
+    taken: list[np.ndarray] = []
+    for seed in np.argsort(radius, kind="stable"):
+        members = np.sort(index[seed])
+        if any(np.intersect1d(members, other).size > 0.75 * size for other in taken):
+            continue
+        taken.append(members)
+        if len(taken) == count:
+            break
+    return taken
+
+
+def _regional_hypotheses(
+    xyz_n: np.ndarray,
+    points: np.ndarray,
+    allowed: np.ndarray,
+    forced: np.ndarray,
+    *,
+    gate_px: float,
+    region_size: int,
+    n_regions: int,
+    n_subsets: int,
+    keep_per_subset: int,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`_hypotheses` within each of :func:`_regions`, in the caller's indices.
+
+    Scoring a hypothesis against every point of a cluttered image lets a
+    wrong camera collect clutter inside its (wide, affine) gate; within a
+    neighbourhood the gate is set by the neighbourhood's own size, and the
+    4-subsets are drawn from points close together.
+
+    Parameters
+    ----------
+    xyz_n : ndarray of shape (M, 3)
+        Normalised structure points.
+    points : ndarray of shape (N, 2)
+        Image points, px (manual ones included: they join every region).
+    allowed, forced : ndarray of shape (M, N), bool
+    gate_px : float
+        Final matching gate, px.
+    region_size, n_regions, n_subsets, keep_per_subset : int
+
+    Returns
+    -------
+    assignment : ndarray of shape (C, M), int
+        Index into ``points`` per structure point, -1 unmatched.
+    trusted : ndarray of shape (C, M), bool
+    affine_gate_px : float
+        The affine stage's gate, px (median over the regions).
+    """
+    m = len(xyz_n)
+    manual_cols = np.flatnonzero(forced.any(axis=0))
+    generic = np.setdiff1d(np.arange(len(points)), manual_cols)
+    found: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    gates = []
+    for region in _regions(points[generic], m, region_size, n_regions):
+        members = np.concatenate([generic[region], manual_cols])
+        if len(members) < _MIN_DLT_POINTS:
+            continue
+        centre, scale = _similarity(points[members])
+        affine_gate_n = max(0.25, 2.0 * gate_px * scale)
+        gates.append(affine_gate_n / scale)
+        local, trusted = _hypotheses(
+            xyz_n, (points[members] - centre) * scale, allowed[:, members], forced[:, members],
+            n_subsets=n_subsets, keep_per_subset=keep_per_subset, gate_n=affine_gate_n)
+        mapped = np.where(local >= 0, members[np.maximum(local, 0)], -1)
+        for assignment, trust in zip(mapped, trusted):
+            found.setdefault(assignment.tobytes(), (assignment, trust))
+    if not found:
+        return np.empty((0, m), dtype=np.intp), np.empty((0, m), dtype=bool), 2.0 * gate_px
+    assignment, trusted = zip(*found.values())
+    return np.array(assignment, dtype=np.intp), np.array(trusted), float(np.median(gates))
+
+
+def _leave_worst_out(
+    xyz_h: np.ndarray, uv_n: np.ndarray, assignment: np.ndarray, gate_n: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each assignment refitted without its worst point, and its gated cost.
+
+    A bead detected a few pixels off (its image on a poster's edge) raises
+    the true assignment's residual until a rotated rival looks nearly as
+    good; without that bead the true fit is clean again, while a rotation's
+    misfit, spread over many beads, stays. Each candidate drops the matched
+    point with the largest deleted residual (:func:`_fit_dlt_batch`), so
+    winner and rivals are judged alike.
+
+    Parameters
+    ----------
+    xyz_h : ndarray of shape (M, 4)
+    uv_n : ndarray of shape (N, 2)
+    assignment : ndarray of shape (C, M), int
+    gate_n : float
+        Final gate, normalised units.
+
+    Returns
+    -------
+    cost : ndarray of shape (C,)
+        ``sum_j min(r_j^2, g^2)`` over the structure points but the dropped
+        one (an unmatched point costs ``g^2``), normalised units; inf where
+        the candidate has no redundant point to drop or the refit is invalid.
+    dropped : ndarray of shape (C,), int
+        The structure point left out, -1 where none.
+    residual2 : ndarray of shape (C, M)
+        Squared residuals under the refit (the dropped point's included),
+        inf where unmatched.
+    """
+    c, m = assignment.shape
+    matched = assignment >= 0
+    _, _, deleted = _fit_dlt_batch(xyz_h, uv_n, assignment)
+    droppable = np.isfinite(deleted).any(axis=1)
+    dropped = np.where(droppable, np.argmax(np.where(np.isfinite(deleted), deleted, -1.0), axis=1),
+                       -1)
+    use = matched.copy()
+    use[np.flatnonzero(droppable), dropped[droppable]] = False
+    p, conditioned, _ = _fit_dlt_batch(xyz_h, uv_n, assignment, use)
+    projected, depth = _project_batch(p, xyz_h)
+    target = uv_n[np.maximum(assignment, 0)]
+    residual2 = np.where(matched, np.sum((projected - target) ** 2, axis=2), np.inf)
+    residual2 = np.where(np.isnan(residual2), np.inf, residual2)
+    counted = np.ones((c, m), dtype=bool)
+    counted[np.flatnonzero(droppable), dropped[droppable]] = False
+    cost = np.where(counted, np.minimum(residual2, gate_n**2), 0.0).sum(axis=1)
+    ok = droppable & conditioned & _right_handed(p, depth, use)
+    return np.where(ok, cost, np.inf), dropped, residual2

@@ -33,11 +33,19 @@ class StaticConstellation:
         RMS distance of the per-frame positions from that mean, px.
     count : ndarray of shape (N,)
         Number of frames in which the point was seen (int).
+    attributes : ndarray of shape (N, K)
+        Median over those frames of each per-detection attribute passed
+        (e.g. diameter and peak); K = 0 when none were.
     """
 
     uv: np.ndarray
     spread: np.ndarray
     count: np.ndarray
+    attributes: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.attributes is None:
+            object.__setattr__(self, "attributes", np.empty((len(self.uv), 0)))
 
 
 def _check_frames(frames_uv: Sequence[np.ndarray], where: str) -> list[np.ndarray]:
@@ -72,11 +80,22 @@ def _group_median(values: np.ndarray, group: np.ndarray, n_groups: int) -> np.nd
     return 0.5 * (sorted_values[start + (size - 1) // 2] + sorted_values[start + size // 2])
 
 
+def _stacked_attributes(attributes, frames: list[np.ndarray]) -> np.ndarray:
+    """Per-detection attributes of all frames as one (B, K) array (K = 0 without)."""
+    total = sum(len(f) for f in frames)
+    if attributes is None:
+        return np.empty((total, 0))
+    arrays = [np.asarray(a, dtype=np.float64).reshape(len(f), -1)
+              for a, f in zip(attributes, frames, strict=True)]
+    return np.concatenate(arrays) if arrays else np.empty((total, 0))
+
+
 def static_constellation(
     frames_uv: Sequence[np.ndarray],
     *,
     tolerance_px: float = 1.0,
     min_fraction: float = 0.5,
+    attributes: Sequence[np.ndarray] | None = None,
 ) -> StaticConstellation:
     """Points present at the same place in most calibration frames, averaged.
 
@@ -90,6 +109,9 @@ def static_constellation(
     min_fraction : float, default 0.5
         A point is static if it is seen in more than this fraction of the
         frames.
+    attributes : sequence of ndarray of shape (N_i, K), optional
+        Per-detection values (e.g. blob diameter and peak) whose per-point
+        median is returned in ``attributes``.
 
     Returns
     -------
@@ -123,7 +145,9 @@ def static_constellation(
     n_frames = len(frames)
     points = np.concatenate(frames)
     frame_of = np.repeat(np.arange(n_frames), [len(f) for f in frames])
-    empty = StaticConstellation(np.empty((0, 2)), np.empty(0), np.empty(0, dtype=int))
+    values = _stacked_attributes(attributes, frames)
+    empty = StaticConstellation(np.empty((0, 2)), np.empty(0), np.empty(0, dtype=int),
+                                np.empty((0, values.shape[1])))
     if len(points) == 0:
         return empty
 
@@ -139,7 +163,7 @@ def static_constellation(
     candidates = np.flatnonzero(frames_per_component > min_fraction * n_frames)
 
     member = np.isin(label, candidates)
-    label, frame_of, xy = label[member], frame_of[member], points[member]
+    label, frame_of, xy, values = label[member], frame_of[member], points[member], values[member]
     _, group = np.unique(label, return_inverse=True)
     n_groups = len(candidates)
     median = np.stack([_group_median(xy[:, k], group, n_groups) for k in range(2)], axis=1)
@@ -160,9 +184,17 @@ def static_constellation(
     mean = total / np.maximum(count, 1)[:, None]
     squared = np.sum((xy[chosen] - mean[group[chosen]]) ** 2, axis=1)
     spread = np.sqrt(np.bincount(group[chosen], squared, n_groups) / np.maximum(count, 1))
-    uv, spread, count = mean[static], spread[static], count[static]
+    medians = np.empty((n_groups, values.shape[1]))
+    for k in range(values.shape[1]):
+        # every static group has a chosen detection; the others are dropped below
+        medians[:, k] = np.nan
+        seen = np.bincount(group[chosen], minlength=n_groups) > 0
+        _, local = np.unique(group[chosen], return_inverse=True)
+        medians[seen, k] = _group_median(values[chosen, k], local, int(seen.sum()))
+    uv, spread, count, medians = mean[static], spread[static], count[static], medians[static]
     order = np.lexsort((uv[:, 0], uv[:, 1]))
-    result = StaticConstellation(uv=uv[order], spread=spread[order], count=count[order])
+    result = StaticConstellation(uv=uv[order], spread=spread[order], count=count[order],
+                                 attributes=medians[order])
     logger.debug(
         "static_constellation: %d static points in %d frames (%d detections)",
         len(uv), n_frames, len(points),
@@ -176,6 +208,7 @@ def count_static_frames(
     tolerance_px: float = 1.0,
     min_frames: int = 5,
     min_fraction: float = 0.75,
+    reference: np.ndarray | None = None,
 ) -> int:
     """How many leading frames show the same static constellation.
 
@@ -191,8 +224,11 @@ def count_static_frames(
         The constellation is taken from the first ``min_frames`` frames; a
         calibration sequence shorter than this is not one.
     min_fraction : float, default 0.75
-        A frame shows the constellation when at least this fraction of its
-        points have a detection within ``tolerance_px``.
+        A frame shows the constellation when it holds at least this fraction
+        of what the first ``min_frames`` frames typically hold (below).
+    reference : ndarray of shape (K, 2), optional
+        Positions known to be the structure's (control points placed in the
+        corrections file), px; they join the constellation with full weight.
 
     Returns
     -------
@@ -205,6 +241,16 @@ def count_static_frames(
     ------
     InputError
         If a frame's array is malformed or the parameters are out of range.
+
+    Notes
+    -----
+    Each point of the first frames' constellation weighs by the fraction of
+    those frames it was seen in, and a frame's score is the weighted
+    fraction of the points it shows. A room's clutter near the detection
+    threshold comes and goes, so no frame shows every point; a frame is
+    still when its score is at least ``min_fraction`` times the median score
+    of the first ``min_frames`` frames. When the structure is taken away its
+    beads go at once, and the score falls by their share.
     """
     frames = _check_frames(frames_uv, "count_static_frames")
     if int(min_frames) != min_frames or min_frames < 1:
@@ -217,15 +263,30 @@ def count_static_frames(
         )
     if len(frames) < min_frames:
         return 0
-    reference = static_constellation(frames[:min_frames], tolerance_px=tolerance_px).uv
-    if len(reference) == 0:
+    first = static_constellation(frames[:min_frames], tolerance_px=tolerance_px)
+    points, weight = first.uv, first.count / min_frames
+    if reference is not None and len(reference):
+        reference = np.asarray(reference, dtype=np.float64).reshape(-1, 2)
+        if len(points):
+            distance, _ = cKDTree(reference).query(points, k=1)
+            points, weight = points[distance > tolerance_px], weight[distance > tolerance_px]
+        points = np.concatenate([points, reference])
+        weight = np.concatenate([weight, np.ones(len(reference))])
+    if len(points) == 0:
+        return 0
+
+    def score(frame_points: np.ndarray) -> float:
+        if len(frame_points) == 0:
+            return 0.0
+        distance, _ = cKDTree(frame_points).query(points, k=1)
+        return float(np.sum(weight * (distance <= tolerance_px)) / np.sum(weight))
+
+    typical = float(np.median([score(f) for f in frames[:min_frames]]))
+    if typical == 0.0:
         return 0
     run = 0
-    for points in frames:
-        if len(points) == 0:
-            break
-        distance, _ = cKDTree(points).query(reference, k=1)
-        if np.mean(distance <= tolerance_px) < min_fraction:
+    for frame_points in frames:
+        if score(frame_points) < min_fraction * typical:
             break
         run += 1
     return run if run >= min_frames else 0

@@ -28,6 +28,7 @@ from solver.structure import Structure
 from tracker.blobs import BlobParams, detect_blobs_batch
 from tracker.controlpoints import (
     Identification,
+    bead_likeness,
     count_static_frames,
     identify_control_points,
     static_constellation,
@@ -273,7 +274,14 @@ def _build_timeline(readings, path) -> Timeline:
         raise TimingError(f"{path}: {error}") from None
 
 
-def calibration_split(scan: Scan, params: TrackParams, *, whole: bool = False) -> np.ndarray:
+def calibration_split(
+    scan: Scan,
+    params: TrackParams,
+    *,
+    whole: bool = False,
+    fixed: dict[str, tuple[float, float]] | None = None,
+    placed_frames: Sequence[int] = (),
+) -> np.ndarray:
     """Frame indices of the calibration sequence at the start of ``scan``.
 
     Parameters
@@ -282,6 +290,12 @@ def calibration_split(scan: Scan, params: TrackParams, *, whole: bool = False) -
     params : TrackParams
     whole : bool
         True for a separate calibration video: every readable frame counts.
+    fixed : dict, optional
+        Control points a person placed (corrections file), {name: (u, v)} px:
+        they join the still constellation the frames are tested against.
+    placed_frames : sequence of int
+        Frames holding those rows: the corrections file says the structure
+        stands there, so the sequence runs at least through the last of them.
 
     Returns
     -------
@@ -291,21 +305,30 @@ def calibration_split(scan: Scan, params: TrackParams, *, whole: bool = False) -
     Raises
     ------
     CalibrationError
-        Fewer than ``params.min_calibration_frames`` still frames.
+        Fewer than ``params.min_calibration_frames`` still frames and no
+        control point placed (the message says what to film or add).
     """
     good = np.flatnonzero(scan.timeline.flag == "")
     first_segment = good[scan.timeline.segment[good] == scan.timeline.segment[good[0]]] if len(good) else good
     if whole:
         return good
+    placed = np.array([uv for uv in (fixed or {}).values() if np.isfinite(uv).all()]).reshape(-1, 2)
     frames_uv = [scan.frame_uv(i) for i in first_segment]
     n_still = count_static_frames(
-        frames_uv, tolerance_px=params.static_tolerance_px, min_frames=params.min_calibration_frames
+        frames_uv, tolerance_px=params.static_tolerance_px, min_frames=params.min_calibration_frames,
+        reference=placed,
     )
-    if n_still < params.min_calibration_frames:
+    named = np.flatnonzero(np.isin(first_segment, np.asarray(placed_frames, dtype=int)))
+    if len(named):
+        n_still = max(n_still, int(named[-1]) + 1)
+    if n_still < 1 or (n_still < params.min_calibration_frames and not len(named)):
+        first = int(first_segment[0]) if len(first_segment) else 0
         raise CalibrationError(
             f"{scan.path}: the calibration structure was not seen standing still in the first "
-            f"{params.min_calibration_frames} frames (found {n_still}); film it still for at "
-            "least 5 frames at the start, or give the calibration as --calibration-videos"
+            f"{params.min_calibration_frames} frames; film it still for at least "
+            f"{params.min_calibration_frames} frames at the start, give the calibration as "
+            f"--calibration-videos, or place its beads in the corrections file (rows such as "
+            f"'{scan.camera},{first},CP1,u,v')"
         )
     return first_segment[:n_still]
 
@@ -317,28 +340,49 @@ def identify_structure(
     fixed: dict[str, tuple[float, float]] | None,
     params: TrackParams,
 ) -> Identification:
-    """Average the still frames and decide which blob is which control point."""
+    """Average the still frames and decide which blob is which control point.
+
+    Every static point is a candidate, scored by how bead-like it is (its
+    presence, a size shared with the other beads, brightness:
+    :func:`tracker.controlpoints.bead_likeness`) so that in a cluttered room
+    the least bead-like are set aside first.
+    """
+    rows = [slice(scan.offsets[i], scan.offsets[i + 1]) for i in frames]
     constellation = static_constellation(
-        [scan.frame_uv(i) for i in frames], tolerance_px=params.static_tolerance_px
+        [scan.uv[r] for r in rows], tolerance_px=params.static_tolerance_px,
+        attributes=[np.column_stack([scan.diameter[r], scan.peak[r]]) for r in rows],
     )
+    priority = bead_likeness(constellation, len(frames), n_beads=len(structure.names))
     return identify_control_points(
-        constellation.uv, structure, fixed=fixed, camera_name=scan.camera, frame=int(frames[0])
+        constellation.uv, structure, fixed=fixed, camera_name=scan.camera, frame=int(frames[0]),
+        priority=priority,
     )
 
 
 def _fixed_control_points(
     manual: Sequence[ManualPoint], structure: Structure, frames: np.ndarray
-) -> dict[str, tuple[float, float]] | None:
-    """A person's control-point placements in calibration frames: {name: (u, v)}.
+) -> tuple[dict[str, tuple[float, float]] | None, list[int]]:
+    """A person's control-point placements in ``frames``: ({name: (u, v)}, frames used).
 
-    Several rows for one point (different frames) are averaged.
+    Several rows for one point (different frames) are averaged; a row with
+    empty ``u,v`` (the point not visible) is ``(nan, nan)`` unless the point
+    is placed in another frame.
     """
     frame_set = {int(f) for f in frames}
     placed: dict[str, list] = {}
+    hidden: set[str] = set()
+    used: set[int] = set()
     for m in manual:
-        if m.target in structure.names and m.frame in frame_set and m.uv is not None:
+        if m.target not in structure.names or m.frame not in frame_set:
+            continue
+        used.add(int(m.frame))
+        if m.uv is None:
+            hidden.add(m.target)
+        else:
             placed.setdefault(m.target, []).append(np.asarray(m.uv, float))
-    return {k: tuple(np.mean(v, axis=0)) for k, v in placed.items()} or None
+    fixed = {k: tuple(np.mean(v, axis=0)) for k, v in placed.items()}
+    fixed.update({k: (np.nan, np.nan) for k in hidden - set(placed)})
+    return fixed or None, sorted(used)
 
 
 def identify_camera(
@@ -350,6 +394,10 @@ def identify_camera(
 ) -> CameraIdentification:
     """One camera's calibration frames and identified control points.
 
+    The corrections file's ``CP…`` rows are read first: they join the
+    still-frames test, extend the calibration sequence to their frames, and
+    win over the identification (six or more placed: no search at all).
+
     Parameters
     ----------
     motion : Scan
@@ -359,20 +407,23 @@ def identify_camera(
         frame); None when the calibration frames lead the motion video.
     structure : Structure
     manual : sequence of ManualPoint
-        The corrections file's rows for this camera; its ``CP…`` rows in
-        calibration frames win over the identification.
+        The corrections file's rows for this camera.
     params : TrackParams
 
     Raises
     ------
     CalibrationError
         No still calibration sequence, or the control points cannot be
-        identified (the camera named).
+        identified (the camera named, and the rows to add).
     """
     separate = calibration is not None
     cal_scan = calibration if separate else motion
-    frames = calibration_split(cal_scan, params, whole=separate)
-    fixed = _fixed_control_points(manual, structure, frames)
+    good = np.flatnonzero(cal_scan.timeline.flag == "")
+    segment = good if separate or not len(good) else \
+        good[cal_scan.timeline.segment[good] == cal_scan.timeline.segment[good[0]]]
+    fixed, placed_frames = _fixed_control_points(manual, structure, segment)
+    frames = calibration_split(cal_scan, params, whole=separate, fixed=fixed,
+                               placed_frames=placed_frames)
     identification = identify_structure(cal_scan, frames, structure, fixed, params)
     return CameraIdentification(cal_scan, np.asarray(frames), identification, fixed)
 
@@ -459,7 +510,7 @@ def control_point_rows(
         uv = scan.frame_uv(int(i))
         t = float(scan.timeline.time[i])
         for m, name in enumerate(structure.names):
-            if name in fixed:
+            if name in fixed and np.isfinite(fixed[name]).all():
                 rows.append((int(i), t, name, float(fixed[name][0]), float(fixed[name][1]), "manual"))
                 continue
             target = identification.uv[m]
