@@ -143,7 +143,7 @@ def identify_control_points(
     keep = _most_bead_like(img, priority, fixed, len(names), max_points, gate_px / 2.0)
     points, original, allowed, manual, hidden = _prepare_fixed(names, img[keep], fixed,
                                                                gate_px / 2.0)
-    original = np.where(original >= 0, keep[np.maximum(original, 0)], -1)
+    original = np.array([keep[i] if i >= 0 else -1 for i in original], dtype=np.intp)
     m = len(names)
     if manual.sum() >= _MIN_DLT_POINTS:
         n_detected = int((original >= 0).sum())
@@ -210,6 +210,9 @@ def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
                     snap_px: float) -> np.ndarray:
     """Indices (sorted) of the at most ``max_points`` image points worth searching.
 
+    With a ``priority``, points scoring below ``_PRIORITY_SHARE`` of the
+    ``m``-th best are set aside first (the structure's beads all score alike).
+
     Without a ``priority`` the points in the densest surroundings (smallest
     radius holding ``m`` points) are kept: the structure's beads stand close
     together, clutter is spread over the room. Detections within ``snap_px``
@@ -217,20 +220,30 @@ def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
     them over).
     """
     n = len(img)
-    if n <= max_points:
-        return np.arange(n)
-    if priority is not None:
-        rank = -np.asarray(priority, dtype=np.float64).reshape(n)
-    else:
-        distance, _ = cKDTree(img).query(img, k=min(m, n))
-        rank = distance[:, -1]
-    keep = np.zeros(n, dtype=bool)
-    keep[np.argsort(rank, kind="stable")[:max_points]] = True
+    keep = np.ones(n, dtype=bool)
+    if priority is not None and n > m:
+        # The beads are all near the top: far below the m-th best is not one.
+        priority = np.asarray(priority, dtype=np.float64).reshape(n)
+        keep = priority >= _PRIORITY_SHARE * np.sort(priority)[::-1][m - 1]
+    if keep.sum() > max_points:
+        if priority is not None:
+            rank = -priority
+        else:
+            distance, _ = cKDTree(img).query(img, k=min(m, n))
+            rank = distance[:, -1]
+        rank = np.where(keep, rank, np.inf)
+        keep = np.zeros(n, dtype=bool)
+        keep[np.argsort(rank, kind="stable")[:max_points]] = True
     placed = [v for v in (fixed or {}).values() if np.isfinite(np.asarray(v, float)).all()]
     if placed:
         distance, _ = cKDTree(np.asarray(placed, float).reshape(-1, 2)).query(img, k=1)
         keep |= distance <= snap_px
     return np.flatnonzero(keep)
+
+
+#: A point whose bead-likeness is below this share of the m-th best point's
+#: is not searched (a bead seen in only half the frames keeps about half).
+_PRIORITY_SHARE = 0.4
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,29 +259,28 @@ class _Search:
 
 
 def _search(xyz, points, allowed, forced, *, gate_px, n_subsets, keep_per_subset,
-            max_candidates) -> _Search:
+            max_candidates, n_regions: int = 4) -> _Search:
     """Hypotheses, refinement and growth (see the package docstring)."""
     m = len(xyz)
     centre_3d, scale_3d = _similarity(xyz)
     xyz_n = (xyz - centre_3d) * scale_3d
     xyz_h = np.column_stack([xyz_n, np.ones(m)])
-    region_size = m + 6
-    if len(points) <= region_size:
-        centre_2d, scale_2d = _similarity(points)
-        uv_n = (points - centre_2d) * scale_2d
-        # Gate for the affine stage: perspective makes a 4-point affine camera
-        # miss the other points by a fraction of the constellation's size.
-        affine_gate_n = max(0.25, 2.0 * gate_px * scale_2d)
-        initial, trusted = _hypotheses(xyz_n, uv_n, allowed, forced, n_subsets=n_subsets,
-                                       keep_per_subset=keep_per_subset, gate_n=affine_gate_n)
-    else:
-        initial, trusted, affine_gate_px = _regional_hypotheses(
-            xyz_n, points, allowed, forced, gate_px=gate_px, region_size=region_size,
-            n_regions=6, n_subsets=max(8, n_subsets // 2), keep_per_subset=keep_per_subset)
-        used = np.unique(initial[initial >= 0]) if initial.size else np.arange(len(points))
-        centre_2d, scale_2d = _similarity(points[used] if len(used) >= 4 else points)
-        uv_n = (points - centre_2d) * scale_2d
-        affine_gate_n = affine_gate_px * scale_2d
+    centre_2d, scale_2d = _similarity(points)
+    uv_n = (points - centre_2d) * scale_2d
+    # Gate for the affine stage: perspective makes a 4-point affine camera
+    # miss the other points by a fraction of the constellation's size.
+    affine_gate_n = max(0.25, 2.0 * gate_px * scale_2d)
+    initial, trusted = _hypotheses(xyz_n, uv_n, allowed, forced, n_subsets=n_subsets,
+                                   keep_per_subset=keep_per_subset, gate_n=affine_gate_n)
+    if len(points) > m + 6:
+        # Clutter: also hypotheses from compact neighbourhoods of the image.
+        local, local_trusted, _ = _regional_hypotheses(
+            xyz_n, points, allowed, forced, gate_px=gate_px, region_size=m + 6,
+            n_regions=n_regions, n_subsets=max(8, n_subsets // 2),
+            keep_per_subset=keep_per_subset)
+        initial, first = np.unique(np.concatenate([initial.reshape(-1, m), local]), axis=0,
+                                   return_index=True)
+        trusted = np.concatenate([trusted.reshape(-1, m), local_trusted])[first]
     gate_n = gate_px * scale_2d
     if len(initial) == 0:
         empty = np.empty((0, m))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -137,6 +138,24 @@ class _NearestGrid:
         return self.table[rows, cols]
 
 
+@functools.lru_cache(maxsize=4)
+def _structure_mixing(xyz_n_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """The structure's usable 4-tuples (H, 4) and mixing matrices (H, M, 4), float32.
+
+    Row ``j`` of a tuple's mixing matrix is ``[X_j, 1] inv([X_t, 1])``: times
+    an image subset's (4, 2) points it is the affine projection of point
+    ``j``. Kept for the last few structures (one per camera's call, or per
+    neighbourhood of a cluttered image, would otherwise repeat it).
+    """
+    xyz_n = np.frombuffer(xyz_n_bytes, dtype=np.float64).reshape(-1, 3)
+    tuples, inverse = _structure_tuples(xyz_n)
+    xyz_h = np.column_stack([xyz_n, np.ones(len(xyz_n))])
+    mixing = (xyz_h @ inverse).astype(np.float32)  # ranking only: float32 halves the traffic
+    tuples.setflags(write=False)
+    mixing.setflags(write=False)
+    return tuples, mixing
+
+
 def _hypotheses(
     xyz_n: np.ndarray,
     uv_n: np.ndarray,
@@ -146,6 +165,7 @@ def _hypotheses(
     n_subsets: int,
     keep_per_subset: int,
     gate_n: float,
+    core: np.ndarray | None = None,
 ) -> np.ndarray:
     """Affine hypotheses from 4 correspondences, best first, as assignments.
 
@@ -159,6 +179,8 @@ def _hypotheses(
         Permitted pairs; manual pairs (see :func:`_gated_assignment`).
     n_subsets, keep_per_subset : int
         Image 4-subsets tried; hypotheses kept from each.
+    core : ndarray of int, optional
+        The image points the 4-subsets are drawn from (default: all).
     gate_n : float
         Gate in normalised image units for the truncated score and matching.
 
@@ -178,14 +200,13 @@ def _hypotheses(
     ``sum_j min(d_j^2, gate^2)``, ``d_j`` the distance of structure point
     ``j``'s projection ``[X_j, 1] A`` to the nearest image point it may take.
     """
-    tuples, inverse = _structure_tuples(xyz_n)
+    tuples, mixing = _structure_mixing(np.ascontiguousarray(xyz_n, dtype=np.float64).tobytes())
     if len(tuples) == 0:
         raise CalibrationError(
-            "identify_control_points: the structure has no 4 non-coplanar points; "
-            "a DLT needs control points off a single plane."
+            "the structure has no 4 non-coplanar points; a DLT needs control points off "
+            "a single plane: fix the structure file."
         )
     m = len(xyz_n)
-    xyz_h = np.column_stack([xyz_n, np.ones(m)])
     gate2 = gate_n**2
     manual_rows = np.flatnonzero(forced.any(axis=1))
     manual_cols = forced[manual_rows].argmax(axis=1)
@@ -194,10 +215,8 @@ def _hypotheses(
         np.zeros(len(uv_n), dtype=bool)
     nearest = _NearestGrid(uv_n[generic_cols], gate_n)
     found: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-    # (H, M, 4): row j of each hypothesis' [X_j, 1] inv([X_t, 1]); times the
-    # subset's (4, 2) image points it is the projection of every point.
-    mixing = (xyz_h @ inverse).astype(np.float32)  # ranking only: float32 halves the traffic
-    for subset in _image_subsets(uv_n, n_subsets):
+    core = np.arange(len(uv_n)) if core is None else np.asarray(core, dtype=np.intp)
+    for subset in core[_image_subsets(uv_n[core], n_subsets)]:
         hyp_mixing = mixing
         if not allowed.all():
             hyp_mixing = mixing[np.all(allowed[tuples, subset[None, :]], axis=1)]
@@ -443,14 +462,15 @@ def _regions(uv: np.ndarray, m: int, size: int, count: int) -> list[np.ndarray]:
     Returns
     -------
     list of ndarray of int
-        Each a sorted index array into ``uv`` of length ``min(size, N)``.
+        Each an index array into ``uv`` of length ``min(size, N)``, nearest
+        to the seed first (the seed itself leads).
     """
     size = min(size, len(uv))
     distance, index = cKDTree(uv).query(uv, k=size)
     radius = distance[:, min(m, size) - 1]
     taken: list[np.ndarray] = []
     for seed in np.argsort(radius, kind="stable"):
-        members = np.sort(index[seed])
+        members = index[seed]
         if any(np.intersect1d(members, other).size > 0.75 * size for other in taken):
             continue
         taken.append(members)
@@ -476,7 +496,8 @@ def _regional_hypotheses(
     Scoring a hypothesis against every point of a cluttered image lets a
     wrong camera collect clutter inside its (wide, affine) gate; within a
     neighbourhood the gate is set by the neighbourhood's own size, and the
-    4-subsets are drawn from points close together.
+    4-subsets are drawn from its core, the ``M`` points nearest its seed
+    (the structure's beads are where the image is densest).
 
     Parameters
     ----------
@@ -504,6 +525,8 @@ def _regional_hypotheses(
     gates = []
     for region in _regions(points[generic], m, region_size, n_regions):
         members = np.concatenate([generic[region], manual_cols])
+        core = np.concatenate([np.arange(min(m, len(region))),
+                               len(region) + np.arange(len(manual_cols))])
         if len(members) < _MIN_DLT_POINTS:
             continue
         centre, scale = _similarity(points[members])
@@ -511,7 +534,8 @@ def _regional_hypotheses(
         gates.append(affine_gate_n / scale)
         local, trusted = _hypotheses(
             xyz_n, (points[members] - centre) * scale, allowed[:, members], forced[:, members],
-            n_subsets=n_subsets, keep_per_subset=keep_per_subset, gate_n=affine_gate_n)
+            n_subsets=n_subsets, keep_per_subset=keep_per_subset, gate_n=affine_gate_n,
+            core=core)
         mapped = np.where(local >= 0, members[np.maximum(local, 0)], -1)
         for assignment, trust in zip(mapped, trusted):
             found.setdefault(assignment.tobytes(), (assignment, trust))

@@ -376,7 +376,7 @@ def _fixed_control_points(
         if m.target not in structure.names or m.frame not in frame_set:
             continue
         used.add(int(m.frame))
-        if m.uv is None:
+        if not m.visible:
             hidden.add(m.target)
         else:
             placed.setdefault(m.target, []).append(np.asarray(m.uv, float))
