@@ -32,26 +32,44 @@ The figures are quoted in ``docs/control-points.md``.
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 from solver.dlt import calibrate_dlt
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.controlpoints import identify_control_points
+from tracker.controlpoints import StaticConstellation, bead_likeness, identify_control_points
 from tracker.render import PinholeCamera, look_at
 
-#: name -> (noise px, hidden beads, spurious points, structure)
+class Scenario(NamedTuple):
+    """One benchmark case: how the image points are made."""
+
+    noise: float  # px, Gaussian per axis
+    hidden: int  # beads not visible
+    extra: int  # spurious points
+    structure: str = "thesis"  # or "random"
+    room: bool = False  # spurious points anywhere in the image, not only near the structure
+    cues: bool = False  # blob size/brightness known (beads one size, clutter any)
+    outlier_px: float = 0.0  # one visible bead detected this far off
+
+
 SCENARIOS = {
-    "all 12": (0.3, 0, 0, "thesis"),
-    "2 hidden": (0.3, 2, 0, "thesis"),
-    "2 extra": (0.3, 0, 2, "thesis"),
-    "2 hidden + 2 extra": (0.3, 2, 2, "thesis"),
-    "3 extra, 0.5 px": (0.5, 0, 3, "thesis"),
-    "random structure, 1 hidden + 2 extra": (0.3, 1, 2, "random"),
-    "5 hidden + 1 extra (7 visible)": (0.3, 5, 1, "thesis"),
+    "all 12": Scenario(0.3, 0, 0),
+    "2 hidden": Scenario(0.3, 2, 0),
+    "2 extra": Scenario(0.3, 0, 2),
+    "2 hidden + 2 extra": Scenario(0.3, 2, 2),
+    "3 extra, 0.5 px": Scenario(0.5, 0, 3),
+    "random structure, 1 hidden + 2 extra": Scenario(0.3, 1, 2, "random"),
+    "5 hidden + 1 extra (7 visible)": Scenario(0.3, 5, 1),
+    "1 bead 4.5 px off + 2 extra": Scenario(0.3, 0, 2, outlier_px=4.5),
+    "12 extra in the room": Scenario(0.3, 0, 12, room=True),
+    "38 extra in the room, size cues (50 candidates)": Scenario(0.3, 0, 38, room=True, cues=True),
+    "88 extra in the room, size cues (100 candidates)": Scenario(0.3, 0, 88, room=True,
+                                                                 cues=True),
 }
 
 
@@ -82,21 +100,49 @@ def random_camera(rng: np.random.Generator, points: np.ndarray) -> PinholeCamera
     )
 
 
-def one_run(rng, structure, noise, hidden, extra, **options):
+def spurious_points(rng, truth, count, room):
+    """``count`` points at least 10 px from every bead: near the structure, or anywhere."""
+    low, high = (np.zeros(2), np.array([1280.0, 1024.0])) if room else (
+        truth.min(axis=0) - 40, truth.max(axis=0) + 40)
+    spurious = []
+    while len(spurious) < count:
+        candidate = rng.uniform(low, high)
+        if np.min(np.linalg.norm(truth - candidate, axis=1)) > 10:
+            spurious.append(candidate)
+    return np.reshape(spurious, (-1, 2))
+
+
+def size_cues(rng, n_beads, n_spurious):
+    """Bead-likeness from synthetic blob attributes: beads 6 px +-10 %, bright, always seen;
+    clutter 2.5-16 px, any brightness, seen in 5-8 of 8 frames."""
+    diameter = np.r_[6.0 * rng.uniform(0.9, 1.1, n_beads), rng.uniform(2.5, 16.0, n_spurious)]
+    peak = np.r_[rng.uniform(120, 160, n_beads), rng.uniform(15, 200, n_spurious)]
+    count = np.r_[np.full(n_beads, 8), rng.integers(5, 9, n_spurious)]
+    constellation = StaticConstellation(np.zeros((len(count), 2)), np.zeros(len(count)), count,
+                                        np.column_stack([diameter, peak]))
+    return bead_likeness(constellation, 8, n_beads=n_beads)
+
+
+def one_run(rng, structure, case: Scenario, **options):
     """Make one camera's image points and classify the identification."""
     camera = random_camera(rng, structure.points)
     truth = camera.project(structure.points)
     seen = np.ones(len(truth), dtype=bool)
-    seen[rng.choice(len(truth), hidden, replace=False)] = False
-    observed = truth[seen] + rng.normal(0.0, noise, (seen.sum(), 2))
-    spurious = []
-    low, high = truth.min(axis=0) - 40, truth.max(axis=0) + 40
-    while len(spurious) < extra:
-        candidate = rng.uniform(low, high)
-        if np.min(np.linalg.norm(truth - candidate, axis=1)) > 10:
-            spurious.append(candidate)
-    points = np.concatenate([observed, np.reshape(spurious, (-1, 2))])
-    points = points[rng.permutation(len(points))]
+    seen[rng.choice(len(truth), case.hidden, replace=False)] = False
+    observed = truth[seen] + rng.normal(0.0, case.noise, (seen.sum(), 2))
+    outlier = np.zeros(len(truth), dtype=bool)
+    if case.outlier_px:
+        k = rng.integers(seen.sum())
+        direction = rng.normal(size=2)
+        observed[k] += case.outlier_px * direction / np.linalg.norm(direction)
+        outlier[np.flatnonzero(seen)[k]] = True
+    spurious = spurious_points(rng, truth, case.extra, case.room)
+    points = np.concatenate([observed, spurious])
+    priority = size_cues(rng, len(observed), len(spurious)) if case.cues else None
+    order = rng.permutation(len(points))
+    points = points[order]
+    if priority is not None:
+        options = {**options, "priority": priority[order]}
     start = time.perf_counter()
     try:
         found = identify_control_points(points, structure, **options)
@@ -108,8 +154,12 @@ def one_run(rng, structure, noise, hidden, extra, **options):
             return "refused, best was right", elapsed
         return "refused, search missed", elapsed
     elapsed = time.perf_counter() - start
-    right = np.array_equal(found.matched, seen) and np.allclose(
-        found.uv[seen], truth[seen], atol=6 * noise)
+    # The bead detected far off may be kept (at its detected place) or left out.
+    clean = seen & ~outlier
+    right = (np.array_equal(found.matched[~outlier], seen[~outlier])
+             and np.allclose(found.uv[clean], truth[clean], atol=6 * case.noise)
+             and (not found.matched[outlier].any()
+                  or np.allclose(found.uv[outlier], truth[outlier], atol=case.outlier_px + 2)))
     return ("correct" if right else "wrong"), elapsed
 
 
@@ -160,6 +210,8 @@ def main() -> None:
     parser.add_argument("--render", choices=["small", "full"], action="append",
                         help="only run the real chain on this standard render")
     args = parser.parse_args()
+    # Beads left out of a calibration are logged as warnings; the table counts them.
+    logging.getLogger("tracker.controlpoints").setLevel(logging.ERROR)
     if args.render:
         for size in args.render:
             render_check(size, args.seed)
@@ -173,14 +225,15 @@ def main() -> None:
           "| median s | 95 % s | max s |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.scenario or SCENARIOS:
-        noise, hidden, extra, kind = SCENARIOS[name]
+        case = SCENARIOS[name]
         rng = np.random.default_rng(args.seed)
         counts = dict.fromkeys(
             ["correct", "refused, best was right", "refused, search missed", "wrong"], 0)
         times = []
         for _ in range(args.cameras):
-            structure = random_structure(rng) if kind == "random" else THESIS_STRUCTURE
-            outcome, elapsed = one_run(rng, structure, noise, hidden, extra, **options)
+            structure = random_structure(rng) if case.structure == "random" else \
+                THESIS_STRUCTURE
+            outcome, elapsed = one_run(rng, structure, case, **options)
             counts[outcome] += 1
             times.append(elapsed)
         n = args.cameras
