@@ -200,17 +200,19 @@ def test_still_frames_are_counted_through_flickering_clutter(seed):
     assert count_static_frames(frames, tolerance_px=1.0) == 8
 
 
-def scan_of(frames, camera="cam1", path="cam1.mkv"):
+def scan_of(frames, camera="cam1", path="cam1.mkv", diameter=None, peak=None):
     """A stand-in for a video's scan: blobs per frame, one timeline segment."""
     sizes = [len(f) for f in frames]
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
     uv = np.concatenate(frames)
     return SimpleNamespace(
         camera=camera, path=path, n_frames=len(frames),
         timeline=SimpleNamespace(flag=np.array([""] * len(frames)),
                                  segment=np.zeros(len(frames), int)),
-        offsets=np.concatenate([[0], np.cumsum(sizes)]), uv=uv,
-        diameter=np.full(len(uv), 5.0), peak=np.full(len(uv), 100.0),
-        frame_uv=lambda i: uv[sum(sizes[:i]):sum(sizes[:i + 1])],
+        offsets=offsets, uv=uv,
+        diameter=np.full(len(uv), 5.0) if diameter is None else np.concatenate(diameter),
+        peak=np.full(len(uv), 100.0) if peak is None else np.concatenate(peak),
+        frame_uv=lambda i: uv[offsets[i]:offsets[i + 1]],
     )
 
 
@@ -239,3 +241,48 @@ def test_twelve_cp_rows_calibrate_a_camera_from_its_scan():
     np.testing.assert_array_equal(result.frames, np.arange(8))
     assert result.identification.manual.all()
     assert result.identification.rms < 1.0
+
+
+def cluttered_small_render(seed, n_spots):
+    """Blobs of camera 1 of the small standard render with ``n_spots`` more static spots
+    (2.5-8 px, peak 25-160) anywhere but on the beads and the panel; and the beads' truth."""
+    import dataclasses
+
+    import cv2
+
+    from tracker.blobs import detect_blobs
+    from tracker.render import render_camera, standard_trial
+
+    scene = standard_trial("small", seed=5)
+    camera = scene.cameras[0]
+    rng = np.random.default_rng(seed)
+    beads = camera.model.project(scene.structure.points)
+    corners = np.asarray(camera.panel_corners, np.float32)
+    spots = []
+    while len(spots) < n_spots:
+        uv = rng.uniform([5, 5], [camera.width - 5, camera.height - 5])
+        if (np.min(np.linalg.norm(beads - uv, axis=1)) < 10
+                or cv2.pointPolygonTest(corners, tuple(map(float, uv)), True) > -8
+                or (spots and np.min(np.linalg.norm(np.array(spots)[:, :2] - uv, axis=1)) < 8)):
+            continue
+        spots.append([*uv, rng.uniform(2.5, 8.0), rng.uniform(25, 160)])
+    camera = dataclasses.replace(camera, distractors=np.concatenate([camera.distractors, spots]))
+    scene = dataclasses.replace(scene, cameras=(camera, *scene.cameras[1:]))
+    mask = np.zeros((camera.height, camera.width), np.uint8)
+    cv2.fillPoly(mask, [np.round(corners).astype(np.int32)], 1)
+    blobs = []
+    for frame in render_camera(scene, 0):
+        blobs.append(detect_blobs(frame.image, mask=mask.astype(bool)))
+        if len(blobs) == camera.calibration_frames + 4:
+            break
+    scan = scan_of([b.uv for b in blobs], diameter=[b.diameter for b in blobs],
+                   peak=[b.peak for b in blobs])
+    return scan, beads, camera.calibration_frames
+
+
+def test_a_cluttered_render_is_calibrated_from_its_blobs_alone():
+    scan, beads, n_calibration = cluttered_small_render(2, 30)
+    assert len(scan.frame_uv(0)) > 35  # 12 beads, the scene's 2 spots and the clutter
+    result = identify_camera(scan, None, THESIS_STRUCTURE, [], TrackParams())
+    np.testing.assert_array_equal(result.frames, np.arange(n_calibration))
+    assert_all_named(result.identification, beads, tolerance=0.3)

@@ -276,8 +276,8 @@ def _search(xyz, points, allowed, forced, *, gate_px, n_subsets, keep_per_subset
         # Clutter: also hypotheses from compact neighbourhoods of the image.
         local, local_trusted, _ = _regional_hypotheses(
             xyz_n, points, allowed, forced, gate_px=gate_px, region_size=m + 6,
-            n_regions=n_regions, n_subsets=max(8, n_subsets // 2),
-            keep_per_subset=keep_per_subset)
+            n_regions=n_regions, n_subsets=max(8, n_subsets // 3),
+            keep_per_subset=max(20, keep_per_subset // 2))
         initial, first = np.unique(np.concatenate([initial.reshape(-1, m), local]), axis=0,
                                    return_index=True)
         trusted = np.concatenate([trusted.reshape(-1, m), local_trusted])[first]
