@@ -1,7 +1,7 @@
 """Calibration frames: the static bead constellation and which bead is which.
 
 Each camera's video opens with the calibration structure standing still
-(SPEC.md section 1). This module turns the blob detections of those frames
+(SPEC.md section 1). This package turns the blob detections of those frames
 into control points:
 
 * :func:`static_constellation` keeps the points that stay at the same place in
@@ -9,12 +9,16 @@ into control points:
   precise than any single frame);
 * :func:`count_static_frames` says how many leading frames show that same
   constellation (where the calibration sequence ends when the clock does not
-  jump);
+  jump), robust to clutter that comes and goes;
+* :func:`bead_likeness` scores each static point by what the structure's
+  beads share (presence, one size, brightness), so that in a room the least
+  bead-like are set aside first;
 * :func:`identify_control_points` decides, with no help, which image point is
   which structure point, by weighing every plausible assignment by the DLT
   reprojection residual it leaves, and refuses with a
   :class:`~solver.errors.CalibrationError` naming the candidates when no
-  assignment is a clear winner.
+  assignment is a clear winner; with six or more beads placed in the
+  corrections file it calibrates from them without a search.
 
 Pixel coordinates follow SPEC.md section 2: ``u`` to the right, ``v`` down,
 the centre of the top-left pixel at ``(0, 0)``. Object coordinates are in the
@@ -28,7 +32,8 @@ The search (see ``docs/control-points.md`` for the reasoning and the figures):
    fix an affine camera (8 degrees of freedom) exactly; all hypotheses of a
    subset are solved at once from precomputed inverses of the (H, 4, 4)
    homogeneous structure tuples, and scored by the truncated squared distance
-   of every projected structure point to its nearest image point.
+   of every projected structure point to its nearest image point. In a
+   cluttered image, hypotheses also come from its densest neighbourhoods.
 2. *Refinement.* The best hypotheses are matched (Hungarian method with a
    gate, unmatched beads and spurious image points allowed), then refined by a
    batched DLT (equation (2) on normalised coordinates) on the matched points,
@@ -45,7 +50,9 @@ The search (see ``docs/control-points.md`` for the reasoning and the figures):
    left-handed ``P``, which a DLT fits as well as the real one because a
    reflection of the structure is an affine map) are rejected by cheirality.
    The winner must leave a small RMS and the best conflicting assignment must
-   leave ``min_ratio`` times more.
+   leave ``min_ratio`` times more; failing only that, the same rule is
+   applied with every candidate refitted without its worst point (one bead
+   detected a few pixels off).
 """
 
 
