@@ -330,7 +330,8 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
     plain = _verdict(scored, search.assignment, xyz, points, rules)
     chosen, dropped, dropped_px = plain, -1, np.nan
     if plain.problem == "ambiguous":
-        robust, dropped, dropped_px = _robust_verdict(search, scored, xyz, points, rules, gate_px)
+        robust, dropped, dropped_px = _robust_verdict(search, xyz, points, manual,
+                                                      rules, gate_px)
         if robust is not None and robust.problem == "":
             chosen = robust
     logger.info(
@@ -418,9 +419,11 @@ def _verdict(scored, assignment, xyz, points, rules: _Rules, *, index=None, rms=
     return _Verdict(best, rivals, footing, n_w, uv, camera, rms, runner_up_rms, problem)
 
 
-def _robust_verdict(search: _Search, scored, xyz, points, rules: _Rules,
+def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules,
                     gate_px: float, top: int = 100) -> tuple[_Verdict | None, int, float]:
     """The acceptance rule on the best candidates refitted without their worst point.
+
+    Points placed by hand (``manual``, (M,) bool) are never the one left out.
 
     Returns
     -------
@@ -437,7 +440,7 @@ def _robust_verdict(search: _Search, scored, xyz, points, rules: _Rules,
     index = index[np.isfinite(cost[index])]
     assignment = search.assignment[index]
     refit, dropped, residual2 = _leave_worst_out(search.xyz_h, search.uv_n, assignment,
-                                                 gate_px * search.scale)
+                                                 gate_px * search.scale, protected=manual)
     if not np.isfinite(refit).any():
         return None, -1, np.nan
     residual_px2 = residual2 / search.scale**2

@@ -546,7 +546,8 @@ def _regional_hypotheses(
 
 
 def _leave_worst_out(
-    xyz_h: np.ndarray, uv_n: np.ndarray, assignment: np.ndarray, gate_n: float
+    xyz_h: np.ndarray, uv_n: np.ndarray, assignment: np.ndarray, gate_n: float,
+    protected: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each assignment refitted without its worst point, and its gated cost.
 
@@ -564,6 +565,8 @@ def _leave_worst_out(
     assignment : ndarray of shape (C, M), int
     gate_n : float
         Final gate, normalised units.
+    protected : ndarray of shape (M,), bool, optional
+        Structure points never dropped (placed by hand: the corrections file wins).
 
     Returns
     -------
@@ -580,6 +583,8 @@ def _leave_worst_out(
     c, m = assignment.shape
     matched = assignment >= 0
     _, _, deleted = _fit_dlt_batch(xyz_h, uv_n, assignment)
+    if protected is not None:
+        deleted = np.where(protected[None], np.nan, deleted)
     droppable = np.isfinite(deleted).any(axis=1)
     dropped = np.where(droppable, np.argmax(np.where(np.isfinite(deleted), deleted, -1.0), axis=1),
                        -1)
