@@ -342,14 +342,17 @@ def identify_structure(
 ) -> Identification:
     """Average the still frames and decide which blob is which control point.
 
-    Every static point is a candidate, scored by how bead-like it is (its
-    presence, a size shared with the other beads, brightness:
+    Every point seen at one place in more than 30 % of the frames is a
+    candidate, scored by how bead-like it is (its presence, a size shared
+    with the other beads, brightness:
     :func:`tracker.controlpoints.bead_likeness`) so that in a cluttered room
     the least bead-like are set aside first.
     """
     rows = [slice(scan.offsets[i], scan.offsets[i + 1]) for i in frames]
+    # A bead hidden by a poster's glare in most frames is still a candidate;
+    # its low presence only ranks it lower.
     constellation = static_constellation(
-        [scan.uv[r] for r in rows], tolerance_px=params.static_tolerance_px,
+        [scan.uv[r] for r in rows], tolerance_px=params.static_tolerance_px, min_fraction=0.3,
         attributes=[np.column_stack([scan.diameter[r], scan.peak[r]]) for r in rows],
     )
     priority = bead_likeness(constellation, len(frames), n_beads=len(structure.names))
