@@ -54,7 +54,8 @@ class Scenario(NamedTuple):
     structure: str = "thesis"  # or "random"
     room: bool = False  # spurious points anywhere in the image, not only near the structure
     cues: bool = False  # blob size/brightness known (beads one size, clutter any)
-    outlier_px: float = 0.0  # one visible bead detected this far off
+    outlier_px: float = 0.0  # visible beads detected this far off
+    n_outliers: int = 1  # how many (with outlier_px)
 
 
 SCENARIOS = {
@@ -66,6 +67,7 @@ SCENARIOS = {
     "random structure, 1 hidden + 2 extra": Scenario(0.3, 1, 2, "random"),
     "5 hidden + 1 extra (7 visible)": Scenario(0.3, 5, 1),
     "1 bead 4.5 px off + 2 extra": Scenario(0.3, 0, 2, outlier_px=4.5),
+    "2 beads 4 px off + 2 extra": Scenario(0.3, 0, 2, outlier_px=4.0, n_outliers=2),
     "12 extra in the room": Scenario(0.3, 0, 12, room=True),
     "38 extra in the room, size cues (50 candidates)": Scenario(0.3, 0, 38, room=True, cues=True),
     "88 extra in the room, size cues (100 candidates)": Scenario(0.3, 0, 88, room=True,
@@ -132,9 +134,9 @@ def one_run(rng, structure, case: Scenario, **options):
     observed = truth[seen] + rng.normal(0.0, case.noise, (seen.sum(), 2))
     outlier = np.zeros(len(truth), dtype=bool)
     if case.outlier_px:
-        k = rng.integers(seen.sum())
-        direction = rng.normal(size=2)
-        observed[k] += case.outlier_px * direction / np.linalg.norm(direction)
+        k = rng.choice(seen.sum(), case.n_outliers, replace=False)
+        direction = rng.normal(size=(len(k), 2))
+        observed[k] += case.outlier_px * direction / np.linalg.norm(direction, axis=1)[:, None]
         outlier[np.flatnonzero(seen)[k]] = True
     spurious = spurious_points(rng, truth, case.extra, case.room)
     points = np.concatenate([observed, spurious])
@@ -154,7 +156,7 @@ def one_run(rng, structure, case: Scenario, **options):
             return "refused, best was right", elapsed
         return "refused, search missed", elapsed
     elapsed = time.perf_counter() - start
-    # The bead detected far off may be kept (at its detected place) or left out.
+    # A bead detected far off may be kept (at its detected place) or left out.
     clean = seen & ~outlier
     right = (np.array_equal(found.matched[~outlier], seen[~outlier])
              and np.allclose(found.uv[clean], truth[clean], atol=6 * case.noise)

@@ -165,12 +165,27 @@ def test_one_bead_a_few_pixels_off_does_not_make_it_refuse(seed):
     assert found.rms < 1.0
 
 
+@pytest.mark.parametrize("seed", [4, 9])
+def test_two_beads_merged_with_clutter_do_not_make_it_refuse(seed):
+    points, truth, is_bead, _ = beads_and_clutter(seed, n_clutter=3)
+    beads = np.flatnonzero(is_bead)[:2]
+    wrong = [int(np.argmin(np.linalg.norm(truth - points[b], axis=1))) for b in beads]
+    points[beads] += [[3.0, 2.5], [-2.8, 3.0]]  # ~4 px off each
+    found = identify_control_points(points, THESIS_STRUCTURE)
+    others = np.delete(np.arange(12), wrong)
+    np.testing.assert_allclose(found.uv[others], truth[others], atol=1.5)
+    assert not found.matched[wrong].any() and found.matched[others].all()
+
+
 def test_leaving_a_point_out_never_settles_true_symmetry():
     structure = symmetric_structure()
     points, truth, is_bead, _ = beads_and_clutter(5, n_clutter=0)
     truth = project(random_camera(np.random.default_rng(5), structure.points), structure.points)
     points = truth + np.random.default_rng(6).normal(0, 0.3, truth.shape)
     points[4] += [3.0, 3.0]
+    with pytest.raises(CalibrationError, match="ambiguous"):
+        identify_control_points(points, structure, camera_name="cam1")
+    points[9] += [-3.0, 2.0]
     with pytest.raises(CalibrationError, match="ambiguous"):
         identify_control_points(points, structure, camera_name="cam1")
 

@@ -241,6 +241,10 @@ def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
     return np.flatnonzero(keep)
 
 
+#: At most this many points are left out to judge an ambiguous identification
+#: (two beads merged with a poster's spots, say).
+_MAX_LEFT_OUT = 2
+
 #: A point whose bead-likeness is below this share of the m-th best point's
 #: is not searched (a bead seen in only half the frames keeps about half).
 _PRIORITY_SHARE = 0.4
@@ -328,31 +332,35 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
     scored = _score(search.assignment, search.residual2 / search.scale**2, search.valid,
                     gate_px)
     plain = _verdict(scored, search.assignment, xyz, points, rules)
-    chosen, dropped, dropped_px = plain, -1, np.nan
-    if plain.problem == "ambiguous":
-        robust, dropped, dropped_px = _robust_verdict(search, xyz, points, manual,
-                                                      rules, gate_px)
+    chosen, dropped, dropped_px = plain, np.empty(0, dtype=np.intp), np.empty(0)
+    for n_drop in range(1, _MAX_LEFT_OUT + 1):
+        if chosen.problem != "ambiguous":
+            break
+        robust, dropped, dropped_px = _robust_verdict(search, xyz, points, manual, rules,
+                                                      gate_px, n_drop)
         if robust is not None and robust.problem == "":
             chosen = robust
     logger.info(
         "%sframe %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
         "(%d refined candidates)%s", prefix, frame, chosen.n_matched, m, chosen.camera.rms,
         chosen.runner_up_rms, len(search.assignment),
-        " after leaving one point out" if chosen is not plain else "")
+        f" after leaving {len(dropped)} point(s) out" if chosen is not plain else "")
     if chosen.problem:
         raise _refusal(plain, search.assignment, names, manual, rules, label=label,
                        prefix=prefix, frame=frame, hint=hint)
     winner = search.assignment[chosen.best].copy()
-    uv = chosen.uv
+    uv = chosen.uv.copy()
     camera = chosen.camera
-    if chosen is not plain and dropped >= 0 and not (
-            dropped_px <= max(1.0, 4.0 * chosen.rms)):
-        logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
-                       prefix, names[dropped], dropped_px)
-        winner[dropped] = -1
-        uv = uv.copy()
-        uv[dropped] = np.nan
-        camera = calibrate_dlt(xyz, uv)
+    if chosen is not plain:
+        far = [(int(j), float(px)) for j, px in zip(dropped, dropped_px)
+               if j >= 0 and not px <= max(1.0, 4.0 * chosen.rms)]
+        for j, px in far:
+            logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
+                           prefix, names[j], px)
+            winner[j] = -1
+            uv[j] = np.nan
+        if far:
+            camera = calibrate_dlt(xyz, uv)
     candidates = tuple(
         Candidate(
             assignment=tuple(int(original[i]) if i >= 0 else -1 for i in search.assignment[c]),
@@ -419,43 +427,46 @@ def _verdict(scored, assignment, xyz, points, rules: _Rules, *, index=None, rms=
     return _Verdict(best, rivals, footing, n_w, uv, camera, rms, runner_up_rms, problem)
 
 
-def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules,
-                    gate_px: float, top: int = 100) -> tuple[_Verdict | None, int, float]:
-    """The acceptance rule on the best candidates refitted without their worst point.
+def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules, gate_px: float,
+                    n_drop: int, top: int = 100) -> tuple[_Verdict | None, np.ndarray, np.ndarray]:
+    """The acceptance rule on the best candidates refitted without their worst points.
 
-    Points placed by hand (``manual``, (M,) bool) are never the one left out.
+    Points placed by hand (``manual``, (M,) bool) are never left out.
 
     Returns
     -------
     verdict : _Verdict or None
-        None when no candidate has a point to spare.
-    dropped : int
-        The winner's point left out of its refit.
-    dropped_px : float
-        That point's residual under the refit, px.
+        None when no candidate has ``n_drop`` points to spare.
+    dropped : ndarray of shape (n_drop,), int
+        The winner's points left out of its refit.
+    dropped_px : ndarray of shape (n_drop,)
+        Their residuals under the refit, px.
     """
+    none = (None, np.full(n_drop, -1), np.full(n_drop, np.nan))
     cost = np.where(search.valid, np.minimum(search.residual2, (gate_px * search.scale) ** 2)
                     .sum(axis=1), np.inf)
     index = np.argsort(cost, kind="stable")[:top]
     index = index[np.isfinite(cost[index])]
     assignment = search.assignment[index]
     refit, dropped, residual2 = _leave_worst_out(search.xyz_h, search.uv_n, assignment,
-                                                 gate_px * search.scale, protected=manual)
+                                                 gate_px * search.scale, protected=manual,
+                                                 n_drop=n_drop)
     if not np.isfinite(refit).any():
-        return None, -1, np.nan
+        return none
     residual_px2 = residual2 / search.scale**2
     counted = residual_px2.copy()
-    rows = np.flatnonzero(dropped >= 0)
-    counted[rows, dropped[rows]] = 0.0
+    rows, k = np.nonzero(dropped >= 0)
+    counted[rows, dropped[rows, k]] = 0.0
     scored_r = _score(assignment, counted, np.isfinite(refit), gate_px)
     n_w = int(scored_r.n_matched[scored_r.best])
-    # Put every footing on the winner's n_w - 1 points that were fitted.
-    scored_r = replace(scored_r, footing=scored_r.footing * np.sqrt(n_w / max(n_w - 1, 1)))
+    # Put every footing on the winner's n_w - n_drop points that were fitted.
+    scored_r = replace(scored_r, footing=scored_r.footing * np.sqrt(
+        n_w / max(n_w - n_drop, 1)))
     winner = scored_r.best
     verdict = _verdict(scored_r, search.assignment, xyz, points, rules, index=index,
-                       rms=float(scored_r.footing[winner]), spare=1)
-    j = int(dropped[winner])
-    return verdict, j, float(np.sqrt(residual_px2[winner, j])) if j >= 0 else np.nan
+                       rms=float(scored_r.footing[winner]), spare=n_drop)
+    j = dropped[winner]
+    return verdict, j, np.sqrt(residual_px2[winner, np.maximum(j, 0)])
 
 
 def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, label: str,

@@ -547,16 +547,17 @@ def _regional_hypotheses(
 
 def _leave_worst_out(
     xyz_h: np.ndarray, uv_n: np.ndarray, assignment: np.ndarray, gate_n: float,
-    protected: np.ndarray | None = None,
+    protected: np.ndarray | None = None, n_drop: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each assignment refitted without its worst point, and its gated cost.
+    """Each assignment refitted without its ``n_drop`` worst points, and its gated cost.
 
-    A bead detected a few pixels off (its image on a poster's edge) raises
-    the true assignment's residual until a rotated rival looks nearly as
-    good; without that bead the true fit is clean again, while a rotation's
-    misfit, spread over many beads, stays. Each candidate drops the matched
-    point with the largest deleted residual (:func:`_fit_dlt_batch`), so
-    winner and rivals are judged alike.
+    A bead detected a few pixels off (its image merged with a poster's spot)
+    raises the true assignment's residual until a rotated rival looks nearly
+    as good; without that bead the true fit is clean again, while a
+    rotation's misfit, spread over many beads, stays. Each candidate drops,
+    one at a time, the matched point with the largest deleted residual
+    (:func:`_fit_dlt_batch`) under the fit without the ones already dropped,
+    so winner and rivals are judged alike.
 
     Parameters
     ----------
@@ -567,36 +568,40 @@ def _leave_worst_out(
         Final gate, normalised units.
     protected : ndarray of shape (M,), bool, optional
         Structure points never dropped (placed by hand: the corrections file wins).
+    n_drop : int, default 1
 
     Returns
     -------
     cost : ndarray of shape (C,)
         ``sum_j min(r_j^2, g^2)`` over the structure points but the dropped
-        one (an unmatched point costs ``g^2``), normalised units; inf where
-        the candidate has no redundant point to drop or the refit is invalid.
-    dropped : ndarray of shape (C,), int
-        The structure point left out, -1 where none.
+        ones (an unmatched point costs ``g^2``), normalised units; inf where
+        the candidate has too few redundant points to drop or the refit is
+        invalid.
+    dropped : ndarray of shape (C, n_drop), int
+        The structure points left out, -1 where none.
     residual2 : ndarray of shape (C, M)
-        Squared residuals under the refit (the dropped point's included),
+        Squared residuals under the refit (the dropped points' included),
         inf where unmatched.
     """
     c, m = assignment.shape
     matched = assignment >= 0
-    _, _, deleted = _fit_dlt_batch(xyz_h, uv_n, assignment)
-    if protected is not None:
-        deleted = np.where(protected[None], np.nan, deleted)
-    droppable = np.isfinite(deleted).any(axis=1)
-    dropped = np.where(droppable, np.argmax(np.where(np.isfinite(deleted), deleted, -1.0), axis=1),
-                       -1)
     use = matched.copy()
-    use[np.flatnonzero(droppable), dropped[droppable]] = False
+    dropped = np.full((c, n_drop), -1, dtype=np.intp)
+    droppable = np.ones(c, dtype=bool)
+    for k in range(n_drop):
+        _, _, deleted = _fit_dlt_batch(xyz_h, uv_n, assignment, use)
+        if protected is not None:
+            deleted = np.where(protected[None], np.nan, deleted)
+        droppable &= np.isfinite(deleted).any(axis=1)
+        worst = np.argmax(np.where(np.isfinite(deleted), deleted, -1.0), axis=1)
+        dropped[droppable, k] = worst[droppable]
+        use[np.flatnonzero(droppable), worst[droppable]] = False
     p, conditioned, _ = _fit_dlt_batch(xyz_h, uv_n, assignment, use)
     projected, depth = _project_batch(p, xyz_h)
     target = uv_n[np.maximum(assignment, 0)]
     residual2 = np.where(matched, np.sum((projected - target) ** 2, axis=2), np.inf)
     residual2 = np.where(np.isnan(residual2), np.inf, residual2)
-    counted = np.ones((c, m), dtype=bool)
-    counted[np.flatnonzero(droppable), dropped[droppable]] = False
+    counted = use | ~matched
     cost = np.where(counted, np.minimum(residual2, gate_n**2), 0.0).sum(axis=1)
     ok = droppable & conditioned & _right_handed(p, depth, use)
-    return np.where(ok, cost, np.inf), dropped, residual2
+    return np.where(ok, cost, np.inf), np.where(droppable[:, None], dropped, -1), residual2
