@@ -104,20 +104,24 @@ def _axis_angle(axis: int, angle_rad: np.ndarray) -> Rotation:
     return Rotation.from_rotvec(vectors)
 
 
-def _standard_motion(t0: float, duration: float) -> tuple[RigidBody, RigidBody]:
-    """Keyframed shank and foot trajectories over ``[t0 - 0.05, t0 + duration + 0.05]`` s."""
+def _standard_motion(t0: float, duration: float, period_s: float = STANDARD_PERIOD_S, scale: float = 1.0) -> tuple[RigidBody, RigidBody]:
+    """Keyframed shank and foot trajectories over ``[t0 - 0.05, t0 + duration + 0.05]`` s.
+
+    ``period_s`` is the cycle's period; ``scale`` multiplies every amplitude
+    (translations and angles; 1 gives exactly the standard motion).
+    """
     times = np.arange(t0 - 0.05, t0 + duration + 0.05 + 1e-9, _KEYFRAME_STEP_S)
-    phase = 2.0 * np.pi * (times - t0) / STANDARD_PERIOD_S
+    phase = 2.0 * np.pi * (times - t0) / period_s
     ankle = np.column_stack([
-        17.0 + 5.0 * np.sin(phase),
-        15.5 + 1.0 * np.sin(phase + 1.0),
-        -31.0 + 2.0 * np.cos(phase),
+        17.0 + 5.0 * scale * np.sin(phase),
+        15.5 + 1.0 * scale * np.sin(phase + 1.0),
+        -31.0 + 2.0 * scale * np.cos(phase),
     ])
     deg = np.deg2rad
-    shank_rot = _axis_angle(2, deg(10.0) * np.sin(phase + 0.4)) * _axis_angle(1, deg(12.0) * np.sin(phase + 2.0))
-    alpha = deg(15.0) * np.sin(phase + 0.5)
-    beta = deg(8.0) * np.sin(2.0 * phase)
-    gamma = deg(6.0) * np.sin(phase + 2.0)
+    shank_rot = _axis_angle(2, deg(10.0 * scale) * np.sin(phase + 0.4)) * _axis_angle(1, deg(12.0 * scale) * np.sin(phase + 2.0))
+    alpha = deg(15.0 * scale) * np.sin(phase + 0.5)
+    beta = deg(8.0 * scale) * np.sin(2.0 * phase)
+    gamma = deg(6.0 * scale) * np.sin(phase + 2.0)
     foot_rot = shank_rot * _axis_angle(1, -alpha) * _axis_angle(0, -beta) * _axis_angle(2, gamma)
     shank = RigidBody("shank", Trajectory(times, ankle, shank_rot.as_rotvec()))
     foot = RigidBody("foot", Trajectory(times, ankle, foot_rot.as_rotvec()))
@@ -152,6 +156,19 @@ def _camera_model(spec: dict, size: dict, distortion) -> PinholeCamera:
         k1=k1,
         k2=k2,
     )
+
+
+def _checked_options(caller: str, size: str, rates_hz, duration) -> tuple[dict, tuple, float]:
+    """The size's parameters, the frame rates and the motion length, checked (one-line errors naming ``caller``)."""
+    if size not in _SIZES:
+        raise InputError(f"{caller}: size must be 'small' or 'full', got {size!r}")
+    rates = tuple(float(r) for r in rates_hz)
+    if not 1 <= len(rates) <= 2:
+        raise InputError(f"{caller}: give 1 or 2 frame rates, got {len(rates)}")
+    duration = float(duration)
+    if duration <= 0:
+        raise InputError(f"{caller}: motion_seconds must be > 0")
+    return _SIZES[size], rates, duration
 
 
 def standard_trial(
@@ -206,15 +223,8 @@ def standard_trial(
     0.05 s in the middle of the motion. Distractor spots: two in camera 1,
     one in camera 2.
     """
-    if size not in _SIZES:
-        raise InputError(f"standard_trial: size must be 'small' or 'full', got {size!r}")
-    rates = tuple(float(r) for r in rates_hz)
-    if not 1 <= len(rates) <= 2:
-        raise InputError(f"standard_trial: give 1 or 2 frame rates, got {len(rates)}")
-    spec = _SIZES[size]
-    duration = float(spec["motion_s"] if motion_seconds is None else motion_seconds)
-    if duration <= 0:
-        raise InputError("standard_trial: motion_seconds must be > 0")
+    default_s = _SIZES.get(size, {}).get("motion_s", 1.0) if motion_seconds is None else motion_seconds
+    spec, rates, duration = _checked_options("standard_trial", size, rates_hz, default_s)
     cal_start, motion_t0 = (3.2, 4.05) if size == "small" else (6.2, 8.9)
     foot, shank = _standard_motion(motion_t0, duration)
     targets = _targets(spec["target_cm"])
