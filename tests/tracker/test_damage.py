@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tracker.render import render_trial, standard_trial
-from tracker.stages.damage import damaged_warnings, suspect_3d_warnings, suspect_samples
+from tracker.stages.damage import damaged_warnings, suspect_3d_warnings, suspect_samples, untimed_warnings
 from tracker.stages.track import scan_video
 from tracker.tracking import Tracks2D
 
@@ -61,3 +61,11 @@ def test_3d_samples_near_a_suspect_detection_are_named():
     result = SimpleNamespace(camera="cam1", motion=SimpleNamespace(timeline=timeline))
     (line,) = suspect_3d_warnings(points, [result], [tracks])
     assert line.startswith("cam1: 8 3D sample(s) of A at 0.021–0.056 s use detections in frames whose image")
+
+
+def test_frames_without_a_time_are_named():
+    time = np.r_[np.arange(8) * 0.01, [np.nan] * 3, 5 + np.arange(5) * 0.01]
+    scan = SimpleNamespace(camera="cam1", path="cam1.avi", timeline=SimpleNamespace(time=time))
+    (line,) = untimed_warnings([scan])
+    assert line.startswith("cam1: 3 frame(s) of cam1.avi have no time (frames 8, 9, 10)")
+    assert untimed_warnings([SimpleNamespace(camera="c", path="p", timeline=SimpleNamespace(time=np.zeros(3)))]) == []

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["SUSPECT_FLAGS", "damaged_warnings", "suspect_samples", "suspect_3d_warnings"]
+__all__ = ["SUSPECT_FLAGS", "damaged_warnings", "untimed_warnings", "suspect_samples", "suspect_3d_warnings"]
 
 SUSPECT_FLAGS = ("damaged", "misread")
 """Timeline flags of frames whose image is not to be trusted."""
@@ -31,6 +31,19 @@ def damaged_warnings(scans) -> list[str]:
             shown = ", ".join(str(f) for f in frames[:8]) + (" …" if len(frames) > 8 else "")
             out.append(f"{scan.camera}: {len(frames)} frame(s) of {scan.path} cannot be decoded or have another "
                        f"size (frames {shown}); they count as missing frames, with no 2D or 3D data")
+    return out
+
+
+def untimed_warnings(scans) -> list[str]:
+    """One line per video with frames left without a time (unread lights at a clock jump)."""
+    out = []
+    for scan in scans:
+        frames = np.flatnonzero(~np.isfinite(scan.timeline.time))
+        if len(frames):
+            shown = ", ".join(str(f) for f in frames[:8]) + (" …" if len(frames) > 8 else "")
+            out.append(f"{scan.camera}: {len(frames)} frame(s) of {scan.path} have no time (frames {shown}): "
+                       "their lights were not read and the camera's clock jumped there, so they could "
+                       "belong to either side; no 3D from them")
     return out
 
 

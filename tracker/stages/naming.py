@@ -95,7 +95,7 @@ class TargetNaming:
 def _samples(tracks: Tracks2D, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Observed (not predicted) samples of one track: times (n,), uv (n, 2)."""
     keep = (tracks.target == name) & (tracks.source != "predicted")
-    keep &= np.isfinite(tracks.u) & np.isfinite(tracks.v)
+    keep &= np.isfinite(tracks.u) & np.isfinite(tracks.v) & np.isfinite(tracks.time)  # untimed frames: no time to match
     order = np.argsort(tracks.time[keep], kind="stable")
     times = tracks.time[keep][order]
     uv = np.column_stack([tracks.u[keep], tracks.v[keep]])[order]
@@ -140,7 +140,7 @@ def _join_cost(
 
 def _time_span(tracks: Tracks2D, name: str) -> tuple[float, float]:
     times = tracks.time[tracks.target == name]
-    return float(times.min()), float(times.max())
+    return float(np.nanmin(times)), float(np.nanmax(times))
 
 
 def _overlaps(tracks: Tracks2D, name: str, others: list[str]) -> bool:

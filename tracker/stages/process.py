@@ -291,7 +291,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         if calibration is not None:
             check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
         describe.scans(stage, [o.motion for o in outcomes], calibration)
-        for text in damage.damaged_warnings([o.motion for o in outcomes] + (calibration or [])):
+        every_scan = [o.motion for o in outcomes] + (calibration or [])
+        for text in damage.damaged_warnings(every_scan) + damage.untimed_warnings(every_scan):
             stage.warn(text)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
@@ -305,9 +306,10 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
-        # Rows without a time (untimed frames, see tracker.timeline) are written but never matched in time.
+        # Rows without a time (untimed frames, see tracker.timeline) are written, and name their
+        # targets, but are never matched in time.
         timed = [_timed(r.tracks) for r in results]
-        naming = name_targets(dlt, timed, names, options.naming)
+        naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
