@@ -29,6 +29,9 @@ from tracker.trial import TrialFolder
 
 from tests.tracker.test_output_set import alive, children
 
+DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
+FIRST_RUN: dict[str, bytes] = {}  # the data files of the ``processed`` run, as it wrote them
+
 OUTPUTS = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d",
            "angles.csv", "report.txt", "trajectories_3d.png", "trajectories_views.png", "angles.png")
 
@@ -49,6 +52,7 @@ def processed(rendered, tmp_path_factory):
     options = ProcessOptions(videos=tuple(truth.video_paths), out=out, corrections=read_corrections(corrections),
                              jca=jca, show_progress=False)
     result = run_process(options, TrialFolder(out))
+    FIRST_RUN.update({name: (out / name).read_bytes() for name in DATA_FILES})  # later tests re-run into out
     return out, result, truth, jca, options
 
 
@@ -269,9 +273,6 @@ def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path, caplog):
         np.testing.assert_array_equal(a.calibration_frames, b.calibration_frames)
 
 
-DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
-
-
 def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path, monkeypatch):
     """The run in ``processed`` scanned on two lanes (this process and a worker); here everything runs in one."""
     out, _, _, _, options = processed
@@ -281,7 +282,7 @@ def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path, monkeypatch):
     alone = tmp_path / "alone"
     run_process(dataclasses.replace(options, out=alone), TrialFolder(alone))
     for name in DATA_FILES:
-        assert (alone / name).read_bytes() == (out / name).read_bytes(), name
+        assert (alone / name).read_bytes() == FIRST_RUN[name], name
 
 
 def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
@@ -289,10 +290,9 @@ def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
 
     out, _, _, _, options = processed
     again = tmp_path / "again"
-    shutil.copytree(out, again)
-    first = {name: (again / name).read_bytes() for name in DATA_FILES}
+    shutil.copytree(out, again)  # with the cached scans
     run_process(dataclasses.replace(options, out=again), TrialFolder(again))
-    assert {name: (again / name).read_bytes() for name in DATA_FILES} == first
+    assert {name: (again / name).read_bytes() for name in DATA_FILES} == FIRST_RUN
     assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(out).load_manifest()["run_id"]
 
 
@@ -306,7 +306,7 @@ def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered
     out = tmp_path / "out"
     shutil.copytree(processed[0], out)
     shutil.rmtree(out / "stages")  # so that the run decodes
-    before = {name: (out / name).read_bytes() for name in DATA_FILES}
+    before = {name: (out / name).read_bytes() for name in DATA_FILES}  # whatever set is there
     root = Path(__file__).resolve().parents[2]
     child = subprocess.Popen(
         [sys.executable, "-m", "tracker.cli", "process", *map(str, truth.video_paths), "--out", str(out),
