@@ -8,8 +8,13 @@ For each camera count (2 and 4) it intersects ``--points`` noisy point-times
 (0.5 px) and, in the same run, times ``numpy.linalg.solve`` on the *same* 3 x 3
 normal equations of eq. (5), already built (so the bare solve is only the
 solve), the closed-form adjugate solve that ``intersect`` uses alone, and
-``intersect(..., weighting="reprojection")`` (two solves). The best
-of ``--repeats`` runs is reported. ``OPENBLAS_CORETYPE`` is left as found and
+``intersect(..., weighting="reprojection")`` (two solves), and with 4
+cameras ``intersect(..., noise_px=0.5)``: the outlier-ray test
+(:mod:`solver.rays`) on every point, 1 % of them with one ray 5-50 px off
+(columns ``outlier s``, its points per second and its time as a ratio to
+the plain ``intersect`` of the same run; ``caught`` is the fraction of the
+wrong rays dropped, ``false`` the fraction of clean points with a ray
+dropped). The best of ``--repeats`` runs is reported. ``OPENBLAS_CORETYPE`` is left as found and
 printed.
 """
 
@@ -80,7 +85,8 @@ def main() -> None:
           f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}")
     header = (f"{'cameras':>7} {'points':>9} {'intersect s':>12} {'points/s':>10} "
               f"{'bare solve s':>13} {'ratio':>6} {'adjugate s':>11} {'reweighted s':>13} "
-              f"{'max err cm':>10}")
+              f"{'max err cm':>10} {'outlier s':>10} {'points/s':>9} {'ratio':>6} {'caught':>7} "
+              f"{'false':>7}")
     print(header)
     for n_cameras in (2, 4):
         cameras = rig(n_cameras, rng)
@@ -108,7 +114,24 @@ def main() -> None:
         print(f"{n_cameras:>7} {args.points:>9} {t_intersect:>12.3f} "
               f"{args.points / t_intersect:>10.3g} {t_solve:>13.3f} "
               f"{t_intersect / t_solve:>6.2f} {t_adjugate:>11.3f} {t_reweighted:>13.3f} "
-              f"{error:>10.3f}")
+              f"{error:>10.3f} {outlier_columns(cameras, observed, rng, args.repeats, t_intersect)}")
+
+
+def outlier_columns(cameras, observed, rng, repeats, t_plain) -> str:
+    """Time and outcome of the outlier test with 1 % of one camera's rays 5-50 px off."""
+    if len(cameras) < 3:
+        return ""
+    wrong = rng.random(observed.shape[1]) < 0.01
+    offset = rng.normal(size=(int(wrong.sum()), 2))
+    offset *= rng.uniform(5, 50, size=(offset.shape[0], 1)) / np.linalg.norm(offset, axis=1,
+                                                                              keepdims=True)
+    spoiled = observed.copy()
+    spoiled[1, wrong] += offset
+    t_test = best_time(lambda: intersect(cameras, spoiled, noise_px=0.5), repeats)
+    dropped = intersect(cameras, spoiled, noise_px=0.5).dropped
+    points = observed.shape[1]
+    return (f"{t_test:>10.3f} {points / t_test:>9.3g} {t_test / t_plain:>6.2f} "
+            f"{dropped[1, wrong].mean():>7.3f} {dropped[:, ~wrong].any(axis=0).mean():>7.1e}")
 
 
 if __name__ == "__main__":

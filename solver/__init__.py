@@ -24,6 +24,10 @@ _EXPORTS = {
     "Intersection": "solver.intersection",
     "intersect": "solver.intersection",
     "propagate_pixel_noise": "solver.intersection",
+    # rays: outliers and pixel noise
+    "calibration_noise": "solver.rays",
+    "detection_noise": "solver.rays",
+    "outlier_rays": "solver.rays",
     # calibration structure, Tables 1-3
     "THESIS_STRUCTURE": "solver.structure",
     "Structure": "solver.structure",

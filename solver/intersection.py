@@ -65,6 +65,13 @@ _SINGULAR_CONDITIONING = 1e-12
 #: Points per vectorised block in :func:`intersect` (temporaries stay in cache).
 DEFAULT_BLOCK_SIZE = 8192
 
+#: Probability that the outlier test drops a right ray (chi-square, 2 dof;
+#: :func:`solver.rays.outlier_rays`).
+DEFAULT_SIGNIFICANCE = 1e-4
+
+#: A ray closer than this to the other cameras' point (pixels) is never dropped.
+DEFAULT_MIN_OUTLIER_PX = 1.0
+
 
 def _readonly(array: np.ndarray) -> np.ndarray:
     """A read-only view of ``array`` (the caller's array keeps its flags)."""
@@ -96,6 +103,11 @@ class Intersection:
     conditioning : ndarray of shape (N,)
         ``27 det(N) / trace(N)^3`` of the normal matrix, in [0, 1] (1 for
         isotropic rays). NaN where ``n_cameras < 2``.
+    dropped : ndarray of shape (C, N), bool
+        True for a camera that saw the point but whose ray was dropped as an
+        outlier (:func:`solver.rays.outlier_rays`); such a camera is not
+        counted in ``n_cameras`` nor in ``residual``. Shape (0, N) when built
+        without it.
     """
 
     points: np.ndarray
@@ -103,15 +115,18 @@ class Intersection:
     n_cameras: np.ndarray
     ill_conditioned: np.ndarray = field(default=None)
     conditioning: np.ndarray = field(default=None)
+    dropped: np.ndarray = field(default=None)
 
     def __post_init__(self) -> None:
         n = np.asarray(self.points).shape[0]
+        if self.dropped is None:
+            object.__setattr__(self, "dropped", np.zeros((0, n), dtype=bool))
         if self.ill_conditioned is None:
             object.__setattr__(self, "ill_conditioned", np.zeros(n, dtype=bool))
         if self.conditioning is None:
             object.__setattr__(self, "conditioning", np.full(n, np.nan))
         for name in ("points", "residual", "n_cameras", "ill_conditioned",
-                     "conditioning"):
+                     "conditioning", "dropped"):
             object.__setattr__(self, name, _readonly(getattr(self, name)))
 
 
@@ -225,6 +240,31 @@ def _combine(weights_matrix: np.ndarray, features: np.ndarray) -> np.ndarray:
     return np.einsum("kf,fn->kn", weights_matrix, features)
 
 
+def _cofactors(normal: np.ndarray):
+    """Cofactors and determinant of the symmetric 3 x 3 matrices in ``normal``.
+
+    Parameters
+    ----------
+    normal : ndarray of shape (>= 6, n)
+        ``N00, N01, N02, N11, N12, N22`` per point first.
+
+    Returns
+    -------
+    cofactors : tuple of 6 ndarray of shape (n,)
+        ``C00, C01, C02, C11, C12, C22``: ``N^-1 = C / det``.
+    det : ndarray of shape (n,)
+    """
+    n00, n01, n02, n11, n12, n22 = normal[:6]
+    c00 = n11 * n22 - n12 * n12
+    c01 = n02 * n12 - n01 * n22
+    c02 = n01 * n12 - n02 * n11
+    c11 = n00 * n22 - n02 * n02
+    c12 = n01 * n02 - n00 * n12
+    c22 = n00 * n11 - n01 * n01
+    det = n00 * c00 + n01 * c01 + n02 * c02
+    return (c00, c01, c02, c11, c12, c22), det
+
+
 def _solve_symmetric(normal: np.ndarray):
     """Solve the symmetric 3 x 3 systems ``N X = r`` by the adjugate.
 
@@ -240,13 +280,7 @@ def _solve_symmetric(normal: np.ndarray):
         ``27 det / trace^3``.
     """
     n00, n01, n02, n11, n12, n22, r0, r1, r2 = normal
-    c00 = n11 * n22 - n12 * n12
-    c01 = n02 * n12 - n01 * n22
-    c02 = n01 * n12 - n02 * n11
-    c11 = n00 * n22 - n02 * n02
-    c12 = n01 * n02 - n00 * n12
-    c22 = n00 * n11 - n01 * n01
-    det = n00 * c00 + n01 * c01 + n02 * c02
+    (c00, c01, c02, c11, c12, c22), det = _cofactors(normal)
     trace = n00 + n11 + n22
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_det = 1.0 / det
@@ -282,8 +316,14 @@ def _homogeneous_projection(matrices: np.ndarray, points: np.ndarray) -> np.ndar
     return projected.reshape(matrices.shape[0] // 3, 3, -1)
 
 
-def _intersect_block(weights_matrix, matrices, uv, seen, reweight):
+def _intersect_block(weights_matrix, matrices, uv, seen, reweight, inverse_variance=None):
     """Solve one block of points; see :func:`intersect`.
+
+    Parameters
+    ----------
+    inverse_variance : ndarray of shape (C, 1), optional
+        ``1 / sigma_c^2`` per camera, px^-2: with it, the last result is
+        the chi-square of the rays as well.
 
     Returns
     -------
@@ -291,6 +331,8 @@ def _intersect_block(weights_matrix, matrices, uv, seen, reweight):
     conditioning : ndarray of shape (n,)
     residual_sq : ndarray of shape (n,)
         Sum over seen cameras of the squared pixel distances.
+    chi2 : ndarray of shape (n,) or None
+        ``sum_c |e_c|^2 / sigma_c^2`` over the seen cameras.
     """
     weight = seen.astype(np.float64)
     points, conditioning = _solve_symmetric(_combine(weights_matrix, _features(uv, weight)))
@@ -305,14 +347,34 @@ def _intersect_block(weights_matrix, matrices, uv, seen, reweight):
         inverse = 1.0 / projected[:, 2]
         du = projected[:, 0] * inverse - uv[:, :, 0]
         dv = projected[:, 1] * inverse - uv[:, :, 1]
-        squared = np.where(seen, du * du + dv * dv, 0.0).sum(axis=0)
-    return points, conditioning, squared
+        squared = np.where(seen, du * du + dv * dv, 0.0)
+        chi2 = None if inverse_variance is None else (squared * inverse_variance).sum(axis=0)
+    return points, conditioning, squared.sum(axis=0), chi2
+
+
+def _intersect_all(weights_matrix, matrices, uv, seen, reweight, block_size,
+                   inverse_variance=None):
+    """:func:`_intersect_block` over blocks of ``block_size`` points; the same results, (N, ...)."""
+    count = uv.shape[1]
+    points = np.empty((count, 3))
+    conditioning = np.empty(count)
+    squared = np.empty(count)
+    chi2 = None if inverse_variance is None else np.empty(count)
+    for start in range(0, count, block_size):
+        block = slice(start, start + block_size)
+        points[block], conditioning[block], squared[block], block_chi2 = _intersect_block(
+            weights_matrix, matrices, uv[:, block], seen[:, block], reweight, inverse_variance)
+        if chi2 is not None:
+            chi2[block] = block_chi2
+    return points, conditioning, squared, chi2
 
 
 def intersect(cameras: Sequence[DLTCamera], image_points, *,
               weighting: str = "equal",
               min_conditioning: float = DEFAULT_MIN_CONDITIONING,
-              block_size: int = DEFAULT_BLOCK_SIZE) -> Intersection:
+              block_size: int = DEFAULT_BLOCK_SIZE,
+              noise_px=None, significance: float = DEFAULT_SIGNIFICANCE,
+              min_outlier_px: float = DEFAULT_MIN_OUTLIER_PX) -> Intersection:
     """Intersect the rays of two or more cameras: equation (5), all points at once.
 
     Parameters
@@ -334,13 +396,23 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
     block_size : int, optional
         Points solved per vectorised block (a performance knob only: blocks
         keep the temporaries in cache; results do not depend on it).
+    noise_px : float or array_like of shape (C,), optional
+        Pixel noise per camera (standard deviation of one coordinate, px).
+        Given, and with three or more cameras, the rays of every point seen
+        by at least three are tested against the others and the outliers
+        dropped before the intersection (:func:`solver.rays.outlier_rays`);
+        without it every ray is used.
+    significance : float, optional
+        Probability that the test drops a right ray.
+    min_outlier_px : float, optional
+        Rays closer than this to the other cameras' point are never dropped.
 
     Returns
     -------
     Intersection
         ``points`` (N, 3) in object units, ``residual`` (N,) RMS px,
-        ``n_cameras`` (N,) int, ``ill_conditioned`` (N,) bool,
-        ``conditioning`` (N,).
+        ``n_cameras`` (N,) int (rays used), ``ill_conditioned`` (N,) bool,
+        ``conditioning`` (N,), ``dropped`` (C, N) bool.
 
     Raises
     ------
@@ -364,19 +436,29 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
             f"intersect: block_size must be a positive integer, got {block_size!r}."
         )
     coefficients, uv = _check_inputs(cameras, image_points)
-    count = uv.shape[1]
+    test = noise_px is not None and len(cameras) >= 3
+    if test:
+        from solver.rays import drop_outliers, noise_array  # solver.rays builds on this module
+
+        variance = noise_array(noise_px, len(cameras), "intersect") ** 2
     weights_matrix = _feature_weights(coefficients)
     matrices = np.concatenate([camera.matrix for camera in cameras])   # (3C, 4)
     seen = np.isfinite(uv[:, :, 0]) & np.isfinite(uv[:, :, 1])
-    n_cameras = seen.sum(axis=0)
-    points = np.empty((count, 3))
-    conditioning = np.empty(count)
-    squared = np.empty(count)
     reweight = weighting == "reprojection"
-    for start in range(0, count, block_size):
-        block = slice(start, start + block_size)
-        points[block], conditioning[block], squared[block] = _intersect_block(
-            weights_matrix, matrices, uv[:, block], seen[:, block], reweight)
+    points, conditioning, squared, chi2 = _intersect_all(
+        weights_matrix, matrices, uv, seen, reweight, block_size,
+        1.0 / variance[:, None] if test else None)
+    dropped = np.zeros(seen.shape, dtype=bool)
+    if test:
+        dropped = drop_outliers(coefficients, uv, seen, chi2, variance, significance=significance,
+                                min_px=min_outlier_px, block_size=block_size)
+        redo = np.flatnonzero(dropped.any(axis=0))
+        if redo.size:
+            seen = seen & ~dropped
+            points[redo], conditioning[redo], squared[redo], _ = _intersect_all(
+                weights_matrix, matrices, np.where(seen[:, redo, None], uv[:, redo], np.nan),
+                seen[:, redo], reweight, block_size)
+    n_cameras = seen.sum(axis=0)
 
     enough = n_cameras >= 2
     good = conditioning >= min_conditioning
@@ -392,7 +474,7 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
                      ill.size)
     return Intersection(points=points, residual=residual,
                         n_cameras=n_cameras.astype(np.int64), ill_conditioned=ill,
-                        conditioning=conditioning)
+                        conditioning=conditioning, dropped=dropped)
 
 
 def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
