@@ -478,7 +478,7 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
 
 
 def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
-                          sigma_px: float = 1.0, *,
+                          sigma_px=1.0, *,
                           weighting: str = "equal") -> np.ndarray:
     """First-order covariance of intersected points for pixel noise ``sigma_px``.
 
@@ -489,8 +489,9 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
         Measured pixels, NaN where unseen (as given to :func:`intersect`).
     points : array_like of shape (N, 3)
         The intersected points (object units).
-    sigma_px : float, optional
-        Standard deviation of each measured pixel coordinate, pixels.
+    sigma_px : float or array_like of shape (C,), optional
+        Standard deviation of each measured pixel coordinate, pixels: one
+        for all cameras or one per camera.
     weighting : {"equal", "reprojection"}, optional
         The weighting used by :func:`intersect`.
 
@@ -515,12 +516,14 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
     noise vector, ``|dX| <= ||G||_2 |du|`` with ``||G||_2^2`` the largest
     eigenvalue of ``Cov / sigma^2``. Equal weights have ``s = 1``;
     ``"reprojection"`` scales each row by ``1 / w``, i.e. ``s = 1 / w^2``.
+    With a noise ``sigma_c`` per camera, ``Cov(X) = G diag(sigma^2) G^T``.
     Second-order terms are of relative size ``|du| / (image scale)`` and are
     negligible at sub-pixel noise.
     """
-    if not (np.isfinite(sigma_px) and sigma_px >= 0):
+    sigma = np.asarray(sigma_px, dtype=np.float64)
+    if not (np.isfinite(sigma).all() and (sigma >= 0).all()) or sigma.ndim > 1:
         raise InputError(
-            f"propagate_pixel_noise: sigma_px must be a finite number >= 0 px, got {sigma_px!r}."
+            f"propagate_pixel_noise: sigma_px must be finite numbers >= 0 px, got {sigma_px!r}."
         )
     if weighting not in _WEIGHTINGS:
         raise InputError(
@@ -528,6 +531,11 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
             f"got {weighting!r}."
         )
     coefficients, uv = _check_inputs(cameras, image_points)
+    if sigma.ndim == 1 and sigma.shape != (uv.shape[0],):
+        raise InputError(
+            f"propagate_pixel_noise: sigma_px has {sigma.shape[0]} values for {uv.shape[0]} "
+            "cameras; give one number or one per camera."
+        )
     xyz = np.asarray(points, dtype=np.float64)
     if xyz.shape != (uv.shape[1], 3):
         raise InputError(
@@ -545,7 +553,7 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
     row_weight = np.where(np.isfinite(row_weight), row_weight, 0.0)
     normal = (np.einsum("cn,cni,cnj->nij", row_weight, rows_u, rows_u)
               + np.einsum("cn,cni,cnj->nij", row_weight, rows_v, rows_v))
-    gain_weight = row_weight * depth                                   # (C, N)
+    gain_weight = row_weight * depth * np.reshape(sigma, (-1, 1))      # (C, N), px
     # G G^T = N^-1 (sum_rows (s w)^2 m m^T) N^-1
     middle = (np.einsum("cn,cni,cnj->nij", gain_weight**2, rows_u, rows_u)
               + np.einsum("cn,cni,cnj->nij", gain_weight**2, rows_v, rows_v))
@@ -557,5 +565,5 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
     valid &= conditioning > _SINGULAR_CONDITIONING
     if valid.any():
         inverse = np.linalg.inv(normal[valid])
-        covariance[valid] = sigma_px**2 * inverse @ middle[valid] @ inverse
+        covariance[valid] = inverse @ middle[valid] @ inverse
     return covariance

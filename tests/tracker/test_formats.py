@@ -181,7 +181,10 @@ def test_points3d_round_trip(tmp_path, names, t, seed):
     residual = np.where(seen, rng.uniform(0, 2, (t, p)), np.nan)
     n_cameras = np.where(seen, rng.integers(2, 5, (t, p)), 0)
     filtered = np.where(seen[..., None], points + 0.01, np.nan)
-    table = Points3DTable(10.0 + np.arange(t) / 100.0, names, points, residual, n_cameras, filtered)
+    sigma = np.where(seen[..., None], rng.uniform(0, 0.1, (t, p, 3)), np.nan)
+    dropped = np.where(seen & (rng.uniform(size=(t, p)) < 0.3), "cam2;cam 3", "").astype(object)
+    table = Points3DTable(10.0 + np.arange(t) / 100.0, names, points, residual, n_cameras, filtered,
+                          sigma, dropped)
     write_points3d_csv(tmp_path / "points3d.csv", table)
     back = read_points3d_csv(tmp_path / "points3d.csv")
     assert back.names == tuple(names)
@@ -189,16 +192,20 @@ def test_points3d_round_trip(tmp_path, names, t, seed):
     _close(back.points, points, 5e-5)
     _close(back.filtered, filtered, 5e-5)
     _close(back.residual, residual, 5e-5)
+    _close(back.sigma, sigma, 5e-5)
     assert np.array_equal(back.n_cameras, n_cameras)
+    assert back.dropped.tolist() == dropped.tolist()
 
 
 def test_points3d_layout(tmp_path):
-    table = Points3DTable([0.5], ["A", "B"], [[[1, 2, 3], [np.nan] * 3]], [[0.25, np.nan]], [[2, 0]])
+    table = Points3DTable([0.5], ["A", "B"], [[[1, 2, 3], [np.nan] * 3]], [[0.25, np.nan]], [[2, 0]],
+                          sigma=[[[0.01, 0.02, 0.125], [np.nan] * 3]], dropped=[["cam3", ""]])
     write_points3d_csv(tmp_path / "p.csv", table)
     assert (tmp_path / "p.csv").read_text().splitlines() == [
-        "time,target,x,y,z,residual,n_cameras,x_filtered,y_filtered,z_filtered",
-        "0.500000,A,1.0000,2.0000,3.0000,0.2500,2,,,",
-        "0.500000,B,,,,,0,,,",
+        "time,target,x,y,z,residual,n_cameras,x_filtered,y_filtered,z_filtered,"
+        "sigma_x,sigma_y,sigma_z,dropped",
+        "0.500000,A,1.0000,2.0000,3.0000,0.2500,2,,,,0.0100,0.0200,0.1250,cam3",
+        "0.500000,B,,,,,0,,,,,,,",
     ]
 
 

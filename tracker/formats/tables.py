@@ -62,7 +62,7 @@ TIMESTAMPS_COLUMNS = ("camera", "frame", "time", "confidence", "segment", "flag"
 TRACKS2D_COLUMNS = ("camera", "frame", "time", "target", "u", "v", "source")
 POINTS3D_COLUMNS = (
     "time", "target", "x", "y", "z", "residual", "n_cameras",
-    "x_filtered", "y_filtered", "z_filtered",
+    "x_filtered", "y_filtered", "z_filtered", "sigma_x", "sigma_y", "sigma_z", "dropped",
 )
 ANGLES_COLUMNS = ANGLE_NAMES + tuple(f"{name}_filtered" for name in ANGLE_NAMES)
 
@@ -432,6 +432,11 @@ class Points3DTable:
         Number of cameras whose rays were intersected (0 where no point).
     filtered : ndarray of shape (T, P, 3)
         Low-pass filtered coordinates, same unit; NaN where not filtered.
+    sigma : ndarray of shape (T, P, 3)
+        Standard error of ``points`` per axis, same unit; NaN where unknown.
+    dropped : ndarray of str, shape (T, P)
+        Names of the cameras whose rays were dropped as outliers, joined by
+        ``;`` (``""``: none).
     """
 
     time: np.ndarray
@@ -440,6 +445,8 @@ class Points3DTable:
     residual: np.ndarray
     n_cameras: np.ndarray
     filtered: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+    dropped: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         time = np.asarray(self.time, dtype=float).reshape(-1)
@@ -457,19 +464,26 @@ class Points3DTable:
         filtered = np.full((t, p, 3), np.nan) if self.filtered is None else np.asarray(self.filtered, float)
         if filtered.shape != (t, p, 3):
             raise InputError(f"points3d filtered has shape {filtered.shape}, expected {(t, p, 3)}")
+        sigma = np.full((t, p, 3), np.nan) if self.sigma is None else np.asarray(self.sigma, float)
+        dropped = np.full((t, p), "", dtype=object) if self.dropped is None else np.asarray(self.dropped, object)
+        if sigma.shape != (t, p, 3) or dropped.shape != (t, p):
+            raise InputError(f"points3d sigma and dropped must have shapes {(t, p, 3)} and {(t, p)}")
         for name, value in (("time", time), ("names", names), ("points", points), ("residual", residual),
-                            ("n_cameras", n_cameras), ("filtered", filtered)):
+                            ("n_cameras", n_cameras), ("filtered", filtered), ("sigma", sigma),
+                            ("dropped", dropped)):
             object.__setattr__(self, name, value)
 
 
 def write_points3d_csv(path: str | os.PathLike[str], table: Points3DTable) -> None:
     """Write ``points3d.csv``, one row per time and target (time-major).
 
-    Columns ``time,target,x,y,z,residual,n_cameras,x_filtered,y_filtered,z_filtered``.
+    Columns ``time,target,x,y,z,residual,n_cameras,x_filtered,y_filtered,z_filtered,``
+    ``sigma_x,sigma_y,sigma_z,dropped``.
     """
     t, p = table.residual.shape
     points = table.points.reshape(t * p, 3)
     filtered = table.filtered.reshape(t * p, 3)
+    sigma = table.sigma.reshape(t * p, 3)
     _write_rows(path, POINTS3D_COLUMNS, [
         _format_floats(np.repeat(table.time, p), _TIME_DECIMALS),
         np.tile(np.array(table.names, dtype=object), t),
@@ -477,6 +491,8 @@ def write_points3d_csv(path: str | os.PathLike[str], table: Points3DTable) -> No
         _format_floats(table.residual.reshape(-1), _DECIMALS),
         _format_ints(table.n_cameras.reshape(-1)),
         *(_format_floats(filtered[:, k], _DECIMALS) for k in range(3)),
+        *(_format_floats(sigma[:, k], _DECIMALS) for k in range(3)),
+        table.dropped.reshape(-1),
     ])
 
 
@@ -485,7 +501,7 @@ def read_points3d_csv(path: str | os.PathLike[str]) -> Points3DTable:
 
     Rows may come in any order; times are sorted and targets keep the order
     of their first appearance. A (time, target) pair absent from the file is
-    NaN. Filtered columns are optional.
+    NaN. Filtered, sigma and dropped columns are optional.
 
     Raises
     ------
@@ -522,15 +538,21 @@ def read_points3d_csv(path: str | os.PathLike[str]) -> Points3DTable:
     filtered = np.full((t * p, 3), np.nan)
     residual = np.full(t * p, np.nan)
     n_cameras = np.zeros(t * p, dtype=np.int64)
+    sigma = np.full((t * p, 3), np.nan)
+    dropped = np.full(t * p, "", dtype=object)
     for k, axis in enumerate("xyz"):
         points[flat, k] = _parse_floats(path, axis, cols[axis], lines)
-        if f"{axis}_filtered" in cols:
-            filtered[flat, k] = _parse_floats(path, f"{axis}_filtered", cols[f"{axis}_filtered"], lines)
+        for extra, into in ((f"{axis}_filtered", filtered), (f"sigma_{axis}", sigma)):
+            if extra in cols:
+                into[flat, k] = _parse_floats(path, extra, cols[extra], lines)
+    if "dropped" in cols:
+        dropped[flat] = cols["dropped"]
     residual[flat] = _parse_floats(path, "residual", cols["residual"], lines)
     n_cameras[flat] = _parse_ints(path, "n_cameras", cols["n_cameras"], lines)
     return Points3DTable(
         time=base, names=names, points=points.reshape(t, p, 3), residual=residual.reshape(t, p),
         n_cameras=n_cameras.reshape(t, p), filtered=filtered.reshape(t, p, 3),
+        sigma=sigma.reshape(t, p, 3), dropped=dropped.reshape(t, p),
     )
 
 

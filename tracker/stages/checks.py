@@ -14,6 +14,7 @@ from solver.validation import leave_out_combinations, leave_out_validation
 
 __all__ = [
     "MAX_CALIBRATION_RMS_PX",
+    "MAX_DROPPED_FRACTION",
     "MAX_RESIDUAL_PX",
     "MIN_IDENTIFICATION_MARGIN",
     "validate_calibration",
@@ -23,6 +24,8 @@ __all__ = [
     "calibration_warnings",
     "merged_warnings",
     "point_warnings",
+    "dropped_rays",
+    "dropped_warnings",
 ]
 
 MAX_CALIBRATION_RMS_PX = 1.0
@@ -31,6 +34,9 @@ MAX_RESIDUAL_PX = 2.0
 """A 3D sample whose rays miss by more than this (RMS px) is doubtful."""
 MIN_IDENTIFICATION_MARGIN = 3.0
 """Runner-up / best identification RMS below this: the control points were nearly ambiguous."""
+MAX_DROPPED_FRACTION = 0.05
+"""A camera whose ray is dropped as an outlier in more than this fraction of the samples
+seen by three or more cameras is doubtful (its calibration or its tracking)."""
 
 
 def validate_calibration(identifications, structure: Structure, *, max_combinations: int = 40) -> dict:
@@ -202,4 +208,37 @@ def point_warnings(points, structure: Structure) -> list[str]:
         if far.any():
             out.append(f"target {name}: outside the control volume in {int(far.sum())} sample(s), by up to "
                        f"{np.nanmax(distance):.1f} (structure units); accuracy falls off outside it")
+    return out
+
+
+def dropped_rays(points, cameras) -> dict:
+    """Rays dropped as outliers per camera and target: ``{camera: {target: count}}``, nonzero only."""
+    out = {}
+    if points is None or points.dropped is None:
+        return out
+    counts = points.dropped.sum(axis=0)                       # (P, C)
+    for c, camera in enumerate(cameras):
+        per_target = {name: int(n) for name, n in zip(points.names, counts[:, c]) if n}
+        if per_target:
+            out[camera] = per_target
+    return out
+
+
+def dropped_warnings(points, cameras) -> list[str]:
+    """Cameras whose rays were dropped as outliers often (:data:`MAX_DROPPED_FRACTION`)."""
+    out = []
+    if points is None or points.dropped is None:
+        return out
+    tested = (points.n_cameras + points.dropped.sum(axis=-1)) >= 3   # (T, P)
+    if not tested.any():
+        return out
+    for camera, per_target in dropped_rays(points, cameras).items():
+        total = sum(per_target.values())
+        fraction = total / int(tested.sum())
+        if fraction > MAX_DROPPED_FRACTION:
+            listing = ", ".join(f"{name} {n}" for name, n in per_target.items())
+            out.append(f"{camera}: ray dropped as an outlier in {total} of the {int(tested.sum())} samples "
+                       f"seen by three or more cameras ({100 * fraction:.1f} % > "
+                       f"{100 * MAX_DROPPED_FRACTION:.0f} %; targets {listing}): check its calibration "
+                       "or its tracking")
     return out

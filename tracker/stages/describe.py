@@ -80,8 +80,8 @@ def naming(stage, result, cameras, named_tracks) -> None:
             stage.warn(text)
 
 
-def points(stage, result, structure, cutoff_hz: float | None = None) -> None:
-    """Samples, coverage, residuals and cutoffs of the 3D trajectories."""
+def points(stage, result, structure, cutoff_hz: float | None = None, cameras=()) -> None:
+    """Samples, coverage, residuals, noise, standard errors, dropped rays and cutoffs of the 3D trajectories."""
     seen2 = result.n_cameras >= 2
     with_3d = np.isfinite(result.points[..., 0])
     stage.figure("samples", int(len(result.times)))
@@ -90,6 +90,7 @@ def points(stage, result, structure, cutoff_hz: float | None = None) -> None:
     if seen2.any():
         stage.figure("coverage_pct", round(100.0 * float(with_3d[seen2].mean()), 2))
         stage.figure("median_residual_px", round(float(np.nanmedian(result.residual)), 4))
+    _uncertainty(stage, result, structure, cameras)
     stage.figure("cutoff_hz", {n: round(float(c), 2) for n, c in zip(result.names, result.cutoff_hz)})
     unfiltered = [n for n, c, ok in zip(result.names, result.cutoff_hz, np.isfinite(result.points[..., 0]).any(axis=0))
                   if ok and not np.isfinite(c)]
@@ -98,6 +99,19 @@ def points(stage, result, structure, cutoff_hz: float | None = None) -> None:
                    "give --cutoff HZ to filter them")
     for text in checks.point_warnings(result, structure):
         stage.warn(text)
+    for text in checks.dropped_warnings(result, cameras):
+        stage.warn(text)
+
+
+def _uncertainty(stage, result, structure, cameras) -> None:
+    """Pixel noise per camera, the median standard error per axis, rays dropped as outliers."""
+    if result.noise_px is not None and np.isfinite(result.noise_px).any():
+        stage.figure("pixel_noise_px", {c: round(float(n), 4) for c, n in zip(cameras, result.noise_px)})
+    if result.sigma is not None and np.isfinite(result.sigma).any():
+        median = np.nanmedian(result.sigma.reshape(-1, 3), axis=0)
+        stage.figure(f"median_sigma_{structure.unit}", dict(zip("xyz", np.round(median, 4).tolist())))
+    if len(cameras) >= 3:
+        stage.figure("dropped_rays", checks.dropped_rays(result, cameras) or "none")
 
 
 def angles(stage, result) -> None:

@@ -72,9 +72,19 @@ def _calibration(result, structure: Structure) -> Calibration:
     return Calibration(structure=structure, cameras=tuple(sections))
 
 
-def _points_table(points) -> Points3DTable:
+def _points_table(points, cameras) -> Points3DTable:
+    dropped = None if points.dropped is None else _dropped_names(points.dropped, cameras)
     return Points3DTable(time=points.times, names=points.names, points=points.points,
-                         residual=points.residual, n_cameras=points.n_cameras, filtered=points.filtered)
+                         residual=points.residual, n_cameras=points.n_cameras, filtered=points.filtered,
+                         sigma=points.sigma, dropped=dropped)
+
+
+def _dropped_names(dropped: np.ndarray, cameras: Sequence[str]) -> np.ndarray:
+    """(T, P) cells of ``points3d.csv``'s ``dropped``: camera names joined by ``;``, ``""`` for none."""
+    out = np.full(dropped.shape[:2], "", dtype=object)
+    for t, p in zip(*np.nonzero(dropped.any(axis=-1))):
+        out[t, p] = ";".join(name for name, gone in zip(cameras, dropped[t, p]) if gone)
+    return out
 
 
 def _angles_table(angles) -> AnglesTable:
@@ -95,7 +105,7 @@ def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
     remote, here = _plan_plots(result, structure, plotter)
     write_2d(trial, result.camera_results, named_tracks, structure)
     trial.save_calibration(_calibration(result, structure))
-    trial.save_points3d(_points_table(result.points), unit=structure.unit)
+    trial.save_points3d(_points_table(result.points, result.cameras), unit=structure.unit)
     if result.angles is not None:
         trial.save_angles(_angles_table(result.angles))
     trial.save_report(result.report.render(header={

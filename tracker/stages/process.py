@@ -267,7 +267,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names)
         points = reconstruct(dlt, named, options.reconstruct)
-        describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
+        describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:

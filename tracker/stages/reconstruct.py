@@ -16,6 +16,14 @@ Decisions (see ``docs/decisions.md``):
   never bridged; a sample no two cameras saw stays NaN.
 - Filtering is zero-lag Butterworth; with no ``cutoff_hz`` the cutoff of each
   target is chosen by Winter's residual analysis (median over its x, y, z).
+- Every camera's pixel noise is what its calibration leaves in its
+  projection (:func:`solver.rays.calibration_noise`) combined with the
+  detections' scatter measured from the trial's own rays
+  (:func:`solver.rays.detection_noise`). With three or more cameras a ray
+  that disagrees with the others beyond that noise is dropped for that
+  sample (:func:`solver.rays.outlier_rays`); two cameras are intersected as
+  they are. Each sample's standard error is that noise propagated through
+  the intersection of the rays used (:func:`solver.intersection.propagate_pixel_noise`).
 """
 
 from __future__ import annotations
@@ -28,7 +36,8 @@ import numpy as np
 
 from solver.dlt import DLTCamera
 from solver.filtering import butterworth_filter, residual_analysis
-from solver.intersection import intersect
+from solver.intersection import intersect, propagate_pixel_noise
+from solver.rays import calibration_noise, detection_noise
 from solver.timematch import common_time_base, time_match
 from tracker.tracking import Tracks2D
 
@@ -84,11 +93,19 @@ class Points3D:
     residual : ndarray of shape (T, P)
         RMS reprojection residual, pixels.
     n_cameras : ndarray of shape (T, P)
-        Cameras that saw the target at that time.
+        Cameras whose rays were intersected (saw the target, ray not dropped).
     filtered : ndarray of shape (T, P, 3)
         Low-pass filtered positions (NaN where ``points`` is).
     cutoff_hz : ndarray of shape (P,)
         The cutoff used per target (NaN: not filtered).
+    dropped : ndarray of shape (T, P, C), bool
+        Rays dropped as outliers, per camera in the order of the cameras.
+    sigma : ndarray of shape (T, P, 3)
+        Standard error of ``points`` along x, y, z (structure unit),
+        propagated from ``noise_px``; NaN where ``points`` is.
+    noise_px : ndarray of shape (C,)
+        Each camera's pixel noise used (px, one coordinate), NaN when no
+        point was intersected.
     """
 
     times: np.ndarray
@@ -98,6 +115,9 @@ class Points3D:
     n_cameras: np.ndarray
     filtered: np.ndarray
     cutoff_hz: np.ndarray
+    dropped: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+    noise_px: np.ndarray | None = None
 
     @property
     def rate_hz(self) -> float:
@@ -228,10 +248,48 @@ def reconstruct(
     )  # (C, P, T, 2)
     n_cams, n_targets, n_times = image_points.shape[:3]
     flat = image_points.transpose(0, 2, 1, 3).reshape(n_cams, n_times * n_targets, 2)
-    result = intersect(list(cameras), flat)
-    points = result.points.reshape(n_times, n_targets, 3)
-    residual = result.residual.reshape(n_times, n_targets)
-    n_seen = result.n_cameras.reshape(n_times, n_targets)
+    result, noise, sigma = _intersect_rays(list(cameras), flat)
+    shape = (n_times, n_targets)
+    points = result.points.reshape(*shape, 3)
+    residual = result.residual.reshape(shape)
+    n_seen = result.n_cameras.reshape(shape)
+    dropped = result.dropped.T.reshape(*shape, n_cams)
     rate = 1.0 / np.median(np.diff(base)) if n_times > 1 else float("nan")
     filtered, cutoffs = _filter(points, rate, params.cutoff_hz)
-    return Points3D(base, names, points, residual, n_seen, filtered, cutoffs)
+    return Points3D(base, names, points, residual, n_seen, filtered, cutoffs, dropped,
+                    sigma.reshape(*shape, 3), noise)
+
+
+def _intersect_rays(cameras: list[DLTCamera], image_points: np.ndarray):
+    """Intersect, dropping outlier rays with three or more cameras, and each point's standard error.
+
+    Parameters
+    ----------
+    cameras : list of C DLTCamera
+    image_points : ndarray of shape (C, N, 2)
+        Time-matched pixels, NaN where unseen.
+
+    Returns
+    -------
+    result : solver.intersection.Intersection
+    noise : ndarray of shape (C,)
+        Pixel noise per camera, px (NaN when nothing was intersected).
+    sigma : ndarray of shape (N, 3)
+        Standard error per axis, structure unit.
+    """
+    result = intersect(cameras, image_points)
+    calibration = np.array([calibration_noise(camera) for camera in cameras])
+    noise = np.hypot(detection_noise(cameras, image_points, result.points), calibration)
+    if not (np.isfinite(noise) & (noise > 0)).all():
+        return result, noise, np.full((image_points.shape[1], 3), np.nan)
+    if len(cameras) >= 3:
+        result = intersect(cameras, image_points, noise_px=noise)
+        used = np.where(result.dropped[..., None], np.nan, image_points)
+        # The noise again from the rays kept (the dropped ones were not noise).
+        noise = np.hypot(detection_noise(cameras, used, result.points), calibration)
+    else:
+        used = image_points
+    covariance = propagate_pixel_noise(cameras, used, result.points, noise)
+    sigma = np.sqrt(np.diagonal(covariance, axis1=1, axis2=2))
+    sigma[~np.isfinite(result.points).all(axis=1)] = np.nan
+    return result, noise, sigma
