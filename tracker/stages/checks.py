@@ -35,8 +35,8 @@ MAX_RESIDUAL_PX = 2.0
 MIN_IDENTIFICATION_MARGIN = 3.0
 """Runner-up / best identification RMS below this: the control points were nearly ambiguous."""
 MAX_DROPPED_FRACTION = 0.05
-"""A camera whose ray is dropped as an outlier in more than this fraction of the samples
-seen by three or more cameras is doubtful (its calibration or its tracking)."""
+"""A camera whose ray of a target is dropped as an outlier in more than this fraction of the
+target's samples seen by three or more cameras is doubtful (its calibration or its tracking)."""
 
 
 def validate_calibration(identifications, structure: Structure, *, max_combinations: int = 40) -> dict:
@@ -225,20 +225,22 @@ def dropped_rays(points, cameras) -> dict:
 
 
 def dropped_warnings(points, cameras) -> list[str]:
-    """Cameras whose rays were dropped as outliers often (:data:`MAX_DROPPED_FRACTION`)."""
+    """Cameras whose rays of a target were dropped as outliers often (:data:`MAX_DROPPED_FRACTION`).
+
+    One line per camera, naming each target whose ray it lost in more than
+    that fraction of the target's samples seen by three or more cameras.
+    """
     out = []
     if points is None or points.dropped is None:
         return out
-    tested = (points.n_cameras + points.dropped.sum(axis=-1)) >= 3   # (T, P)
-    if not tested.any():
-        return out
-    for camera, per_target in dropped_rays(points, cameras).items():
-        total = sum(per_target.values())
-        fraction = total / int(tested.sum())
-        if fraction > MAX_DROPPED_FRACTION:
-            listing = ", ".join(f"{name} {n}" for name, n in per_target.items())
-            out.append(f"{camera}: ray dropped as an outlier in {total} of the {int(tested.sum())} samples "
-                       f"seen by three or more cameras ({100 * fraction:.1f} % > "
-                       f"{100 * MAX_DROPPED_FRACTION:.0f} %; targets {listing}): check its calibration "
-                       "or its tracking")
+    tested = ((points.n_cameras + points.dropped.sum(axis=-1)) >= 3).sum(axis=0)   # (P,)
+    counts = points.dropped.sum(axis=0)                                         # (P, C)
+    for c, camera in enumerate(cameras):
+        often = [(name, int(counts[p, c]), int(tested[p])) for p, name in enumerate(points.names)
+                 if counts[p, c] and counts[p, c] > MAX_DROPPED_FRACTION * tested[p]]
+        if often:
+            listing = ", ".join(f"{name} in {n} of {of}" for name, n, of in often)
+            out.append(f"{camera}: ray dropped as an outlier in more than {100 * MAX_DROPPED_FRACTION:.0f} % "
+                       f"of the samples seen by three or more cameras (target {listing}): check its "
+                       "calibration or its tracking of those targets")
     return out

@@ -1,0 +1,73 @@
+"""Reconstruction with four cameras: a wrong blob in one camera is dropped, reported and written."""
+
+import numpy as np
+
+from conftest import look_at_rotation
+from solver import DLTCamera, calibrate_dlt, project
+from solver.structure import THESIS_STRUCTURE
+from tracker.stages import describe
+from tracker.stages.outputs import _points_table
+from tracker.stages.reconstruct import ReconstructParams, reconstruct
+from tracker.stages.report import StageReport
+from tracker.tracking import Tracks2D
+
+CAMERAS = ("cam1", "cam2", "cam3", "cam4")
+
+
+def _rig(rng):
+    """Four cameras 300 cm from the structure, 60 deg apart, calibrated from noisy control points."""
+    aim = THESIS_STRUCTURE.points.mean(axis=0)
+    cameras = []
+    for index in range(4):
+        azimuth = np.radians(60.0 * index - 90.0)
+        centre = aim + 300.0 * np.array([np.cos(azimuth), np.sin(azimuth), 0.3])
+        rotation = look_at_rotation(centre, aim, 0.0)
+        k = np.array([[1000.0, 0, 640], [0, 1000.0, 512], [0, 0, 1.0]])
+        truth = DLTCamera.from_pinhole(k, rotation, -rotation @ centre)
+        control = project(truth, THESIS_STRUCTURE.points) + rng.normal(0, 0.05, (12, 2))
+        cameras.append((truth, calibrate_dlt(THESIS_STRUCTURE.points, control)))
+    return cameras
+
+
+def _tracks(rng, camera, paths, times, wrong=None):
+    """One camera's detected tracks of the targets ``paths`` (T, P, 3); ``wrong``: (frames, target,
+    other) shows target ``other``'s image as ``target``'s in those frames."""
+    frames, targets = paths.shape[:2]
+    uv = project(camera, paths) + rng.normal(0, 0.1, (frames, targets, 2))
+    if wrong is not None:
+        rows, target, other = wrong
+        uv[rows, target] = project(camera, paths[rows, other])
+    names = np.array([f"T{p}" for p in range(targets)])
+    return Tracks2D(frame=np.repeat(np.arange(frames), targets), time=np.repeat(times, targets),
+                    target=np.tile(names, frames), u=uv[..., 0].ravel(), v=uv[..., 1].ravel(),
+                    source=np.full(frames * targets, "detected"))
+
+
+def test_wrong_blob_in_one_camera_is_dropped_reported_and_written():
+    rng = np.random.default_rng(4)
+    rig = _rig(rng)
+    times = np.arange(120) / 100.0
+    centre = THESIS_STRUCTURE.points.mean(axis=0)
+    phase = np.arange(4)[None, :, None]
+    paths = centre + 10.0 * np.sin(2 * np.pi * 0.8 * times[:, None, None] + phase + np.arange(3))
+    wrong = (slice(40, 60), 1, 2)                        # cam3 sees T2 where T1 is, 20 frames
+    tracks = [_tracks(rng, truth, paths, times, wrong if c == 2 else None)
+              for c, (truth, _) in enumerate(rig)]
+    points = reconstruct([cal for _, cal in rig], tracks, ReconstructParams(cutoff_hz=0))
+    sample = np.searchsorted(times, points.times)        # base is on the frames' times
+    bad = np.zeros(points.dropped.shape[:2], dtype=bool)
+    bad[(sample >= 40) & (sample < 60), 1] = True
+    assert points.dropped[bad, 2].mean() >= 0.95
+    assert points.dropped[~bad].any(axis=-1).mean() <= 0.01
+    error = np.linalg.norm(points.points - paths[sample], axis=-1)
+    assert np.sqrt(np.mean(error[bad] ** 2)) <= 1.5 * np.sqrt(np.mean(error[~bad] ** 2))
+    assert (points.n_cameras[bad & points.dropped[..., 2]] == 3).all()
+
+    stage = StageReport("reconstruct")
+    describe.points(stage, points, THESIS_STRUCTURE, cutoff_hz=0, cameras=CAMERAS)
+    assert stage.figures["dropped_rays"]["cam3"]["T1"] >= 19
+    assert set(stage.figures["pixel_noise_px"]) == set(CAMERAS)
+    assert any(w.startswith("cam3: ray dropped as an outlier in") for w in stage.warnings)
+    table = _points_table(points, CAMERAS)
+    assert set(table.dropped[bad & points.dropped[..., 2]]) == {"cam3"}
+    assert set(table.dropped[~points.dropped.any(axis=-1)]) == {""}
