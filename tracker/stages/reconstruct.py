@@ -43,7 +43,7 @@ from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ReconstructParams", "Points3D", "default_time_base", "reconstruct"]
+__all__ = ["ReconstructParams", "Points3D", "default_time_base", "intersect_with_uncertainty", "reconstruct"]
 
 
 @dataclass(frozen=True)
@@ -248,7 +248,7 @@ def reconstruct(
     )  # (C, P, T, 2)
     n_cams, n_targets, n_times = image_points.shape[:3]
     flat = image_points.transpose(0, 2, 1, 3).reshape(n_cams, n_times * n_targets, 2)
-    result, noise, sigma = _intersect_rays(list(cameras), flat)
+    result, noise, sigma = intersect_with_uncertainty(list(cameras), flat)
     shape = (n_times, n_targets)
     points = result.points.reshape(*shape, 3)
     residual = result.residual.reshape(shape)
@@ -260,7 +260,7 @@ def reconstruct(
                     sigma.reshape(*shape, 3), noise)
 
 
-def _intersect_rays(cameras: list[DLTCamera], image_points: np.ndarray):
+def intersect_with_uncertainty(cameras: Sequence[DLTCamera], image_points: np.ndarray):
     """Intersect, dropping outlier rays with three or more cameras, and each point's standard error.
 
     Parameters
