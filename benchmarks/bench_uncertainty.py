@@ -2,7 +2,9 @@
 
     python -m benchmarks.bench_uncertainty [--rigs 60] [--render] [--size small]
 
-Synthetic part: for each of ``--rigs`` random rigs of 2, 3 and 4 pinhole
+Synthetic part (twice: detections noisier than the control points, then the
+other way round, where the calibration's error dominates as on the renders):
+for each of ``--rigs`` random rigs of 2, 3 and 4 pinhole
 cameras (f 800-2000 px, 250-400 cm away, 40-120 deg apart) around the
 thesis structure, each camera is calibrated by the DLT from the 12 control
 points with 0.05 px noise (averaged calibration frames), then 500 points in
@@ -58,31 +60,33 @@ def random_rig(rng, n_cameras):
     return cameras
 
 
-def synthetic_trial(rng, n_cameras, n_points=500):
+def synthetic_trial(rng, n_cameras, n_points=500, control_px=CONTROL_NOISE_PX,
+                    detection_px=DETECTION_NOISE_PX):
     """(covered pairs, all pairs, estimated noise / true noise) of one random trial."""
     truth = random_rig(rng, n_cameras)
     control = THESIS_STRUCTURE.points
-    calibrated = [calibrate_dlt(control, project(c, control) + rng.normal(0, CONTROL_NOISE_PX, (12, 2)))
+    calibrated = [calibrate_dlt(control, project(c, control) + rng.normal(0, control_px, (12, 2)))
                   for c in truth]
     low, high = control.min(axis=0), control.max(axis=0)
     points = rng.uniform(low, high, size=(n_points, 3))
     image = np.stack([project(c, points) for c in truth])
-    image += rng.normal(0, DETECTION_NOISE_PX, image.shape)
+    image += rng.normal(0, detection_px, image.shape)
     result, noise, sigma = intersect_with_uncertainty(calibrated, image)
     error = np.abs(result.points - points)
     known = np.isfinite(error) & np.isfinite(sigma)
     covered = int((error[known] <= 2 * sigma[known]).sum())
-    true_noise = np.sqrt(DETECTION_NOISE_PX**2 + CONTROL_NOISE_PX**2 * 11 / 24)
+    true_noise = np.sqrt(detection_px**2 + control_px**2 * 11 / 24)
     return covered, int(known.sum()), float(np.mean(noise) / true_noise)
 
 
-def synthetic(rigs: int) -> None:
+def synthetic(rigs: int, control_px: float, detection_px: float) -> None:
     rng = np.random.default_rng(2026)
-    print(f"synthetic: {rigs} rigs per camera count, control points {CONTROL_NOISE_PX} px, "
-          f"detections {DETECTION_NOISE_PX} px")
+    print(f"synthetic: {rigs} rigs per camera count, control points {control_px} px, "
+          f"detections {detection_px} px")
     print(f"{'cameras':>7} {'within 2 sigma':>15} {'per rig min-max':>16} {'noise est/true':>15}")
     for n_cameras in (2, 3, 4):
-        trials = [synthetic_trial(rng, n_cameras) for _ in range(rigs)]
+        trials = [synthetic_trial(rng, n_cameras, control_px=control_px, detection_px=detection_px)
+                  for _ in range(rigs)]
         covered = sum(t[0] for t in trials)
         total = sum(t[1] for t in trials)
         per_rig = [t[0] / t[1] for t in trials]
@@ -129,7 +133,8 @@ def main() -> None:
     parser.add_argument("--render", action="store_true", help="also the standard render through process")
     parser.add_argument("--size", choices=("small", "full"), default="small")
     args = parser.parse_args()
-    synthetic(args.rigs)
+    synthetic(args.rigs, CONTROL_NOISE_PX, DETECTION_NOISE_PX)
+    synthetic(args.rigs, DETECTION_NOISE_PX, CONTROL_NOISE_PX)  # the calibration's error dominates
     if args.render:
         render(args.size)
 

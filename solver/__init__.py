@@ -15,6 +15,11 @@ _EXPORTS = {
     "DLTCamera": "solver.dlt",
     "calibrate_dlt": "solver.dlt",
     "project": "solver.dlt",
+    # lens distortion
+    "LensDistortion": "solver.lens",
+    "LensFit": "solver.distortion",
+    "calibrate_distorted": "solver.distortion",
+    "fit_lens": "solver.distortion",
     # errors
     "CalibrationError": "solver.errors",
     "Cine3dError": "solver.errors",

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from solver.errors import CalibrationError, InputError
+from solver.lens import LensDistortion
 
 __all__ = ["DLTCamera", "calibrate_dlt", "project"]
 
@@ -78,6 +79,11 @@ class DLTCamera:
         noise, the 6-point calibrations below 2.5e-3 extrapolated to unknown
         points with errors of 1-770 cm, those above 0.14 below 1 cm
         (docs/solver.md).
+    distortion : LensDistortion or None, optional
+        The lens between the DLT's ideal pixels and the observed ones
+        (:mod:`solver.lens`); None (the thesis's camera): observed = ideal.
+        :func:`project` applies it, :func:`solver.intersection.intersect`
+        removes it from the measured pixels first.
 
     Notes
     -----
@@ -89,6 +95,7 @@ class DLTCamera:
     coefficients: np.ndarray
     residuals: np.ndarray = field(default_factory=lambda: np.empty(0))
     conditioning: float = float("nan")
+    distortion: LensDistortion | None = None
 
     def __post_init__(self) -> None:
         coefficients = np.asarray(self.coefficients, dtype=np.float64)
@@ -110,9 +117,14 @@ class DLTCamera:
         object.__setattr__(self, "coefficients", _readonly(coefficients))
         object.__setattr__(self, "residuals", _readonly(residuals))
         object.__setattr__(self, "conditioning", float(self.conditioning))
+        if self.distortion is not None and not isinstance(self.distortion, LensDistortion):
+            raise InputError(
+                f"DLTCamera: distortion must be a LensDistortion or None, got "
+                f"{type(self.distortion).__name__}."
+            )
 
     @classmethod
-    def from_coefficients(cls, coefficients, residuals=None) -> "DLTCamera":
+    def from_coefficients(cls, coefficients, residuals=None, distortion=None) -> "DLTCamera":
         """Build a camera from known coefficients (renderer, calibration file).
 
         Parameters
@@ -121,6 +133,8 @@ class DLTCamera:
             ``A, B, C, D, E, F, G, H, J, K, L`` of equation (1).
         residuals : array_like of shape (N,), optional
             Control-point residuals in pixels, NaN where unused.
+        distortion : LensDistortion, optional
+            The camera's lens (None: none).
 
         Returns
         -------
@@ -129,7 +143,22 @@ class DLTCamera:
         if residuals is None:
             residuals = np.empty(0)
         return cls(coefficients=np.asarray(coefficients, dtype=np.float64),
-                   residuals=np.asarray(residuals, dtype=np.float64))
+                   residuals=np.asarray(residuals, dtype=np.float64), distortion=distortion)
+
+    def ideal(self, image_points) -> np.ndarray:
+        """Observed pixels with the lens removed (the DLT's pixels); a copy if no lens.
+
+        Parameters
+        ----------
+        image_points : array_like of shape (..., 2)
+            px, NaN stays NaN.
+
+        Returns
+        -------
+        ndarray of shape (..., 2)
+        """
+        uv = np.array(image_points, dtype=np.float64)
+        return uv if self.distortion is None else self.distortion.undistort(uv)
 
     @classmethod
     def from_matrix(cls, matrix, residuals=None) -> "DLTCamera":
@@ -407,8 +436,9 @@ def project(camera: DLTCamera, points) -> np.ndarray:
     Returns
     -------
     ndarray of shape (..., 2)
-        Pixel coordinates ``(u, v)``. NaN where the input has a NaN or the
-        point lies in the camera's principal plane (denominator 0).
+        Pixel coordinates ``(u, v)``, through the camera's lens distortion if
+        it has one. NaN where the input has a NaN or the point lies in the
+        camera's principal plane (denominator 0).
     """
     if not isinstance(camera, DLTCamera):
         raise InputError(
@@ -428,4 +458,6 @@ def project(camera: DLTCamera, points) -> np.ndarray:
         v = (h * x + j * y + k * z + l) / denominator
     out = np.stack([u, v], axis=-1)
     out[~np.isfinite(out)] = np.nan
+    if camera.distortion is not None:
+        out = camera.distortion.distort(out)
     return out

@@ -157,6 +157,9 @@ def _check_inputs(cameras: Sequence[DLTCamera], image_points) -> tuple[np.ndarra
         raise InputError(
             "intersect: image_points contain inf; mark unseen points with NaN."
         )
+    if any(camera.distortion is not None for camera in cameras):
+        # Equation (5) holds for the DLT's ideal pixels: the lens comes off first.
+        uv = np.stack([camera.ideal(points) for camera, points in zip(cameras, uv)])
     coefficients = np.stack([camera.coefficients for camera in cameras])
     return coefficients, uv
 

@@ -296,7 +296,8 @@ def detection_noise(cameras: Sequence[DLTCamera], image_points, points) -> float
     is one figure for the trial; it covers time-matching and calibration
     errors as far as they make the rays miss.
     """
-    coefficients, uv = _check_inputs(cameras, image_points)
+    _check_inputs(cameras, image_points)
+    uv = np.asarray(image_points, dtype=np.float64)        # observed pixels, as project gives
     xyz = np.asarray(points, dtype=np.float64)
     if xyz.shape != (uv.shape[1], 3):
         raise InputError(

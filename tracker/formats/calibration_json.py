@@ -12,7 +12,10 @@ Layout (one section per camera, keyed by camera name)::
           "calibration_frames": 12,
           "identification": {"rms_px": 0.041, "runner_up_rms_px": 38.2},
           "control_points": {"CP1": {"u": 412.51, "v": 233.08, "residual_px": 0.03}, ...},
-          "validation": {...named figures...}
+          "validation": {...named figures...},
+          "lens": {"model": "DLT+k1", "terms": {"k1": -0.19}, "centre_px": [640.1, 511.7],
+                   "scale_px": 2301.5, "rms_px_before": 0.29, "rms_px_after": 0.05,
+                   "leave_out_rms_px": {"DLT": 0.31, "DLT+k1": 0.06, ...}}
         }, ...
       }
     }
@@ -22,6 +25,12 @@ computed); non-finite numbers never appear (JSON has none). ``validation``
 is whatever the validation stage returns, kept generic: a mapping of names
 to numbers, strings, lists (of numbers, ``null`` for NaN), nested mappings
 or dataclasses (written as mappings of their fields). Reading turns lists of numbers back into float arrays with NaN.
+``lens`` is the camera's lens model (``"DLT"``: the 11 coefficients alone, the
+thesis's camera; ``"DLT+k1,..."``: with those distortion terms of
+:mod:`solver.lens` about ``centre_px`` with scale ``scale_px``), the
+control-point RMS before (11-coefficient DLT) and after, and the
+leave-one-out figures that chose it; reading rebuilds the distortion, so
+``project`` and ``intersect`` with a read camera use the same lens.
 Floats are written with Python's shortest round-trip repr, so coefficients
 survive a write/read exactly.
 """
@@ -40,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from solver.dlt import DLTCamera
+from solver.lens import TERMS, LensDistortion
 from solver.structure import Structure
 from tracker.errors import ConfigError, InputError
 from tracker.formats.atomic import atomic_write_text
@@ -81,6 +91,8 @@ class CameraCalibration:
     validation : dict
         Named validation figures (leave-out radius of error per point,
         mean, max, ...); free-form, see the module notes.
+    lens : dict
+        The lens model's figures (module notes); empty: not recorded.
     """
 
     name: str
@@ -89,6 +101,7 @@ class CameraCalibration:
     calibration_frames: int = 0
     runner_up_rms: float = float("nan")
     validation: dict[str, Any] = field(default_factory=dict)
+    lens: dict[str, Any] = field(default_factory=dict)
 
     @property
     def rms(self) -> float:
@@ -199,6 +212,7 @@ def _camera_to_dict(section: CameraCalibration, structure: Structure) -> dict[st
             for i, name in enumerate(structure.names)
         },
         "validation": _jsonable(section.validation),
+        **({"lens": _jsonable(section.lens)} if section.lens else {}),
     }
 
 
@@ -307,8 +321,9 @@ def calibration_from_json(text: str, source: str = "calibration.json") -> Calibr
                 continue
             uv[i] = [_float(entry.get("u"), f"{where} {point} u"), _float(entry.get("v"), f"{where} {point} v")]
             residuals[i] = _float(entry.get("residual_px"), f"{where} {point} residual_px")
+        lens = doc.get("lens") or {}
         try:
-            camera = DLTCamera.from_coefficients(coefficients, residuals)
+            camera = DLTCamera.from_coefficients(coefficients, residuals, _distortion(lens, where))
         except InputError as err:
             raise ConfigError(f"{where}: {err}") from None
         identification = doc.get("identification") or {}
@@ -319,8 +334,29 @@ def calibration_from_json(text: str, source: str = "calibration.json") -> Calibr
             calibration_frames=int(doc.get("calibration_frames", 0)),
             runner_up_rms=_float(identification.get("runner_up_rms_px"), f"{where} runner_up_rms_px"),
             validation=_restore(doc.get("validation") or {}),
+            lens=lens,
         ))
     return Calibration(structure=structure, cameras=tuple(sections))
+
+
+def _distortion(lens: dict, where: str) -> LensDistortion | None:
+    """The :class:`LensDistortion` of a camera's ``lens`` section; None for the DLT alone."""
+    terms = lens.get("terms") or {}
+    if not terms:
+        return None
+    unknown = sorted(set(terms) - set(TERMS))
+    if unknown:
+        raise ConfigError(f"{where} lens: unknown term(s) {', '.join(unknown)}; terms are {', '.join(TERMS)}")
+    centre = _get(lens, "centre_px", f"{where} lens")
+    if not isinstance(centre, list) or len(centre) != 2:
+        raise ConfigError(f"{where} lens: centre_px must be [u, v]; fix calibration.json or re-run calibration")
+    try:
+        return LensDistortion(
+            centre=tuple(_float(c, f"{where} lens centre_px") for c in centre),
+            scale=_float(_get(lens, "scale_px", f"{where} lens"), f"{where} lens scale_px"),
+            **{t: _float(v, f"{where} lens {t}") for t, v in terms.items()})
+    except InputError as err:
+        raise ConfigError(f"{where} lens: {err}") from None
 
 
 def write_calibration_json(path: str | os.PathLike[str], calibration: Calibration) -> None:

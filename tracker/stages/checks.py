@@ -26,6 +26,7 @@ __all__ = [
     "point_warnings",
     "dropped_rays",
     "dropped_warnings",
+    "lens_figures",
 ]
 
 MAX_CALIBRATION_RMS_PX = 1.0
@@ -243,4 +244,29 @@ def dropped_warnings(points, cameras) -> list[str]:
             out.append(f"{camera}: ray dropped as an outlier in more than {100 * MAX_DROPPED_FRACTION:.0f} % "
                        f"of the samples seen by three or more cameras (target {listing}): check its "
                        "calibration or its tracking of those targets")
+    return out
+
+
+def lens_figures(fit) -> dict:
+    """A camera's lens model (:class:`solver.distortion.LensFit`) as report and calibration.json figures.
+
+    ``model``, the fitted ``terms``, the distortion's ``centre_px`` and
+    ``scale_px``, the control-point RMS of the 11-coefficient DLT
+    (``rms_px_before``) and of the chosen model (``rms_px_after``), and each
+    model's leave-one-out RMS (``leave_out_rms_px``, ``None`` where not
+    determined), and ``notes`` saying which larger model was not determined
+    and what was kept instead.
+    """
+    lens = fit.camera.distortion
+    out = {"model": fit.model}
+    if lens is not None:
+        out["terms"] = {t: lens.terms[t] for t in fit.terms}
+        out["centre_px"] = list(lens.centre)
+        out["scale_px"] = lens.scale
+    out["rms_px_before"] = round(float(fit.rms_before_px), 4)
+    out["rms_px_after"] = round(float(fit.rms_after_px), 4)
+    out["leave_out_rms_px"] = {name: (round(v, 4) if np.isfinite(v) else None)
+                               for name, v in fit.leave_out_px.items()}
+    if fit.notes:
+        out["notes"] = list(fit.notes)
     return out

@@ -37,8 +37,8 @@ def scans(stage, motion, calibration) -> None:
             stage.warn(text)
 
 
-def calibration(stage, names, calibrated, dlt) -> None:
-    """Per camera: control points found, RMS residual, identification margin."""
+def calibration(stage, names, calibrated, dlt, lenses=()) -> None:
+    """Per camera: control points found, RMS residual, identification margin, lens model."""
     for name, cal, camera in zip(names, calibrated, dlt):
         ident = cal.identification
         stage.figure(name, {
@@ -48,6 +48,8 @@ def calibration(stage, names, calibrated, dlt) -> None:
             "max_residual_px": round(float(np.nanmax(camera.residuals)), 4),
             "runner_up_rms_px": round(float(ident.runner_up_rms), 3),
         })
+    for name, fit in zip(names, lenses):
+        stage.figures[name]["lens"] = checks.lens_figures(fit)
     for text in checks.calibration_warnings(names, calibrated, dlt):
         stage.warn(text)
 

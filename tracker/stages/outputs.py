@@ -16,6 +16,7 @@ import numpy as np
 
 from solver.structure import Structure
 from tracker.formats.calibration_json import Calibration, CameraCalibration
+from tracker.stages.checks import lens_figures
 from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
 from tracker.stages.plots import render_angles, render_trajectories
 from tracker.stages.track import CameraResult, control_point_rows
@@ -59,7 +60,8 @@ def write_2d(trial, results, named_tracks, structure: Structure) -> None:
 
 def _calibration(result, structure: Structure) -> Calibration:
     sections = []
-    for r, camera in zip(result.camera_results, result.dlt):
+    lenses = [lens_figures(fit) for fit in result.lenses] or [{}] * len(result.dlt)
+    for r, camera, lens in zip(result.camera_results, result.dlt, lenses):
         ident = r.identification
         sections.append(CameraCalibration(
             name=r.camera,
@@ -68,6 +70,7 @@ def _calibration(result, structure: Structure) -> Calibration:
             calibration_frames=int(len(r.calibration_frames)),
             runner_up_rms=float(ident.runner_up_rms),
             validation={"leave_out": result.validation},
+            lens=lens,
         ))
     return Calibration(structure=structure, cameras=tuple(sections))
 

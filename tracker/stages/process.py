@@ -28,7 +28,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from solver.dlt import DLTCamera, calibrate_dlt
+from solver.distortion import LensFit, fit_lens
+from solver.dlt import DLTCamera
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.corrections import Corrections
@@ -101,6 +102,7 @@ class ProcessResult:
     points: Points3D | None
     angles: AnglesResult | None
     report: Report
+    lenses: tuple[LensFit, ...] = ()
 
     @property
     def warnings(self) -> list[str]:
@@ -192,15 +194,15 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
     return [o.calibrated if phase == "identify" else o.result for o in outcomes]
 
 
-def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure) -> list[DLTCamera]:
-    """The DLT of every camera from its identified (averaged) control points."""
-    cameras = []
+def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure) -> list[LensFit]:
+    """Every camera's DLT, with the lens distortion terms its control points support (:func:`fit_lens`)."""
+    fits = []
     for name, cal in zip(names, calibrated):
         try:
-            cameras.append(calibrate_dlt(structure.points, cal.identification.uv))
+            fits.append(fit_lens(structure.points, cal.identification.uv))
         except CalibrationError as error:
             raise CalibrationError(f"{name}: {error}") from None
-    return cameras
+    return fits
 
 
 def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None) -> ProcessResult:
@@ -251,8 +253,9 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         describe.scans(stage, [o.motion for o in outcomes], calibration)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
-        dlt = _calibrate(calibrated, names, options.structure)
-        describe.calibration(calibrate_stage, names, calibrated, dlt)
+        lenses = _calibrate(calibrated, names, options.structure)
+        dlt = [fit.camera for fit in lenses]
+        describe.calibration(calibrate_stage, names, calibrated, dlt, lenses)
         # The leave-out validation feeds only the report and calibration.json:
         # an idle worker works it out while this process names and reconstructs.
         validating = run_soon(pool, checks.validate_calibration, [c.identification for c in calibrated],
@@ -284,6 +287,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         points=points,
         angles=angles,
         report=report,
+        lenses=tuple(lenses),
     )
     with timed_stage("write", report):
         outputs.write_all(trial, result, named, options, plotter=pool)

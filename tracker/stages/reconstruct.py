@@ -18,8 +18,9 @@ Decisions (see ``docs/decisions.md``):
   target is chosen by Winter's residual analysis (median over its x, y, z).
 - Every camera's pixel noise is what its calibration leaves in its
   projection (:func:`solver.rays.calibration_noise`) combined with the
-  detections' scatter measured from the trial's own rays
-  (:func:`solver.rays.detection_noise`). With three or more cameras a ray
+  detections' own noise: the rays' measured miss
+  (:func:`solver.rays.detection_noise`) less the calibrations' mean share,
+  which the miss already holds. With three or more cameras a ray
   that disagrees with the others beyond that noise is dropped for that
   sample (:func:`solver.rays.outlier_rays`); two cameras are intersected as
   they are. Each sample's standard error is that noise propagated through
@@ -260,6 +261,20 @@ def reconstruct(
                     sigma.reshape(*shape, 3), noise)
 
 
+def _camera_noise(miss_px: float, calibration_px: np.ndarray) -> np.ndarray:
+    """Each camera's pixel noise (C,) from the rays' pooled miss and the calibrations' shares.
+
+    The rays miss their points by the detections' noise and by what each
+    calibration leaves in its projection, so the pooled miss already holds
+    the cameras' mean calibration share: the detections' own noise is the
+    rest (never below 0), and each camera adds its own calibration share
+    back. Cameras then differ by their calibrations, and their mean is the
+    measured miss.
+    """
+    detection_sq = max(miss_px**2 - float(np.mean(calibration_px**2)), 0.0)
+    return np.sqrt(detection_sq + calibration_px**2)
+
+
 def intersect_with_uncertainty(cameras: Sequence[DLTCamera], image_points: np.ndarray):
     """Intersect, dropping outlier rays with three or more cameras, and each point's standard error.
 
@@ -279,14 +294,14 @@ def intersect_with_uncertainty(cameras: Sequence[DLTCamera], image_points: np.nd
     """
     result = intersect(cameras, image_points)
     calibration = np.array([calibration_noise(camera) for camera in cameras])
-    noise = np.hypot(detection_noise(cameras, image_points, result.points), calibration)
+    noise = _camera_noise(detection_noise(cameras, image_points, result.points), calibration)
     if not (np.isfinite(noise) & (noise > 0)).all():
         return result, noise, np.full((image_points.shape[1], 3), np.nan)
     if len(cameras) >= 3:
         result = intersect(cameras, image_points, noise_px=noise)
         used = np.where(result.dropped[..., None], np.nan, image_points)
         # The noise again from the rays kept (the dropped ones were not noise).
-        noise = np.hypot(detection_noise(cameras, used, result.points), calibration)
+        noise = _camera_noise(detection_noise(cameras, used, result.points), calibration)
     else:
         used = image_points
     covariance = propagate_pixel_noise(cameras, used, result.points, noise)
