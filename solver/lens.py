@@ -111,9 +111,8 @@ class LensDistortion:
         r2 = x * x + y * y
         q = 1.0 + self.k1 * r2 + self.k2 * r2 * r2
         dq = 2.0 * self.k1 + 4.0 * self.k2 * r2                       # dq/dx = dq x, dq/dy = dq y
-        return (q + dq * x * x + 2.0 * self.p1 * y + 6.0 * self.p2 * x,
-                dq * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y,
-                dq * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y,
+        cross = dq * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y    # the Jacobian is symmetric
+        return (q + dq * x * x + 2.0 * self.p1 * y + 6.0 * self.p2 * x, cross, cross,
                 q + dq * y * y + 6.0 * self.p1 * y + 2.0 * self.p2 * x)
 
     def undistort(self, uv) -> np.ndarray:
