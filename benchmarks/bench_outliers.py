@@ -3,17 +3,20 @@
     python -m benchmarks.bench_outliers [--size small] [--frames 20]
 
 Renders the standard trial with two more cameras (4 in all, at their own
-rates and phases), names the targets as the demo does, and in camera 3 puts
-target ``B`` on target ``C``'s image for ``--frames`` motion frames through the
-corrections file (a wrong position taken as an observation, as a merged or
-swapped blob would be; the frame after gives ``B`` back its own position so
-tracking goes on). Then ``cine3d process`` and, against the render's truth:
+rates and phases) and runs ``cine3d process`` on it (the demo's naming
+corrections). Then, in camera 3's named tracks, target ``B`` is given target
+``C``'s detected positions for ``--frames`` motion frames (a wrong blob taken
+for ``B``, as a swapped or merged blob would be) and the reconstruction stage
+is run again on all four cameras' tracks. Against the render's truth:
 
-- the fraction of the 3D samples of ``B`` within those frames' span whose
-  camera-3 ray was dropped,
-- the fraction of all other samples with any ray dropped,
-- 3D RMS of ``B`` there against the clean samples' RMS (all targets);
-  and the report's lines about dropped rays.
+- the fraction of ``B``'s 3D samples within those frames' span whose camera-3
+  ray was dropped,
+- the fraction of the clean samples with any ray dropped (B's samples
+  within two camera-3 frames of the span are counted apart: time matching
+  interpolates part of the wrong blob into them),
+- 3D RMS of ``B`` there against the clean samples' RMS (all targets), and
+  the same with every ray used (``intersect`` without the test),
+- the report lines the run would write about dropped rays.
 """
 
 from __future__ import annotations
@@ -47,19 +50,20 @@ def four_camera_scene(size: str):
     return dataclasses.replace(scene, cameras=scene.cameras + tuple(extra))
 
 
-def wrong_blob_rows(truth, camera: str, target: str, other: str, frames: int):
-    """Corrections rows putting ``target`` on ``other``'s image, then back; and their clock span."""
-    cam = next(c for c in truth.cameras if c.name == camera)
-    t, o = truth.target_names.index(target), truth.target_names.index(other)
-    motion = np.flatnonzero(~cam.calibration & cam.visible[:, t] & cam.visible[:, o])
-    start = motion[len(motion) // 3]
-    rows = []
-    for frame in range(start, start + frames):
-        u, v = cam.target_uv[frame, o]
-        rows.append(f"{camera},{frame},{target},{u:.3f},{v:.3f}")
-    u, v = cam.target_uv[start + frames, t]
-    rows.append(f"{camera},{start + frames},{target},{u:.3f},{v:.3f}")
-    return rows, (cam.frame_times[start], cam.frame_times[start + frames - 1])
+def with_wrong_blob(tracks, target: str, other: str, frames: int):
+    """``tracks`` with ``target`` at ``other``'s detected positions in ``frames`` frames; their clock span."""
+    import dataclasses as dc
+
+    mine = np.flatnonzero((tracks.target == target) & (tracks.source == "detected"))
+    theirs = {int(f): i for f, i in zip(tracks.frame[tracks.target == other],
+                                        np.flatnonzero(tracks.target == other))}
+    shared = [i for i in mine if int(tracks.frame[i]) in theirs]
+    chosen = shared[len(shared) // 3:len(shared) // 3 + frames]
+    u, v = tracks.u.copy(), tracks.v.copy()
+    for i in chosen:
+        j = theirs[int(tracks.frame[i])]
+        u[i], v[i] = tracks.u[j], tracks.v[j]
+    return dc.replace(tracks, u=u, v=v), (tracks.time[chosen[0]], tracks.time[chosen[-1]])
 
 
 def main() -> None:
@@ -68,48 +72,75 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     args = parser.parse_args()
 
+    from solver.intersection import intersect
     from tracker.corrections import read_corrections
-    from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import render_trial
+    from tracker.stages import describe
     from tracker.stages.demo import write_demo_inputs
+    from tracker.stages.naming import rename_tracks
     from tracker.stages.process import ProcessOptions, run_process
+    from tracker.stages.reconstruct import reconstruct
+    from tracker.stages.report import StageReport
     from tracker.trial import TrialFolder
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         truth = render_trial(four_camera_scene(args.size), folder / "videos")
-        corrections, jca = write_demo_inputs(folder, truth)
-        rows, (t0, t1) = wrong_blob_rows(truth, "cam3", "B", "C", args.frames)
-        with open(corrections, "a") as handle:
-            handle.write("\n".join(rows) + "\n")
+        corrections, _ = write_demo_inputs(folder, truth)
         options = ProcessOptions(videos=tuple(truth.video_paths), out=folder / "out",
-                                 corrections=read_corrections(corrections), jca=read_jca_toml(jca),
-                                 show_progress=False)
+                                 corrections=read_corrections(corrections), show_progress=False)
         result = run_process(options, TrialFolder(folder / "out"))
-        report = (folder / "out" / "report.txt").read_text()
-    points = result.points
+    named = [rename_tracks(r.tracks, result.naming.mapping[i]) for i, r in enumerate(result.camera_results)]
+    cam3 = result.cameras.index("cam3")
+    named[cam3], (t0, t1) = with_wrong_blob(named[cam3], "B", "C", args.frames)
+    points = reconstruct(result.dlt, named, options.reconstruct)
+
     order = [truth.target_names.index(n) for n in points.names]
     true = truth.target_positions(points.times)[:, order, :]
     error = np.linalg.norm(points.points - true, axis=-1)
     b = points.names.index("B")
-    cam3 = result.cameras.index("cam3")
     span = (points.times >= t0) & (points.times <= t1)
     bad = np.zeros(error.shape, dtype=bool)
     bad[span, b] = True
-    clean = ~bad & np.isfinite(error)
+    # Time matching interpolates cam3's samples from its frames on both sides,
+    # so B's samples within two cam3 frames of the span carry part of the
+    # wrong blob: neither wrong nor clean.
+    reach = 2.0 / truth.cameras[cam3].rate_hz
+    near = np.zeros(error.shape, dtype=bool)
+    near[(points.times >= t0 - reach) & (points.times <= t1 + reach), b] = True
+    near &= ~bad
+    clean = ~bad & ~near & np.isfinite(error)
     rms = lambda e: float(np.sqrt(np.nanmean(e ** 2)))  # noqa: E731
     print(f"{len(result.cameras)} cameras, {args.size}; cam3 shown C for B in {args.frames} frames "
-          f"({t0:.3f}-{t1:.3f} s, {int(bad.sum())} samples of B)")
+          f"({t0:.3f}-{t1:.3f} s, {int(bad.sum())} samples of B, "
+          f"{int((points.n_cameras + points.dropped.sum(axis=-1))[bad].min())}+ cameras each)")
     print(f"cam3 ray of B dropped in {100 * points.dropped[bad, cam3].mean():.1f} % of those samples; "
-          f"other samples with a ray dropped {100 * points.dropped[clean].any(axis=-1).mean():.2f} % "
-          f"of {int(clean.sum())}")
+          f"clean samples with a ray dropped {100 * points.dropped[clean].any(axis=-1).mean():.2f} % "
+          f"of {int(clean.sum())}; B's {int(near.sum())} samples within two cam3 frames of the span: "
+          f"{int(points.dropped[near, cam3].sum())} dropped")
     print(f"3D RMS there {rms(error[bad]):.4f} cm, clean samples {rms(error[clean]):.4f} cm "
           f"(ratio {rms(error[bad]) / rms(error[clean]):.2f})")
-    seen = points.n_cameras[span, b] + points.dropped[span, b].sum(axis=-1)
-    print(f"samples of B seen by >= 3 cameras there: {int((seen >= 3).sum())}")
-    for line in report.splitlines():
-        if "dropped" in line or "cam3:" in line:
-            print(line)
+    plain = _all_rays_error(intersect, result.dlt, named, points, true, options.reconstruct)
+    print(f"every ray used: 3D RMS there {rms(plain[bad]):.4f} cm "
+          f"(ratio {rms(plain[bad]) / rms(error[clean]):.2f})")
+    stage = StageReport("reconstruct")
+    describe.points(stage, points, options.structure, cameras=result.cameras)
+    print("report dropped_rays:", stage.figures.get("dropped_rays"))
+    for line in stage.warnings:
+        if "dropped" in line:
+            print("WARNING reconstruct:", line)
+
+
+def _all_rays_error(intersect, cameras, named, points, true, params):
+    """3D error (T, P) of the same time-matched rays intersected without the outlier test."""
+    from tracker.stages import reconstruct as stage
+
+    intervals = [stage._frame_interval(t) for t in named]
+    image = np.stack([stage._camera_samples(t, points.names, points.times, params, dt)
+                      for t, dt in zip(named, intervals)])          # (C, P, T, 2)
+    flat = image.transpose(0, 2, 1, 3).reshape(len(cameras), -1, 2)
+    xyz = intersect(list(cameras), flat).points.reshape(len(points.times), len(points.names), 3)
+    return np.linalg.norm(xyz - true, axis=-1)
 
 
 if __name__ == "__main__":
