@@ -30,7 +30,7 @@ from scipy.optimize import least_squares
 
 from solver.dlt import DLTCamera, calibrate_dlt, project
 from solver.errors import CalibrationError, InputError
-from solver.lens import TERMS, LensDistortion
+from solver.lens import TERMS, LensDistortion, displace
 
 __all__ = ["MODELS", "LensFit", "calibrate_distorted", "fit_lens", "model_name"]
 
@@ -57,14 +57,20 @@ def model_name(terms) -> str:
 
 
 def _intrinsics(camera: DLTCamera) -> tuple[tuple[float, float], float]:
-    """Principal point (px) and principal distance (px) of a DLT camera.
+    """Principal point (px) and principal distance (px) of a DLT camera (:func:`_principal`)."""
+    return _principal(camera.coefficients)
+
+
+def _principal(coefficients) -> tuple[tuple[float, float], float]:
+    """Principal point (px) and principal distance (px) of DLT coefficients ``A..L``.
 
     With ``M = K R`` the 3 x 3 part of ``P`` (rows ``m1, m2, m3``) and
     ``l = |m3|``: ``u0 = m1 . m3 / l^2``, ``v0 = m2 . m3 / l^2`` and the
     principal distances ``|m1 x m3| / l^2``, ``|m2 x m3| / l^2`` (the first
     includes the skew, ``sqrt(fx^2 + s^2)``); the scale is their mean.
     """
-    m1, m2, m3 = camera.matrix[:, :3].tolist()
+    a, b, c, _, e, f, g, h, j, k, _ = coefficients
+    m1, m2, m3 = (a, b, c), (h, j, k), (e, f, g)
     norm = _dot(m3, m3)
     u0, v0 = _dot(m1, m3) / norm, _dot(m2, m3) / norm
     # |m x m3|^2 = |m|^2 |m3|^2 - (m . m3)^2
@@ -86,11 +92,21 @@ def _camera(params: np.ndarray, terms) -> DLTCamera:
 
 
 def _residuals(params, terms, xyz, uv):
-    """Predicted minus observed pixels, (2 N,)."""
-    try:
-        return (project(_camera(params, terms), xyz) - uv).ravel()
-    except (InputError, np.linalg.LinAlgError, ValueError):  # a step into a degenerate camera
-        return np.full(uv.size, 1e6)
+    """Predicted minus observed pixels, (2 N,): eq. (1), then the lens about the principal point.
+
+    The same as ``project(_camera(params, terms), xyz) - uv``, without
+    building the camera at every step of the fit.
+    """
+    a, b, c, d, e, f, g, h, j, k, l = params[:11]
+    x, y, z = xyz.T
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        w = e * x + f * y + g * z + 1.0
+        (u0, v0), scale = _principal(params[:11])
+        xd, yd = displace(((a * x + b * y + c * z + d) / w - u0) / scale,
+                          ((h * x + j * y + k * z + l) / w - v0) / scale,
+                          **dict(zip(terms, params[11:])))
+        out = np.column_stack([u0 + scale * xd, v0 + scale * yd]) - uv
+    return np.where(np.isfinite(out), out, 1e6).ravel()  # a step into a degenerate camera
 
 
 def _fit(xyz, uv, terms, start: DLTCamera):

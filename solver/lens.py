@@ -24,7 +24,7 @@ import numpy as np
 
 from solver.errors import InputError
 
-__all__ = ["TERMS", "LensDistortion"]
+__all__ = ["TERMS", "LensDistortion", "displace"]
 
 #: The distortion terms in the order they are stored and fitted.
 TERMS = ("k1", "k2", "p1", "p2")
@@ -32,6 +32,15 @@ TERMS = ("k1", "k2", "p1", "p2")
 #: Newton iterations of :meth:`LensDistortion.undistort` (quadratic convergence:
 #: 6 reach 1e-12 px at |k1 r2| = 0.4 from the observed pixel as start).
 _UNDISTORT_ITERATIONS = 8
+
+
+def displace(x, y, k1=0.0, k2=0.0, p1=0.0, p2=0.0):
+    """The model's ``(xd, yd)`` of normalised ideal coordinates ``(x, y)`` (module notes)."""
+    r2 = x * x + y * y
+    q = 1.0 + k1 * r2 + k2 * r2 * r2
+    xy = x * y
+    return (x * q + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x),
+            y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy)
 
 
 @dataclass(frozen=True)
@@ -86,11 +95,7 @@ class LensDistortion:
 
     def _displace(self, x, y):
         """The model's ``(xd, yd)`` of normalised ``(x, y)``."""
-        r2 = x * x + y * y
-        q = 1.0 + self.k1 * r2 + self.k2 * r2 * r2
-        xy = x * y
-        return (x * q + 2.0 * self.p1 * xy + self.p2 * (r2 + 2.0 * x * x),
-                y * q + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * xy)
+        return displace(x, y, self.k1, self.k2, self.p1, self.p2)
 
     def distort(self, uv) -> np.ndarray:
         """Ideal pixels (the DLT's) to observed pixels.
