@@ -103,11 +103,12 @@ class LensDistortion:
         Parameters
         ----------
         uv : array_like of shape (..., 2)
-            px; NaN stays NaN.
+            Ideal pixels, px; NaN stays NaN.
 
         Returns
         -------
         ndarray of shape (..., 2)
+            Where the lens puts them, px.
         """
         return self._pixels(*self._displace(*self._normalised(uv)))
 
@@ -126,12 +127,12 @@ class LensDistortion:
         Parameters
         ----------
         uv : array_like of shape (..., 2)
-            px; NaN stays NaN.
+            Observed pixels, px; NaN stays NaN.
 
         Returns
         -------
         ndarray of shape (..., 2)
-            NaN where the iteration does not settle to 1e-6 px (far outside
+            The ideal pixels; NaN where the iteration does not settle to 1e-6 px (far outside
             the field the model was fitted on, where a barrel model folds back).
         """
         xd, yd = self._normalised(uv)
