@@ -29,6 +29,15 @@ def ring_rig(rng, n_cameras, focal=1000.0):
     return cameras
 
 
+def noisy_scene(make_rig, seed, n_cameras, count, sigma):
+    """Random rig, points in the volume, their pixels with ``sigma`` px noise; and the rng."""
+    rng = np.random.default_rng(seed)
+    cameras = make_rig(rng, n_cameras)
+    points = rng.uniform(-30, 30, size=(count, 3))
+    image = observe(cameras, points) + rng.normal(0, sigma, size=(n_cameras, count, 2))
+    return rng, cameras, image
+
+
 def trial_with_wrong_blob(rng, cameras, sigma, frames=200, targets=5, bad_camera=2,
                           bad_frames=slice(50, 70)):
     """Targets moving in the volume; in ``bad_frames`` camera ``bad_camera`` sees target 1
@@ -71,10 +80,7 @@ def test_wrong_blob_ray_is_dropped_and_clean_rays_kept():
 @settings(max_examples=15, deadline=None, derandomize=True)
 @given(seed=SEEDS, n_cameras=st.integers(3, 5))
 def test_after_a_drop_the_point_is_the_other_cameras_intersection(make_rig, seed, n_cameras):
-    rng = np.random.default_rng(seed)
-    cameras = make_rig(rng, n_cameras)
-    points = rng.uniform(-30, 30, size=(300, 3))
-    image = observe(cameras, points) + rng.normal(0, 0.2, size=(n_cameras, 300, 2))
+    rng, cameras, image = noisy_scene(make_rig, seed, n_cameras, 300, 0.2)
     bad = rng.random(300) < 0.2
     image[0, bad] += rng.choice([-1, 1], size=(int(bad.sum()), 2)) * rng.uniform(15, 60, (int(bad.sum()), 2))
     result = intersect(cameras, image, noise_px=0.2)
@@ -96,10 +102,7 @@ def test_after_a_drop_the_point_is_the_other_cameras_intersection(make_rig, seed
 @settings(max_examples=10, deadline=None, derandomize=True)
 @given(seed=SEEDS, n_cameras=st.integers(3, 5))
 def test_screen_drops_the_same_rays_as_testing_every_point(make_rig, seed, n_cameras):
-    rng = np.random.default_rng(seed)
-    cameras = make_rig(rng, n_cameras)
-    points = rng.uniform(-30, 30, size=(2000, 3))
-    image = observe(cameras, points) + rng.normal(0, 0.5, size=(n_cameras, 2000, 2))
+    rng, cameras, image = noisy_scene(make_rig, seed, n_cameras, 2000, 0.5)
     bad = rng.random(2000) < 0.05
     image[1, bad] += rng.normal(0, 4.0, size=(int(bad.sum()), 2))
     image[2, rng.random(2000) < 0.1] = np.nan
