@@ -42,11 +42,12 @@ def _visibility_over(lab, index, times):
     camera = lab.scene.cameras[index]
     bodies = lab.scene.bodies + lab.extra_bodies
     radii = np.array([t.diameter_cm / 2 for t in lab.scene.targets])
+    all_poses = body_poses(bodies, times)
+    all_centres = target_positions(lab.scene.bodies, lab.scene.targets, times)
     out = []
-    for t in times:
-        poses = {k: (r[0], p[0]) for k, (r, p) in body_poses(bodies, [t]).items()}
-        centres = target_positions(lab.scene.bodies, lab.scene.targets, [t])[0]
-        out.append(target_visibility(lab.solids, poses, camera.model, centres, radii))
+    for k in range(len(times)):
+        poses = {name: (r[k], p[k]) for name, (r, p) in all_poses.items()}
+        out.append(target_visibility(lab.solids, poses, camera.model, all_centres[k], radii))
     return np.array(out)
 
 
@@ -114,13 +115,14 @@ def test_visible_targets_are_bright_blobs_at_their_truth(occluded_camera):
 def test_the_other_leg_hides_its_target_for_about_the_time_asked(lab):
     index = [c.name for c in lab.scene.cameras].index(lab.occluded["camera"])
     target = lab.scene.target_names.index(lab.occluded["target"])
-    times = lab.occluded["time_s"] + np.arange(-0.4, 0.4, 0.005)
+    step = 0.01
+    times = lab.occluded["time_s"] + np.arange(-0.4, 0.4, step)
     visible = _visibility_over(lab, index, times)[:, target]
-    assert not visible[len(times) // 2]
-    hidden = np.flatnonzero(~visible)
-    run = hidden[(hidden >= hidden[0])]
-    span = (run.max() - run.min() + 1) * 0.005
-    assert 0.2 < span < 0.45
+    middle = len(times) // 2
+    assert not visible[middle]
+    seen = np.flatnonzero(visible)
+    start, end = seen[seen < middle].max() + 1, seen[seen > middle].min()  # the hidden run around the aim
+    assert 0.2 < (end - start) * step < 0.45
 
 
 def test_a_hidden_target_leaves_no_blob_and_its_truth_says_so(lab, occluded_camera):
@@ -182,11 +184,18 @@ def test_rendered_room_follows_the_flicker(occluded_camera):
 
 
 def test_seeds_reproduce_and_differ():
-    a, _, _ = static_images(realistic_trial(seed=7), 0)
-    b, _, _ = static_images(realistic_trial(seed=7), 0)
-    c, _, _ = static_images(realistic_trial(seed=8), 0)
-    assert np.array_equal(a, b)
-    assert np.abs(a - c).mean() > 5
+    from tracker.render.room import render_room
+
+    def look(lab):
+        camera = lab.scene.cameras[0]
+        room, _ = render_room(lab.room, camera.model, 160, 128, supersample=1)
+        return camera.model.coefficients(), lab.clutter, lab.optics, room
+
+    a, b, c = (look(realistic_trial(seed=s)) for s in (7, 7, 8))
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+    assert not np.allclose(a[0], c[0]) and a[2] != c[2]
+    assert np.abs(a[3] - c[3]).mean() > 5
 
 
 def test_mjpeg_is_written_at_the_quality_asked(tmp_path):

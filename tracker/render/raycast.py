@@ -63,10 +63,16 @@ class Solid:
             raise InputError(f"Solid on {self.body}: semi-axes must be > 0 cm, got {self.semi_axes}")
 
 
+@functools.lru_cache(maxsize=1)
+def _unit_sphere() -> np.ndarray:
+    """Points of the unit sphere every 2° of latitude and longitude, (N, 3)."""
+    theta, phi = np.meshgrid(np.linspace(0, np.pi, 91), np.linspace(-np.pi, np.pi, 181), indexing="ij")
+    return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1).reshape(-1, 3)
+
+
 def _distance_to_ellipsoid(point: np.ndarray, centre: np.ndarray, semi_axes: np.ndarray) -> float:
-    """Distance from an outside point to an ellipsoid's surface, cm (dense sampling of the surface)."""
-    theta, phi = np.meshgrid(np.linspace(0, np.pi, 181), np.linspace(-np.pi, np.pi, 361), indexing="ij")
-    surface = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1) * semi_axes + centre
+    """Distance from an outside point to an ellipsoid's surface, cm (the surface sampled every 2°)."""
+    surface = _unit_sphere() * semi_axes + centre
     return float(np.sqrt(((surface - point) ** 2).sum(axis=-1).min()))
 
 

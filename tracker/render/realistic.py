@@ -129,7 +129,7 @@ def _views(rng: np.random.Generator, count: int) -> list[dict]:
     return out
 
 
-def _room(rng: np.random.Generator, views: list, models: list) -> tuple[Room, np.ndarray]:
+def _room(rng: np.random.Generator, models: list) -> tuple[Room, np.ndarray]:
     """Materials, posters and their drawing pins on the walls the cameras face; lamps under the ceiling."""
     # Brick, or painted plaster (gravel seen large and faint), on the two walls the cameras face.
     plaster = ("gravel", 320.0, 0.58, 0.12)
@@ -210,6 +210,28 @@ def _occluder(rng, scene_bodies, targets, model, t0: float, duration: float, hid
     return RigidBody(OCCLUDER_BODY, Trajectory(times, ankle, rotvec)), targets[target].name, t_occ
 
 
+def _camera_setups(rng, spec: dict, rates: tuple, models: list, views: list, timing: tuple, spots: np.ndarray) -> tuple[list, list]:
+    """Per camera: its :class:`CameraSetup` (timing as the standard trial's, half-open shutter) and its :class:`Optics`."""
+    cal_start, motion_t0, duration = timing
+    scale = spec["width"] / 1280.0
+    starts = ((0.0123, -0.0071), (0.0457, 0.0093))  # per camera offsets of calibration and motion starts, s
+    cameras, optics = [], []
+    for index, rate in enumerate(rates):
+        corners = _PANELS[index] * scale
+        corners = corners.mean(axis=0) + (corners - corners.mean(axis=0)) * spec["panel"]
+        cameras.append(CameraSetup(
+            name=f"cam{index + 1}", model=models[index], width=spec["width"], height=spec["height"], rate_hz=rate,
+            calibration_start_s=cal_start + starts[index][0], motion_start_s=motion_t0 + starts[index][1],
+            motion_frames=int(np.floor(duration * rate)) + 1, panel_corners=corners, shutter_fraction=0.5,
+            noise_sigma=0.0,
+            distractors=clutter_rows(models[index], spots, spec["width"], spec["height"]),
+        ))
+        optics.append(Optics(mains_hz=50.0 + rng.uniform(-0.03, 0.03), flicker_depth=rng.uniform(0.12, 0.25),
+                             flicker_phase=rng.uniform(0, 2 * np.pi), focus_cm=views[index]["distance"],
+                             aperture_cm=rng.uniform(0.35, 0.6), vignetting=rng.uniform(0.25, 0.4)))
+    return cameras, optics
+
+
 def realistic_trial(
     seed: int = 0,
     size: str = "small",
@@ -259,27 +281,12 @@ def realistic_trial(
     targets = _targets(spec["target_cm"])
     views = _views(rng, len(rates))
     models = [_camera_model(view, spec, None) for view in views]
-    room, pins = _room(rng, views, models)
+    room, pins = _room(rng, models)
     clutter = np.concatenate([pins, _wall_spots(rng, 10, (15.0, 70.0)), _wall_spots(rng, 6, (80.0, 200.0))])
     leds = _wall_spots(rng, 2, (150.0, 250.0))
-    scale = spec["width"] / 1280.0
     occ_camera = int(rng.integers(len(rates)))
     other_leg, hidden_target, t_occ = _occluder(rng, (foot, shank), targets, models[occ_camera], motion_t0, duration, occlusion_s)
-    starts = ((0.0123, -0.0071), (0.0457, 0.0093))
-    cameras, optics = [], []
-    for index, rate in enumerate(rates):
-        corners = _PANELS[index] * scale
-        corners = corners.mean(axis=0) + (corners - corners.mean(axis=0)) * spec["panel"]
-        cameras.append(CameraSetup(
-            name=f"cam{index + 1}", model=models[index], width=spec["width"], height=spec["height"], rate_hz=rate,
-            calibration_start_s=cal_start + starts[index][0], motion_start_s=motion_t0 + starts[index][1],
-            motion_frames=int(np.floor(duration * rate)) + 1, panel_corners=corners, shutter_fraction=0.5,
-            noise_sigma=0.0,
-            distractors=clutter_rows(models[index], np.concatenate([clutter, leds]), spec["width"], spec["height"]),
-        ))
-        optics.append(Optics(mains_hz=50.0 + rng.uniform(-0.03, 0.03), flicker_depth=rng.uniform(0.12, 0.25),
-                             flicker_phase=rng.uniform(0, 2 * np.pi), focus_cm=views[index]["distance"],
-                             aperture_cm=rng.uniform(0.35, 0.6), vignetting=rng.uniform(0.25, 0.4)))
+    cameras, optics = _camera_setups(rng, spec, rates, models, views, (cal_start, motion_t0, duration), np.concatenate([clutter, leds]))
     azimuth = rng.uniform(0, 2 * np.pi)
     direction = np.array([np.cos(azimuth) * 0.6, np.sin(azimuth) * 0.6, 0.8])
     scene = Scene(

@@ -16,6 +16,7 @@ does not move its centroid (harmonic 1 would).
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -61,12 +62,13 @@ class PomPom:
         return cls(rng.uniform(0.02, 0.06, 6), rng.uniform(0, 2 * np.pi, 6), rng.uniform(0, 2 * np.pi, 3), float(rng.uniform(0.88, 0.97)))
 
 
+@functools.lru_cache(maxsize=8)
 def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[Solid, ...]:
     """Shank, calf, knee, shorts, shoe, sole and shoe collar sized so that the standard targets sit tangent on them.
 
     Parameters
     ----------
-    targets : sequence of Target
+    targets : tuple of Target
         The six targets A–F of :func:`tracker.render.standard.standard_trial`
         (A, B, C on the foot; D, E, F on the shank).
 
