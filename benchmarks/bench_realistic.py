@@ -1,6 +1,6 @@
 """``cine3d process`` on realistic renders, with no input but the videos, scored against their truth.
 
-    python -m benchmarks.bench_realistic [--scenes 3] [--seconds 2] [--size full|small] [--codec MJPG|H264] [--keep DIR]
+    python -m benchmarks.bench_realistic [--scenes 3] [--seconds 2] [--size full|small] [--codec MJPG|H264] [--placed-beads] [--keep DIR]
 
 Renders ``--scenes`` realistic trials (seeds 0, 1, …; :func:`tracker.render.realistic_trial`)
 and the idealized standard trial of the same size and length, runs ``process``
@@ -20,6 +20,10 @@ measures, per scene, the figures of issue 8:
 - **time error**: RMS and largest error of every frame's time in
   ``timestamps.csv`` against the render's truth, ms;
 - **run time** as a ratio to the run on the standard trial.
+
+With ``--placed-beads`` each realistic scene is run a second time with a
+corrections file that places every bead in view at its true position (the
+issue's "with CP rows for every bead, calibration succeeds in every scene").
 
 A run that fails says so (``calibration failed: …``, the pipeline's own
 message) and the scene's other figures are left out; the benchmark goes on.
@@ -52,14 +56,30 @@ def render(folder: Path, scene: str, seed: int, size: str, seconds: float, codec
     return render_realistic_trial(realistic_trial(seed, size, motion_seconds=seconds, codec=codec), folder)
 
 
-def process(truth, out: Path) -> tuple[object | None, float, str]:
-    """Run ``process`` on the videos alone; (result or None, seconds, failure message or '')."""
+def bead_rows(truth, path: Path) -> Path:
+    """A corrections file placing every bead in view at its true position in each camera's first frame."""
+    from tracker.formats.atomic import atomic_write_text
+
+    lines = ["camera,frame,target,u,v"]
+    for camera in truth.cameras:
+        first = int(np.flatnonzero(camera.calibration)[0])
+        for name, (u, v) in zip(truth.structure.names, camera.control_points_uv):
+            if 0 <= u <= camera.width - 1 and 0 <= v <= camera.height - 1:
+                lines.append(f"{camera.name},{first},{name},{u:.3f},{v:.3f}")
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def process(truth, out: Path, corrections: Path | None = None) -> tuple[object | None, float, str]:
+    """Run ``process`` on the videos (and a corrections file, if given); (result or None, seconds, failure message or '')."""
     from solver.errors import Cine3dError
+    from tracker.corrections import read_corrections
     from tracker.stages.process import ProcessOptions, run_process
     from tracker.trial import TrialFolder
 
     shutil.rmtree(out, ignore_errors=True)
-    options = ProcessOptions(videos=tuple(truth.video_paths), out=out, show_progress=False)
+    options = ProcessOptions(videos=tuple(truth.video_paths), out=out, show_progress=False,
+                             corrections=None if corrections is None else read_corrections(corrections))
     start = time.perf_counter()
     try:
         result = run_process(options, TrialFolder(out))
@@ -191,6 +211,8 @@ def main() -> None:
     parser.add_argument("--size", choices=("full", "small"), default="full")
     parser.add_argument("--codec", choices=("MJPG", "H264"), default="MJPG",
                         help="MJPG at JPEG quality 65 (default) or H264 at CRF 26 (needs imageio-ffmpeg)")
+    parser.add_argument("--placed-beads", action="store_true",
+                        help="also run each realistic scene with a corrections file placing every bead (issue 8: calibration must succeed)")
     parser.add_argument("--keep", type=Path, help="render into this folder and keep it (a later run reuses the renders)")
     args = parser.parse_args()
 
@@ -208,6 +230,11 @@ def main() -> None:
         reference_s = reference_s or run_s
         line = _line(name, failure, figures, reference_s) + f" (rendered in {render_s:.1f} s)"
         print(line, flush=True)
+        if args.placed_beads and scene == "realistic":
+            rows = bead_rows(truth, folder / f"{scene}{seed}" / "beads.csv")
+            result, run_s, failure = process(truth, folder / f"{scene}{seed}" / "out_beads", rows)
+            figures = score(result, truth, folder / f"{scene}{seed}" / "out_beads", run_s)
+            print(_line(f"{name}, every bead placed", failure, figures, reference_s), flush=True)
     print(f"\n{args.size}, {args.seconds:g} s of motion, {args.codec}, {args.scenes} realistic scenes; renders in {folder}")
     if args.keep is None:
         shutil.rmtree(folder)
