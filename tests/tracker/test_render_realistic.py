@@ -256,3 +256,22 @@ def test_a_shoe_on_the_floor_shades_the_floor_under_it_and_nowhere_far(lab):
     assert image[row, col] == pytest.approx(100 * (1 - 0.6), abs=1.0)
     far = np.linalg.norm(floor_xy - [x, y], axis=2) > 60
     assert np.all(image[far] == 100.0)
+
+
+def test_the_demo_scores_the_render_s_targets_and_lists_the_others():
+    from types import SimpleNamespace
+
+    from solver.structure import THESIS_STRUCTURE
+    from tracker.stages.demo import compare_with_truth
+
+    times = np.linspace(4.0, 4.2, 21)
+    inside = np.array([[17.5, 17.5, -15.0], [10.0, 10.0, -20.0]])
+    camera = SimpleNamespace(frame_times=times, calibration=np.zeros(21, bool), visible=np.ones((21, 2), bool))
+    truth = SimpleNamespace(target_names=("A", "B"), cameras=(camera, camera),
+                            target_positions=lambda t: np.broadcast_to(inside, (len(t), 2, 3)))
+    measured = np.stack([inside[1] + [0.3, 0.0, 0.4], inside[0], [90.0, 90.0, 90.0]])  # B 0.5 cm off, A exact, a spurious T7
+    points = SimpleNamespace(names=("B", "A", "T7"), times=times, points=np.broadcast_to(measured, (21, 3, 3)).copy())
+    comparison = compare_with_truth(SimpleNamespace(points=points, angles=None), truth, THESIS_STRUCTURE)
+    assert comparison.unknown == ("T7",)
+    assert comparison.per_target == pytest.approx({"B": 0.5, "A": 0.0})
+    assert comparison.coverage == 1.0

@@ -56,6 +56,8 @@ class DemoComparison:
     angle_rms_deg : dict
         ``{angle: RMS difference}`` of the filtered angles from the angles
         of the true trajectories.
+    unknown : tuple of str
+        Reported targets the render does not have (not scored).
     """
 
     rms_error: float
@@ -64,6 +66,7 @@ class DemoComparison:
     coverage: float
     invented: int
     angle_rms_deg: dict
+    unknown: tuple = ()
 
 
 def _rms(values: np.ndarray) -> float:
@@ -89,17 +92,20 @@ def _seen_by_two(truth, times: np.ndarray) -> np.ndarray:
 
 
 def compare_with_truth(result, truth, structure, jca=None) -> DemoComparison:
-    """Compare a ``process`` result with the render's truth."""
+    """Compare a ``process`` result with the render's truth (targets the render does not have are listed, not scored)."""
     points = result.points
-    order = [truth.target_names.index(n) for n in points.names]
+    known = [p for p, n in enumerate(points.names) if n in truth.target_names]
+    names = tuple(points.names[p] for p in known)
+    order = [truth.target_names.index(n) for n in names]
     true = truth.target_positions(points.times)[:, order, :]
-    error = np.linalg.norm(points.points - true, axis=2)  # (T, P)
+    measured = points.points[:, known, :]
+    error = np.linalg.norm(measured - true, axis=2)  # (T, P)
     inside = outside_volume(true, structure) == 0
     seen = _seen_by_two(truth, points.times)[:, order]
-    has = np.isfinite(points.points[..., 0])
+    has = np.isfinite(measured[..., 0])
     angle_rms = {}
     if jca is not None and result.angles is not None:
-        names = list(points.names)
+        names = list(names)
         foot = true[:, [names.index(jca.roles[r]) for r in "ABC"]]
         shank = true[:, [names.index(jca.roles[r]) for r in "DEF"]]
         true_angles = ankle_angles(foot, shank, jca.params)
@@ -108,10 +114,11 @@ def compare_with_truth(result, truth, structure, jca=None) -> DemoComparison:
     return DemoComparison(
         rms_error=_rms(error[inside]),
         rms_error_all=_rms(error),
-        per_target={n: _rms(error[:, p]) for p, n in enumerate(points.names)},
+        per_target={n: _rms(error[:, p]) for p, n in enumerate(names)},
         coverage=float(has[seen].mean()) if seen.any() else float("nan"),
         invented=int((has & ~seen).sum()),
         angle_rms_deg=angle_rms,
+        unknown=tuple(n for n in points.names if n not in truth.target_names),
     )
 
 
@@ -218,6 +225,8 @@ def _demo_text(out: Path, result, c: DemoComparison, truth) -> str:
         f"  samples seen by ≥ 2 cameras that have a 3D value: {100 * c.coverage:.2f} %; "
         f"3D values where fewer than 2 cameras saw the target: {c.invented}",
     ]
+    if c.unknown:
+        lines.append(f"  {len(c.unknown)} reported target(s) the render does not have (spurious): {', '.join(c.unknown)}")
     if c.angle_rms_deg:
         lines.append("  ankle angles (filtered) RMS vs truth: "
                      + ", ".join(f"{k} {v:.3f}°" for k, v in c.angle_rms_deg.items()))
