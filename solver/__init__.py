@@ -15,6 +15,11 @@ _EXPORTS = {
     "DLTCamera": "solver.dlt",
     "calibrate_dlt": "solver.dlt",
     "project": "solver.dlt",
+    # lens distortion
+    "LensDistortion": "solver.lens",
+    "LensFit": "solver.distortion",
+    "calibrate_distorted": "solver.distortion",
+    "fit_lens": "solver.distortion",
     # errors
     "CalibrationError": "solver.errors",
     "Cine3dError": "solver.errors",
@@ -24,6 +29,10 @@ _EXPORTS = {
     "Intersection": "solver.intersection",
     "intersect": "solver.intersection",
     "propagate_pixel_noise": "solver.intersection",
+    # rays: outliers and pixel noise
+    "calibration_noise": "solver.rays",
+    "detection_noise": "solver.rays",
+    "outlier_rays": "solver.rays",
     # calibration structure, Tables 1-3
     "THESIS_STRUCTURE": "solver.structure",
     "Structure": "solver.structure",

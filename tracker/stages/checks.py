@@ -14,6 +14,7 @@ from solver.validation import leave_out_combinations, leave_out_validation
 
 __all__ = [
     "MAX_CALIBRATION_RMS_PX",
+    "MAX_DROPPED_FRACTION",
     "MAX_RESIDUAL_PX",
     "MIN_IDENTIFICATION_MARGIN",
     "validate_calibration",
@@ -23,6 +24,9 @@ __all__ = [
     "calibration_warnings",
     "merged_warnings",
     "point_warnings",
+    "dropped_rays",
+    "dropped_warnings",
+    "lens_figures",
 ]
 
 MAX_CALIBRATION_RMS_PX = 1.0
@@ -31,6 +35,9 @@ MAX_RESIDUAL_PX = 2.0
 """A 3D sample whose rays miss by more than this (RMS px) is doubtful."""
 MIN_IDENTIFICATION_MARGIN = 3.0
 """Runner-up / best identification RMS below this: the control points were nearly ambiguous."""
+MAX_DROPPED_FRACTION = 0.05
+"""A camera whose ray of a target is dropped as an outlier in more than this fraction of the
+target's samples seen by three or more cameras is doubtful (its calibration or its tracking)."""
 
 
 def validate_calibration(identifications, structure: Structure, *, max_combinations: int = 40) -> dict:
@@ -202,4 +209,64 @@ def point_warnings(points, structure: Structure) -> list[str]:
         if far.any():
             out.append(f"target {name}: outside the control volume in {int(far.sum())} sample(s), by up to "
                        f"{np.nanmax(distance):.1f} (structure units); accuracy falls off outside it")
+    return out
+
+
+def dropped_rays(points, cameras) -> dict:
+    """Rays dropped as outliers per camera and target: ``{camera: {target: count}}``, nonzero only."""
+    out = {}
+    if points is None or points.dropped is None:
+        return out
+    counts = points.dropped.sum(axis=0)                       # (P, C)
+    for c, camera in enumerate(cameras):
+        per_target = {name: int(n) for name, n in zip(points.names, counts[:, c]) if n}
+        if per_target:
+            out[camera] = per_target
+    return out
+
+
+def dropped_warnings(points, cameras) -> list[str]:
+    """Cameras whose rays of a target were dropped as outliers often (:data:`MAX_DROPPED_FRACTION`).
+
+    One line per camera, naming each target whose ray it lost in more than
+    that fraction of the target's samples seen by three or more cameras.
+    """
+    out = []
+    if points is None or points.dropped is None:
+        return out
+    tested = ((points.n_cameras + points.dropped.sum(axis=-1)) >= 3).sum(axis=0)   # (P,)
+    counts = points.dropped.sum(axis=0)                                         # (P, C)
+    for c, camera in enumerate(cameras):
+        often = [(name, int(counts[p, c]), int(tested[p])) for p, name in enumerate(points.names)
+                 if counts[p, c] and counts[p, c] > MAX_DROPPED_FRACTION * tested[p]]
+        if often:
+            listing = ", ".join(f"{name} in {n} of {of}" for name, n, of in often)
+            out.append(f"{camera}: ray dropped as an outlier in more than {100 * MAX_DROPPED_FRACTION:.0f} % "
+                       f"of the samples seen by three or more cameras (target {listing}): check its "
+                       "calibration or its tracking of those targets")
+    return out
+
+
+def lens_figures(fit) -> dict:
+    """A camera's lens model (:class:`solver.distortion.LensFit`) as report and calibration.json figures.
+
+    ``model``, the fitted ``terms``, the distortion's ``centre_px`` and
+    ``scale_px``, the control-point RMS of the 11-coefficient DLT
+    (``rms_px_before``) and of the chosen model (``rms_px_after``), and each
+    model's leave-one-out RMS (``leave_out_rms_px``, ``None`` where not
+    determined), and ``notes`` saying which larger model was not determined
+    and what was kept instead.
+    """
+    lens = fit.camera.distortion
+    out = {"model": fit.model}
+    if lens is not None:
+        out["terms"] = {t: lens.terms[t] for t in fit.terms}
+        out["centre_px"] = list(lens.centre)
+        out["scale_px"] = lens.scale
+    out["rms_px_before"] = round(float(fit.rms_before_px), 4)
+    out["rms_px_after"] = round(float(fit.rms_after_px), 4)
+    out["leave_out_rms_px"] = {name: (round(v, 4) if np.isfinite(v) else None)
+                               for name, v in fit.leave_out_px.items()}
+    if fit.notes:
+        out["notes"] = list(fit.notes)
     return out
