@@ -13,7 +13,7 @@ from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.calibration_json import Calibration, CameraCalibration
 from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
-from tracker.trial import MemoryTrial, TrialFolder, file_fingerprint, fingerprint
+from tracker.trial import MemoryTrial, TrialFolder, file_fingerprint
 
 
 @pytest.fixture(params=["folder", "memory"])

@@ -32,6 +32,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import errno
+import functools
 import json
 import logging
 import os
@@ -118,18 +119,14 @@ class FolderLock:
             self._fd = None
 
 
-_libc = None
-
-
+@functools.cache
 def _renameat2():
     """libc's ``renameat2`` (glibc ≥ 2.28), or None where there is none."""
-    global _libc
-    if _libc is None:
-        try:
-            _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        except OSError:
-            _libc = False
-    return getattr(_libc, "renameat2", None) if _libc else None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
+    return getattr(libc, "renameat2", None)
 
 
 def exchange_folders(a: Path, b: Path) -> bool:
