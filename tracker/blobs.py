@@ -83,6 +83,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from tracker.blobs_busy import open_windows
 from tracker.errors import ConfigError, InputError
 
 __all__ = ["BlobParams", "Blobs", "detect_blobs", "detect_blobs_batch"]
@@ -314,11 +315,13 @@ def _detect(frames: list[np.ndarray], mask: np.ndarray | None, params: BlobParam
     half, above, background = _halve_frames(frames, params)
     half_ignore = _halve_mask(mask)
     sigma, sigma_half = _noise_sigma(_noise_samples(frames, half, background, mask, half_ignore), params)
-    _keep_foreground(above, half_ignore, np.ceil(params.threshold_sigma * sigma_half))
+    level = np.ceil(params.threshold_sigma * sigma_half)
+    _keep_foreground(above, half_ignore, level)
     frame, seeds, seed_value = _candidates(half, above, sigma, params)
     if seeds.shape[0] == 0:
         return [_empty(s) for s in sigma]
-    return _measure(frames, above, mask, frame, seeds, seed_value, sigma, params)
+    halves = _HalfFrames(half, above, level, half_ignore)
+    return _measure(frames, halves, mask, frame, seeds, seed_value, sigma, params)
 
 
 def _halve_frames(
@@ -696,9 +699,31 @@ def _thin(points: np.ndarray, value: np.ndarray, radius: float, frame: np.ndarra
     return np.flatnonzero(keep)
 
 
+@dataclass(frozen=True)
+class _HalfFrames:
+    """The half-frame stacks of a batch that the measurement reads.
+
+    Attributes
+    ----------
+    half : ndarray of shape (B, h, w), uint8
+        The half frames (2 × 2 means).
+    above : ndarray of shape (B, h, w), uint8
+        Half frames above their coarse background at foreground pixels, 0 elsewhere.
+    level : ndarray of shape (B,)
+        Each frame's foreground threshold, grey levels above background.
+    ignore : ndarray of shape (h, w), uint8, or None
+        255 where masked (:func:`_halve_mask`).
+    """
+
+    half: np.ndarray
+    above: np.ndarray
+    level: np.ndarray
+    ignore: np.ndarray | None
+
+
 def _measure(
     frames: list[np.ndarray],
-    above: np.ndarray,
+    halves: _HalfFrames,
     mask: np.ndarray | None,
     frame: np.ndarray,
     seeds: np.ndarray,
@@ -712,8 +737,8 @@ def _measure(
     ----------
     frames : list of B ndarrays of shape (H, W), uint8
         The frames.
-    above : ndarray of shape (B, h, w), uint8
-        Half frames above their background at foreground pixels, 0 elsewhere.
+    halves : _HalfFrames
+        Their half frames, foreground and thresholds.
     mask : ndarray of shape (H, W), bool, optional
         Pixels to ignore, in every frame.
     frame : ndarray of shape (S,), int
@@ -731,32 +756,8 @@ def _measure(
     -------
     list of B Blobs
     """
-    radius, centre = _aperture_radius(above, frame, seeds, params)
-    # On a flat top (a saturated spot, a motion streak) the seed can sit at
-    # one end; once more from the own pixels' centroid.
-    hh, hw = above.shape[1:]
-    moved = _clamp(np.rint((centre[:, ::-1] - 0.5) / 2), 0, np.array([hh - 1, hw - 1])).astype(np.int64)
-    far = np.flatnonzero(np.abs(moved - seeds).max(axis=1) > 1)
-    if far.size:
-        radius[far], centre[far] = _aperture_radius(above, frame[far], moved[far], params)
-    radius = _part_close_pairs(centre, radius, frame)
-    # One batch of windows, gathered at the start centres, big enough for the
-    # largest aperture.
-    start = np.rint(centre).astype(np.int64)
-    win = _Windows.gather(frames, above, mask, frame, start, _half_side(radius.max(), params))
-    start_distance = win.distance(centre)
-    signal, local_bg = _subtract_background(win, start_distance, centre, radius, params)
-    seed_sigma = sigma[frame]
-    c = _iterate_centroid(
-        signal, win, start_distance, centre, radius, 1.5, int(params.max_iterations),
-        params.centroid_floor_sigma * seed_sigma, frame,
-    )
-    ap = _aperture(win, win.distance(c), radius)
-    if params.refine == "gaussian":
-        c = _gaussian_refine(signal, ap, win, c, radius)
-    measured = _shape_figures(signal, ap, win, c)
-    measured["uv"] = c
-    measured["contrast"] = (seed_value - local_bg) / seed_sigma
+    radius, centre, busy = _apertures(halves, frame, seeds, params)
+    measured = _measure_all(frames, halves, mask, frame, seeds, seed_value, sigma, params, radius, centre, busy)
     keep = _accept(measured, frame, frames[0].shape, params)
     if log.isEnabledFor(logging.DEBUG):  # the noise range costs numpy calls
         log.debug(
@@ -770,12 +771,236 @@ def _measure(
     ]
 
 
+def _apertures(
+    halves: _HalfFrames, frame: np.ndarray, seeds: np.ndarray, params: BlobParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every seed's aperture radius (S,) and start centre (S, 2), full px, and the busy seeds (indices).
+
+    Busy seeds are next to something larger than a blob (bare skin by a
+    marker on a dark shoe, a poster's edge): their own pixels run into it
+    (:func:`_own_extent`'s ``unbounded``), or they share its pixels with a
+    seed whose own pixels do. Their apertures come from the local top-hat
+    instead (:func:`_busy_apertures`), and they are measured against the
+    local grey opening (:mod:`tracker.blobs_busy`).
+    """
+    above = halves.above
+    radius, centre, unbounded = _aperture_radius(above, frame, seeds, params)
+    # On a flat top (a saturated spot, a motion streak) the seed can sit at
+    # one end; once more from the own pixels' centroid.
+    moved, far = _off_centre(centre, seeds, above.shape[1:])
+    start = seeds.copy()
+    if far.size:
+        radius[far], centre[far], again = _aperture_radius(above, frame[far], moved[far], params)
+        unbounded[far] |= again
+        start[far] = moved[far]
+    if unbounded.any():
+        pairs = _pairs_within(start, params.max_diameter_px / 2, frame)
+        if pairs.size:
+            i, j = pairs[unbounded[pairs[:, 1]], 0], pairs[unbounded[pairs[:, 0]], 1]
+            unbounded[i] = unbounded[j] = True
+    busy = np.flatnonzero(unbounded)
+    if busy.size:
+        radius[busy], centre[busy] = _busy_apertures(halves, frame[busy], seeds[busy], params)
+    return _part_close_pairs(centre, radius, frame), centre, busy
+
+
+def _measure_all(
+    frames: list[np.ndarray],
+    halves: _HalfFrames,
+    mask: np.ndarray | None,
+    frame: np.ndarray,
+    seeds: np.ndarray,
+    seed_value: np.ndarray,
+    sigma: np.ndarray,
+    params: BlobParams,
+    radius: np.ndarray,
+    centre: np.ndarray,
+    busy: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """The figures of every seed (:func:`_measure_windows`), in the seeds' order.
+
+    The seeds other than ``busy`` (indices) are measured against a plane
+    fitted to a ring; those whose ring is partly foreground with no other
+    blob near (a blob next to a bright region the own pixels did not run
+    into) join the busy ones, measured against the local grey opening.
+    ``radius`` and ``centre`` are updated in place for them.
+    """
+    plain = np.setdiff1d(np.arange(seeds.shape[0]), busy, assume_unique=True)
+    measured = _measure_windows(
+        frames, halves.above, mask, frame[plain], centre[plain], radius[plain], seed_value[plain], sigma, params,
+        False,
+    )
+    crowded = measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND
+    if crowded.any():
+        strong = measured["contrast"] >= params.min_contrast_sigma  # only blobs, not noise on the region
+        crowded &= ~_near_another(centre[plain], radius[plain] + 1.0 + params.ring_width_px, frame[plain], strong)
+    if crowded.any():
+        again = plain[crowded]
+        radius[again], centre[again] = _busy_apertures(halves, frame[again], seeds[again], params)
+        radius[again] = _part_close_pairs(centre, radius, frame)[again]
+        busy = np.sort(np.concatenate([busy, again]))
+        measured = {name: values[~crowded] for name, values in measured.items()}
+        plain = plain[~crowded]
+    if busy.size == 0:
+        return measured
+    opened = _measure_windows(
+        frames, halves.above, mask, frame[busy], centre[busy], radius[busy], seed_value[busy], sigma, params, True
+    )
+    order = np.argsort(np.concatenate([plain, busy]))  # back to the seeds' order (by frame)
+    return {name: np.concatenate([measured[name], opened[name]])[order] for name in measured}
+
+
+def _measure_windows(
+    frames: list[np.ndarray],
+    above: np.ndarray,
+    mask: np.ndarray | None,
+    frame: np.ndarray,
+    centre: np.ndarray,
+    radius: np.ndarray,
+    seed_value: np.ndarray,
+    sigma: np.ndarray,
+    params: BlobParams,
+    opened: bool,
+) -> dict[str, np.ndarray]:
+    """Centroid and figures of N blobs from their full-resolution windows.
+
+    ``centre`` (N, 2) px is where the aperture centroid starts, ``radius``
+    (N,) px the aperture, ``frame`` (N,) ascending; ``seed_value`` (N,) and
+    ``sigma`` (B,) as in :func:`_measure`. The local background is a plane
+    fitted to a ring around the aperture, or with ``opened`` the window's
+    grey opening (:mod:`tracker.blobs_busy`, for blobs next to a step).
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``uv`` (N, 2) and ``flux``, ``peak``, ``diameter``, ``elongation``,
+        ``contrast`` (N,) each; without ``opened`` also ``ring_foreground``
+        (N,), the fraction of the ring left out as foreground.
+    """
+    if frame.size == 0:
+        empty = {name: np.zeros((0, 2) if name == "uv" else 0) for name in _FIGURES}
+        return empty if opened else {**empty, "ring_foreground": np.zeros(0)}
+    # One batch of windows, gathered at the start centres, big enough for the
+    # largest aperture (with ``opened``, and the opening's reach around it).
+    start = np.rint(centre).astype(np.int64)
+    square = np.ceil(radius).astype(np.int64)  # half side of the opening's square, px
+    s = _half_side(radius.max(), params) + (2 * int(square.max()) if opened else 0)
+    win = _Windows.gather(frames, above, mask, frame, start, s)
+    start_distance = win.distance(centre)
+    if opened:
+        signal, local_bg = _opened_signal(win, square)
+    else:
+        signal, local_bg, ring_foreground = _subtract_background(win, start_distance, centre, radius, params)
+    seed_sigma = sigma[frame]
+    c = _iterate_centroid(
+        signal, win, start_distance, centre, radius, 1.5, int(params.max_iterations),
+        params.centroid_floor_sigma * seed_sigma, frame,
+    )
+    ap = _aperture(win, win.distance(c), radius)
+    if params.refine == "gaussian":
+        c = _gaussian_refine(signal, ap, win, c, radius)
+    measured = _shape_figures(signal, ap, win, c)
+    measured["uv"] = c
+    measured["contrast"] = (seed_value - local_bg) / seed_sigma
+    if not opened:
+        measured["ring_foreground"] = ring_foreground
+    return measured
+
+
+def _opened_signal(win: _Windows, square: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signal above each window's grey opening by a square of half side ``square`` (N,) px.
+
+    Returns the signal (N, K, K) float32, 0 at invalid pixels, and the
+    opening at each window's centre pixel (N,), grey levels. Windows of
+    one square size are opened together.
+    """
+    value = win.value.astype(np.uint8)  # grey levels, exact
+    invalid = ~win.valid
+    opening = np.empty_like(value)
+    for size in np.unique(square):
+        group = np.flatnonzero(square == size)
+        opening[group] = open_windows(value[group], invalid[group], int(size))
+    signal = value.astype(np.float32) - opening
+    signal *= win.valid
+    k = value.shape[1] // 2
+    return signal, opening[:, k, k].astype(float)
+
+
+def _busy_apertures(
+    halves: _HalfFrames, frame: np.ndarray, seeds: np.ndarray, params: BlobParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_aperture_radius` of seeds next to something larger than a blob, from the local top-hat.
+
+    The own pixels are those where the half frame exceeds its grey opening
+    by a square larger than the largest blob (``max_diameter_px`` full px)
+    by more than the frame's threshold, instead of exceeding the coarse
+    background: the bright region next to the blob is no longer foreground.
+
+    Returns ``radius`` (S,) and ``centre`` (S, 2), full px. As for the
+    plain apertures, a seed at one end of a flat top is tried again from its
+    own pixels' centroid.
+    """
+    radius, centre = _opened_extent(halves, frame, seeds, params)
+    moved, far = _off_centre(centre, seeds, halves.half.shape[1:])
+    if far.size:
+        radius[far], centre[far] = _opened_extent(halves, frame[far], moved[far], params)
+    return radius, centre
+
+
+def _off_centre(centre: np.ndarray, seeds: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The half pixels (S, 2) (row, col) of the centres ``centre`` (S, 2) full px, and which of them are
+    more than a half pixel from their ``seeds`` (indices): the seeds that sat at one end of a flat top."""
+    hh, hw = shape
+    moved = _clamp(np.rint((centre[:, ::-1] - 0.5) / 2), 0, np.array([hh - 1, hw - 1])).astype(np.int64)
+    return moved, np.flatnonzero(np.abs(moved - seeds).max(axis=1) > 1)
+
+
+def _opened_extent(
+    halves: _HalfFrames, frame: np.ndarray, seeds: np.ndarray, params: BlobParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """One pass of :func:`_busy_apertures` from the half-frame ``seeds`` (S, 2) (row, col)."""
+    r, _, _, _ = _own_grid(params.max_diameter_px / 4)
+    square = r + 1  # half side, half px: the square spans more than max_diameter_px
+    reach = r + 2 * square  # the opening of the own grid reads this far
+    values, inside, rows, cols = _own_windows(halves.half, frame, seeds, reach)
+    invalid = ~inside
+    if halves.ignore is not None:
+        ignored = _own_windows(halves.ignore[None], np.zeros_like(frame), seeds, reach)[0] > 0
+        invalid = invalid | ignored
+    top = cv2.subtract(values, open_windows(values, invalid, square))
+    inner = slice(2 * square, 2 * square + 2 * r + 1)
+    top = np.ascontiguousarray(top[:, inner, inner])
+    top *= top > halves.level[frame][:, None, None]
+    inside_own = inside[..., inner, inner] & (~invalid[..., inner, inner])
+    radius, centre, _ = _own_extent(top, inside_own, rows[:, inner], cols[:, inner], frame, seeds, params)
+    return radius, centre
+
+
+#: A blob is measured against its window's grey opening (tracker.blobs_busy)
+#: when more than this fraction of its background ring is foreground.
+_BUSY_RING_FOREGROUND = 0.15
+
 _FIGURES = ("uv", "diameter", "peak", "elongation", "flux", "contrast")  # the per-blob fields of Blobs
 
 
 def _half_side(radius: float, params: BlobParams) -> int:
     """Half side, px, of a window holding an aperture of ``radius`` px, its ring and the centroid's walk."""
     return int(np.ceil(radius + 1.0 + params.ring_width_px + 2.5))
+
+
+def _near_another(centre: np.ndarray, reach: np.ndarray, frame: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Which blobs have an ``other`` (N,) bool blob within their ``reach`` (N,) px plus its own.
+
+    ``centre`` (N, 2) px, ``frame`` (N,): only blobs of one frame are compared.
+    """
+    near = np.zeros(centre.shape[0], bool)
+    pairs = _pairs_within(centre, 2.0 * reach.max(), frame)
+    if pairs.size:
+        i, j = pairs.T
+        close = np.hypot(*(centre[i] - centre[j]).T) < reach[i] + reach[j]
+        near[i[close & other[j]]] = True
+        near[j[close & other[i]]] = True
+    return near
 
 
 def _part_close_pairs(centre: np.ndarray, radius: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -1036,7 +1261,7 @@ def _aperture_radius(
     frame: np.ndarray,
     seeds: np.ndarray,
     params: BlobParams,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each seed's own half-frame foreground pixels: their extent and centroid.
 
     A foreground pixel within ``max_diameter_px / 2`` (full pixels) of a seed
@@ -1066,25 +1291,58 @@ def _aperture_radius(
     centre : ndarray of shape (S, 2)
         Background-subtracted intensity-weighted centroid ``(u, v)`` of the own
         pixels in full-frame px, where the aperture centroid starts.
+    unbounded : ndarray of shape (S,), bool
+        The own pixels reach the edge of the grid (no empty ring within
+        ``max_diameter_px / 2``): the seed sits on something larger than a
+        blob, or next to it (see :mod:`tracker.blobs_busy`).
     """
-    h, w = above.shape[1:]
-    reach = params.max_diameter_px / 4
-    r, disc, ring, ring_of = _own_grid(reach)
-    n = seeds.shape[0]
+    r, _, _, _ = _own_grid(params.max_diameter_px / 4)
+    weight, inside, rows, cols = _own_windows(above, frame, seeds, r)
+    return _own_extent(weight, inside, rows, cols, frame, seeds, params)
+
+
+def _own_windows(
+    stack: np.ndarray, frame: np.ndarray, seeds: np.ndarray, r: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The (S, K, K) half-frame windows of ``stack`` (B, h, w) around ``seeds`` (S, 2) (row, col), K = 2 r + 1.
+
+    Returns the windows (uint8), ``inside`` (K, K) or (S, K, K) bool (in the
+    frame), and each window's half-frame ``rows`` and ``cols`` (S, K) int.
+    """
+    h, w = stack.shape[1:]
     off = np.arange(-r, r + 1)
     rows = seeds[:, :1] + off  # (S, K)
     cols = seeds[:, 1:] + off
     if seeds.min() >= r and seeds[:, 0].max() < h - r and seeds[:, 1].max() < w - r:
         flat = (rows * w)[:, :, None] + cols[:, None, :]  # the usual case: all grids inside the frame
-        inside = disc
+        inside = np.ones((2 * r + 1, 2 * r + 1), bool)
     else:
         flat = (_clamp(rows, 0, h - 1) * w)[:, :, None] + _clamp(cols, 0, w - 1)[:, None, :]
         inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
-        inside &= disc
     flat += (frame * (h * w))[:, None, None]  # into the (B, h, w) stack
-    weight = above.ravel().take(flat)  # (S, K, K) grey levels above background, 0 off the foreground
+    return stack.ravel().take(flat), inside, rows, cols
+
+
+def _own_extent(
+    weight: np.ndarray,
+    inside: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    frame: np.ndarray,
+    seeds: np.ndarray,
+    params: BlobParams,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_aperture_radius` from the seeds' windows (:func:`_own_windows`).
+
+    ``weight`` (S, K, K) uint8 is the grey level above background at
+    foreground pixels, 0 elsewhere.
+    """
+    reach = params.max_diameter_px / 4
+    r, disc, ring, ring_of = _own_grid(reach)
+    n = seeds.shape[0]
     fg = weight > 0
     fg &= inside
+    fg &= disc
     pairs = _pairs_within(seeds, 2 * reach, frame)
     if pairs.size:
         _disown(fg, rows, cols, seeds, pairs)
@@ -1095,6 +1353,7 @@ def _aperture_radius(
     np.copyto(own[0], fg.reshape(n, -1))
     counts = _product(own[0], ring_of)  # (S, r + 2) own pixels per ring
     first_gap = (counts[:, 1:] == 0).argmax(axis=1) + 1
+    unbounded = first_gap > np.floor(reach)  # own pixels out to the outermost ring inside the reach
     own[0] *= ring.ravel() < first_gap[:, None]
     np.multiply(weight.reshape(n, -1), own[0], out=own[1])
     # Raw moments about the seed of the own pixels (to second order) and of
@@ -1116,7 +1375,7 @@ def _aperture_radius(
     extent = 2.0 * (2.0 * np.sqrt(np.maximum(lmax, 0.0))) + 1.0
     radius = _clamp(extent + params.aperture_margin_px, 2.0, 2 * reach + params.aperture_margin_px)
     centre_half = seeds[:, ::-1] + shift
-    return radius, 2.0 * centre_half + 0.5
+    return radius, 2.0 * centre_half + 0.5, unbounded
 
 
 def _disown(fg: np.ndarray, rows: np.ndarray, cols: np.ndarray, seeds: np.ndarray, pairs: np.ndarray) -> None:
@@ -1174,6 +1433,8 @@ def _subtract_background(
         Background-subtracted grey levels (0 at invalid pixels), float32.
     local_bg : ndarray of shape (N,)
         The background's value at the centre, grey levels.
+    foreground : ndarray of shape (N,)
+        Fraction of the (valid) ring's pixels left out as foreground.
     """
     n = centre.shape[0]
     inner = (radius.astype(np.float32) + np.float32(1.0))[:, None, None]
@@ -1203,7 +1464,8 @@ def _subtract_background(
     signal = win.value - plane
     signal *= win.valid
     shift = centre - win.base
-    return signal, coef[:, 0] + coef[:, 1] * shift[:, 0] + coef[:, 2] * shift[:, 1]
+    foreground = 1.0 - a / np.maximum(np.count_nonzero(ring_all.reshape(n, -1), axis=1), 1)
+    return signal, coef[:, 0] + coef[:, 1] * shift[:, 0] + coef[:, 2] * shift[:, 1], foreground
 
 
 def _own_square(win: _Windows, k: int, radius: float, params: BlobParams) -> np.ndarray:

@@ -1,0 +1,80 @@
+"""A local background that follows a step: grey openings of batches of small windows.
+
+:mod:`tracker.blobs` measures a blob against a plane fitted to a ring around
+it. That fails next to anything larger than a blob that is brighter than the
+blob's own surroundings — a marker on a dark shoe a few pixels from bare
+skin, a bead in front of a poster's edge: the bright region is foreground,
+joins the blob's own pixels, and the centroid slides onto it (2–8 px). Such a
+seed is told by its own pixels reaching the edge of their search disc (no
+empty ring within ``max_diameter_px / 2``, :func:`tracker.blobs._own_extent`).
+
+For those seeds, the background of each window is its *grey opening* (an
+erosion then a dilation with a square a little larger than the blob): the
+largest function under the image that is built from squares of that size.
+A blob narrower than the square is cut off; a region wider than it — the
+skin, the poster, the floor — keeps its level and its edge where it is,
+because a straight edge is a union of such squares. The blob's signal is the
+image less its opening (the white top-hat), which is 0 on both sides of the
+step and the blob itself on top of its own side's level.
+
+The windows of a batch are tiled into one tall image and opened with OpenCV
+(a few calls, whatever the number of windows): tiles are stacked with ``s``
+neutral rows between them (255 for the erosion, 0 for the dilation), so no
+tile sees another, and pixels outside the frame or masked are neutral too:
+each window's opening is the opening of its own valid pixels, independent
+of the other windows of the batch.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+
+__all__ = ["open_windows"]
+
+
+@functools.lru_cache(maxsize=32)
+def _square(s: int) -> np.ndarray:
+    """The square structuring element of side ``2 s + 1``, cached."""
+    return cv2.getStructuringElement(cv2.MORPH_RECT, (2 * s + 1, 2 * s + 1))
+
+
+def open_windows(windows: np.ndarray, invalid: np.ndarray | None, s: int) -> np.ndarray:
+    """Grey opening of every window of a batch by a square of side ``2 s + 1``.
+
+    Parameters
+    ----------
+    windows : ndarray of shape (N, K, K), uint8
+        Grey levels.
+    invalid : ndarray of shape (N, K, K) or (K, K), bool, or None
+        Pixels that are not part of the image (outside the frame, masked):
+        neutral in both steps, so they neither lower the erosion nor raise
+        the dilation. Their opening is 0.
+    s : int
+        Half side of the square, pixels (>= 1).
+
+    Returns
+    -------
+    ndarray of shape (N, K, K), uint8
+        The opening, at most ``windows`` at every valid pixel.
+    """
+    n, k, _ = windows.shape
+    if n == 0:
+        return windows.copy()
+    tiles = np.full((n, k + s, k), 255, np.uint8)  # s neutral rows under each tile
+    body = tiles[:, :k]
+    body[...] = windows
+    if invalid is not None:
+        invalid = np.broadcast_to(invalid, windows.shape)
+        body[invalid] = 255
+    column = tiles.reshape(n * (k + s), k)
+    square = _square(int(s))
+    # cv2's default border is neutral for both operations (+inf to erode, -inf to dilate).
+    cv2.erode(column, square, dst=column)
+    tiles[:, k:] = 0
+    if invalid is not None:
+        body[invalid] = 0
+    cv2.dilate(column, square, dst=column)
+    return np.ascontiguousarray(body)
