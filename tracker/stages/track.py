@@ -18,13 +18,14 @@ again:
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
 from solver.structure import Structure
+from tracker.background import StaticParams, at_static_spots, static_spots
 from tracker.blobs import BlobParams, detect_blobs_batch
 from tracker.controlpoints import (
     Identification,
@@ -70,12 +71,17 @@ class TrackParams:
         count as standing still.
     min_calibration_frames : int
         Fewest still frames accepted as a calibration sequence (SPEC: 5).
+    background : StaticParams or None
+        How the spots of the room that stay put through the motion frames
+        are told (:mod:`tracker.background`); their detections are not
+        tracked. None tracks every detection.
     """
 
     blobs: BlobParams = field(default_factory=BlobParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
     static_tolerance_px: float = 1.0
     min_calibration_frames: int = 5
+    background: StaticParams | None = field(default_factory=StaticParams)
 
 
 @dataclass(frozen=True)
@@ -416,23 +422,47 @@ def track_targets(
 ) -> Tracks2D:
     """Kalman-track the blobs of ``frames``.
 
+    Detections on the room's static spots, learned over ``frames``
+    (``params.background``, :mod:`tracker.background`), are not tracked;
+    the spots are listed with the tracker's own in ``static_spots``.
     ``exclude`` (n, 2) px are positions of still things known not to be
     targets (e.g. the control points when a calibration frame is tracked).
     """
     timeline = scan.timeline
+    frame_set = {int(i) for i in frames}
+    manual = [m for m in manual if m.frame in frame_set]
+    frames_uv = [scan.frame_uv(int(i)) for i in frames]
+    spots, at_spot = _static_background(frames_uv, timeline.time[frames], manual, params.background)
     detections = []
-    for i in frames:
+    for k, i in enumerate(frames):
         rows = slice(scan.offsets[i], scan.offsets[i + 1])
         uv, diameter, peak = scan.uv[rows], scan.diameter[rows], scan.peak[rows]
+        keep = ~at_spot[k]
         if exclude is not None and len(uv) and len(exclude):
-            keep = np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1) > exclude_radius_px
+            keep &= np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1) > exclude_radius_px
+        if not keep.all():
             uv, diameter, peak = uv[keep], diameter[keep], peak[keep]
         # The blobs' sizes let the tracker tell two targets' images merged into one.
         detections.append(FrameDetections(frame=int(i), time=float(timeline.time[i]), uv=uv,
                                           diameter=diameter, peak=peak))
-    frame_set = {int(i) for i in frames}
-    manual = [m for m in manual if m.frame in frame_set]
-    return link(detections, params.tracking, manual=manual)
+    tracks = link(detections, params.tracking, manual=manual)
+    if len(spots):
+        tracks = replace(tracks, static_spots=np.vstack([spots, tracks.static_spots]))
+    return tracks
+
+
+def _static_background(
+    frames_uv: list[np.ndarray], times: np.ndarray, manual: Sequence[ManualPoint], params: StaticParams | None
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The static spots (K, 2) px of these frames and, per frame, which detections lie on one.
+
+    Spots where a person placed a target are not static (:func:`tracker.background.static_spots`).
+    """
+    if params is None:
+        return np.zeros((0, 2)), [np.zeros(len(uv), bool) for uv in frames_uv]
+    placed = np.array([m.uv for m in manual if m.uv is not None and np.all(np.isfinite(m.uv))], float)
+    spots = static_spots(frames_uv, times, params, keep_near=placed.reshape(-1, 2))
+    return spots, at_static_spots(frames_uv, spots, params.radius_px)
 
 
 def control_point_rows(
