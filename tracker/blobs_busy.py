@@ -36,13 +36,17 @@ __all__ = ["open_windows"]
 
 
 @functools.lru_cache(maxsize=32)
-def _square(s: int) -> np.ndarray:
-    """The square structuring element of side ``2 s + 1``, cached."""
-    return cv2.getStructuringElement(cv2.MORPH_RECT, (2 * s + 1, 2 * s + 1))
+def _lines(s: int) -> tuple[np.ndarray, ...]:
+    """Line segments of ``2 s + 1`` pixels through the centre, at 0°, 45°, 90° and 135°, as cv2 kernels; cached."""
+    k = 2 * s + 1
+    horizontal = np.zeros((k, k), np.uint8)
+    horizontal[s] = 1
+    diagonal = np.eye(k, dtype=np.uint8)
+    return horizontal, np.ascontiguousarray(horizontal.T), diagonal, np.ascontiguousarray(diagonal[::-1])
 
 
 def open_windows(windows: np.ndarray, invalid: np.ndarray | None, s: int) -> np.ndarray:
-    """Grey opening of every window of a batch by a square of side ``2 s + 1``.
+    """Largest grey opening of every window of a batch by line segments of ``2 s + 1`` pixels.
 
     Parameters
     ----------
@@ -53,28 +57,33 @@ def open_windows(windows: np.ndarray, invalid: np.ndarray | None, s: int) -> np.
         neutral in both steps, so they neither lower the erosion nor raise
         the dilation. Their opening is 0.
     s : int
-        Half side of the square, pixels (>= 1).
+        Half length of the segments, pixels (>= 1).
 
     Returns
     -------
     ndarray of shape (N, K, K), uint8
-        The opening, at most ``windows`` at every valid pixel.
+        At each pixel the largest of its openings by the four segments, at
+        most ``windows`` at every valid pixel.
     """
     n, k, _ = windows.shape
     if n == 0:
         return windows.copy()
-    tiles = np.full((n, k + s, k), 255, np.uint8)  # s neutral rows under each tile
-    body = tiles[:, :k]
+    tiles = np.full((n, k + s, k + s), 255, np.uint8)  # s neutral rows and columns after each tile
+    body = tiles[:, :k, :k]
     body[...] = windows
     if invalid is not None:
         invalid = np.broadcast_to(invalid, windows.shape)
         body[invalid] = 255
-    column = tiles.reshape(n * (k + s), k)
-    square = _square(int(s))
-    # cv2's default border is neutral for both operations (+inf to erode, -inf to dilate).
-    cv2.erode(column, square, dst=column)
-    tiles[:, k:] = 0
-    if invalid is not None:
-        body[invalid] = 0
-    cv2.dilate(column, square, dst=column)
-    return np.ascontiguousarray(body)
+    column = tiles.reshape(n * (k + s), k + s)
+    best = np.zeros_like(column)
+    eroded = np.empty_like(column)
+    for line in _lines(int(s)):
+        # cv2's default border is neutral for both operations (+inf to erode, -inf to dilate).
+        cv2.erode(column, line, dst=eroded)
+        shaped = eroded.reshape(tiles.shape)
+        shaped[:, k:] = 0
+        shaped[:, :, k:] = 0
+        if invalid is not None:
+            shaped[:, :k, :k][invalid] = 0
+        cv2.max(best, cv2.dilate(eroded, line), dst=best)
+    return np.ascontiguousarray(best.reshape(tiles.shape)[:, :k, :k])
