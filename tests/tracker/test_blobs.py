@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
+from scipy.special import erfc
 
 from tracker.blobs import BlobParams, Blobs, detect_blobs, detect_blobs_batch
 from tracker.errors import ConfigError, InputError
@@ -302,6 +303,9 @@ def varied_frames(rng):
     centres = np.stack([xx.ravel(), yy.ravel()], axis=1) + rng.uniform(-8, 8, (xx.size, 2))
     draw_spots(img, centres, rng.uniform(3.0, 9.0, xx.size), rng.uniform(60, 180, xx.size))
     frames.append(grey(img))
+    img = step_edge(SHAPE, np.array([150.0, 120.0]), 5.0, 0.7)  # markers next to a bright step (busy seeds)
+    draw_spots(img, np.array([[150.0, 120.0], [40.0, 40.0], [60.0, 200.0]]), 7.0, 150.0)
+    frames.append(grey(img))
     return frames
 
 
@@ -366,3 +370,137 @@ def test_batch_of_no_frames_is_empty():
 def test_bad_batches_are_rejected(frames, mask, names):
     with pytest.raises(InputError, match=names):
         detect_blobs_batch(frames, mask=mask)
+
+
+def step_edge(shape, centre, distance, angle, dark=40.0, bright=150.0, blur=1.0):
+    """A dark region and a bright one (bare skin by a dark shoe): a straight blurred step, ``distance`` px
+    from ``centre`` (u, v) in the direction ``angle`` (rad), the bright side beyond it."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    beyond = (xx - centre[0]) * np.cos(angle) + (yy - centre[1]) * np.sin(angle) - distance
+    return (dark + (bright - dark) * 0.5 * erfc(-beyond / (np.sqrt(2) * blur))).astype(np.float32)
+
+
+def as_frame(img, rng, sigma=2.0):
+    return np.clip(np.rint(img + rng.normal(0, sigma, img.shape)), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("dark, bright, peak", [(40.0, 150.0, 150.0), (150.0, 40.0, 100.0)],
+                         ids=["on-the-dark-side", "on-the-bright-side"])
+def test_a_marker_5_px_from_a_bright_edge_is_measured_on_its_own(dark, bright, peak):
+    """A 7 px marker whose centre is 5 px from a 110-grey-level step, at 16 orientations of the edge."""
+    rng = np.random.default_rng(4)
+    errors, others = [], 0
+    for angle in np.linspace(0, 2 * np.pi, 16, endpoint=False):
+        centre = np.array([64.3, 63.7]) + rng.uniform(-0.5, 0.5, 2)
+        img = step_edge((128, 128), centre, 5.0, angle, dark, bright)
+        draw_spots(img, centre[None], 7.0, peak)
+        blobs = detect_blobs(as_frame(img, rng))
+        d = np.hypot(*(blobs.uv - centre).T)
+        errors.append(d.min())
+        others += int((d > 3).sum())
+    assert max(errors) <= 0.3
+    assert others <= 2  # the edge itself is not a row of blobs (at most where it meets the frame's corner)
+
+
+def brick_crop(rng, size=128, std=12.0, level=40.0):
+    """A crop of scikit-image's brick photograph scaled to texture std ``std`` grey levels."""
+    from skimage.data import brick
+
+    texture = brick().astype(np.float32)
+    y, x = rng.integers(0, texture.shape[0] - size, 2)
+    crop = texture[y : y + size, x : x + size]
+    return (level + (crop - crop.mean()) / crop.std() * std).astype(np.float32)
+
+
+def test_markers_on_a_brick_wall_are_found_to_a_fraction_of_a_pixel():
+    rng = np.random.default_rng(5)
+    errors = []
+    for _ in range(10):
+        img = brick_crop(rng)
+        centre = np.array([64.0, 64.0]) + rng.uniform(-0.5, 0.5, 2)
+        draw_spots(img, centre[None], 7.0, 150.0)
+        blobs = detect_blobs(as_frame(img, rng))
+        errors.append(np.hypot(*(blobs.uv - centre).T).min())
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.3
+    assert max(errors) < 1.5  # every one found
+
+
+def pompom(image, centre, radius, peak, rng, light_deg=None, fibres=0.35, ragged=0.12, ss=4):
+    """Add a fuzzy pom-pom at ``centre`` (u, v): a ragged outline (harmonics 2-9 of ``ragged`` × radius),
+    radial fibre texture (90 angular strands, ``fibres`` contrast) and, with ``light_deg``, light from
+    that side (0.2-1 of ``peak`` across the ball); pixel-area means of an ``ss`` × ``ss`` grid, lens blur 0.6 px."""
+    reach = int(np.ceil(radius * (1 + 2 * ragged) + 3))
+    c0 = np.rint(centre).astype(int)
+    off = (np.arange(-reach * ss, (reach + 1) * ss) + 0.5) / ss - 0.5
+    gy, gx = np.meshgrid(off + c0[1], off + c0[0], indexing="ij")
+    r, phi = np.hypot(gx - centre[0], gy - centre[1]), np.arctan2(gy - centre[1], gx - centre[0])
+    k = np.arange(2, 10)[:, None, None]
+    wobble = (rng.normal(0, 1, 8)[:, None, None] / k * np.cos(k * phi + rng.uniform(0, 2 * np.pi, 8)[:, None, None]))
+    outline = radius * (1 + ragged * wobble.sum(axis=0) / 1.2)
+    strands = rng.normal(0, 1, 90)[((phi + np.pi) / (2 * np.pi) * 90).astype(int) % 90]
+    inner = np.minimum(r / radius, 1)
+    shade = 1.0 if light_deg is None else 0.6 + 0.4 * np.cos(phi - np.deg2rad(light_deg)) * inner
+    value = np.clip(peak * 0.5 * (1 - np.tanh((r - outline) / (0.175 * radius))) * shade * (1 + fibres * strands * inner), 0, None)
+    n = 2 * reach + 1
+    pixels = cv2.GaussianBlur(value.reshape(n, ss, n, ss).mean(axis=(1, 3)).astype(np.float32), (0, 0), 0.6)
+    image[c0[1] - reach : c0[1] + reach + 1, c0[0] - reach : c0[0] + reach + 1] += pixels
+
+
+@pytest.mark.parametrize("light_deg", [None, 90.0], ids=["even-light", "lit-from-one-side"])
+@pytest.mark.parametrize("background", ["flat", "edge"])
+def test_fuzzy_pompoms_give_one_centroid_each_with_a_steady_size(light_deg, background):
+    """Pom-poms (9 px) with fibres, new strands every frame, on a flat background or 7 px from a step."""
+    rng = np.random.default_rng(6)
+    errors, diameters = [], []
+    for _ in range(16):
+        centre = np.array([64.3, 63.6]) + rng.uniform(-0.5, 0.5, 2)
+        if background == "flat":
+            img = np.full((128, 128), 40.0, np.float32)
+        else:
+            img = step_edge((128, 128), centre, 7.0, rng.uniform(0, 2 * np.pi))
+        pompom(img, centre, 4.5, 160.0, rng, light_deg)
+        blobs = detect_blobs(as_frame(img, rng))
+        d = np.hypot(*(blobs.uv - centre).T)
+        assert (d < 6).sum() == 1  # one blob per pom-pom
+        errors.append(d.min())
+        diameters.append(blobs.diameter[d.argmin()])
+    assert np.std(diameters) / np.mean(diameters) < 0.1
+    # Light from one side moves the intensity centroid towards it (about 1 px here); even light does not.
+    assert max(errors) < (0.35 if light_deg is None else 1.5)
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    n=st.integers(1, 3),
+    k=st.integers(3, 11),
+    s=st.integers(1, 5),
+    seed=st.integers(0, 2**16),
+)
+def test_window_openings_are_the_largest_line_openings_of_each_window_alone(n, k, s, seed):
+    """open_windows == per window, per segment: erosion (outside and invalid pixels +inf) then dilation
+    (outside and invalid -inf), the largest of the four; brute force."""
+    from tracker.blobs_busy import _lines, open_windows
+
+    rng = np.random.default_rng(seed)
+    windows = rng.integers(0, 256, (n, k, k)).astype(np.uint8)
+    invalid = rng.random((n, k, k)) < 0.2
+    got = open_windows(windows, invalid, s)
+    for w, bad, out in zip(windows, invalid, got):
+        best = np.zeros((k, k), int)
+        for line in _lines(s):
+            offsets = np.argwhere(line) - s
+            eroded = np.full((k, k), 255)
+            for r in range(k):
+                for c in range(k):
+                    vals = [int(w[r + dr, c + dc]) for dr, dc in offsets
+                            if 0 <= r + dr < k and 0 <= c + dc < k and not bad[r + dr, c + dc]]
+                    eroded[r, c] = min(vals, default=255)
+            eroded[bad] = 0
+            opened = np.zeros((k, k), int)
+            for r in range(k):
+                for c in range(k):
+                    vals = [int(eroded[r - dr, c - dc]) for dr, dc in offsets if 0 <= r - dr < k and 0 <= c - dc < k]
+                    opened[r, c] = max(vals, default=0)
+            best = np.maximum(best, opened)
+        np.testing.assert_array_equal(out[~bad], best[~bad])
