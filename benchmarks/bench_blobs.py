@@ -26,6 +26,13 @@ that every frame's blobs are the same both ways. The frames are 100 motion
 frames of a video (e.g. ``cam2.mkv`` of a ``bench_process --keep DIR`` render,
 the panel masked) or an ``.npz`` with ``frames`` (B, H, W) uint8 and
 optionally ``mask`` (H, W) bool.
+
+    python benchmarks/bench_blobs.py --busy 40
+
+measures markers on busy backgrounds (:mod:`tracker.render.busy`): a 7 px
+marker 4–8 px from a bright step (on its dark side and on its bright side),
+on a brick photograph, fuzzy pom-poms (fibres; evenly lit or from one side)
+on a flat background and 7 px from a step.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ from scipy.spatial import cKDTree
 
 from tracker.blobs import BlobParams, detect_blobs, detect_blobs_batch
 from tracker.lights import PanelLocation, panel_mask
+from tracker.render.busy import brick_crop, pompom, step_edge
 from tracker.render.spots import draw_spots
 
 SHAPE = (1024, 1280)
@@ -124,6 +132,51 @@ def standard_render(sigma, n_frames):
     return np.sqrt(np.mean(e**2)), np.percentile(e, 99), found / total, false / n, cpu / n * 1e3, n
 
 
+def busy_case(rng, case, centre):
+    """One 128 × 128 frame (float32) of a busy-background ``case`` with its marker at ``centre``."""
+    kind, _, arg = case.partition(" ")
+    if kind == "edge":  # a 7 px marker, a 110-grey-level step ``arg`` px from its centre
+        img = step_edge((128, 128), centre, float(arg), rng.uniform(0, 2 * np.pi))
+        draw_spots(img, centre[None], 7.0, 150.0)
+    elif kind == "bright-side":  # on the bright side of the step, the dark region beyond it
+        img = step_edge((128, 128), centre, float(arg), rng.uniform(0, 2 * np.pi), dark=150.0, bright=40.0)
+        draw_spots(img, centre[None], 7.0, 100.0)
+    elif kind == "brick":  # brick photograph, texture std ``arg`` grey levels
+        img = brick_crop(rng, std=float(arg))
+        draw_spots(img, centre[None], 7.0, 150.0)
+    else:  # pompom flat|edge even|side: 9 px, fibres, 7 px from a step or not, light from one side or not
+        where, light = arg.split()
+        img = np.full((128, 128), 40.0, np.float32) if where == "flat" else step_edge(
+            (128, 128), centre, 7.0, rng.uniform(0, 2 * np.pi))
+        pompom(img, centre, 4.5, 160.0, rng, None if light == "even" else 90.0)
+    return img
+
+
+BUSY_CASES = ("edge 4", "edge 5", "edge 6", "edge 8", "bright-side 5", "brick 6", "brick 12",
+              "pompom flat even", "pompom edge even", "pompom flat side", "pompom edge side")
+
+
+def busy_backgrounds(frames):
+    """Per case of BUSY_CASES: RMS, max error px, found, other blobs per frame, diameter spread (std/mean)."""
+    print(f"busy backgrounds, {frames} frames of 128x128 per case, noise 2:")
+    print("case | RMS px | max px | found | other blobs/frame | diameter std/mean")
+    for case in BUSY_CASES:
+        rng = np.random.default_rng(11)
+        errors, diameters, others = [], [], 0
+        for _ in range(frames):
+            centre = np.array([64.3, 63.7]) + rng.uniform(-0.5, 0.5, 2)
+            img = busy_case(rng, case, centre) + rng.normal(0, 2.0, (128, 128))
+            blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+            d = np.hypot(*(blobs.uv - centre).T) if len(blobs) else np.array([np.inf])
+            if d.min() < 3:
+                errors.append(d.min())
+                diameters.append(blobs.diameter[d.argmin()])
+            others += int((d >= 3).sum())
+        e = np.array(errors)
+        print(f"{case} | {np.sqrt(np.mean(e**2)):.3f} | {e.max():.3f} | {100 * len(e) / frames:.0f} % | "
+              f"{others / frames:.2f} | {np.std(diameters) / np.mean(diameters):.3f}")
+
+
 BLOB_FIELDS = ("uv", "diameter", "peak", "elongation", "flux", "contrast", "noise_sigma")
 
 
@@ -204,10 +257,14 @@ def main() -> None:
     ap.add_argument("--render-frames", type=int, default=60)
     ap.add_argument("--batch-frames", help="time batches on 100 frames of this video, or of this .npz (frames, mask), only")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--busy", type=int, metavar="FRAMES", help="only the busy-background cases, this many frames each")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if args.batch_frames:
         batch_timing(args.batch_frames, args.repeats)
+        return
+    if args.busy:
+        busy_backgrounds(args.busy)
         return
     print(f"{args.frames} frames 1280x1024, {args.targets} targets + 2 distractors per frame")
     print("sigma texture blur refine   | rms px  p99 px  found   false/frame  ms/frame")

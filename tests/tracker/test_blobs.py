@@ -6,11 +6,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
-from scipy.special import erfc
 
 from tracker.blobs import BlobParams, Blobs, detect_blobs, detect_blobs_batch
 from tracker.errors import ConfigError, InputError
 from tracker.lights import PanelLocation, panel_mask
+from tracker.render.busy import brick_crop, pompom, step_edge
 from tracker.render.spots import draw_spots
 
 SHAPE = (256, 320)
@@ -372,15 +372,6 @@ def test_bad_batches_are_rejected(frames, mask, names):
         detect_blobs_batch(frames, mask=mask)
 
 
-def step_edge(shape, centre, distance, angle, dark=40.0, bright=150.0, blur=1.0):
-    """A dark region and a bright one (bare skin by a dark shoe): a straight blurred step, ``distance`` px
-    from ``centre`` (u, v) in the direction ``angle`` (rad), the bright side beyond it."""
-    h, w = shape
-    yy, xx = np.mgrid[0:h, 0:w].astype(float)
-    beyond = (xx - centre[0]) * np.cos(angle) + (yy - centre[1]) * np.sin(angle) - distance
-    return (dark + (bright - dark) * 0.5 * erfc(-beyond / (np.sqrt(2) * blur))).astype(np.float32)
-
-
 def as_frame(img, rng, sigma=2.0):
     return np.clip(np.rint(img + rng.normal(0, sigma, img.shape)), 0, 255).astype(np.uint8)
 
@@ -403,16 +394,6 @@ def test_a_marker_5_px_from_a_bright_edge_is_measured_on_its_own(dark, bright, p
     assert others <= 2  # the edge itself is not a row of blobs (at most where it meets the frame's corner)
 
 
-def brick_crop(rng, size=128, std=12.0, level=40.0):
-    """A crop of scikit-image's brick photograph scaled to texture std ``std`` grey levels."""
-    from skimage.data import brick
-
-    texture = brick().astype(np.float32)
-    y, x = rng.integers(0, texture.shape[0] - size, 2)
-    crop = texture[y : y + size, x : x + size]
-    return (level + (crop - crop.mean()) / crop.std() * std).astype(np.float32)
-
-
 def test_markers_on_a_brick_wall_are_found_to_a_fraction_of_a_pixel():
     rng = np.random.default_rng(5)
     errors = []
@@ -424,27 +405,6 @@ def test_markers_on_a_brick_wall_are_found_to_a_fraction_of_a_pixel():
         errors.append(np.hypot(*(blobs.uv - centre).T).min())
     assert np.sqrt(np.mean(np.square(errors))) <= 0.3
     assert max(errors) < 1.5  # every one found
-
-
-def pompom(image, centre, radius, peak, rng, light_deg=None, fibres=0.35, ragged=0.12, ss=4):
-    """Add a fuzzy pom-pom at ``centre`` (u, v): a ragged outline (harmonics 2-9 of ``ragged`` × radius),
-    radial fibre texture (90 angular strands, ``fibres`` contrast) and, with ``light_deg``, light from
-    that side (0.2-1 of ``peak`` across the ball); pixel-area means of an ``ss`` × ``ss`` grid, lens blur 0.6 px."""
-    reach = int(np.ceil(radius * (1 + 2 * ragged) + 3))
-    c0 = np.rint(centre).astype(int)
-    off = (np.arange(-reach * ss, (reach + 1) * ss) + 0.5) / ss - 0.5
-    gy, gx = np.meshgrid(off + c0[1], off + c0[0], indexing="ij")
-    r, phi = np.hypot(gx - centre[0], gy - centre[1]), np.arctan2(gy - centre[1], gx - centre[0])
-    k = np.arange(2, 10)[:, None, None]
-    wobble = (rng.normal(0, 1, 8)[:, None, None] / k * np.cos(k * phi + rng.uniform(0, 2 * np.pi, 8)[:, None, None]))
-    outline = radius * (1 + ragged * wobble.sum(axis=0) / 1.2)
-    strands = rng.normal(0, 1, 90)[((phi + np.pi) / (2 * np.pi) * 90).astype(int) % 90]
-    inner = np.minimum(r / radius, 1)
-    shade = 1.0 if light_deg is None else 0.6 + 0.4 * np.cos(phi - np.deg2rad(light_deg)) * inner
-    value = np.clip(peak * 0.5 * (1 - np.tanh((r - outline) / (0.175 * radius))) * shade * (1 + fibres * strands * inner), 0, None)
-    n = 2 * reach + 1
-    pixels = cv2.GaussianBlur(value.reshape(n, ss, n, ss).mean(axis=(1, 3)).astype(np.float32), (0, 0), 0.6)
-    image[c0[1] - reach : c0[1] + reach + 1, c0[0] - reach : c0[0] + reach + 1] += pixels
 
 
 @pytest.mark.parametrize("light_deg", [None, 90.0], ids=["even-light", "lit-from-one-side"])
