@@ -44,6 +44,14 @@ across. Measurement runs on the full-resolution frame.
 6. Seeds that converged onto the same blob are merged; size, shape and
    contrast tests reject the rest.
 
+Busy seeds — next to something larger than a blob that is brighter than
+the blob's surroundings (bare skin by a marker on a dark shoe, a poster's
+edge): their own pixels run to the edge of the search disc, or a close
+seed's do, or their ring is partly foreground with no other blob near —
+take their aperture from the half frame's local top-hat and are measured
+against their window's largest line-segment opening instead of a ring
+plane (:mod:`tracker.blobs_busy`).
+
 Speed
 -----
 The function runs on every frame, so its cost is kept near that of decoding
