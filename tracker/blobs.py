@@ -765,7 +765,33 @@ def _measure(
     list of B Blobs
     """
     radius, centre, busy = _apertures(halves, frame, seeds, params)
-    measured = _measure_all(frames, halves, mask, frame, seeds, seed_value, sigma, params, radius, centre, busy)
+    # The seeds other than the busy ones are measured against a plane fitted
+    # to a ring; those whose ring is partly foreground with no other blob
+    # near (a blob next to a bright region its own pixels did not run into)
+    # join the busy ones, measured against the local grey opening.
+    plain = np.setdiff1d(np.arange(seeds.shape[0]), busy, assume_unique=True)
+    measured = _measure_windows(
+        frames, halves.above, mask, frame[plain], centre[plain], radius[plain], seed_value[plain], sigma, params,
+        False,
+    )
+    crowded = measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND
+    if crowded.any():
+        strong = measured["contrast"] >= params.min_contrast_sigma  # only blobs, not noise on the region
+        crowded &= ~_near_another(centre[plain], radius[plain] + 1.0 + params.ring_width_px, frame[plain], strong)
+    if crowded.any():
+        again = plain[crowded]
+        radius[again], centre[again] = _busy_apertures(halves, frame[again], seeds[again], params)
+        radius[again] = _part_close_pairs(centre, radius, frame)[again]
+        busy = np.sort(np.concatenate([busy, again]))
+        measured = {name: values[~crowded] for name, values in measured.items()}
+        plain = plain[~crowded]
+    if busy.size:
+        opened = _measure_windows(
+            frames, halves.above, mask, frame[busy], centre[busy], radius[busy], seed_value[busy], sigma, params,
+            True,
+        )
+        order = np.argsort(np.concatenate([plain, busy]))  # back to the seeds' order (by frame)
+        measured = {name: np.concatenate([measured[name], opened[name]])[order] for name in measured}
     keep = _accept(measured, frame, frames[0].shape, params)
     if log.isEnabledFor(logging.DEBUG):  # the noise range costs numpy calls
         log.debug(
@@ -810,52 +836,6 @@ def _apertures(
     if busy.size:
         radius[busy], centre[busy] = _busy_apertures(halves, frame[busy], seeds[busy], params)
     return _part_close_pairs(centre, radius, frame), centre, busy
-
-
-def _measure_all(
-    frames: list[np.ndarray],
-    halves: _HalfFrames,
-    mask: np.ndarray | None,
-    frame: np.ndarray,
-    seeds: np.ndarray,
-    seed_value: np.ndarray,
-    sigma: np.ndarray,
-    params: BlobParams,
-    radius: np.ndarray,
-    centre: np.ndarray,
-    busy: np.ndarray,
-) -> dict[str, np.ndarray]:
-    """The figures of every seed (:func:`_measure_windows`), in the seeds' order.
-
-    The seeds other than ``busy`` (indices) are measured against a plane
-    fitted to a ring; those whose ring is partly foreground with no other
-    blob near (a blob next to a bright region the own pixels did not run
-    into) join the busy ones, measured against the local grey opening.
-    ``radius`` and ``centre`` are updated in place for them.
-    """
-    plain = np.setdiff1d(np.arange(seeds.shape[0]), busy, assume_unique=True)
-    measured = _measure_windows(
-        frames, halves.above, mask, frame[plain], centre[plain], radius[plain], seed_value[plain], sigma, params,
-        False,
-    )
-    crowded = measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND
-    if crowded.any():
-        strong = measured["contrast"] >= params.min_contrast_sigma  # only blobs, not noise on the region
-        crowded &= ~_near_another(centre[plain], radius[plain] + 1.0 + params.ring_width_px, frame[plain], strong)
-    if crowded.any():
-        again = plain[crowded]
-        radius[again], centre[again] = _busy_apertures(halves, frame[again], seeds[again], params)
-        radius[again] = _part_close_pairs(centre, radius, frame)[again]
-        busy = np.sort(np.concatenate([busy, again]))
-        measured = {name: values[~crowded] for name, values in measured.items()}
-        plain = plain[~crowded]
-    if busy.size == 0:
-        return measured
-    opened = _measure_windows(
-        frames, halves.above, mask, frame[busy], centre[busy], radius[busy], seed_value[busy], sigma, params, True
-    )
-    order = np.argsort(np.concatenate([plain, busy]))  # back to the seeds' order (by frame)
-    return {name: np.concatenate([measured[name], opened[name]])[order] for name in measured}
 
 
 def _measure_windows(
