@@ -33,6 +33,13 @@ measures markers on busy backgrounds (:mod:`tracker.render.busy`): a 7 px
 marker 4–8 px from a bright step (on its dark side and on its bright side),
 on a brick photograph, fuzzy pom-poms (fibres; evenly lit or from one side)
 on a flat background and 7 px from a step.
+
+    python benchmarks/bench_blobs.py --realistic small [--seeds 0,1,2] [--motion 2.5] [--render-frames 250]
+
+measures centroids against the truth of realistic scenes
+(:mod:`tracker.render.realistic`, frames through JPEG at quality 65 as its
+MJPEG writer), and how many detections per frame the static spots of the
+frames (:mod:`tracker.background`) take away.
 """
 
 from __future__ import annotations
@@ -177,6 +184,43 @@ def busy_backgrounds(frames):
               f"{others / frames:.2f} | {np.std(diameters) / np.mean(diameters):.3f}")
 
 
+def realistic(size, seeds, n_frames, motion_s, cameras):
+    """Centroid error and detections per frame on realistic scenes, before and after the static spots."""
+    from tracker.background import StaticParams, at_static_spots, static_spots
+    from tracker.render.lab import LabCamera
+    from tracker.render.realistic import realistic_trial
+
+    print(f"realistic {size}, {motion_s} s of motion, first {n_frames} motion frames, JPEG quality 65:")
+    print("seed camera | frames | found | RMS px | p95 px | blobs/frame | static spots | left/frame | targets on a spot")
+    for seed in seeds:
+        lab = realistic_trial(seed, size, motion_seconds=motion_s)
+        for index in range(min(cameras, len(lab.scene.cameras))):
+            camera = LabCamera(lab, index)
+            setup = camera.camera
+            mask = panel_mask((setup.height, setup.width), PanelLocation.from_corners(setup.panel_corners))
+            frames, truths = [], []
+            for k in range(setup.calibration_frames, min(len(camera.times), setup.calibration_frames + n_frames)):
+                fr = camera.frame(k)
+                jpeg = cv2.imencode(".jpg", fr.image, [cv2.IMWRITE_JPEG_QUALITY, 65])[1]
+                frames.append(cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE))
+                truths.append(fr.target_uv[fr.visible])
+            blobs = [b for s in range(0, len(frames), 16) for b in detect_blobs_batch(frames[s : s + 16], mask=mask)]
+            uvs = [b.uv for b in blobs]
+            spots = static_spots(uvs, camera.times[setup.calibration_frames :][: len(frames)])
+            flags = at_static_spots(uvs, spots, StaticParams().radius_px)
+            errors, total, on_spot = [], 0, 0
+            for b, truth, flag in zip(blobs, truths, flags):
+                total += len(truth)
+                if len(b) and len(truth):
+                    d, j = cKDTree(b.uv).query(truth)
+                    errors.append(d[d < 3])
+                    on_spot += int(flag[j[d < 3]].sum())
+            e = np.concatenate(errors)
+            print(f"{seed} {index + 1} | {len(frames)} | {100 * len(e) / total:.1f} % | {np.sqrt(np.mean(e**2)):.3f} | "
+                  f"{np.percentile(e, 95):.3f} | {np.mean([len(b) for b in blobs]):.1f} | {len(spots)} | "
+                  f"{np.mean([(~f).sum() for f in flags]):.1f} | {on_spot}")
+
+
 BLOB_FIELDS = ("uv", "diameter", "peak", "elongation", "flux", "contrast", "noise_sigma")
 
 
@@ -258,6 +302,10 @@ def main() -> None:
     ap.add_argument("--batch-frames", help="time batches on 100 frames of this video, or of this .npz (frames, mask), only")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--busy", type=int, metavar="FRAMES", help="only the busy-background cases, this many frames each")
+    ap.add_argument("--realistic", metavar="SIZE", choices=("small", "full"), help="only realistic scenes of this size")
+    ap.add_argument("--seeds", default="0,1,2", help="realistic scenes' seeds")
+    ap.add_argument("--motion", type=float, default=2.5, help="realistic scenes' motion, s")
+    ap.add_argument("--cameras", type=int, default=2, help="realistic scenes' cameras measured")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if args.batch_frames:
@@ -265,6 +313,10 @@ def main() -> None:
         return
     if args.busy:
         busy_backgrounds(args.busy)
+        return
+    if args.realistic:
+        seeds = [int(x) for x in args.seeds.split(",")]
+        realistic(args.realistic, seeds, args.render_frames, args.motion, args.cameras)
         return
     print(f"{args.frames} frames 1280x1024, {args.targets} targets + 2 distractors per frame")
     print("sigma texture blur refine   | rms px  p99 px  found   false/frame  ms/frame")

@@ -59,7 +59,7 @@ class StaticParams:
     """
 
     radius_px: float = 1.0
-    min_presence: float = 0.5
+    min_presence: float = 0.3
     min_span: float = 0.8
     bins: int = 10
     min_seconds: float = 1.0

@@ -38,8 +38,9 @@ def detections(n=300, seed=0, presence=0.7, pause=slice(100, 130)):
     return frames, marker, np.arange(n) / RATE
 
 
-def test_flickering_clutter_is_static_and_a_pausing_marker_is_not():
-    frames, marker, times = detections()
+@pytest.mark.parametrize("presence", [0.7, 0.5])
+def test_flickering_clutter_is_static_and_a_pausing_marker_is_not(presence):
+    frames, marker, times = detections(presence=presence)
     spots = static_spots(frames, times)
     assert spots.shape == (len(CLUTTER), 2)
     d = np.hypot(*(spots[:, None, :] - CLUTTER[None]).transpose(2, 0, 1))
