@@ -164,34 +164,38 @@ BUSY_CASES = ("edge 4", "edge 5", "edge 6", "edge 8", "bright-side 5", "brick 6"
 
 
 def busy_backgrounds(frames):
-    """Per case of BUSY_CASES: RMS, max error px, found, other blobs per frame, diameter spread (std/mean)."""
+    """Per case of BUSY_CASES: RMS, max error px, found, other blobs per frame, diameter spread (std/mean).
+
+    Each with ``BlobParams()`` and with ``BlobParams(follow_steps=False)``.
+    """
     print(f"busy backgrounds, {frames} frames of 128x128 per case, noise 2:")
-    print("case | RMS px | max px | found | other blobs/frame | diameter std/mean")
-    for case in BUSY_CASES:
+    print("case | follow_steps | RMS px | max px | found | other blobs/frame | diameter std/mean")
+    for case, follow in ((c, f) for c in BUSY_CASES for f in (True, False)):
+        params = BlobParams(follow_steps=follow)
         rng = np.random.default_rng(11)
         errors, diameters, others = [], [], 0
         for _ in range(frames):
             centre = np.array([64.3, 63.7]) + rng.uniform(-0.5, 0.5, 2)
             img = busy_case(rng, case, centre) + rng.normal(0, 2.0, (128, 128))
-            blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+            blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8), params)
             d = np.hypot(*(blobs.uv - centre).T) if len(blobs) else np.array([np.inf])
             if d.min() < 3:
                 errors.append(d.min())
                 diameters.append(blobs.diameter[d.argmin()])
             others += int((d >= 3).sum())
-        e = np.array(errors)
-        print(f"{case} | {np.sqrt(np.mean(e**2)):.3f} | {e.max():.3f} | {100 * len(e) / frames:.0f} % | "
-              f"{others / frames:.2f} | {np.std(diameters) / np.mean(diameters):.3f}")
+        e = np.array(errors) if errors else np.array([np.nan])
+        print(f"{case} | {follow} | {np.sqrt(np.mean(e**2)):.3f} | {e.max():.3f} | {100 * len(e) / frames:.0f} % | "
+              f"{others / frames:.2f} | {np.std(diameters) / np.mean(diameters) if diameters else np.nan:.3f}")
 
 
 def realistic(size, seeds, n_frames, motion_s, cameras):
-    """Centroid error and detections per frame on realistic scenes, before and after the static spots."""
-    from tracker.background import StaticParams, at_static_spots, static_spots
+    """Centroid error and detections per frame on realistic scenes, with and without ``follow_steps``."""
     from tracker.render.lab import LabCamera
     from tracker.render.realistic import realistic_trial
 
     print(f"realistic {size}, {motion_s} s of motion, first {n_frames} motion frames, JPEG quality 65:")
-    print("seed camera | frames | found | RMS px | p95 px | blobs/frame | static spots | left/frame | targets on a spot")
+    print("seed camera follow_steps | frames | found | RMS px | p95 px | blobs/frame | static spots | left/frame | "
+          "targets on a spot")
     for seed in seeds:
         lab = realistic_trial(seed, size, motion_seconds=motion_s)
         for index in range(min(cameras, len(lab.scene.cameras))):
@@ -204,21 +208,30 @@ def realistic(size, seeds, n_frames, motion_s, cameras):
                 jpeg = cv2.imencode(".jpg", fr.image, [cv2.IMWRITE_JPEG_QUALITY, 65])[1]
                 frames.append(cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE))
                 truths.append(fr.target_uv[fr.visible])
-            blobs = [b for s in range(0, len(frames), 16) for b in detect_blobs_batch(frames[s : s + 16], mask=mask)]
-            uvs = [b.uv for b in blobs]
-            spots = static_spots(uvs, camera.times[setup.calibration_frames :][: len(frames)])
-            flags = at_static_spots(uvs, spots, StaticParams().radius_px)
-            errors, total, on_spot = [], 0, 0
-            for b, truth, flag in zip(blobs, truths, flags):
-                total += len(truth)
-                if len(b) and len(truth):
-                    d, j = cKDTree(b.uv).query(truth)
-                    errors.append(d[d < 3])
-                    on_spot += int(flag[j[d < 3]].sum())
-            e = np.concatenate(errors)
-            print(f"{seed} {index + 1} | {len(frames)} | {100 * len(e) / total:.1f} % | {np.sqrt(np.mean(e**2)):.3f} | "
-                  f"{np.percentile(e, 95):.3f} | {np.mean([len(b) for b in blobs]):.1f} | {len(spots)} | "
-                  f"{np.mean([(~f).sum() for f in flags]):.1f} | {on_spot}")
+            for follow in (True, False):
+                blobs = [b for s in range(0, len(frames), 16)
+                         for b in detect_blobs_batch(frames[s : s + 16], BlobParams(follow_steps=follow), mask)]
+                realistic_row(f"{seed} {index + 1} {follow}", blobs, truths, camera.times[setup.calibration_frames :])
+
+
+def realistic_row(name, blobs, truths, times):
+    """One row of :func:`realistic`: the frames' ``blobs`` against ``truths`` (per frame (n, 2) px)."""
+    from tracker.background import StaticParams, at_static_spots, static_spots
+
+    uvs = [b.uv for b in blobs]
+    spots = static_spots(uvs, times[: len(blobs)])
+    flags = at_static_spots(uvs, spots, StaticParams().radius_px)
+    errors, total, on_spot = [], 0, 0
+    for b, truth, flag in zip(blobs, truths, flags):
+        total += len(truth)
+        if len(b) and len(truth):
+            d, j = cKDTree(b.uv).query(truth)
+            errors.append(d[d < 3])
+            on_spot += int(flag[j[d < 3]].sum())
+    e = np.concatenate(errors)
+    print(f"{name} | {len(blobs)} | {100 * len(e) / total:.1f} % | {np.sqrt(np.mean(e**2)):.3f} | "
+          f"{np.percentile(e, 95):.3f} | {np.mean([len(b) for b in blobs]):.1f} | {len(spots)} | "
+          f"{np.mean([(~f).sum() for f in flags]):.1f} | {on_spot}")
 
 
 BLOB_FIELDS = ("uv", "diameter", "peak", "elongation", "flux", "contrast", "noise_sigma")

@@ -144,6 +144,10 @@ class BlobParams:
     min_noise_sigma : float
         Floor of the noise estimate in grey levels (a noise-free render would
         otherwise give σ = 0).
+    follow_steps : bool
+        Measure blobs next to something larger than a blob against their
+        window's line-segment opening (:mod:`tracker.blobs_busy`); False
+        measures every blob against its ring plane.
     """
 
     min_diameter_px: float = 1.5
@@ -161,10 +165,15 @@ class BlobParams:
     max_iterations: int = 3
     centroid_floor_sigma: float = 3.0
     min_noise_sigma: float = 0.5
+    follow_steps: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "follow_steps":
+                if not isinstance(value, bool):
+                    raise ConfigError(f"BlobParams.follow_steps is {value!r}; give True or False.")
+                continue
             if f.name == "refine":
                 if value not in ("centroid", "gaussian"):
                     raise ConfigError(
@@ -774,7 +783,7 @@ def _measure(
         frames, halves.above, mask, frame[plain], centre[plain], radius[plain], seed_value[plain], sigma, params,
         False,
     )
-    crowded = measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND
+    crowded = (measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND) & params.follow_steps
     if crowded.any():
         strong = measured["contrast"] >= params.min_contrast_sigma  # only blobs, not noise on the region
         crowded &= ~_near_another(centre[plain], radius[plain] + 1.0 + params.ring_width_px, frame[plain], strong)
@@ -827,6 +836,8 @@ def _apertures(
         radius[far], centre[far], again = _aperture_radius(above, frame[far], moved[far], params)
         unbounded[far] |= again
         start[far] = moved[far]
+    if not params.follow_steps:
+        unbounded[:] = False
     if unbounded.any():
         pairs = _pairs_within(start, params.max_diameter_px / 2, frame)
         if pairs.size:
@@ -955,7 +966,7 @@ def _opened_extent(
     if halves.ignore is not None:
         ignored = _own_windows(halves.ignore[None], np.zeros_like(frame), seeds, reach)[0] > 0
         invalid = invalid | ignored
-    top = cv2.subtract(values, open_windows(values, invalid, square))
+    top = values - open_windows(values, invalid, square)  # the opening is at most the image: no wrap
     inner = slice(2 * square, 2 * square + 2 * r + 1)
     top = np.ascontiguousarray(top[:, inner, inner])
     top *= top > halves.level[frame][:, None, None]

@@ -193,6 +193,7 @@ def test_gaussian_refinement_agrees_on_a_gaussian_spot():
         {"background_cell_px": 2},
         {"refine": "fourier"},
         {"max_iterations": 2.5},
+        {"follow_steps": 1},
     ],
 )
 def test_bad_params_are_rejected(kwargs):
@@ -464,3 +465,16 @@ def test_window_openings_are_the_largest_line_openings_of_each_window_alone(n, k
                     opened[r, c] = max(vals, default=0)
             best = np.maximum(best, opened)
         np.testing.assert_array_equal(out[~bad], best[~bad])
+
+
+def test_without_follow_steps_a_marker_by_an_edge_is_pulled_towards_it():
+    """The switch does what it says: the ring plane alone puts the 5 px case off by more than a pixel."""
+    rng = np.random.default_rng(4)
+    centre = np.array([64.3, 63.7])
+    img = step_edge((128, 128), centre, 5.0, 0.3)
+    draw_spots(img, centre[None], 7.0, 150.0)
+    frame = as_frame(img, rng)
+    on = detect_blobs(frame)
+    off = detect_blobs(frame, BlobParams(follow_steps=False))
+    assert np.hypot(*(on.uv - centre).T).min() <= 0.3
+    assert np.hypot(*(off.uv - centre).T).min() > 1.0
