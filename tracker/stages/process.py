@@ -35,6 +35,7 @@ from tracker.corrections import Corrections
 from tracker.errors import ConfigError, TimingError
 from tracker.stages import checks, describe
 from tracker.stages.angles import AnglesResult, compute_angles
+from tracker.stages.evidence import check_calibration_order
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
 from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
@@ -42,6 +43,7 @@ from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
 from tracker.stages.workers import WorkerPool, run_soon, spare_cores, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
+from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +77,8 @@ class ProcessOptions:
     naming : NamingParams
     reconstruct : ReconstructParams
     show_progress : bool
+    structure_path : Path or None
+        The file ``structure`` was read from (None: the default), for the run manifest.
     """
 
     videos: tuple[Path, ...]
@@ -87,6 +91,19 @@ class ProcessOptions:
     naming: NamingParams = field(default_factory=NamingParams)
     reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
     show_progress: bool = True
+    structure_path: Path | None = None
+
+    def manifest_record(self) -> dict:
+        """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
+        r = self.reconstruct
+        return {
+            "videos": self.videos,
+            "calibration_videos": self.calibration_videos,
+            "corrections": None if self.corrections is None else self.corrections.source,
+            "structure": self.structure_path,
+            "jca": None if self.jca is None else self.jca.source,
+            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
+        }
 
 
 @dataclass(frozen=True)
@@ -160,12 +177,30 @@ def run_cameras(
     ------
     VideoError, TimingError
         A video or its timing lights cannot be read.
+    CorrectionsError
+        A correction for a pixel outside the image (before any scan) or a
+        frame the video does not have (after the scans).
     """
-    manual = [_manual_for(options.corrections, name, i + 1) for i, name in enumerate(names)]
-    return scan_and_track(
+    corrections = options.corrections
+    if corrections is not None:
+        corrections.check_pixels(names, [frame_size(v) for v in options.videos])
+    manual = [_manual_for(corrections, name, i + 1) for i, name in enumerate(names)]
+    outcomes = scan_and_track(
         options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
         show_progress=options.show_progress, pool=pool, then=then,
     )
+    if corrections is not None:
+        corrections.check_frames(names, [max(o.motion.n_frames, o.calibration.n_frames if o.calibration else 0)
+                                         for o in outcomes])
+    return outcomes
+
+
+def frame_size(video: Path) -> tuple[int, int]:
+    """(width, height) of a video's frames, px, as its container says."""
+    from tracker.video import VideoReader
+
+    with VideoReader(video) as reader:
+        return reader.info.width, reader.info.height
 
 
 def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
@@ -203,7 +238,8 @@ def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Str
     return cameras
 
 
-def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None) -> ProcessResult:
+def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None,
+                command: str = "process") -> ProcessResult:
     """Run the whole chain and write every output into ``trial``'s folder.
 
     Parameters
@@ -216,6 +252,8 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
         :func:`tracker.stages.workers.spare_cores`); without it the run
         starts its own. A caller that opens the pool early lets the workers
         import while it does.
+    command : str
+        The command named in the run manifest (``"demo"`` from the demo).
 
     Raises
     ------
@@ -232,10 +270,12 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
     names = camera_names(options.videos)
     if options.corrections is not None:
         options.corrections.check_cameras(names)
-    if pool is not None:
-        return _run_stages(options, names, trial, pool)
-    with worker_pool(spare_cores(len(names))) as pool:
-        return _run_stages(options, names, trial, pool)
+    # One output set: written whole at the end, or the earlier one stays.
+    with trial.open_run(command, cameras=names, **options.manifest_record()):
+        if pool is not None:
+            return _run_stages(options, names, trial, pool)
+        with worker_pool(spare_cores(len(names))) as pool:
+            return _run_stages(options, names, trial, pool)
 
 
 def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: WorkerPool | None) -> ProcessResult:
@@ -248,6 +288,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         # it has no camera left, while another finishes its own.
         outcomes = run_cameras(options, names, trial, pool=pool, then=import_matplotlib)
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
+        if calibration is not None:
+            check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
         describe.scans(stage, [o.motion for o in outcomes], calibration)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
@@ -261,12 +303,15 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
-        naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
+        # Rows without a time (untimed frames, see tracker.timeline) are written but never matched in time.
+        timed = [_timed(r.tracks) for r in results]
+        naming = name_targets(dlt, timed, names, options.naming)
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
-        _check_shared_time(results, names)
-        points = reconstruct(dlt, named, options.reconstruct)
+        _check_shared_time(results, names, options.reconstruct.time_step_s)
+        points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
+                             options.reconstruct)
         describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
     angles = None
     if options.jca is not None:
@@ -290,19 +335,36 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     return result
 
 
-def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str]) -> None:
-    """Raise when no two cameras' motion frames share any time on the lights."""
-    spans = []
-    for r in results:
+def _timed(tracks: Tracks2D) -> Tracks2D:
+    """The rows of ``tracks`` that have a time."""
+    keep = np.isfinite(tracks.time)
+    if keep.all():
+        return tracks
+    return Tracks2D(tracks.frame[keep], tracks.time[keep], tracks.target[keep], tracks.u[keep], tracks.v[keep],
+                    tracks.source[keep], tracks.static_spots, tracks.merged[keep])
+
+
+def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str], step: float | None = None) -> None:
+    """Raise when no two cameras' motion frames share any time on the lights, or ``step`` is longer than it."""
+    spans, listing = [], []
+    for name, r in zip(names, results):
         t = r.motion.timeline.time[r.motion_frames]
         t = t[np.isfinite(t)]
         if len(t):
             spans.append((t.min(), t.max()))
+            listing.append(f"{name} {t.min():.3f}–{t.max():.3f} s")
+        else:
+            listing.append(f"{name} no timed motion frames")
     starts = sorted(s for s, _ in spans)
     stops = sorted(e for _, e in spans)
     if len(spans) < 2 or starts[1] > stops[-2]:
-        listing = ", ".join(f"{n} {s:.3f}–{e:.3f} s" for n, (s, e) in zip(names, spans))
         raise TimingError(
-            f"the videos share no time on the timing lights ({listing}); "
+            f"the videos share no time on the timing lights ({', '.join(listing)}); "
             "give videos of the same trial, filmed at the same time"
+        )
+    shared = stops[-2] - starts[1]
+    if step is not None and step > shared / 2:
+        raise ConfigError(
+            f"--time-step {step:g} s leaves fewer than 3 samples in the {shared:.3g} s the cameras share "
+            f"({starts[1]:.3f}–{stops[-2]:.3f} s); give a step shorter than {shared / 2:.3g} s"
         )
