@@ -4,25 +4,28 @@
 it. That fails next to anything larger than a blob that is brighter than the
 blob's own surroundings — a marker on a dark shoe a few pixels from bare
 skin, a bead in front of a poster's edge: the bright region is foreground,
-joins the blob's own pixels, and the centroid slides onto it (2–8 px). Such a
-seed is told by its own pixels reaching the edge of their search disc (no
-empty ring within ``max_diameter_px / 2``, :func:`tracker.blobs._own_extent`).
+joins the blob's own pixels, and the centroid slides onto it (1–8 px). Such
+seeds are told in :mod:`tracker.blobs` (``_apertures``: own pixels reaching
+the edge of their search disc, directly or through a neighbour; a ring
+partly foreground with no other blob near).
 
-For those seeds, the background of each window is its *grey opening* (an
-erosion then a dilation with a square a little larger than the blob): the
-largest function under the image that is built from squares of that size.
-A blob narrower than the square is cut off; a region wider than it — the
-skin, the poster, the floor — keeps its level and its edge where it is,
-because a straight edge is a union of such squares. The blob's signal is the
-image less its opening (the white top-hat), which is 0 on both sides of the
-step and the blob itself on top of its own side's level.
+For those seeds, the background of each window is the largest of its grey
+openings (an erosion then a dilation) by line segments at 0°, 45°, 90° and
+135°, each a little longer than the blob. A blob shorter than the segments
+in every direction is cut off; a region wider than a segment in some
+direction — the skin's half plane, a mortar line along its length, a
+plateau — keeps its level and its edge where they are, because it is a
+union of such segments. The blob's signal is the image less that opening (a
+top-hat), 0 on both sides of a step and the blob itself above its own
+side's level. A square's opening would cut thin lines off as it cuts the
+blob, leaving them in the signal.
 
 The windows of a batch are tiled into one tall image and opened with OpenCV
-(a few calls, whatever the number of windows): tiles are stacked with ``s``
-neutral rows between them (255 for the erosion, 0 for the dilation), so no
-tile sees another, and pixels outside the frame or masked are neutral too:
-each window's opening is the opening of its own valid pixels, independent
-of the other windows of the batch.
+(three calls per segment, whatever the number of windows): every tile is
+followed by ``s`` neutral rows and columns (255 for the erosion, 0 for the
+dilation), so no tile sees another, and pixels outside the frame or masked
+are neutral too: each window's opening is the opening of its own valid
+pixels, independent of the other windows of the batch.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ __all__ = ["open_windows"]
 
 @functools.lru_cache(maxsize=32)
 def _lines(s: int) -> tuple[np.ndarray, ...]:
-    """Line segments of ``2 s + 1`` pixels through the centre, at 0°, 45°, 90° and 135°, as cv2 kernels; cached."""
+    """Segments of ``2 s + 1`` pixels through the centre at 0°, 45°, 90° and 135°: cv2 kernels, cached."""
     k = 2 * s + 1
     horizontal = np.zeros((k, k), np.uint8)
     horizontal[s] = 1
