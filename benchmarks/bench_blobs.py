@@ -26,6 +26,20 @@ that every frame's blobs are the same both ways. The frames are 100 motion
 frames of a video (e.g. ``cam2.mkv`` of a ``bench_process --keep DIR`` render,
 the panel masked) or an ``.npz`` with ``frames`` (B, H, W) uint8 and
 optionally ``mask`` (H, W) bool.
+
+    python benchmarks/bench_blobs.py --busy 40
+
+measures markers on busy backgrounds (:mod:`tracker.render.busy`): a 7 px
+marker 4–8 px from a bright step (on its dark side and on its bright side),
+on a brick photograph, fuzzy pom-poms (fibres; evenly lit or from one side)
+on a flat background and 7 px from a step.
+
+    python benchmarks/bench_blobs.py --realistic small [--seeds 0,1,2] [--motion 2.5] [--render-frames 250]
+
+measures centroids against the truth of realistic scenes
+(:mod:`tracker.render.realistic`, frames through JPEG at quality 65 as its
+MJPEG writer), and how many detections per frame the static spots of the
+frames (:mod:`tracker.background`) take away.
 """
 
 from __future__ import annotations
@@ -39,6 +53,7 @@ from scipy.spatial import cKDTree
 
 from tracker.blobs import BlobParams, detect_blobs, detect_blobs_batch
 from tracker.lights import PanelLocation, panel_mask
+from tracker.render.busy import brick_crop, pompom, step_edge
 from tracker.render.spots import draw_spots
 
 SHAPE = (1024, 1280)
@@ -124,6 +139,101 @@ def standard_render(sigma, n_frames):
     return np.sqrt(np.mean(e**2)), np.percentile(e, 99), found / total, false / n, cpu / n * 1e3, n
 
 
+def busy_case(rng, case, centre):
+    """One 128 × 128 frame (float32) of a busy-background ``case`` with its marker at ``centre``."""
+    kind, _, arg = case.partition(" ")
+    if kind == "edge":  # a 7 px marker, a 110-grey-level step ``arg`` px from its centre
+        img = step_edge((128, 128), centre, float(arg), rng.uniform(0, 2 * np.pi))
+        draw_spots(img, centre[None], 7.0, 150.0)
+    elif kind == "bright-side":  # on the bright side of the step, the dark region beyond it
+        img = step_edge((128, 128), centre, float(arg), rng.uniform(0, 2 * np.pi), dark=150.0, bright=40.0)
+        draw_spots(img, centre[None], 7.0, 100.0)
+    elif kind == "brick":  # brick photograph, texture std ``arg`` grey levels
+        img = brick_crop(rng, std=float(arg))
+        draw_spots(img, centre[None], 7.0, 150.0)
+    else:  # pompom flat|edge even|side: 9 px, fibres, 7 px from a step or not, light from one side or not
+        where, light = arg.split()
+        img = np.full((128, 128), 40.0, np.float32) if where == "flat" else step_edge(
+            (128, 128), centre, 7.0, rng.uniform(0, 2 * np.pi))
+        pompom(img, centre, 4.5, 160.0, rng, None if light == "even" else 90.0)
+    return img
+
+
+BUSY_CASES = ("edge 4", "edge 5", "edge 6", "edge 8", "bright-side 5", "brick 6", "brick 12",
+              "pompom flat even", "pompom edge even", "pompom flat side", "pompom edge side")
+
+
+def busy_backgrounds(frames):
+    """Per case of BUSY_CASES: RMS, max error px, found, other blobs per frame, diameter spread (std/mean).
+
+    Each with ``BlobParams()`` and with ``BlobParams(follow_steps=False)``.
+    """
+    print(f"busy backgrounds, {frames} frames of 128x128 per case, noise 2:")
+    print("case | follow_steps | RMS px | max px | found | other blobs/frame | diameter std/mean")
+    for case, follow in ((c, f) for c in BUSY_CASES for f in (True, False)):
+        params = BlobParams(follow_steps=follow)
+        rng = np.random.default_rng(11)
+        errors, diameters, others = [], [], 0
+        for _ in range(frames):
+            centre = np.array([64.3, 63.7]) + rng.uniform(-0.5, 0.5, 2)
+            img = busy_case(rng, case, centre) + rng.normal(0, 2.0, (128, 128))
+            blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8), params)
+            d = np.hypot(*(blobs.uv - centre).T) if len(blobs) else np.array([np.inf])
+            if d.min() < 3:
+                errors.append(d.min())
+                diameters.append(blobs.diameter[d.argmin()])
+            others += int((d >= 3).sum())
+        e = np.array(errors) if errors else np.array([np.nan])
+        print(f"{case} | {follow} | {np.sqrt(np.mean(e**2)):.3f} | {e.max():.3f} | {100 * len(e) / frames:.0f} % | "
+              f"{others / frames:.2f} | {np.std(diameters) / np.mean(diameters) if diameters else np.nan:.3f}")
+
+
+def realistic(size, seeds, n_frames, motion_s, cameras):
+    """Centroid error and detections per frame on realistic scenes, with and without ``follow_steps``."""
+    from tracker.render.lab import LabCamera
+    from tracker.render.realistic import realistic_trial
+
+    print(f"realistic {size}, {motion_s} s of motion, first {n_frames} motion frames, JPEG quality 65:")
+    print("seed camera follow_steps | frames | found | RMS px | p95 px | blobs/frame | static spots | left/frame | "
+          "targets on a spot")
+    for seed in seeds:
+        lab = realistic_trial(seed, size, motion_seconds=motion_s)
+        for index in range(min(cameras, len(lab.scene.cameras))):
+            camera = LabCamera(lab, index)
+            setup = camera.camera
+            mask = panel_mask((setup.height, setup.width), PanelLocation.from_corners(setup.panel_corners))
+            frames, truths = [], []
+            for k in range(setup.calibration_frames, min(len(camera.times), setup.calibration_frames + n_frames)):
+                fr = camera.frame(k)
+                jpeg = cv2.imencode(".jpg", fr.image, [cv2.IMWRITE_JPEG_QUALITY, 65])[1]
+                frames.append(cv2.imdecode(jpeg, cv2.IMREAD_GRAYSCALE))
+                truths.append(fr.target_uv[fr.visible])
+            for follow in (True, False):
+                blobs = [b for s in range(0, len(frames), 16)
+                         for b in detect_blobs_batch(frames[s : s + 16], BlobParams(follow_steps=follow), mask)]
+                realistic_row(f"{seed} {index + 1} {follow}", blobs, truths, camera.times[setup.calibration_frames :])
+
+
+def realistic_row(name, blobs, truths, times):
+    """One row of :func:`realistic`: the frames' ``blobs`` against ``truths`` (per frame (n, 2) px)."""
+    from tracker.background import StaticParams, at_static_spots, static_spots
+
+    uvs = [b.uv for b in blobs]
+    spots = static_spots(uvs, times[: len(blobs)])
+    flags = at_static_spots(uvs, spots, StaticParams().radius_px)
+    errors, total, on_spot = [], 0, 0
+    for b, truth, flag in zip(blobs, truths, flags):
+        total += len(truth)
+        if len(b) and len(truth):
+            d, j = cKDTree(b.uv).query(truth)
+            errors.append(d[d < 3])
+            on_spot += int(flag[j[d < 3]].sum())
+    e = np.concatenate(errors)
+    print(f"{name} | {len(blobs)} | {100 * len(e) / total:.1f} % | {np.sqrt(np.mean(e**2)):.3f} | "
+          f"{np.percentile(e, 95):.3f} | {np.mean([len(b) for b in blobs]):.1f} | {len(spots)} | "
+          f"{np.mean([(~f).sum() for f in flags]):.1f} | {on_spot}")
+
+
 BLOB_FIELDS = ("uv", "diameter", "peak", "elongation", "flux", "contrast", "noise_sigma")
 
 
@@ -204,10 +314,22 @@ def main() -> None:
     ap.add_argument("--render-frames", type=int, default=60)
     ap.add_argument("--batch-frames", help="time batches on 100 frames of this video, or of this .npz (frames, mask), only")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--busy", type=int, metavar="FRAMES", help="only the busy-background cases, FRAMES each")
+    ap.add_argument("--realistic", metavar="SIZE", choices=("small", "full"), help="only realistic scenes")
+    ap.add_argument("--seeds", default="0,1,2", help="realistic scenes' seeds")
+    ap.add_argument("--motion", type=float, default=2.5, help="realistic scenes' motion, s")
+    ap.add_argument("--cameras", type=int, default=2, help="realistic scenes' cameras measured")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if args.batch_frames:
         batch_timing(args.batch_frames, args.repeats)
+        return
+    if args.busy:
+        busy_backgrounds(args.busy)
+        return
+    if args.realistic:
+        seeds = [int(x) for x in args.seeds.split(",")]
+        realistic(args.realistic, seeds, args.render_frames, args.motion, args.cameras)
         return
     print(f"{args.frames} frames 1280x1024, {args.targets} targets + 2 distractors per frame")
     print("sigma texture blur refine   | rms px  p99 px  found   false/frame  ms/frame")
