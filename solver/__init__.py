@@ -15,6 +15,10 @@ _EXPORTS = {
     "DLTCamera": "solver.dlt",
     "calibrate_dlt": "solver.dlt",
     "project": "solver.dlt",
+    # epipolar geometry of two DLT cameras
+    "distance_to_line": "solver.epipolar",
+    "epipolar_line": "solver.epipolar",
+    "fundamental_matrix": "solver.epipolar",
     # errors
     "CalibrationError": "solver.errors",
     "Cine3dError": "solver.errors",

@@ -227,10 +227,7 @@ class VideoReader:
         """
         if self._closed:
             raise VideoError(f"{self.path}: reader is closed; open a new VideoReader")
-        if self._jpeg:
-            yield from self._jpeg_frames()
-            return
-        capture = self._open()
+        capture = self.open_capture()
         index = 0
         # OpenCV warns (once, on some early frame) that it passes yuvj420p's luma
         # through as 8UC1, which is what luma reading asks for; its log stays
@@ -238,40 +235,53 @@ class VideoReader:
         with _quiet_opencv() if self._luma else contextlib.nullcontext():
             try:
                 while True:
-                    ok, frame = capture.read()
-                    if not ok or frame is None:
+                    frame = self.read_grey(capture, index)
+                    if frame is None:
                         break
-                    if frame.ndim == 3:
-                        frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-                    elif self._luma and frame.shape[0] > self.info.height:
-                        frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
-                    if self._stretch:
-                        frame = _stretch_limited(frame)
-                    self._check_size(frame, index)
                     yield index, frame
                     index += 1
             finally:
                 capture.release()
         self._check_count(index)
 
-    def _jpeg_frames(self) -> Iterator[tuple[int, np.ndarray]]:
-        """MJPG frames: each frame's JPEG from the container, decoded to grey by libjpeg."""
-        capture = self._open(packets=True)
-        index = 0
-        try:
-            while True:
-                ok, packet = capture.read()
-                if not ok or packet is None or packet.size == 0:
-                    break
-                frame = cv2.imdecode(packet.reshape(-1), cv2.IMREAD_GRAYSCALE)
-                if frame is None:  # a cut or damaged JPEG: the file is bad from here on
-                    break
-                self._check_size(frame, index)
-                yield index, frame
-                index += 1
-        finally:
-            capture.release()
-        self._check_count(index)
+    def open_capture(self) -> cv2.VideoCapture:
+        """A capture at the file's start, in the mode :meth:`read_grey` reads.
+
+        For MJPG it returns each frame's coded JPEG undecoded; otherwise
+        decoded frames (luma planes where the reader takes them as they are).
+        """
+        return self._open(packets=self._jpeg)
+
+    def read_grey(self, capture: cv2.VideoCapture, index: int) -> np.ndarray | None:
+        """The next frame of ``capture`` (from :meth:`open_capture`) as grey, or None at the end.
+
+        This is the one conversion :meth:`frames` applies, so a caller that
+        positions a capture itself (``CAP_PROP_POS_FRAMES``) gets the same
+        bytes as the sequential decode. MJPG: the frame's JPEG decoded to
+        grey by libjpeg; a cut or damaged JPEG ends the file there.
+
+        Raises
+        ------
+        VideoError
+            If the frame has another size than the video (``index`` names it).
+        """
+        ok, frame = capture.read()
+        if not ok or frame is None:
+            return None
+        if self._jpeg:
+            if frame.size == 0:
+                return None
+            frame = cv2.imdecode(frame.reshape(-1), cv2.IMREAD_GRAYSCALE)
+            if frame is None:
+                return None
+        elif frame.ndim == 3:
+            frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        elif self._luma and frame.shape[0] > self.info.height:
+            frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
+        if self._stretch:
+            frame = _stretch_limited(frame)
+        self._check_size(frame, index)
+        return frame
 
     def _check_size(self, frame: np.ndarray, index: int) -> None:
         """VideoError when a decoded frame is not the video's size."""
