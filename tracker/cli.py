@@ -3,6 +3,7 @@
     cine3d process VIDEO1 VIDEO2 [VIDEO ...] --out DIR [options]
     cine3d track VIDEO --out DIR [--structure S.csv] [--corrections C.csv]
     cine3d demo [--out DIR]
+    cine3d review DIR [--port N] [--no-browser] [--corrections FILE]
 
 A user's mistake (a :class:`~solver.errors.Cine3dError`) prints one line
 ``cine3d: error: …`` on stderr and exits with status 2; ``--debug`` shows the
@@ -67,6 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--size", choices=("full", "small"), default="full",
                       help="full: 1280×1024 cameras; small: a quick 320×256 run")
     _common(demo)
+
+    review = commands.add_parser("review", help="a local page to look at a processed trial and fix it")
+    review.add_argument("folder", type=Path, metavar="DIR", help="a cine3d process output folder")
+    review.add_argument("--port", type=int, default=0, metavar="N", help="port on 127.0.0.1 (default: a free one)")
+    review.add_argument("--no-browser", action="store_true", help="print the address only, do not open a browser")
+    review.add_argument("--corrections", type=Path, metavar="FILE",
+                        help="the corrections file to write (default: the run's own, else DIR/corrections.csv)")
+    _common(review)
     return parser
 
 
@@ -77,6 +86,10 @@ def _run(args: argparse.Namespace) -> int:
         return commands.process_command(args)
     if args.command == "track":
         return commands.track_command(args)
+    if args.command == "review":
+        from tracker.review import serve_review
+
+        return serve_review(args.folder, port=args.port, corrections=args.corrections, browser=not args.no_browser)
     return commands.demo_command(args)
 
 
