@@ -24,7 +24,7 @@ import math
 import os
 import re
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -45,15 +45,22 @@ class EditError(CorrectionsError):
 
 @dataclass(frozen=True)
 class Row:
-    """One camera/frame/target row: ``uv`` in pixels, or None for "not visible"."""
+    """One camera/frame/target row: ``uv`` in pixels, or None for "not visible".
+
+    ``written`` is the line as it stands in the file, for a row read from it
+    (an undo puts back those very characters).
+    """
 
     camera: str
     frame: int
     target: str
     uv: tuple[float, float] | None
+    written: str = field(default="", compare=False)
 
     def text(self) -> str:
-        """The row as a line of the file (pixels to 0.001 px)."""
+        """The row as a line of the file: as written, or with pixels to 0.001 px."""
+        if self.written:
+            return self.written
         if self.uv is None:
             return f"{self.camera},{self.frame},{self.target},,"
         return f"{self.camera},{self.frame},{self.target},{self.uv[0]:.3f},{self.uv[1]:.3f}"
@@ -207,7 +214,7 @@ class CorrectionsEditor:
                 continue
             if self._resolve(cells[0]) == camera and int(cells[1]) == frame and cells[2] == target:
                 uv = (float(cells[3]), float(cells[4])) if cells[3] else None
-                return index, Row(camera, frame, target, uv)
+                return index, Row(camera, frame, target, uv, written=line)
         return None, None
 
     def _file_lock(self):
