@@ -111,6 +111,7 @@ class View {
       `<span class="where"></span></div><canvas></canvas>`;
     this.canvas = this.element.querySelector("canvas");
     this.where = this.element.querySelector(".where");
+    this.element.querySelector(".title").addEventListener("click", () => setLead(this.index));
     this.image = null; this.frame = null; this.overlay = null; this.lines = {};
     this.scale = 1; this.ox = 0; this.oy = 0; this.fitted = false;
     this.listen();
@@ -517,7 +518,8 @@ function load() {
     if (!state.views.length) {
       state.views = trial.cameras.map((_, i) => new View(i));
       state.views.forEach((v) => $("views").appendChild(v.element));
-      const first = trial.cameras[0].times.findIndex((t, n) => t !== null && Object.values(trial.cameras[0].dense).some((d) => d[n]));
+      const tracked = trial.targets.map((t) => trial.cameras[0].dense[t]).filter(Boolean);
+      const first = trial.cameras[0].times.findIndex((t, n) => t !== null && tracked.some((d) => d[n]));
       state.frame = Math.max(first, 0);
     } else {
       state.views.forEach((v, i) => { v.camera = trial.cameras[i]; });
