@@ -137,17 +137,17 @@ def open_review(folder: Path, *, port: int = 0, corrections: Path | None = None,
 
 
 def serve_review(folder: Path, *, port: int = 0, corrections: Path | None = None, browser: bool = True,
-                 say: Callable[[str], None] = print) -> int:
+                 say: Callable[[str], None] | None = None) -> int:
     """``cine3d review``: print the address, open the browser, serve until Ctrl-C; exit status 0."""
+    say = say or (lambda text: print(text, flush=True))  # flushed: a script reading the address must not wait
     review = open_review(folder, port=port, corrections=corrections)
     try:
         say(f"review: {review.url}")
         if browser:
             webbrowser.open(review.url)
-        try:
-            review.server.serve_forever()
-        except KeyboardInterrupt:
-            log.info("review stopped")
+        review.server.serve_forever()
+    except KeyboardInterrupt:  # Ctrl-C is how a person stops it: a clean stop, status 0
+        log.info("review stopped")
     finally:
         review.close()
     return 0

@@ -1,0 +1,117 @@
+"""cine3d review from the command line: bad input is one line, a non-zero exit and nothing written."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracker.cli import main
+from tracker.review.record import read_run_record
+
+
+def snapshot(folder: Path) -> dict:
+    """Every file under ``folder`` with its size and modification time."""
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*")}
+
+
+def run(capsys, *args) -> tuple[int, str]:
+    status = main(["review", *map(str, args), "--no-browser"])
+    err = capsys.readouterr().err.strip()
+    return status, err
+
+
+def test_the_record_knows_cameras_videos_and_inputs(processed_for_review):
+    out, truth = processed_for_review
+    record = read_run_record(out)
+    assert record.names == ("cam1", "cam2")
+    assert [c.video for c in record.cameras] == [Path(p) for p in truth.video_paths]
+    assert record.corrections == out / "corrections.csv" and record.jca == out / "jca.toml"
+
+
+def test_a_folder_that_is_not_an_output_folder(capsys, tmp_path):
+    (tmp_path / "x.txt").write_text("hello")
+    before = snapshot(tmp_path)
+    status, err = run(capsys, tmp_path)
+    assert status == 2 and err.count("\n") == 0
+    assert "not a cine3d process output folder" in err and "report.txt" in err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_missing_folder(capsys, tmp_path):
+    status, err = run(capsys, tmp_path / "nowhere")
+    assert status == 2 and "no such folder" in err and not (tmp_path / "nowhere").exists()
+
+
+def _point_scan_at(folder: Path, camera: str, video: Path) -> None:
+    scan = folder / "stages" / f"{camera}.scan.npz"
+    with np.load(scan, allow_pickle=True) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["meta"] = np.array([camera, str(video)], dtype=object)
+    with open(scan, "wb") as handle:
+        np.savez(handle, **arrays)
+
+
+def test_a_moved_video_names_it_and_says_to_run_again(capsys, review_copy):
+    folder, truth = review_copy
+    _point_scan_at(folder, "cam2", folder / "gone" / "cam2.avi")
+    before = snapshot(folder)
+    status, err = run(capsys, folder)
+    assert status == 2 and err.count("\n") == 0
+    assert "cam2.avi (camera cam2) is gone" in err and "run cine3d process" in err
+    assert snapshot(folder) == before
+
+
+def test_a_changed_video_names_it(capsys, review_copy, tmp_path):
+    folder, truth = review_copy
+    other = tmp_path / "cam1.avi"
+    other.write_bytes(Path(truth.video_paths[0]).read_bytes()[:-1000])  # the same name, other content
+    _point_scan_at(folder, "cam1", other)
+    before = snapshot(folder)
+    status, err = run(capsys, folder)
+    assert status == 2 and f"{other} (camera cam1) changed since the run" in err
+    assert snapshot(folder) == before
+
+
+def test_a_port_in_use(capsys, review_copy):
+    folder, _ = review_copy
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        status, err = run(capsys, folder, "--port", port)
+    assert status == 2 and f"127.0.0.1:{port}" in err and "--port" in err
+
+
+def test_a_corrections_file_that_cannot_be_written(capsys, review_copy, tmp_path):
+    folder, _ = review_copy
+    before = snapshot(folder)
+    status, err = run(capsys, folder, "--corrections", tmp_path / "no folder" / "c.csv")
+    assert status == 2 and "not writable" in err and "--corrections" in err
+    assert snapshot(folder) == before
+
+
+def test_a_corrections_file_that_does_not_parse(capsys, review_copy):
+    folder, _ = review_copy
+    (folder / "corrections.csv").write_text("camera,frame,target,u,v\ncam1,0,A,1\n")
+    status, err = run(capsys, folder)
+    assert status == 2 and "corrections.csv:2" in err
+
+
+def test_prints_its_address_and_stops_cleanly_on_ctrl_c(review_copy):
+    folder, _ = review_copy
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    process = subprocess.Popen([sys.executable, "-m", "tracker.cli", "review", str(folder), "--no-browser"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = process.stdout.readline()
+        assert line.startswith("review: http://127.0.0.1:") and "/?token=" in line
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=10)
+    finally:
+        process.kill()
+    assert process.returncode == 0 and "Traceback" not in err and out == ""
