@@ -5,7 +5,6 @@ import threading
 import urllib.error
 import urllib.request
 
-import cv2
 import numpy as np
 import pytest
 
@@ -99,13 +98,13 @@ def test_the_trial_summary_matches_the_output_files(served):
     assert trial["corrections_file"] == str(folder / "corrections.csv")
 
 
-def test_a_frame_is_the_sequential_decode_losslessly(served):
+def test_a_frame_is_the_sequential_decode_byte_for_byte(served):
     review, _, truth = served
     frames = read_all_frames(truth.video_paths[1])
     for n in (len(frames) - 1, 3, 30):
-        status, png = request(review, f"/api/frame?camera=cam2&n={n}")
+        status, raw = request(review, f"/api/frame?camera=cam2&n={n}")
         assert status == 200
-        assert np.array_equal(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED), frames[n])
+        assert np.array_equal(np.frombuffer(raw, np.uint8).reshape(frames[n].shape), frames[n])
 
 
 @pytest.mark.parametrize("query", ["camera=cam9&n=1", "camera=cam1&n=-1", "camera=cam1&n=100000", "camera=cam1&n=x",

@@ -6,7 +6,7 @@ header, and a ``Host`` of 127.0.0.1 or localhost: 403 otherwise)::
     GET  /                      the page
     GET  /static/<file>         its script and style (shipped in the package)
     GET  /api/trial             cameras, times, tracks, control points, 3D residuals, warnings
-    GET  /api/frame?camera=&n=  frame n of a camera as a lossless PNG
+    GET  /api/frame?camera=&n=  frame n of a camera: its grey bytes, row by row (H × W)
     GET  /api/overlay?camera=&n=  its blobs and 3D reprojections
     GET  /api/epipolar?camera=&u=&v=  epipolar lines in the other cameras
     GET  /api/corrections       the corrections file's rows
@@ -30,8 +30,6 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from urllib.parse import parse_qs, urlsplit
-
-import cv2
 
 from solver.errors import Cine3dError
 from tracker.review.editing import EditError, Row, snap_to_blob
@@ -99,11 +97,15 @@ class ReviewApp:
         return n
 
     # --- GET -------------------------------------------------------------
-    def frame_png(self, query: dict) -> bytes:
+    def frame_bytes(self, query: dict) -> bytes:
+        """The frame's grey levels as they are, row by row: ``uint8 (H, W)`` bytes.
+
+        Not PNG: encoding a 1280 × 1024 frame costs 80–130 ms, more than
+        decoding it, while the raw bytes cross the loopback in a millisecond
+        and the page turns them into pixels itself. Lossless either way.
+        """
         camera = self._camera(query)
-        grey = self.sources[camera].frame(self._frame(query, camera))
-        ok, png = cv2.imencode(".png", grey, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        return png.tobytes()
+        return self.sources[camera].frame(self._frame(query, camera)).tobytes()
 
     def overlay(self, query: dict) -> dict:
         camera = self._camera(query)
@@ -201,7 +203,7 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
         self.send_header("X-Content-Type-Options", "nosniff")
-        self.send_header("Content-Security-Policy", "default-src 'self'; img-src 'self' blob:")
+        self.send_header("Content-Security-Policy", "default-src 'self'")
         self.end_headers()
         self.wfile.write(body)
 
@@ -234,7 +236,7 @@ class _Handler(BaseHTTPRequestHandler):
             elif path == "/api/trial":
                 self._json(200, app.summary())
             elif path == "/api/frame":
-                self._send(200, app.frame_png(query), "image/png")
+                self._send(200, app.frame_bytes(query), "application/octet-stream")
             elif path == "/api/overlay":
                 self._json(200, app.overlay(query))
             elif path == "/api/epipolar":

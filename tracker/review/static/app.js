@@ -133,9 +133,10 @@ class View {
     if (n === this.frame && this.image) { this.draw(); return; }
     this.frame = n;
     if (n === null) { this.image = null; this.overlay = null; this.draw(); return; }
-    const image = new Image();
-    image.onload = () => { if (this.frame === n) { this.image = image; this.draw(); } };
-    image.src = `/api/frame?camera=${encodeURIComponent(this.camera.name)}&n=${n}&token=${TOKEN}`;
+    fetch(`/api/frame?camera=${encodeURIComponent(this.camera.name)}&n=${n}`, { headers: { "X-Review-Token": TOKEN } })
+      .then((response) => { if (!response.ok) throw new Error(response.statusText); return response.arrayBuffer(); })
+      .then((buffer) => { if (this.frame === n) { this.image = greyCanvas(buffer, this.camera, n); this.draw(); } })
+      .catch((error) => say(`frame ${n} of ${this.camera.name}: ${error.message}`, true));
     api(`/api/overlay?camera=${encodeURIComponent(this.camera.name)}&n=${n}`).then((o) => {
       if (this.frame === n) { this.overlay = o; this.draw(); }
     });
@@ -276,6 +277,19 @@ class View {
       this.scale *= k; this.draw();
     }, { passive: false });
   }
+}
+
+function greyCanvas(buffer, camera, n) {
+  // the server sends the frame's grey levels as they are (H x W bytes): lossless, no image codec
+  const grey = new Uint8Array(buffer), w = camera.width, h = camera.height;
+  if (grey.length !== w * h) throw new Error(`got ${grey.length} bytes for a ${w}x${h} frame`);
+  const canvas = document.createElement("canvas");
+  canvas.width = w; canvas.height = h; canvas.dataset.frame = n;
+  const g = canvas.getContext("2d"), image = g.createImageData(w, h);
+  const rgba = new Uint32Array(image.data.buffer);  // little-endian: 0xAABBGGRR
+  for (let i = 0; i < grey.length; i++) rgba[i] = 0xff000000 | grey[i] * 0x010101;
+  g.putImageData(image, 0, 0);
+  return canvas;
 }
 
 function loupe(view, x, y) {
@@ -534,6 +548,7 @@ document.addEventListener("keydown", (e) => {
   const keys = {
     ArrowRight: () => go(state.frame + step), ArrowLeft: () => go(state.frame - step),
     ".": () => go(state.frame + 1), ",": () => go(state.frame - 1),
+    Home: () => go(0), End: () => go(Infinity),
     w: () => jumpWarning(1), W: () => jumpWarning(-1), g: () => jumpGap(1), G: () => jumpGap(-1),
     h: () => selectedHere("hide"), Delete: () => selectedHere("remove"), Backspace: () => selectedHere("remove"),
     r: () => rerun(), f: () => { state.views.forEach((v) => { v.fitted = false; v.draw(); }); },
