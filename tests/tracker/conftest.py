@@ -1,5 +1,6 @@
 """Fixtures shared by the tracker tests: a small processed trial for cine3d review."""
 
+import json
 import shutil
 
 import pytest
@@ -31,8 +32,15 @@ def processed_for_review(tmp_path_factory):
 
 @pytest.fixture
 def review_copy(processed_for_review, tmp_path):
-    """A copy of the processed folder (same videos) that a test may edit and re-run."""
+    """A copy of the processed folder (same videos) that a test may edit and re-run.
+
+    Its manifest names the copy's own corrections file, as if the run had
+    been made there.
+    """
     out, truth = processed_for_review
     copy = tmp_path / "trial"
     shutil.copytree(out, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest["corrections"] = str(copy / "corrections.csv")
+    (copy / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return copy, truth

@@ -1,5 +1,6 @@
 """cine3d review from the command line: bad input is one line, a non-zero exit and nothing written."""
 
+import json
 import os
 import signal
 import socket
@@ -7,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tracker.cli import main
@@ -38,8 +38,17 @@ def test_a_folder_that_is_not_an_output_folder(capsys, tmp_path):
     before = snapshot(tmp_path)
     status, err = run(capsys, tmp_path)
     assert status == 2 and err.count("\n") == 0
-    assert "not a cine3d process output folder" in err and "report.txt" in err
+    assert "not a cine3d process output folder" in err and "manifest.json" in err
     assert snapshot(tmp_path) == before
+
+
+def test_a_folder_of_one_camera_track_run(capsys, review_copy):
+    folder, _ = review_copy
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["command"], manifest["cameras"] = "track", manifest["cameras"][:1]
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    status, err = run(capsys, folder)
+    assert status == 2 and "cine3d track with 1 camera(s)" in err
 
 
 def test_a_missing_folder(capsys, tmp_path):
@@ -47,18 +56,16 @@ def test_a_missing_folder(capsys, tmp_path):
     assert status == 2 and "no such folder" in err and not (tmp_path / "nowhere").exists()
 
 
-def _point_scan_at(folder: Path, camera: str, video: Path) -> None:
-    scan = folder / "stages" / f"{camera}.scan.npz"
-    with np.load(scan, allow_pickle=True) as data:
-        arrays = {k: data[k] for k in data.files}
-    arrays["meta"] = np.array([camera, str(video)], dtype=object)
-    with open(scan, "wb") as handle:
-        np.savez(handle, **arrays)
+def _point_manifest_at(folder: Path, camera: str, video: Path) -> None:
+    """Make the run's manifest say ``camera``'s video was ``video`` (as if it had been moved or replaced)."""
+    manifest = json.loads((folder / "manifest.json").read_text())
+    next(c for c in manifest["cameras"] if c["name"] == camera)["video"] = str(video)
+    (folder / "manifest.json").write_text(json.dumps(manifest))
 
 
 def test_a_moved_video_names_it_and_says_to_run_again(capsys, review_copy):
     folder, truth = review_copy
-    _point_scan_at(folder, "cam2", folder / "gone" / "cam2.avi")
+    _point_manifest_at(folder, "cam2", folder / "gone" / "cam2.avi")
     before = snapshot(folder)
     status, err = run(capsys, folder)
     assert status == 2 and err.count("\n") == 0
@@ -70,7 +77,7 @@ def test_a_changed_video_names_it(capsys, review_copy, tmp_path):
     folder, truth = review_copy
     other = tmp_path / "cam1.avi"
     other.write_bytes(Path(truth.video_paths[0]).read_bytes()[:-1000])  # the same name, other content
-    _point_scan_at(folder, "cam1", other)
+    _point_manifest_at(folder, "cam1", other)
     before = snapshot(folder)
     status, err = run(capsys, folder)
     assert status == 2 and f"{other} (camera cam1) changed since the run" in err

@@ -8,7 +8,6 @@ import urllib.request
 import numpy as np
 import pytest
 
-from tracker.formats.scan_npz import load_scan
 from tracker.formats.tables import read_timestamps_csv, read_tracks2d_csv
 from tracker.review.model import parse_warning
 from tracker.review.run import open_review
@@ -115,7 +114,7 @@ def test_a_malformed_frame_request_is_400(served, query):
 
 def test_overlay_blobs_are_the_scan_and_reprojections_land_on_the_truth(served):
     review, folder, truth = served
-    scan = load_scan(folder / "stages" / "cam1.scan.npz")
+    scan = review.app.trial.scans["cam1"]
     camera = truth.cameras[0]
     n = int(np.flatnonzero(~camera.calibration & camera.visible.all(axis=1))[5])
     status, overlay = request(review, f"/api/overlay?camera=cam1&n={n}")
@@ -140,7 +139,7 @@ def test_epipolar_line_of_a_control_point_passes_through_it_in_the_other_camera(
 
 def test_place_snaps_to_a_blob_unless_told_not_to_and_writes_the_row(served):
     review, folder, _ = served
-    scan = load_scan(folder / "stages" / "cam1.scan.npz")
+    scan = review.app.trial.scans["cam1"]
     n = 20
     blob = scan.frame_uv(n)[0]
     status, result = request(review, "/api/edit", {"client": "t1", "op": "place", "camera": "cam1", "frame": n,

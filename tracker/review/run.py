@@ -16,12 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from tracker.formats.scan_npz import load_scan
 from tracker.review.changes import compare, snapshot
 from tracker.review.editing import CorrectionsEditor
 from tracker.review.frames import FrameSource
 from tracker.review.model import ReviewTrial
-from tracker.review.record import ReviewError, check_videos, process_options, read_run_record
+from tracker.review.record import ReviewError, check_videos, load_scans, process_options, read_run_record
 from tracker.review.server import ReviewApp, make_server
 
 __all__ = ["Review", "open_review", "serve_review"]
@@ -118,7 +117,8 @@ def open_review(folder: Path, *, port: int = 0, corrections: Path | None = None,
     stack = contextlib.ExitStack()
     try:
         path = Path(corrections) if corrections else (record.corrections or folder / "corrections.csv")
-        scans = {c.name: load_scan(c.scan) for c in record.cameras}
+        path = path.resolve()  # the manifest of a re-run records it absolute
+        scans = load_scans(record)
         sources = _sources(record, stack, scans)
         trial = ReviewTrial(record, scans, [s.n_frames for s in sources.values()])
         editor = CorrectionsEditor(path, record.names, [s.n_frames for s in sources.values()],
