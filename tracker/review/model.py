@@ -19,6 +19,7 @@ import numpy as np
 from solver.dlt import project
 from solver.epipolar import epipolar_line
 from tracker.review.record import RunRecord
+from tracker.stages.checks import MAX_RESIDUAL_PX
 from tracker.trial import TrialFolder
 
 __all__ = ["ReviewTrial", "ReportWarning", "parse_warning"]
@@ -151,16 +152,19 @@ class ReviewTrial:
     def summary(self) -> dict:
         """Everything the page draws that does not change from frame to frame."""
         cameras = []
+        separate = {c.name: c.calibration_video for c in self.record.cameras}
         for name in self.names:
             scan = self.scans[name]
             cameras.append({"name": name, "width": int(scan.shape[1]), "height": int(scan.shape[0]),
                             "n_frames": self.frame_counts[name], "times": self._times(name),
-                            "tracks": self._tracks(name), "control_points": self._control_points(name)})
+                            "tracks": self._tracks(name), "control_points": self._control_points(name),
+                            "calibration_in_video": separate[name] is None})
         control = set(self.calibration.structure.names)
         targets = sorted({t for t in self.tracks.target.tolist() if t not in control})
         return {"folder": str(self.record.folder), "cameras": cameras, "targets": targets,
                 "control_point_names": list(self.calibration.structure.names),
-                "points3d": self._points(), "warnings": [w.as_dict() for w in self.warnings]}
+                "points3d": self._points(), "warnings": [w.as_dict() for w in self.warnings],
+                "max_residual_px": MAX_RESIDUAL_PX}
 
     # --- one frame -------------------------------------------------------
     def frame_time(self, camera: str, frame: int) -> float:

@@ -41,7 +41,8 @@ log = logging.getLogger(__name__)
 SNAP_RADIUS_PX = 4.0
 """A click this close to a detected blob's centroid takes the centroid."""
 
-_STATIC = {"app.js": "text/javascript; charset=utf-8", "app.css": "text/css; charset=utf-8"}
+_STATIC = {"app.js": "text/javascript; charset=utf-8", "view.js": "text/javascript; charset=utf-8",
+           "app.css": "text/css; charset=utf-8"}
 _MAX_BODY = 1 << 16
 
 
