@@ -1,6 +1,7 @@
 """cine3d review: how long a frame takes to show, and the README's screenshot.
 
     python -m benchmarks.bench_review --trial DIR [--frames 40] [--browser] [--screenshot docs/review.png]
+    python -m benchmarks.bench_review --video FILE [FILE ...] [--frames 40]
 
 ``DIR`` is a ``cine3d process`` (or ``cine3d demo``) output folder, e.g. the
 full-size demo (1280×1024 MJPEG): ``python -m tracker.cli demo --out DIR``.
@@ -18,6 +19,9 @@ It reports, per camera, for ``--frames`` frames in random order and for
   reference, and each figure's ratio to it;
 - with ``--browser``: in Debian's chromium, from a key press to the frame
   drawn in every camera's view (request, PNG decode, drawing).
+
+``--video`` times the exact random access alone (``decode``) on any video
+files, e.g. FFV1 or H.264 re-encodings of the demo's.
 
 ``--screenshot PATH`` saves the page (a target selected, its epipolar line,
 a prediction shown dashed) as a palette PNG for the README.
@@ -70,7 +74,8 @@ def _timed(call, arguments) -> list[float]:
     return out
 
 
-def bench_camera(review, name: str, video: Path, frames: int, rng) -> None:
+def bench_decode(name: str, video: Path, frames: int, rng) -> list[int]:
+    """Time FrameSource.frame in random order and stepping; returns the random order used."""
     bare = _sequential_per_frame(video)
     with FrameSource(video, cache_frames=1) as source:
         order = rng.choice(source.n_frames, size=min(frames, source.n_frames), replace=False).tolist()
@@ -80,6 +85,12 @@ def bench_camera(review, name: str, video: Path, frames: int, rng) -> None:
             arguments = [n for n in arguments if n < source.n_frames]
             decode = _timed(source.frame, arguments)
             print(f"  decode {label:6s}: {_ms(decode)} ({statistics.median(decode) / bare:.1f}x bare)")
+    return order
+
+
+def bench_camera(review, name: str, video: Path, frames: int, rng) -> None:
+    bare = _sequential_per_frame(video)
+    order = bench_decode(name, video, frames, rng)
     base = review.url.split("/?")[0]
     token = review.app.token
 
@@ -155,10 +166,16 @@ def _palette_png(image, path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trial", type=Path, help="a processed output folder (default: render the full demo)")
+    parser.add_argument("--video", type=Path, nargs="+", help="only time the exact random access on these videos")
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--browser", action="store_true", help="also time the page in chromium")
     parser.add_argument("--screenshot", type=Path, help="save the page as a PNG here (implies --browser)")
     args = parser.parse_args()
+    if args.video:
+        rng = np.random.default_rng(0)
+        for video in args.video:
+            bench_decode(video.stem, video, args.frames, rng)
+        return
     with tempfile.TemporaryDirectory(prefix="cine3d-bench-review-") as scratch:
         trial = Path(scratch) / "trial"
         if args.trial is None:

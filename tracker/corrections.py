@@ -11,7 +11,8 @@ A row with ``u,v`` places ``target`` at that pixel in that frame (tracking
 re-seeds from it); a row with both empty says the target is not visible
 there. ``camera`` is the video's file stem or its 1-based position on the
 command line (SPEC §2). The file is declarative: cine3d reads it on every
-run and never writes it.
+run; only ``cine3d review`` writes it, one row at a time
+(:mod:`tracker.review.editing`).
 
 The whole file is validated before anything is returned, so a bad row
 means nothing is applied: :func:`read_corrections` raises

@@ -70,7 +70,7 @@ class FrameSource:
         The file cannot be opened or holds no frame.
     """
 
-    def __init__(self, path, cache_frames: int = 16) -> None:
+    def __init__(self, path, cache_frames: int = 32) -> None:
         self.reader = VideoReader(path)
         self.path = self.reader.path
         self.width, self.height = self.reader.info.width, self.reader.info.height
