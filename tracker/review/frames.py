@@ -10,8 +10,9 @@ holding the video in memory:
    (fast: no pixels) and notes each packet's presentation timestamp and
    whether it is a keyframe. Frame ``n`` is the ``n``-th timestamp in
    ascending order (with B-frames, packets come in decoding order).
-2. Frame ``n`` is decoded from the last keyframe at or before ``n``: OpenCV
-   seeks there (``CAP_PROP_POS_FRAMES``) and the source decodes forward,
+2. Frame ``n`` is decoded from a keyframe at or before ``n``: OpenCV
+   seeks (``CAP_PROP_POS_FRAMES``, to ``n``'s keyframe or to ``n`` itself,
+   whichever decodes less) and the source decodes forward,
    checking every decoded frame's timestamp against the one the index
    expects. A landing anywhere else (a seek that misses, as some H.264 files
    make FFmpeg do) is not trusted: the source decodes from the file's start
@@ -45,6 +46,8 @@ log = logging.getLogger(__name__)
 
 #: Decoding on from the last decoded frame beats a seek for requests this close.
 _READ_ON_LIMIT = 32
+#: Frames OpenCV's FFmpeg seek goes back before its target (cap_ffmpeg_impl.hpp, ``seek``).
+_OPENCV_PREROLL = 16
 
 
 class FrameSource:
@@ -140,11 +143,28 @@ class FrameSource:
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
 
+    def _keyframe_at_or_before(self, n: int) -> int:
+        return self._keyframes[bisect.bisect_right(self._keyframes, max(n, 0)) - 1]
+
+    def _seek_target(self, n: int) -> int:
+        """Where to seek for frame ``n``: its keyframe, or ``n`` itself when that decodes less.
+
+        OpenCV's seek to frame ``m`` lands on the keyframe at or before
+        ``m − 16`` and decodes forward to ``m`` itself. Seeking to the
+        keyframe ``k`` of ``n`` then costs ``k − kf(k − 16)`` decodes inside
+        OpenCV plus ``n − k`` here (and keeps those frames for a step back);
+        seeking to ``n`` costs ``n − kf(n − 16)``.
+        """
+        key = self._keyframe_at_or_before(n)
+        via_key = key - self._keyframe_at_or_before(key - _OPENCV_PREROLL) + (n - key)
+        direct = n - self._keyframe_at_or_before(n - _OPENCV_PREROLL)
+        return n if direct < via_key else key
+
     def _decode_to(self, n: int) -> np.ndarray:
-        key = self._keyframes[bisect.bisect_right(self._keyframes, n) - 1]
+        key = self._keyframe_at_or_before(n)
         read_on = self._capture is not None and max(key, n - _READ_ON_LIMIT) <= self._next <= n
         if not read_on:
-            self._position(key)
+            self._position(self._seek_target(n))
         grey = self._read_forward(n)
         if grey is None:  # the seek landed elsewhere: decode from the start instead
             log.debug("%s: seek to frame %d missed; decoding from the start", self.path, key)
