@@ -80,6 +80,8 @@ function prepare(trial) {
       t.frame.forEach((n, i) => { dense[n] = { u: t.u[i], v: t.v[i], source: t.source[i] }; });
       camera.dense[target] = dense;
     }
+    camera.doubtful = {};
+    for (const target of trial.targets) camera.doubtful[target] = doubtfulFrames(trial, camera, target);
   }
   state.warnAnchors = trial.warnings.map((w, i) => ({ index: i, time: warningTime(trial, w) }))
     .filter((a) => a.time !== null).sort((a, b) => a.time - b.time);
@@ -94,23 +96,36 @@ function warningTime(trial, w) {
   return null;
 }
 
-function residualAt(target, time) {
-  // the 3D ray residual (px) of the sample nearest to `time`, or null
-  const points = state.trial.points3d;
-  if (!points || time === null || !points.targets[target] || !points.time.length) return null;
-  let best = 0;
-  points.time.forEach((t, i) => { if (Math.abs(t - time) < Math.abs(points.time[best] - time)) best = i; });
-  return Math.abs(points.time[best] - time) <= 0.02 ? points.targets[target].residual[best] : null;
+function nearestSample(times, time) {
+  // index of the sample of sorted `times` nearest to `time` (binary search)
+  let lo = 0, hi = times.length - 1;
+  while (hi - lo > 1) { const mid = (lo + hi) >> 1; if (times[mid] <= time) lo = mid; else hi = mid; }
+  return Math.abs(times[hi] - time) < Math.abs(times[lo] - time) ? hi : lo;
 }
 
-function flagged(cameraName, target, n, time) {
-  // merged or otherwise doubtful here: a WARNING naming this target (and camera) at this frame or time,
-  // or rays that miss each other by more than the report's 2 px
-  const residual = residualAt(target, time);
-  if (residual !== null && residual > state.trial.max_residual_px) return true;
-  return state.trial.warnings.some((w) => w.target === target && (
-    (w.camera === cameraName && w.frames.includes(n)) ||
-    (w.times && time !== null && time >= w.times[0] - 1e-6 && time <= w.times[1] + 1e-6)));
+function doubtfulFrames(trial, camera, target) {
+  // per frame: 1 where a WARNING names this target (and camera) at that frame or time,
+  // or where its 3D rays miss each other by more than the report's limit
+  const flags = new Uint8Array(camera.n_frames), points = trial.points3d;
+  const residual = points && points.targets[target] ? points.targets[target].residual : null;
+  const warnings = trial.warnings.filter((w) => w.target === target);
+  for (let n = 0; n < camera.n_frames; n++) {
+    const time = camera.times[n];
+    if (residual && time !== null && points.time.length) {
+      const i = nearestSample(points.time, time);
+      if (Math.abs(points.time[i] - time) <= 0.02 && residual[i] !== null && residual[i] > trial.max_residual_px) flags[n] = 1;
+    }
+    for (const w of warnings) {
+      if ((w.camera === camera.name && w.frames.includes(n)) ||
+          (w.times && time !== null && time >= w.times[0] - 1e-6 && time <= w.times[1] + 1e-6)) flags[n] = 1;
+    }
+  }
+  return flags;
+}
+
+function flagged(cameraName, target, n) {
+  const camera = state.trial.cameras.find((c) => c.name === cameraName);
+  return !!(camera.doubtful[target] && camera.doubtful[target][n]);
 }
 
 // ---- the rest of the page ----------------------------------------------------------
@@ -248,8 +263,8 @@ function drawTimeline() {
       const p = dense[n];
       g.fillStyle = !p ? "#0d1117" : p.u === null ? "#30363d" : COLOURS[p.source];
       g.fillRect(label + n * w, y, Math.max(w - (w > 3 ? 1 : 0), 1), row - 5);
-      if (p && flagged(camera.name, target, n, camera.times[n])) {
-        g.fillStyle = COLOURS.warn; g.fillRect(label + n * w, y + row - 5, Math.max(w, 1), 2);
+      if (p && flagged(camera.name, target, n)) {
+        g.fillStyle = COLOURS.warn; g.fillRect(label + n * w, y + row - 8, Math.max(w, 1), 3);
       }
     }
   });

@@ -134,7 +134,7 @@ class View {
       if (selected) { g.strokeStyle = "#fff"; g.lineWidth = 1; g.beginPath(); g.arc(x, y, 13, 0, 2 * Math.PI); g.stroke(); }
       g.font = selected ? "bold 13px system-ui" : "12px system-ui"; g.fillStyle = colour;
       g.fillText(target, x + 11, y - 9);
-      if (flagged(this.camera.name, target, n, time)) {
+      if (flagged(this.camera.name, target, n)) {
         g.fillStyle = COLOURS.warn; g.font = "bold 13px system-ui"; g.fillText("⚠", x - 20, y - 9);
       }
     }
