@@ -6,7 +6,7 @@
 ``DIR`` is a ``cine3d process`` (or ``cine3d demo``) output folder, e.g. the
 full-size demo (1280×1024 MJPEG): ``python -m tracker.cli demo --out DIR``.
 Its outputs are copied to a temporary folder first (the videos stay where
-they are), so nothing in ``DIR`` changes. Without ``--trial`` the full-size
+they are) with a copy of the corrections file, so nothing of the run changes. Without ``--trial`` the full-size
 demo is rendered and processed into a temporary folder (minutes).
 
 It reports, per camera, for ``--frames`` frames in random order and for
@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker.review.frames import FrameSource
+from tracker.review.record import read_run_record
 from tracker.review.run import open_review
 from tracker.video import VideoReader
 
@@ -184,7 +185,11 @@ def main() -> None:
             run_demo(trial, size="full", show_progress=True)
         else:
             shutil.copytree(args.trial, trial, ignore=shutil.ignore_patterns("videos"))
-        review = open_review(trial)
+        # the copy's own corrections file, so that nothing of the run's is ever touched
+        own = read_run_record(trial).corrections
+        if own is not None and own.is_file() and not (trial / "corrections.csv").exists():
+            shutil.copy(own, trial / "corrections.csv")
+        review = open_review(trial, corrections=trial / "corrections.csv")
         threading.Thread(target=review.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
         try:
             rng = np.random.default_rng(0)

@@ -100,6 +100,7 @@ def test_two_writers_at_once_lose_nothing(file):
     (Row("cam1", 100, "A", None), "outside"),
     (Row("cam1", -1, "A", None), "outside"),
     (Row("cam1", 1, "A,B", None), "not a name"),
+    (Row("cam1", 1, "#A", None), "not a name"),
     (Row("cam1", 1, "", None), "not a name"),
     (Row("cam1", 1, "A", (float("nan"), 2.0)), "outside"),
     (Row("cam1", 1, "A", (320.0, 2.0)), "outside"),

@@ -36,7 +36,8 @@ from tracker.formats.atomic import atomic_write_text
 
 __all__ = ["Row", "CorrectionsEditor", "snap_to_blob", "EditError"]
 
-_NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,40}$")
+#: A name that is one CSV cell as it stands: no comma, quote or line break, not a comment, no outer spaces.
+_NAME = re.compile(r"^[^,\"\r\n#\s][^,\"\r\n]{0,62}(?<!\s)$|^[^,\"\r\n#\s]$")
 
 
 class EditError(CorrectionsError):
@@ -163,7 +164,7 @@ class CorrectionsEditor:
         if not isinstance(row.frame, int) or not 0 <= row.frame < self.frame_counts[row.camera]:
             raise EditError(f"frame {row.frame!r} is outside 0..{self.frame_counts[row.camera] - 1} of {row.camera}")
         if not isinstance(row.target, str) or not _NAME.match(row.target):
-            raise EditError(f"target {row.target!r} is not a name (letters, digits, _ . -)")
+            raise EditError(f"target {row.target!r} is not a name (one CSV cell: no comma, quote or line break)")
         if row.uv is not None:
             width, height = self.sizes[row.camera]
             u, v = row.uv
