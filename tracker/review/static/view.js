@@ -183,6 +183,9 @@ class View {
   }
 }
 
+// grey level -> opaque RGBA pixel (a table lookup is several times faster than the arithmetic)
+const GREY_RGBA = Uint32Array.from({ length: 256 }, (_, level) => (0xff000000 | level * 0x010101) >>> 0);
+
 function greyCanvas(buffer, camera, n) {
   // the server sends the frame's grey levels as they are (H x W bytes): lossless, no image codec
   const grey = new Uint8Array(buffer), w = camera.width, h = camera.height;
@@ -191,7 +194,7 @@ function greyCanvas(buffer, camera, n) {
   canvas.width = w; canvas.height = h; canvas.dataset.frame = n;
   const g = canvas.getContext("2d"), image = g.createImageData(w, h);
   const rgba = new Uint32Array(image.data.buffer);  // little-endian: 0xAABBGGRR
-  for (let i = 0; i < grey.length; i++) rgba[i] = 0xff000000 | grey[i] * 0x010101;
+  for (let i = 0; i < grey.length; i++) rgba[i] = GREY_RGBA[grey[i]];
   g.putImageData(image, 0, 0);
   return canvas;
 }
