@@ -136,6 +136,7 @@ def _screenshot(page, path: Path) -> None:
     page.keyboard.press("g")  # to where E's track in cam2 breaks off
     page.keyboard.press("ArrowRight")  # into the gap: E predicted (dashed), its epipolar line from cam1
     page.wait_for_function(SHOWN)
+    spots = []
     for index in range(2):  # zoom on the targets in both views
         x, y = page.evaluate(f"(() => {{ const v = window.review.views[{index}]; const p = v.camera.dense.E[v.frame]; "
                              f"return p && p.u !== null ? v.toCanvas(p.u, p.v) : [v.canvas.width / 2, v.canvas.height / 2]; }})()")
@@ -144,7 +145,8 @@ def _screenshot(page, path: Path) -> None:
         for _ in range(4):
             page.mouse.wheel(0, -100)
             page.wait_for_timeout(50)
-    page.mouse.move(box["x"] + x + 3, box["y"] + y + 2)  # the loupe, on cam2's target
+        spots.append((box["x"] + x, box["y"] + y))
+    page.mouse.move(spots[0][0] + 2, spots[0][1] + 2)  # the loupe, on cam1's view of the target
     page.wait_for_timeout(300)
     raw = path.with_suffix(".raw.png")
     page.screenshot(path=str(raw))
