@@ -16,6 +16,11 @@ for a decoding failure, the frame at which it happened:
   (truncated, or corrupt bytes that the decoder rejects);
 - a file in which no frame decodes at all.
 
+With ``frames(missing_ok=True)`` (the scan), a frame that does not decode
+or has another size than the video is yielded as ``None`` — a missing
+frame, recorded in :attr:`VideoReader.damaged` — and decoding goes on with
+the next; more than half the frames missing is still an error.
+
 Corrupt bytes that the codec does not detect (no checksum) decode as wrong
 pixels; no reader can tell those apart from real content.
 
@@ -54,6 +59,9 @@ _LUMA_FORMATS = _GREY_FORMATS | {"I420", "IYUV", "YV12"}
 #: Limited-range ("TV") luma: black at 16, white at 235. Stretched to full
 #: range (0–255) as FFmpeg's own YUV → RGB conversion scales it.
 _LIMITED_BLACK, _LIMITED_SPAN = 16, 219
+
+#: Reads tried after a failed one before the video is taken as ending there (``missing_ok``).
+_RETRIES = 8
 
 #: Codecs written through cv2.VideoWriter (FourCC as OpenCV spells it).
 _CV2_FOURCC = {"FFV1": "FFV1", "MJPG": "MJPG", "XVID": "XVID", "mp4v": "mp4v"}
@@ -205,29 +213,42 @@ class VideoReader:
         """Mark the reader closed (each :meth:`frames` call owns its decoder)."""
         self._closed = True
 
-    def frames(self) -> Iterator[tuple[int, np.ndarray]]:
+    def frames(self, missing_ok: bool = False) -> Iterator[tuple[int, np.ndarray | None]]:
         """Decode the frames one at a time.
+
+        Parameters
+        ----------
+        missing_ok : bool
+            Yield a frame that cannot be decoded, or has another size than
+            the video, as None (a missing frame, noted in :attr:`damaged`)
+            instead of raising, as long as at most half the frames are.
 
         Yields
         ------
         index : int
             Frame number from 0 in decoding order (SPEC §2).
-        grey : ndarray of shape (H, W), uint8
+        grey : ndarray of shape (H, W), uint8, or None
             The frame in grey levels (see ``luma_direct`` for how
             each kind of video is read). A new array each time:
             the reader never writes into a frame it has yielded, so a caller
-            may keep a few.
+            may keep a few. None for a missing frame (``missing_ok``).
 
         Raises
         ------
         VideoError
             If no frame decodes, or decoding stops before the frame count the
             container announces (names the first frame that failed), or a
-            frame has another size than the video.
+            frame has another size than the video (without ``missing_ok``),
+            or more than half the frames are missing.
         """
         if self._closed:
             raise VideoError(f"{self.path}: reader is closed; open a new VideoReader")
-        capture = self.open_capture()
+        self.damaged: dict[int, str] = {}
+        self._missing_ok = missing_ok
+        if self._jpeg:
+            yield from self._jpeg_frames()
+            return
+        capture = self._open()
         index = 0
         # OpenCV warns (once, on some early frame) that it passes yuvj420p's luma
         # through as 8UC1, which is what luma reading asks for; its log stays
@@ -235,14 +256,28 @@ class VideoReader:
         with _quiet_opencv() if self._luma else contextlib.nullcontext():
             try:
                 while True:
-                    frame = self.read_grey(capture, index)
-                    if frame is None:
-                        break
-                    yield index, frame
+                    ok, frame = capture.read()
+                    if not ok or frame is None:
+                        failed = self._skip_failed(capture, index)
+                        if failed is None:
+                            break
+                        for _ in range(failed[0]):
+                            yield index, None
+                            index += 1
+                        ok, frame = True, failed[1]
+                    yield index, self._checked(self._to_grey(frame), index)
                     index += 1
             finally:
                 capture.release()
         self._check_count(index)
+
+    def _to_grey(self, frame: np.ndarray) -> np.ndarray:
+        """A decoded (not MJPG) frame as grey: the one conversion of :meth:`frames` and :meth:`read_grey`."""
+        if frame.ndim == 3:
+            return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if self._luma and frame.shape[0] > self.info.height:
+            frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
+        return _stretch_limited(frame) if self._stretch else frame
 
     def open_capture(self) -> cv2.VideoCapture:
         """A capture at the file's start, in the mode :meth:`read_grey` reads.
@@ -253,12 +288,11 @@ class VideoReader:
         return self._open(packets=self._jpeg)
 
     def read_grey(self, capture: cv2.VideoCapture, index: int) -> np.ndarray | None:
-        """The next frame of ``capture`` (from :meth:`open_capture`) as grey, or None at the end.
+        """The next frame of ``capture`` (from :meth:`open_capture`) as grey, or None when it does not decode.
 
-        This is the one conversion :meth:`frames` applies, so a caller that
-        positions a capture itself (``CAP_PROP_POS_FRAMES``) gets the same
-        bytes as the sequential decode. MJPG: the frame's JPEG decoded to
-        grey by libjpeg; a cut or damaged JPEG ends the file there.
+        The conversion :meth:`frames` applies, so a caller that positions a
+        capture itself (``CAP_PROP_POS_FRAMES``) gets the same bytes as the
+        sequential decode. MJPG: the frame's JPEG decoded to grey by libjpeg.
 
         Raises
         ------
@@ -266,31 +300,75 @@ class VideoReader:
             If the frame has another size than the video (``index`` names it).
         """
         ok, frame = capture.read()
-        if not ok or frame is None:
+        if not ok or frame is None or frame.size == 0:
             return None
         if self._jpeg:
-            if frame.size == 0:
-                return None
             frame = cv2.imdecode(frame.reshape(-1), cv2.IMREAD_GRAYSCALE)
             if frame is None:
                 return None
-        elif frame.ndim == 3:
-            frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        elif self._luma and frame.shape[0] > self.info.height:
-            frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
-        if self._stretch:
-            frame = _stretch_limited(frame)
-        self._check_size(frame, index)
+        else:
+            frame = self._to_grey(frame)
+        if frame.shape != (self.info.height, self.info.width):
+            raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is "
+                             f"{self.info.width}x{self.info.height}; the file is corrupt")
         return frame
 
-    def _check_size(self, frame: np.ndarray, index: int) -> None:
-        """VideoError when a decoded frame is not the video's size."""
-        if frame.shape != (self.info.height, self.info.width):
-            raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+    def _skip_failed(self, capture: cv2.VideoCapture, index: int):
+        """After a failed read at ``index``: (frames that failed, the next frame) if decoding resumes, else None.
+
+        Only with ``missing_ok`` and before the count the container announces
+        (a read past it is the end of the video); a few more reads are tried.
+        """
+        if not self._missing_ok or index >= self.info.frame_count_hint:
+            return None
+        for failed in range(1, _RETRIES + 1):
+            if index + failed >= self.info.frame_count_hint:
+                return None
+            ok, frame = capture.read()
+            if ok and frame is not None:
+                for i in range(index, index + failed):
+                    self.damaged[i] = "does not decode"
+                return failed, frame
+        return None
+
+    def _jpeg_frames(self) -> Iterator[tuple[int, np.ndarray]]:
+        """MJPG frames: each frame's JPEG from the container, decoded to grey by libjpeg."""
+        capture = self._open(packets=True)
+        index = 0
+        try:
+            while True:
+                ok, packet = capture.read()
+                if not ok or packet is None or packet.size == 0:
+                    break
+                frame = cv2.imdecode(packet.reshape(-1), cv2.IMREAD_GRAYSCALE)
+                if frame is None:  # a cut or damaged JPEG
+                    if not self._missing_ok:
+                        break  # the file is bad from here on
+                    self.damaged[index] = "does not decode"
+                    yield index, None
+                else:
+                    yield index, self._checked(frame, index)
+                index += 1
+        finally:
+            capture.release()
+        self._check_count(index)
+
+    def _checked(self, frame: np.ndarray, index: int) -> np.ndarray | None:
+        """``frame``, or None (missing) when it is not the video's size: VideoError without ``missing_ok``."""
+        if frame.shape == (self.info.height, self.info.width):
+            return frame
+        size = f"{frame.shape[1]}x{frame.shape[0]} px"
+        if not self._missing_ok:
+            raise VideoError(f"{self.path}: frame {index} is {size}, the video is {self.info.width}x{self.info.height}; the file is corrupt")
+        self.damaged[index] = f"is {size}"
+        return None
 
     def _check_count(self, decoded: int) -> None:
-        """VideoError when no frame, or fewer than the container announced, decoded."""
+        """VideoError when no frame, or fewer than the container announced, or too few whole frames decoded."""
         expected = self.info.frame_count_hint
+        if decoded and 2 * len(self.damaged) > decoded:
+            raise VideoError(f"{self.path}: {len(self.damaged)} of {decoded} frames cannot be decoded or have "
+                             "another size; the file is corrupt, re-copy or re-record it")
         if decoded == 0:
             raise VideoError(f"{self.path}: no frame could be decoded (decoding failed at frame 0); the file is corrupt or truncated")
         if expected and decoded < expected:

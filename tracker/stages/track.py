@@ -17,6 +17,8 @@ again:
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -224,20 +226,32 @@ def scan_video(
             progress(len(batch))
         batch.clear()
 
+    pending = 0  # missing frames before the first whole one
     with VideoReader(path) as reader:
-        for index, grey in reader.frames():
+        for index, grey in reader.frames(missing_ok=True):
+            if grey is None and panel is None:
+                pending += 1
+                continue
             if panel is None:
                 shape = grey.shape
                 panel = _find_panel(grey, path)
                 mask = panel_mask(grey.shape, panel)
                 lights = LightReader(panel)  # samples the lamps now, decodes them all at the end
+                batch.extend(np.zeros(shape, np.uint8) for _ in range(pending))
+                for blank in batch:
+                    lights.add(blank)
+            # A missing frame is a black one here: no lamp reads, no blob; it is flagged below.
+            grey = np.zeros(shape, np.uint8) if grey is None else grey
             lights.add(grey)
             batch.append(grey)  # each frame the reader yields is a new array
-            if len(batch) == _BLOB_BATCH:
+            if len(batch) >= _BLOB_BATCH:
                 detect()
+        damaged = dict(reader.damaged)
     if batch:
         detect()
-    timeline = _build_timeline(lights.readings() if lights is not None else [], path)
+    timeline = _mark_damaged(_build_timeline(lights.readings() if lights is not None else [], path), damaged)
+    for index, why in sorted(damaged.items()):
+        log.debug("%s: frame %d of %s %s: missing", camera, index, path, why)
     log.info("%s: %d frames; lights read, lamp radius %.1f px; %s", camera, len(offsets) - 1, panel.radius,
              "; ".join(_segment_text(fit) for fit in timeline.segments))
     return Scan(
@@ -251,6 +265,18 @@ def scan_video(
         diameter=np.concatenate(diameter) if diameter else np.empty(0),
         peak=np.concatenate(peak) if peak else np.empty(0),
     )
+
+
+def _mark_damaged(timeline: Timeline, damaged: dict[int, str]) -> Timeline:
+    """``timeline`` with the frames that did not decode flagged ``damaged`` (confidence 0)."""
+    if not damaged:
+        return timeline
+    frames = np.array(sorted(damaged))
+    flag = timeline.flag.astype(object)
+    flag[frames] = "damaged"
+    confidence = timeline.confidence.copy()
+    confidence[frames] = 0.0
+    return dataclasses.replace(timeline, flag=flag.astype(str), confidence=confidence)
 
 
 def _segment_text(fit) -> str:
@@ -420,6 +446,7 @@ def track_targets(
     targets (e.g. the control points when a calibration frame is tracked).
     """
     timeline = scan.timeline
+    clock = _tracking_clock(timeline.time)
     detections = []
     for i in frames:
         rows = slice(scan.offsets[i], scan.offsets[i + 1])
@@ -428,11 +455,30 @@ def track_targets(
             keep = np.linalg.norm(uv[:, None, :] - exclude[None, :, :], axis=2).min(axis=1) > exclude_radius_px
             uv, diameter, peak = uv[keep], diameter[keep], peak[keep]
         # The blobs' sizes let the tracker tell two targets' images merged into one.
-        detections.append(FrameDetections(frame=int(i), time=float(timeline.time[i]), uv=uv,
+        detections.append(FrameDetections(frame=int(i), time=float(clock[i]), uv=uv,
                                           diameter=diameter, peak=peak))
     frame_set = {int(i) for i in frames}
     manual = [m for m in manual if m.frame in frame_set]
-    return link(detections, params.tracking, manual=manual)
+    tracks = link(detections, params.tracking, manual=manual)
+    # Positions in untimed frames are kept (a person reads them in tracks2d.csv), without a time.
+    untimed = ~np.isfinite(timeline.time[tracks.frame]) if len(tracks) else np.zeros(0, bool)
+    if untimed.any():
+        tracks = dataclasses.replace(tracks, time=np.where(untimed, np.nan, tracks.time))
+    return tracks
+
+
+def _tracking_clock(time: np.ndarray) -> np.ndarray:
+    """Frame times for the tracker's steps: the timeline's, and for an untimed frame one interpolated by frame number.
+
+    The tracker needs a step between frames; a frame whose time is not
+    established (between two segments) gets one from its neighbours for
+    that use only — its rows leave the tracker without a time.
+    """
+    known = np.isfinite(time)
+    if known.all() or not known.any():
+        return time
+    frames = np.arange(len(time))
+    return np.where(known, time, np.interp(frames, frames[known], time[known]))
 
 
 def control_point_rows(
