@@ -7,7 +7,6 @@ image; the checks are on the files the server writes.
 
 import csv
 import io
-import shutil
 import threading
 from pathlib import Path
 

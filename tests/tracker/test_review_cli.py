@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 from tracker.cli import main
 from tracker.review.record import read_run_record

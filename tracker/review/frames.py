@@ -32,7 +32,6 @@ import bisect
 import logging
 import threading
 from collections import OrderedDict
-from pathlib import Path
 
 import cv2
 import numpy as np
