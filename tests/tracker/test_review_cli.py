@@ -121,3 +121,18 @@ def test_prints_its_address_and_stops_cleanly_on_ctrl_c(review_copy):
     finally:
         process.kill()
     assert process.returncode == 0 and "Traceback" not in err and out == ""
+
+
+def test_a_rerun_keeps_the_runs_inputs_and_options(review_copy):
+    from tracker.review.record import process_options
+
+    folder, truth = review_copy
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["options"] = {"time_step_s": 0.02, "cutoff_hz": 0, "time_matching": "linear"}
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    record = read_run_record(folder)
+    options = process_options(record, folder / "corrections.csv")
+    assert options.videos == tuple(Path(p) for p in truth.video_paths)
+    assert (options.reconstruct.time_step_s, options.reconstruct.cutoff_hz, options.reconstruct.method) == (0.02, 0, "linear")
+    rows = [line for line in (folder / "corrections.csv").read_text().splitlines()[1:] if line]
+    assert options.jca is not None and len(options.corrections) == len(rows) > 0

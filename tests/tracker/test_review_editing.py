@@ -58,8 +58,8 @@ def test_hide_remove_and_restore_round_trip_to_the_original_bytes(file):
     assert file.read_text() == ORIGINAL
     removed = e.remove("cam1", 8, "A")
     assert "cam1,8,A" not in file.read_text()
-    e.restore("cam1", 8, "A", removed)  # an undo of a removal appends the row again
-    assert sorted(file.read_text().splitlines()) == sorted(ORIGINAL.splitlines())
+    e.restore("cam1", 8, "A", removed)  # an undo of a removal puts the row back in its place
+    assert file.read_text() == ORIGINAL
 
 
 def test_the_file_is_created_with_its_header(tmp_path):

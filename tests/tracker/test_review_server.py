@@ -168,6 +168,20 @@ def test_malformed_edits_are_400_and_change_nothing(served, body):
     assert (folder / "corrections.csv").read_bytes() == before
 
 
+def test_remove_deletes_the_row_and_undo_puts_it_back(served):
+    review, folder, _ = served
+    path = folder / "corrections.csv"
+    original = path.read_text()
+    first = original.splitlines()[1]  # the run's own row naming a target
+    camera, frame, target = first.split(",")[:3]
+    status, result = request(review, "/api/edit", {"client": "t", "op": "remove", "camera": camera,
+                                                   "frame": int(frame), "target": target})
+    assert status == 200 and first not in path.read_text().splitlines()
+    assert len(result["corrections"]) == len(original.splitlines()) - 2
+    request(review, "/api/undo", {"client": "t"})
+    assert path.read_text() == original  # back in its place
+
+
 def test_each_tab_undoes_its_own_edits_only(served):
     review, folder, _ = served
     path = folder / "corrections.csv"

@@ -48,8 +48,9 @@ class EditError(CorrectionsError):
 class Row:
     """One camera/frame/target row: ``uv`` in pixels, or None for "not visible".
 
-    ``written`` is the line as it stands in the file, for a row read from it
-    (an undo puts back those very characters).
+    ``written`` is the line as it stands in the file and ``line`` its index
+    among the file's lines, for a row read from it (an undo puts back those
+    very characters at that place).
     """
 
     camera: str
@@ -57,6 +58,7 @@ class Row:
     target: str
     uv: tuple[float, float] | None
     written: str = field(default="", compare=False)
+    line: int = field(default=-1, compare=False)
 
     def text(self) -> str:
         """The row as a line of the file: as written, or with pixels to 0.001 px."""
@@ -190,7 +192,9 @@ class CorrectionsEditor:
             lines = self._text().splitlines()
             found, old = self._find(lines, camera, frame, target)
             if found is None:
-                if new is not None:
+                if new is not None and new.line >= 0:  # a removed row put back where it was
+                    lines.insert(min(new.line, len(lines)), new.text())
+                elif new is not None:
                     lines.append(new.text())
             elif new is None:
                 del lines[found]
@@ -215,7 +219,7 @@ class CorrectionsEditor:
                 continue
             if self._resolve(cells[0]) == camera and int(cells[1]) == frame and cells[2] == target:
                 uv = (float(cells[3]), float(cells[4])) if cells[3] else None
-                return index, Row(camera, frame, target, uv, written=line)
+                return index, Row(camera, frame, target, uv, written=line, line=index)
         return None, None
 
     def _file_lock(self):
