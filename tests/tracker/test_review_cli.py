@@ -93,6 +93,12 @@ def test_a_port_in_use(capsys, review_copy):
     assert status == 2 and f"127.0.0.1:{port}" in err and "--port" in err
 
 
+def test_a_port_that_is_not_one(capsys, review_copy):
+    folder, _ = review_copy
+    status, err = run(capsys, folder, "--port", 70000)
+    assert status == 2 and "--port 70000 is not a port" in err
+
+
 def test_a_corrections_file_that_cannot_be_written(capsys, review_copy, tmp_path):
     folder, _ = review_copy
     before = snapshot(folder)

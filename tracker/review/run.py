@@ -112,6 +112,8 @@ def open_review(folder: Path, *, port: int = 0, corrections: Path | None = None,
         One line saying what is wrong and what to do.
     """
     folder = Path(folder)
+    if not 0 <= int(port) <= 65535:
+        raise ReviewError(f"--port {port} is not a port (1–65535); give another, or none for a free one")
     record = read_run_record(folder)
     check_videos(record)
     stack = contextlib.ExitStack()
