@@ -2,7 +2,7 @@
 
     cine3d process VIDEO1 VIDEO2 [VIDEO ...] --out DIR [options]
     cine3d track VIDEO --out DIR [--structure S.csv] [--corrections C.csv]
-    cine3d demo [--out DIR]
+    cine3d demo [--out DIR] [--size full|small] [--scene standard|realistic] [--seed N]
     cine3d review DIR [--port N] [--no-browser] [--corrections FILE]
 
 A user's mistake (a :class:`~solver.errors.Cine3dError`) prints one line
@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help="output folder (default: ./cine3d-demo)")
     demo.add_argument("--size", choices=("full", "small"), default="full",
                       help="full: 1280×1024 cameras; small: a quick 320×256 run")
+    demo.add_argument("--scene", choices=("standard", "realistic"), default="standard",
+                      help="standard: the idealized render; realistic: the same trial filmed in a lab room "
+                           "(posters, clutter, limbs, flicker, noise, MJPEG quality 65)")
+    demo.add_argument("--seed", type=int, default=0, metavar="N",
+                      help="seed of the render (views, room, clutter, noise; default 0)")
     _common(demo)
 
     review = commands.add_parser("review", help="a local page to look at a processed trial and fix it")
