@@ -20,6 +20,10 @@ _EXPORTS = {
     "LensFit": "solver.distortion",
     "calibrate_distorted": "solver.distortion",
     "fit_lens": "solver.distortion",
+    # epipolar geometry of two DLT cameras
+    "distance_to_line": "solver.epipolar",
+    "epipolar_line": "solver.epipolar",
+    "fundamental_matrix": "solver.epipolar",
     # errors
     "CalibrationError": "solver.errors",
     "Cine3dError": "solver.errors",

@@ -265,17 +265,53 @@ class VideoReader:
                             yield index, None
                             index += 1
                         ok, frame = True, failed[1]
-                    if frame.ndim == 3:
-                        frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-                    elif self._luma and frame.shape[0] > self.info.height:
-                        frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
-                    if self._stretch:
-                        frame = _stretch_limited(frame)
-                    yield index, self._checked(frame, index)
+                    yield index, self._checked(self._to_grey(frame), index)
                     index += 1
             finally:
                 capture.release()
         self._check_count(index)
+
+    def _to_grey(self, frame: np.ndarray) -> np.ndarray:
+        """A decoded (not MJPG) frame as grey: the one conversion of :meth:`frames` and :meth:`read_grey`."""
+        if frame.ndim == 3:
+            return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if self._luma and frame.shape[0] > self.info.height:
+            frame = frame[: self.info.height]  # planar YUV buffer: luma rows first
+        return _stretch_limited(frame) if self._stretch else frame
+
+    def open_capture(self) -> cv2.VideoCapture:
+        """A capture at the file's start, in the mode :meth:`read_grey` reads.
+
+        For MJPG it returns each frame's coded JPEG undecoded; otherwise
+        decoded frames (luma planes where the reader takes them as they are).
+        """
+        return self._open(packets=self._jpeg)
+
+    def read_grey(self, capture: cv2.VideoCapture, index: int) -> np.ndarray | None:
+        """The next frame of ``capture`` (from :meth:`open_capture`) as grey, or None when it does not decode.
+
+        The conversion :meth:`frames` applies, so a caller that positions a
+        capture itself (``CAP_PROP_POS_FRAMES``) gets the same bytes as the
+        sequential decode. MJPG: the frame's JPEG decoded to grey by libjpeg.
+
+        Raises
+        ------
+        VideoError
+            If the frame has another size than the video (``index`` names it).
+        """
+        ok, frame = capture.read()
+        if not ok or frame is None or frame.size == 0:
+            return None
+        if self._jpeg:
+            frame = cv2.imdecode(frame.reshape(-1), cv2.IMREAD_GRAYSCALE)
+            if frame is None:
+                return None
+        else:
+            frame = self._to_grey(frame)
+        if frame.shape != (self.info.height, self.info.width):
+            raise VideoError(f"{self.path}: frame {index} is {frame.shape[1]}x{frame.shape[0]} px, the video is "
+                             f"{self.info.width}x{self.info.height}; the file is corrupt")
+        return frame
 
     def _skip_failed(self, capture: cv2.VideoCapture, index: int):
         """After a failed read at ``index``: (frames that failed, the next frame) if decoding resumes, else None.
