@@ -80,7 +80,8 @@ def identify_control_points(
         Frame number for the suggested corrections rows.
     min_matched : int, optional
         Fewest matched control points accepted (manual points count); default
-        ``min(7, M)``. Six points leave one redundant equation, so almost any
+        ``min(7, M)``, and ``min(9, M)`` among more than ``M + 6`` candidates.
+        Six points leave one redundant equation, so almost any
         assignment of 6 of 12 beads fits and the residual cannot tell right
         from wrong (``docs/control-points.md``); each point beyond adds two.
     n_subsets : int, default 24
@@ -175,8 +176,11 @@ def identify_control_points(
             f"gives a valid camera; check the structure file, or place at least 6 control "
             f"points in the corrections file (rows such as '{label},{frame},{names[0]},u,v')."
         )
-    rules = _Rules(max_rms_px, min_ratio, noise_floor_px,
-                   min(7, m) if min_matched is None else min_matched)
+    if min_matched is None:
+        # Among many spurious points a wrong assignment of 7 can fit by chance
+        # (seen in the benchmark); with 9 (7 redundant equations) it does not.
+        min_matched = min(m, 9) if len(points) > m + 6 else min(7, m)
+    rules = _Rules(max_rms_px, min_ratio, noise_floor_px, min_matched)
     return _decide(search, xyz, names, points, original, manual, rules, gate_px,
                    label=label, prefix=prefix, frame=frame, hint=hint)
 
@@ -244,6 +248,10 @@ def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
 #: At most this many points are left out to judge an ambiguous identification
 #: (two beads merged with a poster's spots, say).
 _MAX_LEFT_OUT = 2
+
+#: A point left out to settle an identification is left out of the calibration
+#: too when the accepted fit leaves it farther off than this (px) and 5 x RMS.
+_LEFT_OUT_PX = 2.0
 
 #: A point whose bead-likeness is below this share of the m-th best point's
 #: is not searched (a bead seen in only half the frames keeps about half).
@@ -353,7 +361,7 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
     camera = chosen.camera
     if chosen is not plain:
         far = [(int(j), float(px)) for j, px in zip(dropped, dropped_px)
-               if j >= 0 and not px <= max(1.0, 4.0 * chosen.rms)]
+               if j >= 0 and not px <= max(_LEFT_OUT_PX, 5.0 * chosen.rms)]
         for j, px in far:
             logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
                            prefix, names[j], px)
