@@ -158,10 +158,10 @@ def one_run(rng, structure, case: Scenario, **options):
     elapsed = time.perf_counter() - start
     # A bead detected far off may be kept (at its detected place) or left out.
     clean = seen & ~outlier
+    kept = outlier & found.matched
     right = (np.array_equal(found.matched[~outlier], seen[~outlier])
              and np.allclose(found.uv[clean], truth[clean], atol=6 * case.noise)
-             and (not found.matched[outlier].any()
-                  or np.allclose(found.uv[outlier], truth[outlier], atol=case.outlier_px + 2)))
+             and np.allclose(found.uv[kept], truth[kept], atol=case.outlier_px + 2))
     return ("correct" if right else "wrong"), elapsed
 
 
