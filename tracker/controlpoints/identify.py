@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from solver.dlt import DLTCamera, calibrate_dlt
+from solver.dlt import DLTCamera, calibrate_dlt, project
 from solver.errors import CalibrationError, InputError
 from tracker.controlpoints.geometry import _MIN_DLT_POINTS, _describe_differences, _similarity
 from tracker.controlpoints.results import Candidate, Identification
@@ -249,8 +249,8 @@ def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
 #: (two beads merged with a poster's spots, say).
 _MAX_LEFT_OUT = 2
 
-#: A point left out to settle an identification is left out of the calibration
-#: too when the accepted fit leaves it farther off than this (px) and 5 x RMS.
+#: A point is left out of a calibration settled by leaving points out when the
+#: others' fit leaves it farther off than this (px) and 5 x their typical residual.
 _LEFT_OUT_PX = 2.0
 
 #: A point whose bead-likeness is below this share of the m-th best point's
@@ -331,28 +331,28 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
 
     The plain rule first (the best conflicting assignment leaves at least
     ``min_ratio`` times the winner's RMS). When only the ratio fails, the
-    same rule on every candidate refitted without its worst point
-    (:func:`_leave_worst_out`): one bead detected a few pixels off then no
-    longer brings the true assignment close to a rotated one. A point that
-    fit leaves far off is left out of the calibration.
+    same rule on every candidate refitted without its worst point, then its
+    two worst (:func:`_leave_worst_out`): a bead or two detected a few pixels
+    off then no longer bring the true assignment close to a rotated one.
+    Points the accepted camera leaves far off are then left out of the
+    calibration (:func:`_without_far_points`).
     """
     m = len(names)
     scored = _score(search.assignment, search.residual2 / search.scale**2, search.valid,
                     gate_px)
     plain = _verdict(scored, search.assignment, xyz, points, rules)
-    chosen, dropped, dropped_px = plain, np.empty(0, dtype=np.intp), np.empty(0)
+    chosen, n_left_out = plain, 0
     for n_drop in range(1, _MAX_LEFT_OUT + 1):
         if chosen.problem != "ambiguous":
             break
-        robust, dropped, dropped_px = _robust_verdict(search, xyz, points, manual, rules,
-                                                      gate_px, n_drop)
+        robust = _robust_verdict(search, xyz, points, manual, rules, gate_px, n_drop)
         if robust is not None and robust.problem == "":
-            chosen = robust
+            chosen, n_left_out = robust, n_drop
     logger.info(
         "%sframe %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
         "(%d refined candidates)%s", prefix, frame, chosen.n_matched, m, chosen.camera.rms,
         chosen.runner_up_rms, len(search.assignment),
-        f" after leaving {len(dropped)} point(s) out" if chosen is not plain else "")
+        f" after leaving {n_left_out} point(s) out" if n_left_out else "")
     if chosen.problem:
         raise _refusal(plain, search.assignment, names, manual, rules, label=label,
                        prefix=prefix, frame=frame, hint=hint)
@@ -360,15 +360,7 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
     uv = chosen.uv.copy()
     camera = chosen.camera
     if chosen is not plain:
-        far = [(int(j), float(px)) for j, px in zip(dropped, dropped_px)
-               if j >= 0 and not px <= max(_LEFT_OUT_PX, 5.0 * chosen.rms)]
-        for j, px in far:
-            logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
-                           prefix, names[j], px)
-            winner[j] = -1
-            uv[j] = np.nan
-        if far:
-            camera = calibrate_dlt(xyz, uv)
+        winner, uv, camera = _without_far_points(winner, uv, camera, xyz, manual, names, prefix)
     candidates = tuple(
         Candidate(
             assignment=tuple(int(original[i]) if i >= 0 else -1 for i in search.assignment[c]),
@@ -404,6 +396,36 @@ class _Verdict:
     problem: str  # "", "few", "rms" or "ambiguous"
 
 
+def _without_far_points(winner, uv, camera, xyz, manual, names, prefix):
+    """Leave out of the calibration, one at a time, points far off the others' fit.
+
+    Used when an identification was settled by leaving points out: those the
+    camera fitted to the others leaves more than ``_LEFT_OUT_PX`` and 5 times
+    their typical (root median square) residual off (at most
+    ``_MAX_LEFT_OUT``, never a placed one) are detections of something else
+    (a bead merged with a poster's spot), not the bead.
+    """
+    winner, uv = winner.copy(), uv.copy()
+    for _ in range(_MAX_LEFT_OUT):
+        residual = np.where(manual, np.nan, camera.residuals)
+        if not np.isfinite(residual).any():
+            break
+        j = int(np.nanargmax(residual))
+        without = uv.copy()
+        without[j] = np.nan
+        others = calibrate_dlt(xyz, without)
+        off = float(np.linalg.norm(project(others, xyz[j:j + 1])[0] - uv[j]))
+        # the others' typical residual, robust to a second point off
+        typical = float(np.sqrt(np.nanmedian(others.residuals**2)))
+        if off <= max(_LEFT_OUT_PX, 5.0 * typical):
+            break
+        logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
+                       prefix, names[j], off)
+        winner[j] = -1
+        uv, camera = without, others
+    return winner, uv, camera
+
+
 def _verdict(scored, assignment, xyz, points, rules: _Rules, *, index=None, rms=None,
              spare: int = 0) -> _Verdict:
     """Apply the acceptance rule to ``scored`` (see :func:`_decide`).
@@ -436,21 +458,16 @@ def _verdict(scored, assignment, xyz, points, rules: _Rules, *, index=None, rms=
 
 
 def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules, gate_px: float,
-                    n_drop: int, top: int = 100) -> tuple[_Verdict | None, np.ndarray, np.ndarray]:
+                    n_drop: int, top: int = 100) -> _Verdict | None:
     """The acceptance rule on the best candidates refitted without their worst points.
 
     Points placed by hand (``manual``, (M,) bool) are never left out.
 
     Returns
     -------
-    verdict : _Verdict or None
+    _Verdict or None
         None when no candidate has ``n_drop`` points to spare.
-    dropped : ndarray of shape (n_drop,), int
-        The winner's points left out of its refit.
-    dropped_px : ndarray of shape (n_drop,)
-        Their residuals under the refit, px.
     """
-    none = (None, np.full(n_drop, -1), np.full(n_drop, np.nan))
     cost = np.where(search.valid, np.minimum(search.residual2, (gate_px * search.scale) ** 2)
                     .sum(axis=1), np.inf)
     index = np.argsort(cost, kind="stable")[:top]
@@ -460,7 +477,7 @@ def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules, gate_px
                                                  gate_px * search.scale, protected=manual,
                                                  n_drop=n_drop)
     if not np.isfinite(refit).any():
-        return none
+        return None
     residual_px2 = residual2 / search.scale**2
     counted = residual_px2.copy()
     rows, k = np.nonzero(dropped >= 0)
@@ -471,10 +488,8 @@ def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules, gate_px
     scored_r = replace(scored_r, footing=scored_r.footing * np.sqrt(
         n_w / max(n_w - n_drop, 1)))
     winner = scored_r.best
-    verdict = _verdict(scored_r, search.assignment, xyz, points, rules, index=index,
-                       rms=float(scored_r.footing[winner]), spare=n_drop)
-    j = dropped[winner]
-    return verdict, j, np.sqrt(residual_px2[winner, np.maximum(j, 0)])
+    return _verdict(scored_r, search.assignment, xyz, points, rules, index=index,
+                    rms=float(scored_r.footing[winner]), spare=n_drop)
 
 
 def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, label: str,
