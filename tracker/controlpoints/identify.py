@@ -251,7 +251,7 @@ _MAX_LEFT_OUT = 2
 
 #: A point is left out of a calibration settled by leaving points out when the
 #: others' fit leaves it farther off than this (px) and 5 x their typical residual.
-_LEFT_OUT_PX = 2.0
+_LEFT_OUT_PX = 3.0
 
 #: A point whose bead-likeness is below this share of the m-th best point's
 #: is not searched (a bead seen in only half the frames keeps about half).
