@@ -31,14 +31,14 @@ import numpy as np
 
 from tracker.render.panel import draw_panel
 from tracker.render.rig import draw_beads, draw_segments
-from tracker.render.room import defocus, render_room
+from tracker.render.room import defocus, floor_points, render_room
 from tracker.render.spots import draw_spots
-from tracker.render.subject import render_dynamic, target_visibility
+from tracker.render.subject import floor_shadows, render_dynamic, target_visibility
 from tracker.render.raycast import pixel_rays
 from tracker.render.motion import body_poses, target_positions
 from tracker.render.trial import RenderedFrame, _on_board, gaussian_noise
 
-__all__ = ["Optics", "clutter_rows", "flicker_level", "render_lab_camera", "static_images"]
+__all__ = ["LabCamera", "Optics", "clutter_rows", "flicker_level", "render_lab_camera", "static_images"]
 
 log = logging.getLogger(__name__)
 
@@ -172,19 +172,22 @@ def _inside(camera, path: np.ndarray, radius_px: np.ndarray) -> np.ndarray:
                       & (path[..., 1] - r >= -0.5) & (path[..., 1] + r <= camera.height - 0.5), axis=1)
 
 
-def _motion_frame(lab, index, image, rays, t_mid) -> tuple[np.ndarray, np.ndarray]:
-    """Draw the subject into ``image``; return truth uv (n, 2) px and visibility (n,)."""
+def _motion_frame(lab, index, image, rays, floor_xy, t_mid) -> tuple[np.ndarray, np.ndarray]:
+    """Draw the subject and its shadows into ``image``; return truth uv (n, 2) px and visibility (n,)."""
     scene = lab.scene
     camera = scene.cameras[index]
     instants = _exposure_samples(scene, camera, t_mid)
     centres = target_positions(scene.bodies, scene.targets, instants)  # (S, n, 3)
     radii = np.array([t.diameter_cm / 2.0 for t in scene.targets])
     bodies = scene.bodies + lab.extra_bodies
-    limb_samples = min(len(instants), _MAX_LIMB_SAMPLES)
+    # The limbs are cast at two instants only when the targets' images travel more than 2 px.
+    travel_px = len(instants) * _BLUR_STEP_PX
+    limb_samples = min(len(instants), _MAX_LIMB_SAMPLES if travel_px > 2.0 else 1)
     limb_times = instants[np.round(np.linspace(0, len(instants) - 1, limb_samples)).astype(int)]
     poses = body_poses(bodies, limb_times)
     def pose_at(k):
         return {name: (rot[k], trans[k]) for name, (rot, trans) in poses.items()}
+    floor_shadows(image, floor_xy, camera.model, lab.solids, pose_at(0), lab.floor_z)
     render_dynamic(image, camera.model, rays, lab.solids, pose_at, centres, radii, lab.pompoms, lab.light, limb_samples)
     path = camera.model.project(centres).transpose(1, 0, 2)  # (n, S, 2)
     uv = path.mean(axis=1)
@@ -212,43 +215,59 @@ def _sensor(image, optics, vignette, rng) -> np.ndarray:
     return image.astype(np.uint8)
 
 
+class LabCamera:
+    """One camera of a :class:`~tracker.render.realistic.RealisticScene`, ready to render any frame.
+
+    Making it renders the static images (room, clutter, structure) once;
+    :meth:`frame` then renders one nominal frame. Noise comes from a
+    generator seeded by ``(scene seed, camera index, frame)``, so a frame
+    does not depend on which frames were rendered before it.
+    """
+
+    def __init__(self, lab, index: int) -> None:
+        self.lab, self.index = lab, index
+        self.camera = lab.scene.cameras[index]
+        self.optics = lab.optics[index]
+        camera = self.camera
+        self.calibration_base, self.motion_base, self.clutter = static_images(lab, index)
+        self.lamp_gain = np.random.default_rng([lab.scene.seed, index, 8]).uniform(0.9, 1.1, size=(10, 4))
+        self.leds = clutter_rows(camera.model, lab.leds, camera.width, camera.height)
+        self.vignette = _vignette(camera.width, camera.height, self.optics.vignetting)
+        v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
+        self.rays = pixel_rays(camera.model, u, v)
+        self.floor_xy = floor_points(lab.room, camera.model, camera.width, camera.height)
+        self.times = camera.nominal_times()
+
+    def frame(self, nominal: int) -> RenderedFrame:
+        """Render nominal frame ``nominal`` (calibration frames first)."""
+        lab, camera, optics = self.lab, self.camera, self.optics
+        t_mid = float(self.times[nominal])
+        exposure = camera.exposure_s
+        calibration = nominal < camera.calibration_frames
+        image = (self.calibration_base if calibration else self.motion_base).copy()
+        n = len(lab.scene.targets)
+        uv, visible = np.full((n, 2), np.nan), np.zeros(n, dtype=bool)
+        if not calibration:
+            uv, visible = _motion_frame(lab, self.index, image, self.rays, self.floor_xy, t_mid)
+        image *= np.float32(flicker_level(optics, t_mid - exposure / 2, t_mid + exposure / 2))
+        if (np.floor((t_mid + lab.blink_phase) / lab.blink_period_s * 2.0) % 2) == 0:
+            _draw_clutter(image, self.leds)
+        draw_panel(image, camera.panel_corners, t_mid - exposure / 2, t_mid + exposure / 2, gain=self.lamp_gain)
+        rng = np.random.default_rng([lab.scene.seed, self.index, 9, int(nominal)])
+        return RenderedFrame(int(nominal), t_mid, bool(calibration), _sensor(image, optics, self.vignette, rng), uv, visible)
+
+
 def render_lab_camera(lab, index: int):
     """Render one camera of a :class:`~tracker.render.realistic.RealisticScene` in file order.
 
     Yields
     ------
     RenderedFrame
+        Dropped frames are skipped, duplicated ones yielded twice.
     """
-    scene = lab.scene
-    camera = scene.cameras[index]
-    optics = lab.optics[index]
-    rng = np.random.default_rng([scene.seed, index, 8])
-    calibration_base, motion_base, _ = static_images(lab, index)
-    lamp_gain = rng.uniform(0.9, 1.1, size=(10, 4))
-    leds = clutter_rows(camera.model, lab.leds, camera.width, camera.height)
-    vignette = _vignette(camera.width, camera.height, optics.vignetting)
-    v, u = np.mgrid[0:camera.height, 0:camera.width].astype(np.float32)
-    rays = pixel_rays(camera.model, u, v)
-    times = camera.nominal_times()
-    exposure = camera.exposure_s
-    n = len(scene.targets)
-    rendered: dict[int, RenderedFrame] = {}
-    for nominal in camera.file_order():
-        if nominal in rendered:
-            yield rendered.pop(nominal)
-            continue
-        t_mid = float(times[nominal])
-        calibration = nominal < camera.calibration_frames
-        image = (calibration_base if calibration else motion_base).copy()
-        uv, visible = np.full((n, 2), np.nan), np.zeros(n, dtype=bool)
-        if not calibration:
-            uv, visible = _motion_frame(lab, index, image, rays, t_mid)
-        image *= np.float32(flicker_level(optics, t_mid - exposure / 2, t_mid + exposure / 2))
-        on = (np.floor((t_mid + lab.blink_phase) / lab.blink_period_s * 2.0) % 2) == 0
-        if on:
-            _draw_clutter(image, leds)
-        draw_panel(image, camera.panel_corners, t_mid - exposure / 2, t_mid + exposure / 2, gain=lamp_gain)
-        frame = RenderedFrame(int(nominal), t_mid, bool(calibration), _sensor(image, optics, vignette, rng), uv, visible)
-        if nominal in camera.duplicated_frames:
-            rendered[nominal] = frame
-        yield frame
+    camera = LabCamera(lab, index)
+    previous = None
+    for nominal in camera.camera.file_order():
+        if previous is None or previous.nominal_index != nominal:
+            previous = camera.frame(int(nominal))
+        yield previous

@@ -11,6 +11,7 @@ caller to the pixels a solid can cover (:func:`solid_bounds`).
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -62,27 +63,53 @@ class Solid:
             raise InputError(f"Solid on {self.body}: semi-axes must be > 0 cm, got {self.semi_axes}")
 
 
-def fit_semi_axis(point, centre, semi_axes, axis: int) -> float:
-    """The semi-axis along ``axis`` that puts ``point`` on an ellipsoid's surface.
+@functools.lru_cache(maxsize=1)
+def _unit_sphere() -> np.ndarray:
+    """Points of the unit sphere every 2° of latitude and longitude, (N, 3)."""
+    theta, phi = np.meshgrid(np.linspace(0, np.pi, 91), np.linspace(-np.pi, np.pi, 181), indexing="ij")
+    return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1).reshape(-1, 3)
+
+
+def _distance_to_ellipsoid(point: np.ndarray, centre: np.ndarray, semi_axes: np.ndarray) -> float:
+    """Distance from an outside point to an ellipsoid's surface, cm (the surface sampled every 2°)."""
+    surface = _unit_sphere() * semi_axes + centre
+    return float(np.sqrt(((surface - point) ** 2).sum(axis=-1).min()))
+
+
+def fit_semi_axis(point, centre, semi_axes, axis: int, distance: float) -> float:
+    """The semi-axis along ``axis`` that puts an ellipsoid's surface ``distance`` from ``point``.
+
+    Used to rest a pom-pom of radius ``distance`` centred at ``point`` on a
+    shoe: the surface touches its sphere without cutting it.
 
     Parameters
     ----------
     point, centre : array_like of shape (3,)
-        cm, body frame.
+        cm, body frame; ``point`` outside the ellipsoid.
     semi_axes : array_like of shape (3,)
-        The other two semi-axes are used; the one at ``axis`` is solved for.
+        The other two semi-axes are kept; the one at ``axis`` is solved for.
     axis : int
+    distance : float
+        cm.
 
     Returns
     -------
     float
-        cm.
+        cm (bisection to 1e-4 cm).
     """
-    q = (np.asarray(point, float) - np.asarray(centre, float)) / np.asarray(semi_axes, float)
-    rest = 1.0 - (np.sum(q**2) - q[axis] ** 2)
-    if rest <= 0:
-        raise InputError("fit_semi_axis: the point is outside the reach of the other two semi-axes")
-    return float(abs(point[axis] - centre[axis]) / np.sqrt(rest))
+    point, centre = np.asarray(point, float), np.asarray(centre, float)
+    semi = np.asarray(semi_axes, float).copy()
+    low, high = 0.05, 100.0
+    for _ in range(40):
+        semi[axis] = (low + high) / 2.0
+        inside = np.sum(((point - centre) / semi) ** 2) < 1.0
+        if inside or _distance_to_ellipsoid(point, centre, semi) < distance:
+            high = semi[axis]
+        else:
+            low = semi[axis]
+        if high - low < 1e-4:
+            break
+    return float(low)
 
 
 def pixel_rays(model, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
@@ -163,12 +190,9 @@ def intersect(solid: Solid, rotation, translation, origin, dirs) -> tuple[np.nda
     return t, normal
 
 
-def solid_bounds(solid: Solid, rotation, translation, model) -> np.ndarray:
-    """Image bounding box of a solid in a pose: ``(u_min, v_min, u_max, v_max)`` px (NaN if behind).
-
-    The eight corners of the solid's body-frame box are projected (a
-    cylinder's box spans its ``z_range``, clipped to ±200 cm).
-    """
+@functools.lru_cache(maxsize=256)
+def _box_corners(solid: Solid) -> np.ndarray:
+    """The 8 corners of a solid's body-frame box (a cylinder's spans its ``z_range``, clipped to ±200 cm)."""
     half = np.asarray(solid.semi_axes, dtype=float).copy()
     centre = np.asarray(solid.centre, dtype=float).copy()
     if solid.kind == "cylinder":
@@ -176,7 +200,16 @@ def solid_bounds(solid: Solid, rotation, translation, model) -> np.ndarray:
         centre[2], half[2] = (lo + hi) / 2.0, (hi - lo) / 2.0
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
     corners = centre + signs * half
-    world = corners @ np.asarray(rotation, float).T + translation
+    corners.flags.writeable = False
+    return corners
+
+
+def solid_bounds(solid: Solid, rotation, translation, model) -> np.ndarray:
+    """Image bounding box of a solid in a pose: ``(u_min, v_min, u_max, v_max)`` px (NaN if behind).
+
+    The eight corners of the solid's body-frame box are projected.
+    """
+    world = _box_corners(solid) @ np.asarray(rotation, float).T + translation
     uv = model.project(world)
     if not np.all(np.isfinite(uv)):
         return np.full(4, np.nan)

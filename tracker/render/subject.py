@@ -16,6 +16,7 @@ does not move its centroid (harmonic 1 would).
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -23,12 +24,13 @@ import numpy as np
 
 from tracker.render.raycast import Solid, fit_semi_axis, intersect, segment_blocked, solid_bounds
 
-__all__ = ["PomPom", "subject_solids", "occluder_solids", "render_dynamic", "target_visibility"]
+__all__ = ["PomPom", "subject_solids", "occluder_solids", "floor_shadows", "render_dynamic", "target_visibility"]
 
 log = logging.getLogger(__name__)
 
 SKIN_ALBEDO = 0.5
 SHOE_ALBEDO = 0.07
+SOLE_ALBEDO = 0.45
 _RIM_POINTS = 8
 _RIM_FRACTION = 0.97
 
@@ -60,12 +62,13 @@ class PomPom:
         return cls(rng.uniform(0.02, 0.06, 6), rng.uniform(0, 2 * np.pi, 6), rng.uniform(0, 2 * np.pi, 3), float(rng.uniform(0.88, 0.97)))
 
 
+@functools.lru_cache(maxsize=8)
 def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[Solid, ...]:
-    """Shank, calf, knee, thigh, shoe and shoe collar sized so that the standard targets sit tangent on them.
+    """Shank, calf, knee, shorts, shoe, sole and shoe collar sized so that the standard targets sit tangent on them.
 
     Parameters
     ----------
-    targets : sequence of Target
+    targets : tuple of Target
         The six targets A–F of :func:`tracker.render.standard.standard_trial`
         (A, B, C on the foot; D, E, F on the shank).
 
@@ -80,19 +83,18 @@ def subject_solids(targets, foot: str = "foot", shank: str = "shank") -> tuple[S
     # Shank: elliptic cylinder on the tibial axis; D, E on its posterior skin, F on the lateral.
     shank_ax = (-d[0] - r["D"], f[1] - r["F"], 1.0)
     shoe_centre = np.array([5.0, 0.0, a[2]])
-    shoe_x = shoe_centre[0] - a[0] - r["A"]
-    shoe_semi = [shoe_x, 1.0, 3.6]
-    c_skin = c - np.array([0.0, r["C"], 0.0])
-    shoe_semi[1] = fit_semi_axis(c_skin, shoe_centre, shoe_semi, 1)
-    collar_centre = np.array([b[0] + 4.5, 0.0, b[2] - 2.0])
+    shoe_semi = [shoe_centre[0] - a[0] - r["A"], 3.0, 3.6]
+    shoe_semi[1] = fit_semi_axis(c, shoe_centre, shoe_semi, 1, r["C"])
+    collar_centre = np.array([b[0] + 4.5, 0.0, b[2]])
     collar_semi = [1.0, shoe_semi[1] * 0.92, 5.0]
-    collar_semi[0] = fit_semi_axis(b + np.array([r["B"], 0.0, 0.0]), collar_centre, collar_semi, 0)
+    collar_semi[0] = fit_semi_axis(b, collar_centre, collar_semi, 0, r["B"])
     return (
         Solid(shank, "cylinder", (0.0, 0.0, 0.0), shank_ax, (1.0, 30.0), SKIN_ALBEDO, 0.06),
         Solid(shank, "ellipsoid", (0.6, 0.0, 33.0), (shank_ax[0] + 1.8, shank_ax[1] + 1.6, 14.5), albedo=SKIN_ALBEDO, texture=0.06),
         Solid(shank, "ellipsoid", (0.8, 0.0, 47.0), (shank_ax[0] + 2.2, shank_ax[1] + 2.4, 6.0), albedo=SKIN_ALBEDO, texture=0.06),
-        Solid(shank, "cylinder", (1.0, 0.0, 0.0), (shank_ax[0] + 3.6, shank_ax[1] + 3.4, 1.0), (48.0, 100.0), 0.16, 0.2),  # dark shorts
+        Solid(shank, "cylinder", (1.0, 0.0, 0.0), (shank_ax[0] + 3.6, shank_ax[1] + 3.4, 1.0), (48.0, 100.0), 0.16, 0.08),  # dark shorts
         Solid(foot, "ellipsoid", tuple(shoe_centre), tuple(shoe_semi), albedo=SHOE_ALBEDO, texture=0.25),
+        Solid(foot, "ellipsoid", (shoe_centre[0], 0.0, shoe_centre[2] - 2.9), (shoe_semi[0] + 0.3, shoe_semi[1] + 0.25, 1.1), albedo=SOLE_ALBEDO, texture=0.1),
         Solid(foot, "ellipsoid", tuple(collar_centre), tuple(collar_semi), albedo=SHOE_ALBEDO, texture=0.25),
     )
 
@@ -103,10 +105,52 @@ def occluder_solids(body: str) -> tuple[Solid, ...]:
         Solid(body, "cylinder", (0.0, 0.0, 0.0), (3.6, 3.0, 1.0), (1.0, 30.0), SKIN_ALBEDO * 0.9, 0.06),
         Solid(body, "ellipsoid", (0.6, 0.0, 33.0), (5.4, 4.6, 14.5), albedo=SKIN_ALBEDO * 0.9, texture=0.06),
         Solid(body, "ellipsoid", (0.8, 0.0, 47.0), (5.8, 5.4, 6.0), albedo=SKIN_ALBEDO * 0.9, texture=0.06),
-        Solid(body, "cylinder", (1.0, 0.0, 0.0), (7.2, 6.4, 1.0), (48.0, 100.0), 0.16, 0.2),
+        Solid(body, "cylinder", (1.0, 0.0, 0.0), (7.2, 6.4, 1.0), (48.0, 100.0), 0.16, 0.08),
         Solid(body, "ellipsoid", (5.0, 0.0, -6.0), (12.0, 4.3, 3.8), albedo=SHOE_ALBEDO, texture=0.25),
+        Solid(body, "ellipsoid", (5.0, 0.0, -9.0), (12.3, 4.55, 1.1), albedo=SOLE_ALBEDO, texture=0.1),
         Solid(body, "ellipsoid", (-2.0, 0.0, -1.5), (4.5, 4.0, 5.0), albedo=SHOE_ALBEDO, texture=0.25),
     )
+
+
+def floor_shadows(image, floor_xy, model, solids, poses, floor_z: float) -> None:
+    """Darken the floor under each shoe in place: a soft elliptical shadow, fainter and wider with height.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), float32
+    floor_xy : ndarray of shape (H, W, 2)
+        Floor point seen at each pixel, cm (NaN where the floor is not seen).
+    model : camera model
+    solids : sequence of Solid
+        The shoes are the ellipsoids longer than 8 cm with :data:`SHOE_ALBEDO`.
+    poses : dict
+        ``{body: (R, p)}`` at the instant.
+    floor_z : float
+        cm.
+    """
+    height, width = image.shape
+    for solid in solids:
+        if solid.kind != "ellipsoid" or solid.albedo != SHOE_ALBEDO or solid.semi_axes[0] < 8.0:
+            continue
+        rotation, translation = poses[solid.body]
+        centre = rotation @ np.asarray(solid.centre) + translation
+        lift = max(float(centre[2] - solid.semi_axes[2] - floor_z), 0.0)
+        along = rotation[:2, 0] / max(np.linalg.norm(rotation[:2, 0]), 1e-9)
+        across = np.array([-along[1], along[0]])
+        size = np.array(solid.semi_axes[:2]) + 0.35 * lift + 1.5
+        corners = [centre[:2] + 2.5 * (a * size[0] * along + b * size[1] * across) for a in (-1, 1) for b in (-1, 1)]
+        uv = model.project(np.column_stack([corners, np.full(4, floor_z)]))
+        if not np.all(np.isfinite(uv)):
+            continue
+        u0, v0 = np.maximum(np.floor(uv.min(axis=0)).astype(int), 0)
+        u1, v1 = np.minimum(np.ceil(uv.max(axis=0)).astype(int) + 1, [width, height])
+        if u0 >= u1 or v0 >= v1:
+            continue
+        offset = floor_xy[v0:v1, u0:u1] - centre[:2]
+        q = (offset @ along / size[0]) ** 2 + (offset @ across / size[1]) ** 2
+        strength = 0.6 * np.exp(-lift / 35.0)
+        shade = 1.0 - strength * np.exp(-1.5 * np.nan_to_num(q, nan=np.inf))
+        image[v0:v1, u0:u1] *= shade.astype(np.float32)
 
 
 def _texture(points: np.ndarray, amplitude: float) -> np.ndarray:

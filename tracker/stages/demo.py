@@ -1,4 +1,10 @@
-"""``cine3d demo``: render the standard trial, process it, say how close it came.
+"""``cine3d demo``: render a trial, process it, say how close it came.
+
+``--scene standard`` (default) renders the standard trial, ``--scene
+realistic`` the same trial filmed in a lab room
+(:func:`tracker.render.realistic_trial`: posters and clutter, a bare leg and
+a dark shoe, a second leg passing in front of one camera, mains flicker,
+noise, MJPEG at quality 65).
 
 The standard trial (:func:`tracker.render.standard_trial`): two
 unsynchronized cameras at different rates, the calibration sequence then the
@@ -18,6 +24,7 @@ import numpy as np
 
 from solver.jca import ankle_angles
 from tracker.corrections import read_corrections
+from tracker.errors import InputError
 from tracker.formats.atomic import atomic_write_text
 from tracker.formats.jca_toml import read_jca_toml
 from tracker.stages.checks import outside_volume
@@ -26,7 +33,7 @@ from tracker.stages.workers import spare_cores, worker_pool
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DemoComparison", "compare_with_truth", "write_demo_inputs", "run_demo"]
+__all__ = ["DemoComparison", "compare_with_truth", "write_demo_inputs", "render_demo_trial", "run_demo"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,8 @@ class DemoComparison:
     angle_rms_deg : dict
         ``{angle: RMS difference}`` of the filtered angles from the angles
         of the true trajectories.
+    unknown : tuple of str
+        Reported targets the render does not have (not scored).
     """
 
     rms_error: float
@@ -57,6 +66,7 @@ class DemoComparison:
     coverage: float
     invented: int
     angle_rms_deg: dict
+    unknown: tuple = ()
 
 
 def _rms(values: np.ndarray) -> float:
@@ -82,17 +92,20 @@ def _seen_by_two(truth, times: np.ndarray) -> np.ndarray:
 
 
 def compare_with_truth(result, truth, structure, jca=None) -> DemoComparison:
-    """Compare a ``process`` result with the render's truth."""
+    """Compare a ``process`` result with the render's truth (targets the render does not have are listed, not scored)."""
     points = result.points
-    order = [truth.target_names.index(n) for n in points.names]
+    known = [p for p, n in enumerate(points.names) if n in truth.target_names]
+    names = tuple(points.names[p] for p in known)
+    order = [truth.target_names.index(n) for n in names]
     true = truth.target_positions(points.times)[:, order, :]
-    error = np.linalg.norm(points.points - true, axis=2)  # (T, P)
+    measured = points.points[:, known, :]
+    error = np.linalg.norm(measured - true, axis=2)  # (T, P)
     inside = outside_volume(true, structure) == 0
     seen = _seen_by_two(truth, points.times)[:, order]
-    has = np.isfinite(points.points[..., 0])
+    has = np.isfinite(measured[..., 0])
     angle_rms = {}
     if jca is not None and result.angles is not None:
-        names = list(points.names)
+        names = list(names)
         foot = true[:, [names.index(jca.roles[r]) for r in "ABC"]]
         shank = true[:, [names.index(jca.roles[r]) for r in "DEF"]]
         true_angles = ankle_angles(foot, shank, jca.params)
@@ -101,10 +114,11 @@ def compare_with_truth(result, truth, structure, jca=None) -> DemoComparison:
     return DemoComparison(
         rms_error=_rms(error[inside]),
         rms_error_all=_rms(error),
-        per_target={n: _rms(error[:, p]) for p, n in enumerate(points.names)},
+        per_target={n: _rms(error[:, p]) for p, n in enumerate(names)},
         coverage=float(has[seen].mean()) if seen.any() else float("nan"),
         invented=int((has & ~seen).sum()),
         angle_rms_deg=angle_rms,
+        unknown=tuple(n for n in points.names if n not in truth.target_names),
     )
 
 
@@ -138,24 +152,53 @@ def write_demo_inputs(folder: Path, truth) -> tuple[Path, Path]:
     return corrections, jca_path
 
 
-def run_demo(out: Path, *, size: str = "full", show_progress: bool = True) -> str:
-    """Render the standard trial into ``out/videos``, process it into ``out``.
+def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed: int = 0, show_progress: bool = False):
+    """Render the demo's trial into ``videos``; return its :class:`~tracker.render.TrialTruth`.
+
+    Parameters
+    ----------
+    videos : Path
+    size : {"full", "small"}
+    scene : {"standard", "realistic"}
+    seed : int
+    show_progress : bool
+    """
+    from tracker.render import realistic_trial, render_realistic_trial, render_trial, standard_trial
+
+    log.info("rendering the %s trial (%s, seed %d) into %s", scene, size, seed, videos)
+    if scene == "realistic":
+        return render_realistic_trial(realistic_trial(seed, size), videos, show_progress=show_progress)
+    if scene != "standard":
+        raise InputError(f"demo: unknown scene {scene!r}; use 'standard' or 'realistic'")
+    # MJPG: what lab cameras write; decodes ~8x faster than FFV1.
+    return render_trial(standard_trial(size, seed=seed, codec="MJPG"), videos, show_progress=show_progress)
+
+
+def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene: str = "standard", seed: int = 0) -> str:
+    """Render the demo's trial into ``out/videos``, process it into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+    size : {"full", "small"}
+    show_progress : bool
+    scene : {"standard", "realistic"}
+        Which trial (:func:`render_demo_trial`).
+    seed : int
+        Seed of the render.
 
     Returns
     -------
     str
         What to tell the user: where everything is and how close it came.
     """
-    from tracker.render import render_trial, standard_trial
     from tracker.trial import TrialFolder
 
     trial = TrialFolder(out)
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
-    scene = standard_trial(size, codec="MJPG")  # what lab cameras write; decodes ~8x faster than FFV1
-    with worker_pool(spare_cores(len(scene.cameras))) as pool:  # the workers import while the trial renders
-        log.info("rendering the standard trial (%s) into %s", size, videos)
-        truth = render_trial(scene, videos, show_progress=show_progress)
+    with worker_pool(spare_cores(2)) as pool:  # the workers import while the trial renders
+        truth = render_demo_trial(videos, size=size, scene=scene, seed=seed, show_progress=show_progress)
         corrections_path, jca_path = write_demo_inputs(out, truth)
         jca = read_jca_toml(jca_path)
         options = ProcessOptions(
@@ -165,7 +208,7 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True) -> st
             jca=jca,
             show_progress=show_progress,
         )
-        result = run_process(options, trial, pool=pool)
+        result = run_process(options, trial, pool=pool, command="demo")
     comparison = compare_with_truth(result, truth, options.structure, jca)
     return _demo_text(out, result, comparison, truth)
 
@@ -182,6 +225,8 @@ def _demo_text(out: Path, result, c: DemoComparison, truth) -> str:
         f"  samples seen by ≥ 2 cameras that have a 3D value: {100 * c.coverage:.2f} %; "
         f"3D values where fewer than 2 cameras saw the target: {c.invented}",
     ]
+    if c.unknown:
+        lines.append(f"  {len(c.unknown)} reported target(s) the render does not have (spurious): {', '.join(c.unknown)}")
     if c.angle_rms_deg:
         lines.append("  ankle angles (filtered) RMS vs truth: "
                      + ", ".join(f"{k} {v:.3f}°" for k, v in c.angle_rms_deg.items()))
