@@ -3,29 +3,57 @@
     cine3d process VIDEO1 VIDEO2 [VIDEO ...] --out DIR [options]
     cine3d track VIDEO --out DIR [--structure S.csv] [--corrections C.csv]
     cine3d demo [--out DIR]
+    cine3d batch TRIALS_DIR --out OUT_DIR [--scheduler local|ADDRESS] [--workers N] [process options]
+    cine3d --version
 
 A user's mistake (a :class:`~solver.errors.Cine3dError`) prints one line
 ``cine3d: error: …`` on stderr and exits with status 2; ``--debug`` shows the
-traceback too. Success exits 0.
+traceback too. Success exits 0; a batch in which any trial failed exits 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import logging
 import sys
 from pathlib import Path
 
 from solver.errors import Cine3dError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "version"]
 
 log = logging.getLogger("cine3d")
 
 
+# Options of ``process`` that make no sense for a whole batch: each trial
+# has its own videos and output folder, and the batch decides the workers.
+_NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "quiet", "verbose", "debug"}
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quiet", action="store_true", help="no progress bars or summary, errors only")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or summary, errors only")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug messages too (no tracebacks)")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug messages")
+
+
+def version() -> str:
+    """cine3d's version as installed (``cine3d --version``)."""
+    try:
+        return importlib.metadata.version("cine3d")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
+def _count(text: str) -> int:
+    """An integer ≥ 0 (``--workers``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number ≥ 0, got {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,11 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cine3d",
         description="Automated 3D motion analysis from ordinary, unsynchronized video.",
     )
+    parser.add_argument("--version", action="version", version=f"cine3d {version()}",
+                        help="print cine3d's version and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     process = commands.add_parser("process", help="videos of two or more cameras → 3D trajectories")
     process.add_argument("videos", nargs="+", type=Path, metavar="VIDEO", help="one video per camera")
-    process.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    process.add_argument("-o", "--out", required=True, type=Path, metavar="DIR", help="output folder")
     process.add_argument("--structure", type=Path, metavar="STRUCTURE.csv",
                          help="calibration structure as name,x,y,z (default: the thesis's 12 points, cm)")
     process.add_argument("--calibration-videos", nargs="+", type=Path, metavar="CAL",
@@ -52,22 +82,51 @@ def build_parser() -> argparse.ArgumentParser:
     process.add_argument("--jca", type=Path, metavar="JCA.toml", help="compute ankle angles (see docs/files.md)")
     process.add_argument("--time-matching", choices=("cubic", "linear"), default="cubic",
                          help="interpolation onto the common time base (linear is the thesis's TMAT01)")
+    process.add_argument("--workers", type=_count, metavar="N",
+                         help="worker processes to start (default: one per usable core beyond this one, "
+                              "at most one per camera beyond the first; 0: everything in this process)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")
-    track.add_argument("video", type=Path, metavar="VIDEO")
-    track.add_argument("--out", required=True, type=Path, metavar="DIR")
-    track.add_argument("--structure", type=Path, metavar="STRUCTURE.csv")
-    track.add_argument("--corrections", type=Path, metavar="CORRECTIONS.csv")
+    track.add_argument("video", type=Path, metavar="VIDEO", help="the camera's video")
+    track.add_argument("-o", "--out", required=True, type=Path, metavar="DIR", help="output folder")
+    track.add_argument("--structure", type=Path, metavar="STRUCTURE.csv",
+                       help="calibration structure as name,x,y,z (default: the thesis's 12 points, cm)")
+    track.add_argument("--corrections", type=Path, metavar="CORRECTIONS.csv",
+                       help="a person's corrections: camera,frame,target,u,v")
     _common(track)
 
     demo = commands.add_parser("demo", help="render a synthetic trial and process it")
-    demo.add_argument("--out", type=Path, default=Path("cine3d-demo"), metavar="DIR",
+    demo.add_argument("-o", "--out", type=Path, default=Path("cine3d-demo"), metavar="DIR",
                       help="output folder (default: ./cine3d-demo)")
     demo.add_argument("--size", choices=("full", "small"), default="full",
                       help="full: 1280×1024 cameras; small: a quick 320×256 run")
     _common(demo)
+    _batch_parser(commands, process)
     return parser
+
+
+def _batch_parser(commands, process: argparse.ArgumentParser) -> None:
+    """``cine3d batch``: its own arguments, then every option of ``process`` that applies to each trial."""
+    batch = commands.add_parser("batch", help="every trial folder under a folder → one output folder each",
+                                description="Process every trial under TRIALS_DIR: each subfolder with two or "
+                                            "more videos (or the trials listed in TRIALS_DIR/trials.toml).")
+    batch.add_argument("trials", type=Path, metavar="TRIALS_DIR",
+                       help="folder of trial folders (each: two or more videos, optionally corrections.csv, "
+                            "jca.toml, structure.csv)")
+    batch.add_argument("-o", "--out", required=True, type=Path, metavar="OUT_DIR",
+                       help="output folder: OUT_DIR/<trial>/, summary.csv and summary.txt")
+    batch.add_argument("--scheduler", metavar="local|ADDRESS",
+                       help="run on Dask (pip install 'cine3d[dask]'): 'local' starts a LocalCluster here, "
+                            "ADDRESS (tcp://host:8786) connects to a running scheduler (default: a local pool)")
+    batch.add_argument("--workers", type=_count, metavar="N",
+                       help="trials at once (default: the usable cores; 0: one after the other in this process)")
+    batch.add_argument("--force", action="store_true",
+                       help="process every trial again, also those done before with the same inputs")
+    for action in process._actions:  # the same option objects, so batch follows process's options
+        if action.option_strings and action.dest not in _NOT_FOR_BATCH:
+            batch._add_action(action)
+    _common(batch)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -77,13 +136,15 @@ def _run(args: argparse.Namespace) -> int:
         return commands.process_command(args)
     if args.command == "track":
         return commands.track_command(args)
+    if args.command == "batch":
+        return commands.batch_command(args)
     return commands.demo_command(args)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``cine3d`` console script."""
     args = build_parser().parse_args(argv)
-    level = logging.DEBUG if args.debug else logging.ERROR if args.quiet else logging.INFO
+    level = logging.DEBUG if args.debug or args.verbose else logging.ERROR if args.quiet else logging.INFO
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
     try:
         return _run(args)

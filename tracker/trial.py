@@ -9,6 +9,7 @@ twin with the same methods, for tests. Layout of a trial folder::
     DIR/calibration.json     per-camera DLT calibration
     DIR/points3d.csv         3D trajectories
     DIR/points3d.c3d         the same for biomechanics software
+    DIR/points3d.trc         the same for OpenSim (mm, y up)
     DIR/angles.csv           ankle angles (with --jca)
     DIR/report.txt           what was done, figures, WARNING lines
     DIR/<name>.png           plots
@@ -42,6 +43,7 @@ import numpy as np
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
 from tracker.formats.c3d import write_points_c3d
+from tracker.formats.trc import write_points_trc
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
 from tracker.formats.tables import (
     AnglesTable,
@@ -68,6 +70,7 @@ FILE_NAMES: dict[str, str] = {
     "calibration": "calibration.json",
     "points3d": "points3d.csv",
     "points3d_c3d": "points3d.c3d",
+    "points3d_trc": "points3d.trc",
     "angles": "angles.csv",
     "report": "report.txt",
 }
@@ -211,7 +214,7 @@ class _Artefacts(abc.ABC):
 
     # --- points3d --------------------------------------------------------
     def save_points3d(self, table: Points3DTable, unit: str = "cm", *, c3d: bool = True) -> None:
-        """Write ``points3d.csv`` and, with ``c3d`` and at least 2 samples, ``points3d.c3d``.
+        """Write ``points3d.csv`` and, with ``c3d`` and at least 2 samples, ``points3d.c3d`` and ``points3d.trc``.
 
         Parameters
         ----------
@@ -219,7 +222,7 @@ class _Artefacts(abc.ABC):
         unit : str
             The structure's length unit (the C3D converts it to mm).
         c3d : bool
-            Also write the C3D (its times must be uniform).
+            Also write the C3D and the TRC (their times must be uniform).
         """
         self._save(self._key("points3d"), write_points3d_csv, table)
         if c3d and table.time.shape[0] >= 2:
@@ -228,6 +231,8 @@ class _Artefacts(abc.ABC):
                 lambda path, t: write_points_c3d(path, t.time, t.names, t.points, t.residual, unit),
                 table,
             )
+            self._save(self._key("points3d_trc"),
+                       lambda path, t: write_points_trc(path, t.time, t.names, t.points, unit), table)
 
     def load_points3d(self) -> Points3DTable:
         """Read ``points3d.csv``."""
@@ -238,6 +243,9 @@ class _Artefacts(abc.ABC):
 
     def points3d_c3d_exists(self) -> bool:
         return self._exists(self._key("points3d_c3d"))
+
+    def points3d_trc_exists(self) -> bool:
+        return self._exists(self._key("points3d_trc"))
 
     # --- angles ----------------------------------------------------------
     def save_angles(self, table: AnglesTable) -> None:

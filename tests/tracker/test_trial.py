@@ -68,7 +68,8 @@ def test_folder_layout(tmp_path):
     trial.save_tracks2d(Tracks2DTable(["cam1"], [0], [1.0], ["A"], [1.0], [2.0], ["detected"]), camera="cam1")
     trial.record("scan.cam1", "abc")
     names = sorted(str(p.relative_to(trial.path)) for p in trial.path.rglob("*") if p.is_file())
-    assert names == ["points3d.c3d", "points3d.csv", "stages/cam1.tracks2d.csv", "stages/manifest.json"]
+    assert names == ["points3d.c3d", "points3d.csv", "points3d.trc", "stages/cam1.tracks2d.csv",
+                     "stages/manifest.json"]
     assert trial.file_path("tracks2d", "cam1") == trial.path / "stages" / "cam1.tracks2d.csv"
     assert trial.stage_path("cam1.scan.npz") == trial.path / "stages" / "cam1.scan.npz"
     assert json.loads((trial.stages / "manifest.json").read_text())["scan.cam1"]["fingerprint"] == "abc"

@@ -9,12 +9,13 @@ returns the exit status.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError
 
-__all__ = ["process_command", "track_command", "demo_command", "load_options"]
+__all__ = ["process_command", "track_command", "demo_command", "batch_command", "load_options", "show_progress"]
 
 
 def _structure(path: Path | None):
@@ -61,8 +62,14 @@ def load_options(args: argparse.Namespace):
         corrections=_corrections(args.corrections),
         jca=_jca(args.jca, structure.unit),
         reconstruct=reconstruct,
-        show_progress=not args.quiet,
+        show_progress=show_progress(args),
+        workers=getattr(args, "workers", None),
     )
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Progress bars only on a terminal and without ``--quiet``: a log file gets plain log lines."""
+    return not args.quiet and sys.stderr.isatty()
 
 
 def _say(args, text: str) -> None:
@@ -75,11 +82,12 @@ def process_command(args: argparse.Namespace) -> int:
     from tracker.stages.workers import spare_cores, worker_pool
 
     # The workers start first and import the pipeline while this process does.
-    with worker_pool(spare_cores(len(args.videos))) as pool:
-        from tracker.stages.process import run_process
+    with worker_pool(spare_cores(len(args.videos), args.workers)) as pool:
+        from tracker.stages.process import check_inputs, run_process
         from tracker.trial import TrialFolder
 
         options = load_options(args)
+        check_inputs(options)  # a run refused here leaves no output folder behind
         result = run_process(options, TrialFolder(options.out), pool=pool)
     _say(args, summary(result, options.out))
     return 0
@@ -95,7 +103,7 @@ def track_command(args: argparse.Namespace) -> int:
         TrialFolder(args.out),
         structure=_structure(args.structure),
         corrections=_corrections(args.corrections),
-        show_progress=not args.quiet,
+        show_progress=show_progress(args),
     )
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
                f"{len(set(result.tracks.target))} targets; control points "
@@ -107,9 +115,18 @@ def demo_command(args: argparse.Namespace) -> int:
     """``cine3d demo``: render the standard trial and process it."""
     from tracker.stages.demo import run_demo
 
-    report = run_demo(Path(args.out), size=args.size, show_progress=not args.quiet)
+    report = run_demo(Path(args.out), size=args.size, show_progress=show_progress(args))
     _say(args, report)
     return 0
+
+
+def batch_command(args: argparse.Namespace) -> int:
+    """``cine3d batch``: every trial under TRIALS_DIR; 0 when all succeeded, 1 when any failed."""
+    from tracker.batch import run_batch
+
+    outcome = run_batch(args, show_progress=show_progress(args))
+    _say(args, outcome.text)
+    return 0 if outcome.all_ok else 1
 
 
 def summary(result, out: Path) -> str:

@@ -42,6 +42,7 @@ from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
 from tracker.stages.workers import WorkerPool, run_soon, spare_cores, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
+from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,7 @@ __all__ = [
     "camera_names",
     "run_cameras",
     "finished",
+    "check_inputs",
     "run_process",
 ]
 
@@ -75,6 +77,11 @@ class ProcessOptions:
     naming : NamingParams
     reconstruct : ReconstructParams
     show_progress : bool
+    workers : int or None
+        Worker processes to start (``--workers N``): 0 runs everything in
+        this process — what a batch worker, itself one of a pool, must do —
+        None one per usable core beyond this process's (see
+        :func:`tracker.stages.workers.spare_cores`).
     """
 
     videos: tuple[Path, ...]
@@ -87,6 +94,7 @@ class ProcessOptions:
     naming: NamingParams = field(default_factory=NamingParams)
     reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
     show_progress: bool = True
+    workers: int | None = None
 
 
 @dataclass(frozen=True)
@@ -203,6 +211,41 @@ def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Str
     return cameras
 
 
+def check_inputs(options: ProcessOptions) -> tuple[str, ...]:
+    """The checks a run makes before any work: the cameras' names, or the user's mistake.
+
+    A caller runs them before it creates the output folder, so that a run
+    refused here leaves nothing behind.
+
+    Returns
+    -------
+    tuple of str
+        The cameras' names (:func:`camera_names`).
+
+    Raises
+    ------
+    ConfigError
+        Fewer than two videos, calibration videos that do not pair with
+        them, corrections naming a camera not in the trial.
+    VideoError
+        A video is missing, empty or not one OpenCV can open (its
+        container is opened, no frame decoded).
+    """
+    if len(options.videos) < 2:
+        raise ConfigError("cine3d process needs videos of at least two cameras; for one camera use cine3d track")
+    if options.calibration_videos is not None and len(options.calibration_videos) != len(options.videos):
+        raise ConfigError(
+            f"--calibration-videos got {len(options.calibration_videos)} files for {len(options.videos)} "
+            "cameras; give one calibration video per camera, in the same order"
+        )
+    names = camera_names(options.videos)
+    if options.corrections is not None:
+        options.corrections.check_cameras(names)
+    for video in options.videos + (options.calibration_videos or ()):
+        VideoReader(video).close()
+    return names
+
+
 def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None) -> ProcessResult:
     """Run the whole chain and write every output into ``trial``'s folder.
 
@@ -222,19 +265,10 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
     Cine3dError
         For any user-caused problem, with a one-line message.
     """
-    if len(options.videos) < 2:
-        raise ConfigError("cine3d process needs videos of at least two cameras; for one camera use cine3d track")
-    if options.calibration_videos is not None and len(options.calibration_videos) != len(options.videos):
-        raise ConfigError(
-            f"--calibration-videos got {len(options.calibration_videos)} files for {len(options.videos)} "
-            "cameras; give one calibration video per camera, in the same order"
-        )
-    names = camera_names(options.videos)
-    if options.corrections is not None:
-        options.corrections.check_cameras(names)
+    names = check_inputs(options)
     if pool is not None:
         return _run_stages(options, names, trial, pool)
-    with worker_pool(spare_cores(len(names))) as pool:
+    with worker_pool(spare_cores(len(names), options.workers)) as pool:
         return _run_stages(options, names, trial, pool)
 
 

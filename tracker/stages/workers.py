@@ -24,7 +24,16 @@ import multiprocessing
 import os
 from typing import Callable, Iterator
 
-__all__ = ["WorkerPool", "worker_pool", "spare_cores", "run_soon", "report_progress", "progress_to"]
+__all__ = [
+    "WorkerPool",
+    "worker_pool",
+    "usable_cores",
+    "spare_cores",
+    "run_soon",
+    "report_progress",
+    "progress_to",
+    "LogRelay",
+]
 
 _progress = None  # where report_progress() puts frame counts: a queue, or None
 
@@ -99,9 +108,32 @@ def run_soon(pool: WorkerPool | None, fn: Callable, *args, when_idle: bool = Fal
     return future
 
 
-def spare_cores(n_cameras: int) -> int:
-    """Worker processes worth starting for ``n_cameras``: one per core beyond this process's."""
-    return max(min(n_cameras, os.cpu_count() or 1) - 1, 0)
+def usable_cores() -> int:
+    """The cores this process may run on: its CPU affinity, which a container or ``taskset`` narrows.
+
+    ``os.cpu_count`` counts the machine's cores whether or not this process
+    may use them; where the platform has no affinity call it is the fallback.
+    """
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def spare_cores(n_cameras: int, workers: int | None = None) -> int:
+    """Worker processes worth starting for ``n_cameras``.
+
+    Parameters
+    ----------
+    n_cameras : int
+    workers : int, optional
+        What the user asked for (``--workers N``); 0 runs everything in this
+        process. At most one per camera beyond the first is started: this
+        process takes a camera itself. Without it, one per usable core
+        beyond this process's.
+    """
+    wanted = usable_cores() - 1 if workers is None else workers
+    return max(min(wanted, n_cameras - 1), 0)
 
 
 @contextlib.contextmanager
@@ -112,7 +144,7 @@ def worker_pool(size: int) -> Iterator[WorkerPool | None]:
         return
     context = multiprocessing.get_context("spawn")
     progress, records = context.Queue(), context.Queue()
-    relay = logging.handlers.QueueListener(records, _Relay())
+    relay = logging.handlers.QueueListener(records, LogRelay())
     relay.start()
     level = logging.getLogger().getEffectiveLevel()
     try:
@@ -137,7 +169,7 @@ def _init_worker(progress_queue, log_queue, log_level: int) -> None:
     import tracker.stages.scanning  # noqa: F401  (the cameras' work; imported now, not on the first camera)
 
 
-class _Relay(logging.Handler):
+class LogRelay(logging.Handler):
     """Hands a worker's log record to this process's logger of the same name (and so its handlers)."""
 
     def emit(self, record: logging.LogRecord) -> None:
