@@ -18,8 +18,9 @@ Three ways, each yielding ``(job, outcome)`` as trials finish:
 
 A trial's error never escapes :func:`run_trial`: a user's error
 (:class:`~solver.errors.Cine3dError`) is the trial's outcome, final; any
-other exception, a lost worker or an interruption is an outcome too, not
-final, so that the trial runs again next time.
+other exception or a lost worker is an outcome too, not
+final, so that the trial runs again next time. An interruption (Ctrl-C)
+stops the batch; the trials finished by then are recorded.
 """
 
 from __future__ import annotations
@@ -157,8 +158,6 @@ def run_trial(job: TrialJob) -> TrialOutcome:
             result = _process(job)
         except Cine3dError as error:
             return failed(str(error), final=True)
-        except KeyboardInterrupt:
-            return failed("interrupted", final=False)
         except Exception as error:  # a bug in one trial must not stop the others
             log.exception("%s: internal error", job.name)
             return failed(f"internal error {type(error).__name__}: {error}; please report it", final=False)

@@ -1,0 +1,192 @@
+"""``cine3d batch``: three tiny trials, one broken, on the local pool and on a Dask LocalCluster.
+
+Truths: the broken trial is reported with its error and the others still
+run; their outputs are byte for byte those of single ``cine3d process`` runs
+with the same files (so the trial folder's own corrections and JCA files were
+used); a second run skips every trial; a trial whose record is gone runs
+again (resume); nothing of the cluster is left running.
+"""
+
+import csv
+import json
+import shutil
+
+import psutil
+import pytest
+
+from tracker.batch.execute import DASK_MISSING
+from tracker.batch.trials import find_trials
+from tracker.cli import main
+from tracker.errors import ConfigError
+from tracker.render import render_trial, standard_trial
+from tracker.stages.demo import write_demo_inputs
+
+DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "points3d.trc")
+OPTIONS = ["batch", "placeholder"]  # argparse names of process options, for find_trials
+PROCESS_OPTIONS = ("structure", "corrections", "jca", "time_step", "cutoff", "time_matching")
+
+
+@pytest.fixture(scope="module")
+def trials(tmp_path_factory):
+    """TRIALS_DIR with walk1 and walk2 (0.1 s of motion each, their own corrections and JCA) and a broken one."""
+    root = tmp_path_factory.mktemp("trials")
+    for seed, name in ((3, "walk1"), (4, "walk2")):
+        truth = render_trial(standard_trial("small", seed=seed, motion_seconds=0.1), root / name, show_progress=False)
+        write_demo_inputs(root / name, truth)
+        for extra in ("truth.json", "truth.npz"):
+            (root / name / extra).unlink(missing_ok=True)
+    (root / "broken").mkdir()
+    shutil.copy(root / "walk1" / "cam1.mkv", root / "broken" / "cam1.mkv")
+    (root / "broken" / "cam2.mkv").write_bytes(b"these bytes are not a video")
+    (root / "notes").mkdir()  # one video or none: not a trial
+    (root / "notes" / "only.avi").write_bytes(b"x")
+    return root
+
+
+@pytest.fixture(scope="module")
+def singles(trials, tmp_path_factory):
+    """Each good trial through a single ``cine3d process`` with its folder's files."""
+    out = tmp_path_factory.mktemp("singles")
+    for name in ("walk1", "walk2"):
+        folder = trials / name
+        code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
+                     "--corrections", str(folder / "corrections.csv"), "--jca", str(folder / "jca.toml"),
+                     "--workers", "0", "-q"])
+        assert code == 0
+    return out
+
+
+def _summary(out):
+    with open(out / "summary.csv", newline="") as handle:
+        return {row["trial"]: row for row in csv.DictReader(handle)}
+
+
+def _check_batch(out, singles):
+    rows = _summary(out)
+    assert list(rows) == ["broken", "walk1", "walk2"]
+    assert rows["broken"]["status"] == "failed" and "cam2.mkv" in rows["broken"]["error"]
+    assert not (out / "broken").exists()  # refused before any work: nothing written
+    for name in ("walk1", "walk2"):
+        assert rows[name]["status"] == "ok" and rows[name]["error"] == "" and rows[name]["cameras"] == "2"
+        assert int(rows[name]["samples"]) > 0 and 0 < float(rows[name]["completeness"]) <= 1
+        for file in DATA_FILES + ("angles.csv",) * (singles / name / "angles.csv").exists():
+            assert (out / name / file).read_bytes() == (singles / name / file).read_bytes(), (name, file)
+    text = (out / "summary.txt").read_text()
+    assert "FAILED (1):\n  broken: " in text and "cam2.mkv" in text
+    return rows
+
+
+def _mtimes(out):
+    return {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.parent.name != "stages"}
+
+
+def _rerun_skips_everything(trials, out, extra=()):
+    before = {p: t for p, t in _mtimes(out).items() if p.name not in {"summary.csv", "summary.txt"}}
+    assert main(["batch", str(trials), "-o", str(out), "-q", *extra]) == 1  # the broken one is still broken
+    assert {row["run"] for row in _summary(out).values()} == {"skipped"}
+    assert {p: t for p, t in _mtimes(out).items() if p in before} == before
+
+
+def test_local_pool_batch_reports_the_broken_trial_matches_single_runs_and_skips_on_rerun(trials, singles,
+                                                                                           tmp_path):
+    out = tmp_path / "out"
+    assert main(["batch", str(trials), "-o", str(out), "-q", "--workers", "2"]) == 1
+    rows = _check_batch(out, singles)
+    assert {row["run"] for row in rows.values()} == {"processed"}
+    _rerun_skips_everything(trials, out)
+    # An interrupted batch lacks the records of the trials it did not finish: those run, the rest not.
+    state = json.loads((out / "batch.json").read_text())
+    del state["trials"]["broken"]
+    (out / "batch.json").write_text(json.dumps(state))
+    assert main(["batch", str(trials), "-o", str(out), "-q", "--workers", "0"]) == 1
+    assert {name: row["run"] for name, row in _summary(out).items()} == {
+        "broken": "processed", "walk1": "skipped", "walk2": "skipped"}
+
+
+def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(trials, singles, tmp_path):
+    pytest.importorskip("distributed")
+    children = {p.pid for p in psutil.Process().children(recursive=True)}
+    out = tmp_path / "out"
+    assert main(["batch", str(trials), "-o", str(out), "-q", "--scheduler", "local", "--workers", "2"]) == 1
+    _check_batch(out, singles)
+    _rerun_skips_everything(trials, out, ["--scheduler", "local"])
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in children]
+    psutil.wait_procs(left, timeout=5)
+    assert not [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_force_runs_a_done_trial_again(trials, tmp_path):
+    out = tmp_path / "out"
+    only_broken = tmp_path / "trials"
+    shutil.copytree(trials / "broken", only_broken / "broken")
+    assert main(["batch", str(only_broken), "-o", str(out), "-q", "--workers", "0"]) == 1
+    assert main(["batch", str(only_broken), "-o", str(out), "-q", "--workers", "0", "--force"]) == 1
+    assert _summary(out)["broken"]["run"] == "processed"
+
+
+def test_changed_inputs_run_again(trials, tmp_path):
+    root = tmp_path / "trials"
+    shutil.copytree(trials / "broken", root / "broken")
+    out = tmp_path / "out"
+    main(["batch", str(root), "-o", str(out), "-q", "--workers", "0"])
+    (root / "broken" / "cam2.mkv").write_bytes(b"other bytes, still not a video")
+    main(["batch", str(root), "-o", str(out), "-q", "--workers", "0"])
+    assert _summary(out)["broken"]["run"] == "processed"
+    main(["batch", str(root), "-o", str(out), "-q", "--workers", "0", "--cutoff", "6"])  # an option changed
+    assert _summary(out)["broken"]["run"] == "processed"
+
+
+def test_discovery_by_convention(trials, tmp_path):
+    specs = find_trials(trials, trials / "walk1", PROCESS_OPTIONS)  # an output folder inside is not a trial
+    assert [s.name for s in specs] == ["broken", "walk2"]
+    walk2 = find_trials(trials, tmp_path, PROCESS_OPTIONS)[2]
+    assert [v.name for v in walk2.videos] == ["cam1.mkv", "cam2.mkv"]
+    assert set(walk2.settings) == {"corrections", "jca"}
+
+
+def test_manifest_lists_trials_with_their_files_and_options(tmp_path):
+    (tmp_path / "raw").mkdir()
+    (tmp_path / "trials.toml").write_text(
+        '[[trial]]\nname = "w1"\nvideos = ["raw/a.avi", "raw/b.avi"]\ncorrections = "raw/c.csv"\ncutoff = 6.0\n')
+    (spec,) = find_trials(tmp_path, tmp_path / "out", PROCESS_OPTIONS)
+    assert spec.name == "w1" and spec.videos == (tmp_path / "raw/a.avi", tmp_path / "raw/b.avi")
+    assert spec.settings == {"corrections": tmp_path / "raw/c.csv", "cutoff": 6.0}
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[[trial]]\nname = "w"\nvideos = ["a.avi", "b.avi"]\ncolour = 1\n', "unknown key 'colour'"),
+    ('[[trial]]\nname = "w"\nvideos = ["a.avi"]\n[[trial]]\nname = "w"\nvideos = ["a.avi"]\n', "used twice"),
+    ('[[trial]]\nname = "a/b"\nvideos = ["a.avi"]\n', "folder name"),
+    ('[[trial]]\nname = "w"\nvideos = "a.avi"\n', "list of file paths"),
+    ('[[trial]\n', "cannot be read as TOML"),
+])
+def test_malformed_manifest_names_the_file_and_the_problem(tmp_path, text, message):
+    (tmp_path / "trials.toml").write_text(text)
+    with pytest.raises(ConfigError, match=message) as caught:
+        find_trials(tmp_path, tmp_path / "out", PROCESS_OPTIONS)
+    assert "trials.toml" in str(caught.value)
+
+
+def test_no_trials_is_a_usage_error(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["batch", str(tmp_path), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no trial found" in err
+    assert main(["batch", str(tmp_path / "missing"), "-o", str(tmp_path / "out")]) == 2
+
+
+def test_scheduler_without_dask_says_how_to_install_it(trials, tmp_path, capsys, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_dask(name, *args, **kwargs):
+        if name.split(".")[0] in {"dask", "distributed"}:
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    root = tmp_path / "trials"
+    shutil.copytree(trials / "broken", root / "broken")
+    assert main(["batch", str(root), "-o", str(tmp_path / "out"), "--scheduler", "local"]) == 2
+    assert DASK_MISSING in capsys.readouterr().err
