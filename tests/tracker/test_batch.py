@@ -11,6 +11,7 @@ import csv
 import json
 import shutil
 
+import numpy as np
 import psutil
 import pytest
 
@@ -18,8 +19,11 @@ from tracker.batch.execute import DASK_MISSING
 from tracker.batch.trials import find_trials
 from tracker.cli import main
 from tracker.errors import ConfigError
+from tracker.formats.tables import read_points3d_csv
 from tracker.render import render_trial, standard_trial
 from tracker.stages.demo import write_demo_inputs
+
+from test_trc import read_trc_strictly
 
 DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "points3d.trc")
 OPTIONS = ["batch", "placeholder"]  # argparse names of process options, for find_trials
@@ -74,6 +78,15 @@ def _check_batch(out, singles):
     text = (out / "summary.txt").read_text()
     assert "FAILED (1):\n  broken: " in text and "cam2.mkv" in text
     return rows
+
+
+def test_a_processed_trials_trc_holds_its_points3d_in_opensim_axes(singles):
+    points = read_points3d_csv(singles / "walk1" / "points3d.csv")
+    _, meta, names, times, trc = read_trc_strictly((singles / "walk1" / "points3d.trc").read_text())
+    assert names == list(points.names) and meta["Units"] == "mm"
+    np.testing.assert_allclose(times, points.time, atol=1e-6)
+    x, y, z = np.moveaxis(points.points, -1, 0)
+    np.testing.assert_allclose(trc, 10.0 * np.stack([x, z, -y], axis=-1), atol=1e-3)  # the CSV's 4 decimals, in cm
 
 
 def _mtimes(out):

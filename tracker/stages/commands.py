@@ -1,4 +1,4 @@
-"""The command line's three commands, from parsed arguments to stage calls.
+"""The command line's commands, from parsed arguments to stage calls.
 
 Each function turns ``argparse`` values into typed options (reading the
 user's structure, corrections and JCA files, which is where their errors are
