@@ -110,7 +110,10 @@ def _batch_parser(commands, process: argparse.ArgumentParser) -> None:
     """``cine3d batch``: its own arguments, then every option of ``process`` that applies to each trial."""
     batch = commands.add_parser("batch", help="every trial folder under a folder → one output folder each",
                                 description="Process every trial under TRIALS_DIR: each subfolder with two or "
-                                            "more videos (or the trials listed in TRIALS_DIR/trials.toml).")
+                                            "more videos (or the trials listed in TRIALS_DIR/trials.toml). A "
+                                            "trial's own corrections.csv, jca.toml or structure.csv wins over "
+                                            "the option of the same kind. Exit status 0 when every trial "
+                                            "succeeded, 1 when any failed, 2 for a usage error.")
     batch.add_argument("trials", type=Path, metavar="TRIALS_DIR",
                        help="folder of trial folders (each: two or more videos, optionally corrections.csv, "
                             "jca.toml, structure.csv)")

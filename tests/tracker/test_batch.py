@@ -203,3 +203,27 @@ def test_scheduler_without_dask_says_how_to_install_it(trials, tmp_path, capsys,
     shutil.copytree(trials / "broken", root / "broken")
     assert main(["batch", str(root), "-o", str(tmp_path / "out"), "--scheduler", "local"]) == 2
     assert DASK_MISSING in capsys.readouterr().err
+
+
+def test_an_interrupted_batch_records_what_finished_and_the_next_run_goes_on(trials, tmp_path, monkeypatch):
+    import tracker.batch
+
+    root = tmp_path / "trials"
+    for name in ("broken", "broken2"):
+        shutil.copytree(trials / "broken", root / name)
+    real = tracker.batch.run_here
+
+    def interrupted_after_one(jobs):
+        for job, outcome in real(jobs):
+            yield job, outcome
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tracker.batch, "run_here", interrupted_after_one)
+    out = tmp_path / "out"
+    assert main(["batch", str(root), "-o", str(out), "-q", "--workers", "0"]) == 130
+    first = list(_summary(out))
+    assert len(first) == 1 and "NOT RUN: 1 trials" in (out / "summary.txt").read_text()
+    monkeypatch.setattr(tracker.batch, "run_here", real)
+    assert main(["batch", str(root), "-o", str(out), "-q", "--workers", "0"]) == 1
+    runs = {name: row["run"] for name, row in _summary(out).items()}
+    assert runs[first[0]] == "skipped" and list(runs.values()).count("processed") == 1

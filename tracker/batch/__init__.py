@@ -16,7 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from tracker.batch.execute import TrialJob, run_here, run_local_pool, run_on_dask
+from tracker.batch.execute import TrialJob, require_dask, run_here, run_local_pool, run_on_dask
 from tracker.batch.record import BatchState, TrialOutcome, inputs_fingerprint, summary_csv, summary_text
 from tracker.batch.trials import TrialSpec, find_trials, trial_arguments
 from tracker.cli import version as cine3d_version
@@ -110,6 +110,8 @@ def run_batch(args: argparse.Namespace, *, show_progress: bool = False) -> Batch
     trials_dir, out_dir = Path(args.trials), Path(args.out)
     options = [key for key in vars(args) if key not in _BATCH_ONLY]
     specs = find_trials(trials_dir, out_dir, options)
+    if getattr(args, "scheduler", None) is not None:
+        require_dask()
     _prepare_out(trials_dir, out_dir)
     state, version = BatchState(out_dir), cine3d_version()
     outcomes: dict[str, TrialOutcome] = {}

@@ -42,7 +42,7 @@ from tracker.batch.record import TrialOutcome
 from tracker.errors import ConfigError
 from tracker.stages.workers import LogRelay
 
-__all__ = ["TrialJob", "run_trial", "run_here", "run_local_pool", "run_on_dask", "DASK_MISSING"]
+__all__ = ["TrialJob", "run_trial", "run_here", "run_local_pool", "run_on_dask", "require_dask", "DASK_MISSING"]
 
 log = logging.getLogger(__name__)
 
@@ -206,7 +206,8 @@ def _finished(future, job: TrialJob) -> TrialOutcome:
                             cameras=len(job.args.videos), final=False)
 
 
-def _distributed():
+def require_dask():
+    """The ``distributed`` module, or the usage error that says how to install it."""
     try:
         import distributed
     except ImportError:
@@ -217,7 +218,7 @@ def _distributed():
 @contextlib.contextmanager
 def _client(scheduler: str, workers: int):
     """A Dask client: of a LocalCluster started here (``"local"``) or of the scheduler at ``scheduler``."""
-    distributed = _distributed()
+    distributed = require_dask()
     if scheduler == "local":
         with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                       dashboard_address=None) as cluster, distributed.Client(cluster) as client:
@@ -234,7 +235,7 @@ def _client(scheduler: str, workers: int):
 
 def run_on_dask(jobs: list[TrialJob], scheduler: str, workers: int) -> Iterator[tuple[TrialJob, TrialOutcome]]:
     """The trials as Dask tasks, one per trial, on the cluster ``scheduler`` names."""
-    distributed = _distributed()
+    distributed = require_dask()
     with _client(scheduler, workers) as client:
         tag = f"{threading.get_ident()}-{time.time_ns()}"
         futures = {client.submit(run_trial, job, key=f"cine3d-trial-{job.name}-{tag}", pure=False): job

@@ -178,7 +178,7 @@ def summary_text(outcomes, trials_dir: Path, out_dir: Path, not_run=()) -> str:
     outcomes : sequence of TrialOutcome
     trials_dir, out_dir : Path
     not_run : sequence of str
-        Trials an interruption left undone.
+        Trials the batch did not get to (interrupted, or stopped by an error).
     """
     failed = [o for o in outcomes if not o.ok]
     warned = [o for o in outcomes if o.ok and o.warnings]
@@ -189,7 +189,7 @@ def summary_text(outcomes, trials_dir: Path, out_dir: Path, not_run=()) -> str:
         f"{skipped} skipped (done before with the same inputs)",
     ]
     if not_run:
-        lines.append(f"INTERRUPTED: {len(not_run)} trials not run ({', '.join(not_run)}); "
+        lines.append(f"NOT RUN: {len(not_run)} trials ({', '.join(not_run)}): the batch stopped before them; "
                      "run the same command again to go on")
     lines.append("")
     lines.append(f"FAILED ({len(failed)})" + (":" if failed else ""))

@@ -93,9 +93,11 @@ def find_trials(trials_dir: Path, out_dir: Path, option_names) -> list[TrialSpec
     manifest = trials_dir / MANIFEST
     trials = _read_manifest(manifest, option_names) if manifest.is_file() else _by_convention(trials_dir, out_dir)
     if not trials:
+        here = " (this folder holds videos itself: give the folder above it, or use cine3d process)"
         raise ConfigError(
             f"{trials_dir}: no trial found; a trial is a subfolder with two or more videos "
             f"({', '.join(sorted(VIDEO_SUFFIXES))}), or list the trials in {trials_dir / MANIFEST}"
+            + (here if len(_videos_in(trials_dir)) >= 2 else "")
         )
     return sorted(trials, key=lambda t: t.name)
 
