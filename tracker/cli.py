@@ -14,14 +14,14 @@ traceback too. Success exits 0; a batch in which any trial failed exits 1.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import logging
 import sys
 from pathlib import Path
 
 from solver.errors import Cine3dError
+from tracker.provenance import cine3d_version
 
-__all__ = ["main", "build_parser", "version"]
+__all__ = ["main", "build_parser"]
 
 log = logging.getLogger("cine3d")
 
@@ -35,14 +35,6 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars or summary, errors only")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug messages too (no tracebacks)")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug messages")
-
-
-def version() -> str:
-    """cine3d's version as installed (``cine3d --version``)."""
-    try:
-        return importlib.metadata.version("cine3d")
-    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
-        return "unknown (not installed)"
 
 
 def _count(text: str) -> int:
@@ -62,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cine3d",
         description="Automated 3D motion analysis from ordinary, unsynchronized video.",
     )
-    parser.add_argument("--version", action="version", version=f"cine3d {version()}",
+    parser.add_argument("--version", action="version", version=f"cine3d {cine3d_version()}",
                         help="print cine3d's version and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 

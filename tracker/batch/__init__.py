@@ -19,9 +19,9 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 from tracker.batch.execute import TrialJob, require_dask, run_here, run_local_pool, run_on_dask
 from tracker.batch.record import BatchState, TrialOutcome, inputs_fingerprint, summary_csv, summary_text
 from tracker.batch.trials import TrialSpec, find_trials, trial_arguments
-from tracker.cli import version as cine3d_version
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.atomic import atomic_write_text
+from tracker.provenance import cine3d_version
 from tracker.stages.workers import usable_cores
 
 __all__ = ["BatchResult", "run_batch", "TrialSpec", "TrialOutcome", "find_trials"]

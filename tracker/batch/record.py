@@ -1,8 +1,8 @@
 """What a batch knows and tells: each trial's outcome, the batch's state file, ``summary.csv`` and ``summary.txt``.
 
 The state file ``OUT_DIR/batch.json`` remembers, per trial, the fingerprint
-of its inputs (every video's and file's identity, see
-:func:`tracker.trial.file_fingerprint`, the options and the cine3d version)
+of its inputs (every video's and file's content, see
+:func:`tracker.provenance.file_fingerprint`, the options and the cine3d version)
 and its summary row. It is rewritten (whole) as each trial finishes, so an
 interrupted batch resumes where it stopped: a trial whose recorded
 fingerprint equals this run's is not run again unless ``--force`` — also one
@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from tracker.formats.atomic import atomic_write_text
-from tracker.trial import file_fingerprint, fingerprint
+from tracker.provenance import file_fingerprint, fingerprint
 
 __all__ = [
     "COLUMNS",

@@ -9,7 +9,10 @@ returns the exit status.
 from __future__ import annotations
 
 import argparse
+import functools
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE
@@ -64,6 +67,7 @@ def load_options(args: argparse.Namespace):
         reconstruct=reconstruct,
         show_progress=show_progress(args),
         workers=getattr(args, "workers", None),
+        structure_path=args.structure,
     )
 
 
@@ -72,11 +76,36 @@ def show_progress(args: argparse.Namespace) -> bool:
     return not args.quiet and sys.stderr.isatty()
 
 
+def _terminated(number, frame) -> None:
+    raise KeyboardInterrupt(f"signal {number}")
+
+
+def stops_cleanly(command):
+    """Run ``command`` with SIGTERM acting like Ctrl-C, so an ended run cleans up as an interrupted one.
+
+    Python's default for SIGTERM ends the process on the spot; as an
+    exception it lets the output folder discard the unfinished set and the
+    workers be stopped (see :mod:`tracker.formats.output_set`).
+    """
+    @functools.wraps(command)
+    def run(args: argparse.Namespace) -> int:
+        if threading.current_thread() is not threading.main_thread():
+            return command(args)
+        previous = signal.signal(signal.SIGTERM, _terminated)
+        try:
+            return command(args)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+
+    return run
+
+
 def _say(args, text: str) -> None:
     if not args.quiet:
         print(text)
 
 
+@stops_cleanly
 def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
     from tracker.stages.workers import spare_cores, worker_pool
@@ -93,6 +122,7 @@ def process_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@stops_cleanly
 def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
     from tracker.stages.single import run_track
@@ -104,6 +134,7 @@ def track_command(args: argparse.Namespace) -> int:
         structure=_structure(args.structure),
         corrections=_corrections(args.corrections),
         show_progress=show_progress(args),
+        structure_path=args.structure,
     )
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
                f"{len(set(result.tracks.target))} targets; control points "
@@ -111,6 +142,7 @@ def track_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@stops_cleanly
 def demo_command(args: argparse.Namespace) -> int:
     """``cine3d demo``: render the standard trial and process it."""
     from tracker.stages.demo import run_demo
@@ -120,6 +152,7 @@ def demo_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@stops_cleanly
 def batch_command(args: argparse.Namespace) -> int:
     """``cine3d batch``: every trial under TRIALS_DIR; 0 when all succeeded, 1 when any failed."""
     from tracker.batch import run_batch
