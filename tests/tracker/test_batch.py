@@ -49,13 +49,17 @@ def trials(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def singles(trials, tmp_path_factory):
-    """Each good trial through a single ``cine3d process`` with its folder's files."""
+    """Each good trial through a single ``cine3d process`` with its folder's files.
+
+    walk1 with the default worker processes, walk2 all in one process (as a
+    batch worker runs a trial): the batch must match either.
+    """
     out = tmp_path_factory.mktemp("singles")
-    for name in ("walk1", "walk2"):
+    for name, workers in (("walk1", []), ("walk2", ["--workers", "0"])):
         folder = trials / name
         code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
                      "--corrections", str(folder / "corrections.csv"), "--jca", str(folder / "jca.toml"),
-                     "--workers", "0", "-q"])
+                     "-q", *workers])
         assert code == 0
     return out
 

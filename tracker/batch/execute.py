@@ -215,13 +215,39 @@ def require_dask():
     return distributed
 
 
+def _quiet_cluster(dask) -> dict:
+    """Dask settings for a LocalCluster of our own, which runs a few long CPU-bound tasks.
+
+    No ``MALLOC_TRIM_THRESHOLD_`` in the workers' environment: Dask sets it
+    to 64 KiB to keep long-lived workers small, which makes glibc hand every
+    freed image buffer back to the system and fault it in again — measured,
+    a trial took 4.5 s of CPU in a Dask worker with it and 2.6 s without
+    (2.2 s in a pool worker). No statistical profiler of the tasks (a sample
+    every 10 ms), and the event loops' and monitors' ticks at seconds
+    instead of 20-500 ms: a LocalCluster of 2 workers left idle for 15 s
+    then takes 1.5 s of CPU instead of 3.2 s.
+    """
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return {
+        "distributed.nanny.pre-spawn-environ": environ,
+        "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "1s",
+        "distributed.admin.system-monitor.interval": "2s",
+        "distributed.worker.memory.monitor-interval": "2s",
+    }
+
+
 @contextlib.contextmanager
 def _client(scheduler: str, workers: int):
     """A Dask client: of a LocalCluster started here (``"local"``) or of the scheduler at ``scheduler``."""
     distributed = require_dask()
     if scheduler == "local":
-        with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                      dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        import dask
+
+        with dask.config.set(_quiet_cluster(dask)), \
+                distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                         dashboard_address=None) as cluster, distributed.Client(cluster) as client:
             yield client
         return
     try:
