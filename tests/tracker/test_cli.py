@@ -130,6 +130,8 @@ def test_a_run_refused_before_any_work_leaves_no_folder_and_logs_no_stage(tmp_pa
         code, err = run(["process", *map(str, videos), "-o", str(tmp_path / "out"), "--workers", "0"], capsys)
         assert code == 2 and err.count("\n") == 1 and named in err
         assert not (tmp_path / "out").exists()
+    code, err = run(["track", str(text), "-o", str(tmp_path / "out")], capsys)
+    assert code == 2 and "cam1.avi" in err and not (tmp_path / "out").exists()
     assert not [r for r in caplog.records if "stage" in r.getMessage()]
 
 

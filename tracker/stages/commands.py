@@ -183,12 +183,15 @@ def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
     from tracker.stages.single import run_track
     from tracker.trial import TrialFolder
+    from tracker.video import VideoReader
 
+    structure, corrections = _structure(args.structure), _corrections(args.corrections)
+    VideoReader(args.video).close()  # a video that cannot be opened leaves no output folder behind
     result = run_track(
         Path(args.video),
         TrialFolder(args.out),
-        structure=_structure(args.structure),
-        corrections=_corrections(args.corrections),
+        structure=structure,
+        corrections=corrections,
         show_progress=show_progress(args),
         structure_path=args.structure,
     )
