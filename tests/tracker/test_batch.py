@@ -26,7 +26,6 @@ from tracker.stages.demo import write_demo_inputs
 from test_trc import read_trc_strictly
 
 DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "points3d.trc")
-OPTIONS = ["batch", "placeholder"]  # argparse names of process options, for find_trials
 PROCESS_OPTIONS = ("structure", "corrections", "jca", "time_step", "cutoff", "time_matching")
 
 

@@ -32,8 +32,8 @@ import logging
 import logging.handlers
 import math
 import multiprocessing
-import threading
 import time
+import uuid
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
@@ -215,7 +215,7 @@ def require_dask():
     return distributed
 
 
-def _quiet_cluster(dask) -> dict:
+def _quiet_cluster() -> dict:
     """Dask settings for a LocalCluster of our own, which runs a few long CPU-bound tasks.
 
     No ``MALLOC_TRIM_THRESHOLD_`` in the workers' environment: Dask sets it
@@ -227,6 +227,8 @@ def _quiet_cluster(dask) -> dict:
     instead of 20-500 ms: a LocalCluster of 2 workers left idle for 15 s
     then takes 1.5 s of CPU instead of 3.2 s.
     """
+    import dask
+
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}))
     environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     return {
@@ -245,7 +247,7 @@ def _client(scheduler: str, workers: int):
     if scheduler == "local":
         import dask
 
-        with dask.config.set(_quiet_cluster(dask)), \
+        with dask.config.set(_quiet_cluster()), \
                 distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                          dashboard_address=None) as cluster, distributed.Client(cluster) as client:
             yield client
@@ -263,8 +265,8 @@ def run_on_dask(jobs: list[TrialJob], scheduler: str, workers: int) -> Iterator[
     """The trials as Dask tasks, one per trial, on the cluster ``scheduler`` names."""
     distributed = require_dask()
     with _client(scheduler, workers) as client:
-        tag = f"{threading.get_ident()}-{time.time_ns()}"
-        futures = {client.submit(run_trial, job, key=f"cine3d-trial-{job.name}-{tag}", pure=False): job
+        batch = uuid.uuid4().hex  # a key of its own: never the result of an earlier batch's task
+        futures = {client.submit(run_trial, job, key=f"cine3d-trial-{job.name}-{batch}", pure=False): job
                    for job in jobs}
         try:
             for future in distributed.as_completed(futures):
