@@ -33,7 +33,7 @@ from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.corrections import Corrections
 from tracker.errors import ConfigError, TimingError
-from tracker.stages import checks, describe
+from tracker.stages import checks, damage, describe
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
@@ -325,6 +325,9 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         if calibration is not None:
             check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
         describe.scans(stage, [o.motion for o in outcomes], calibration)
+        every_scan = [o.motion for o in outcomes] + (calibration or [])
+        for text in damage.damaged_warnings(every_scan) + damage.untimed_warnings(every_scan):
+            stage.warn(text)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
         dlt = _calibrate(calibrated, names, options.structure)
@@ -337,9 +340,10 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
-        # Rows without a time (untimed frames, see tracker.timeline) are written but never matched in time.
+        # Rows without a time (untimed frames, see tracker.timeline) are written, and name their
+        # targets, but are never matched in time.
         timed = [_timed(r.tracks) for r in results]
-        naming = name_targets(dlt, timed, names, options.naming)
+        naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
@@ -347,6 +351,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
                              options.reconstruct)
         describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz)
+        for text in damage.suspect_3d_warnings(points, results, named):
+            stage.warn(text)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:
