@@ -272,24 +272,26 @@ def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path, caplog):
 DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
 
 
-def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path, monkeypatch):
-    """The run in ``processed`` scanned on two lanes (this process and a worker); here everything runs in one."""
-    out, _, _, _, options = processed
-    import tracker.stages.process as process
+def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path):
+    """Two lanes (this process and a worker) and everything in one process (``workers=0``), into fresh folders.
 
-    monkeypatch.setattr(process, "spare_cores", lambda n: 0)
-    alone = tmp_path / "alone"
-    run_process(dataclasses.replace(options, out=alone), TrialFolder(alone))
+    Not against ``processed``'s folder: an earlier test re-runs into it with other corrections.
+    """
+    options = processed[4]
+    folders = [tmp_path / f"workers{n}" for n in (0, 1)]
+    for n, folder in enumerate(folders):
+        run_process(dataclasses.replace(options, out=folder, workers=n), TrialFolder(folder))
     for name in DATA_FILES:
-        assert (alone / name).read_bytes() == (out / name).read_bytes(), name
+        assert (folders[0] / name).read_bytes() == (folders[1] / name).read_bytes(), name
 
 
 def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
     import shutil
 
     out, _, _, _, options = processed
-    again = tmp_path / "again"
+    again = tmp_path / "again"  # not a copy of ``out``: an earlier test re-runs into it with other corrections
     shutil.copytree(out, again)
+    run_process(dataclasses.replace(options, out=again), TrialFolder(again))  # the scans cached: cheap
     first = {name: (again / name).read_bytes() for name in DATA_FILES}
     run_process(dataclasses.replace(options, out=again), TrialFolder(again))
     assert {name: (again / name).read_bytes() for name in DATA_FILES} == first
