@@ -273,14 +273,11 @@ def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path, caplog):
         np.testing.assert_array_equal(a.calibration_frames, b.calibration_frames)
 
 
-def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path, monkeypatch):
+def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path):
     """The run in ``processed`` scanned on two lanes (this process and a worker); here everything runs in one."""
-    out, _, _, _, options = processed
-    import tracker.stages.process as process
-
-    monkeypatch.setattr(process, "spare_cores", lambda n: 0)
+    options = processed[4]
     alone = tmp_path / "alone"
-    run_process(dataclasses.replace(options, out=alone), TrialFolder(alone))
+    run_process(dataclasses.replace(options, out=alone, workers=0), TrialFolder(alone))
     for name in DATA_FILES:
         assert (alone / name).read_bytes() == FIRST_RUN[name], name
 

@@ -1,4 +1,4 @@
-"""The command line's three commands, from parsed arguments to stage calls.
+"""The command line's commands, from parsed arguments to stage calls.
 
 Each function turns ``argparse`` values into typed options (reading the
 user's structure, corrections and JCA files, which is where their errors are
@@ -12,13 +12,14 @@ import argparse
 import functools
 import math
 import signal
+import sys
 import threading
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError
 
-__all__ = ["process_command", "track_command", "demo_command", "load_options"]
+__all__ = ["process_command", "track_command", "demo_command", "batch_command", "load_options", "show_progress"]
 
 
 def _structure(path: Path | None):
@@ -119,9 +120,15 @@ def load_options(args: argparse.Namespace):
         corrections=_corrections(args.corrections),
         jca=_jca(args.jca, structure.unit),
         reconstruct=reconstruct,
-        show_progress=not args.quiet,
+        show_progress=show_progress(args),
+        workers=getattr(args, "workers", None),
         structure_path=args.structure,
     )
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Progress bars only on a terminal and without ``--quiet``: a log file gets plain log lines."""
+    return not args.quiet and sys.stderr.isatty()
 
 
 def _terminated(number, frame) -> None:
@@ -160,11 +167,12 @@ def process_command(args: argparse.Namespace) -> int:
 
     check_numbers(args)
     # The workers start first and import the pipeline while this process does.
-    with worker_pool(spare_cores(len(args.videos))) as pool:
-        from tracker.stages.process import run_process
+    with worker_pool(spare_cores(len(args.videos), args.workers)) as pool:
+        from tracker.stages.process import check_inputs, run_process
         from tracker.trial import TrialFolder
 
         options = load_options(args)
+        check_inputs(options)  # a run refused here leaves no output folder behind
         result = run_process(options, TrialFolder(options.out), pool=pool)
     _say(args, summary(result, options.out))
     return 0
@@ -175,13 +183,16 @@ def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
     from tracker.stages.single import run_track
     from tracker.trial import TrialFolder
+    from tracker.video import VideoReader
 
+    structure, corrections = _structure(args.structure), _corrections(args.corrections)
+    VideoReader(args.video).close()  # a video that cannot be opened leaves no output folder behind
     result = run_track(
         Path(args.video),
         TrialFolder(args.out),
-        structure=_structure(args.structure),
-        corrections=_corrections(args.corrections),
-        show_progress=not args.quiet,
+        structure=structure,
+        corrections=corrections,
+        show_progress=show_progress(args),
         structure_path=args.structure,
     )
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
@@ -195,9 +206,20 @@ def demo_command(args: argparse.Namespace) -> int:
     """``cine3d demo``: render the standard (or the realistic) trial and process it."""
     from tracker.stages.demo import run_demo
 
-    report = run_demo(Path(args.out), size=args.size, show_progress=not args.quiet, scene=args.scene, seed=args.seed)
+    report = run_demo(Path(args.out), size=args.size, show_progress=show_progress(args), scene=args.scene,
+                      seed=args.seed)
     _say(args, report)
     return 0
+
+
+@stops_cleanly
+def batch_command(args: argparse.Namespace) -> int:
+    """``cine3d batch``: every trial under TRIALS_DIR; 0 when all succeeded, 1 when any failed."""
+    from tracker.batch import run_batch
+
+    outcome = run_batch(args, show_progress=show_progress(args))
+    _say(args, outcome.text)
+    return 0 if outcome.all_ok else 1
 
 
 def summary(result, out: Path) -> str:
