@@ -341,6 +341,10 @@ class Tracks2D:
         True on the ``predicted`` rows where the target coasted because its
         detection was withheld as a merged blob (two images in one); None
         when constructing gives all False.
+    dropped : mapping of str to int
+        Tracks left out because they do not behave like markers, counted
+        by reason (:func:`tracker.trackfilter.filter_tracks`); empty from
+        :func:`link`.
     """
 
     frame: np.ndarray
@@ -351,6 +355,7 @@ class Tracks2D:
     source: np.ndarray
     static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     merged: np.ndarray | None = None
+    dropped: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.merged is None:
@@ -375,7 +380,7 @@ class Tracks2D:
         sel = self.target == name
         return Tracks2D(
             self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
-            self.source[sel], self.static_spots, self.merged[sel],
+            self.source[sel], self.static_spots, self.merged[sel], self.dropped,
         )
 
     @property

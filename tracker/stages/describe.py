@@ -58,13 +58,16 @@ def validation(stage, figures: dict) -> None:
 
 
 def tracking(stage, results) -> None:
-    """Per camera: targets tracked and where their samples came from."""
+    """Per camera: targets tracked, where their samples came from, tracks dropped as not markers."""
     for r in results:
         sources, counts = np.unique(r.tracks.source, return_counts=True)
         stage.figure(r.camera, {
             "motion_frames": int(len(r.motion_frames)),
             "tracks": int(len(np.unique(r.tracks.target))),
             **{f"{s}_samples": int(c) for s, c in zip(sources, counts)},
+            "static_spots_dropped": int(len(r.tracks.static_spots)),
+            **({"not_markers_dropped": dict(r.tracks.dropped)}
+               if r.tracks.dropped else {}),
         })
 
 

@@ -17,6 +17,7 @@ again:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,7 @@ from tracker.controlpoints import (
 from tracker.errors import CalibrationError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.timeline import Timeline, build_timeline
+from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link
 from tracker.video import VideoReader
 
@@ -65,6 +67,8 @@ class TrackParams:
         Detection options.
     tracking : TrackingParams
         Kalman tracking options.
+    markers : MarkerTestParams
+        What a marker's track must look like (:mod:`tracker.trackfilter`).
     static_tolerance_px : float
         How far (px) a bead may move between calibration frames and still
         count as standing still.
@@ -74,6 +78,7 @@ class TrackParams:
 
     blobs: BlobParams = field(default_factory=BlobParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
+    markers: MarkerTestParams = field(default_factory=MarkerTestParams)
     static_tolerance_px: float = 1.0
     min_calibration_frames: int = 5
 
@@ -398,8 +403,9 @@ def track_camera(
     frames = frames[motion.timeline.flag[frames] != "duplicate"]
     targets = [m for m in manual if m.target not in structure.names]
     tracks = track_targets(motion, frames, targets, params)
-    log.info("%s: %d targets tracked through %d frames; %d static spot(s) dropped", motion.camera,
-             len(tracks.targets), len(frames), len(tracks.static_spots))
+    log.info("%s: %d targets tracked through %d frames; %d static spot(s) dropped; not markers: %s",
+             motion.camera, len(tracks.targets), len(frames), len(tracks.static_spots),
+             ", ".join(f"{n} {r}" for r, n in tracks.dropped.items()) or "none")
     return CameraResult(
         motion.camera, calibrated.scan, motion, calibrated.frames, frames,
         calibrated.identification, tracks, calibrated.fixed,
@@ -414,10 +420,16 @@ def track_targets(
     exclude: np.ndarray | None = None,
     exclude_radius_px: float = 3.0,
 ) -> Tracks2D:
-    """Kalman-track the blobs of ``frames``.
+    """Kalman-track the blobs of ``frames``; drop the tracks that do not behave like markers.
 
     ``exclude`` (n, 2) px are positions of still things known not to be
     targets (e.g. the control points when a calibration frame is tracked).
+    The tracks left out are counted in the result's ``dropped``
+    (:func:`tracker.trackfilter.filter_tracks`, with the blobs' brightness).
+    When some were still spots of the room that came and went (not the
+    tracker's always-there static spots), their recurring detections are
+    taken out and the frames tracked again, so that no marker's track is
+    drawn aside by them; the counts are those of both passes.
     """
     timeline = scan.timeline
     detections = []
@@ -432,7 +444,51 @@ def track_targets(
                                           diameter=diameter, peak=peak))
     frame_set = {int(i) for i in frames}
     manual = [m for m in manual if m.frame in frame_set]
-    return link(detections, params.tracking, manual=manual)
+    tracks = link(detections, params.tracking, manual=manual)
+    brightness = _row_brightness(tracks, detections)
+    not_markers = verdicts(tracks, brightness, params.markers)
+    background = background_rows(tracks, not_markers)
+    if len(background) == 0:
+        return filter_tracks(tracks, brightness, params.markers)
+    first = filter_tracks(tracks, brightness, params.markers)
+    detections = _without(detections, tracks, background)
+    tracks = link(detections, params.tracking, manual=manual)
+    second = filter_tracks(tracks, _row_brightness(tracks, detections), params.markers)
+    counts = dict(first.dropped)
+    for reason, n in second.dropped.items():
+        counts[reason] = counts.get(reason, 0) + n
+    log.debug("%s: %d background detections taken out; tracked again", scan.camera, len(background))
+    return dataclasses.replace(second, dropped=counts)
+
+
+def _without(detections: list[FrameDetections], tracks: Tracks2D, rows: np.ndarray) -> list[FrameDetections]:
+    """``detections`` less the blobs that ``rows`` of ``tracks`` were."""
+    drop: dict[int, list[tuple[float, float]]] = {}
+    for r in rows.tolist():
+        drop.setdefault(int(tracks.frame[r]), []).append((tracks.u[r], tracks.v[r]))
+    out = []
+    for d in detections:
+        if d.frame not in drop:
+            out.append(d)
+            continue
+        gone = np.zeros(len(d.uv), bool)
+        for u, v in drop[d.frame]:
+            gone |= (d.uv[:, 0] == u) & (d.uv[:, 1] == v)
+        keep = ~gone
+        out.append(FrameDetections(d.frame, d.time, d.uv[keep], diameter=d.diameter[keep], peak=d.peak[keep]))
+    return out
+
+
+def _row_brightness(tracks: Tracks2D, detections: Sequence[FrameDetections]) -> np.ndarray:
+    """``peak × diameter²`` of the blob each detected row is (NaN on other rows), (R,)."""
+    out = np.full(len(tracks), np.nan)
+    by_frame = {d.frame: d for d in detections}
+    for r in np.flatnonzero(tracks.source == "detected"):
+        d = by_frame[int(tracks.frame[r])]
+        same = np.flatnonzero((d.uv[:, 0] == tracks.u[r]) & (d.uv[:, 1] == tracks.v[r]))
+        if len(same):
+            out[r] = d.peak[same[0]] * d.diameter[same[0]] ** 2
+    return out
 
 
 def control_point_rows(

@@ -1,0 +1,244 @@
+"""Which of one camera's tracks behave like markers on a moving body.
+
+A room gives a camera many bright spots that are not markers: posters,
+shelf items, the parked calibration structure, specks of noise. The tracker
+follows whatever it is given, so a spot that comes and goes, or a cluster of
+spots a few pixels apart, becomes a track that sits still, flickers or hops
+from one spot to the next. :func:`filter_tracks` judges every track on its
+whole life and drops those that do not move like a marker:
+
+- ``short``: fewer than ``min_rows`` measured rows, or measured over less
+  than ``min_duration_s``;
+- ``intermittent``: measured in fewer than ``min_detected_fraction`` of its
+  rows (the rest coasting), as a spot flickering at the detection threshold;
+- ``static``: its measured positions stay within ``static_extent_px`` (or
+  ``static_noise_factor`` × its own noise, when that is larger) of their
+  median for ``static_fraction`` of its rows — a still spot whose centroid
+  jitters more than the tracker's 0.5 px static test allows;
+- ``hopping``: at least ``min_hops`` measured rows ``hop_px`` (or
+  ``hop_noise_factor`` × its noise) or more off the midpoint of their two
+  neighbours — a jump from one spot to another, not a smooth path;
+- ``inconsistent brightness``: the median change of ``peak × diameter²``
+  from one measured row to the next exceeds ``max_brightness_change`` (a
+  factor) — a track stepping between different spots.
+
+The noise of a track is read off the same second differences: for a smooth
+path sampled with white noise σ, ``x_k − (x_{k−1} + x_{k+1}) / 2`` has a
+standard deviation of σ √1.5, so ``1.4826 · median |…| / √1.5`` estimates σ
+whatever the path, while a hop stands out of it.
+
+Tracks with a manual row are never dropped: a person said they are targets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from tracker.errors import ConfigError
+from tracker.tracking import Tracks2D
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MarkerTestParams", "REASONS", "filter_tracks", "track_behaviour", "verdicts", "background_rows"]
+
+#: Why a track is not a marker, in the order the tests are made.
+REASONS = ("short", "intermittent", "static", "hopping", "inconsistent brightness")
+
+
+@dataclass(frozen=True)
+class MarkerTestParams:
+    """Thresholds of :func:`filter_tracks` (see the module notes).
+
+    Attributes
+    ----------
+    min_rows : int
+        Fewest measured rows of a marker's track.
+    min_duration_s : float
+        Shortest time from a marker track's first measured row to its last, s.
+    min_detected_fraction : float
+        Least share of a track's rows that are measured (not coasted).
+    static_extent_px : float
+        A track whose measured rows stay this close to their median is
+        static, px.
+    static_noise_factor : float
+        ... or within this many times its own noise.
+    static_fraction : float
+        Share of the measured rows that must stay that close.
+    hop_px : float
+        A measured row this far off its neighbours' midpoint is a hop, px.
+    hop_noise_factor : float
+        ... when it is also this many times the track's noise.
+    min_hops : int
+        Hops that make a track hopping.
+    max_brightness_change : float
+        Largest median ratio of consecutive measured brightnesses (> 1).
+    """
+
+    min_rows: int = 8
+    min_duration_s: float = 0.07
+    min_detected_fraction: float = 0.7
+    static_extent_px: float = 2.0
+    static_noise_factor: float = 4.0
+    static_fraction: float = 0.9
+    hop_px: float = 1.5
+    hop_noise_factor: float = 8.0
+    min_hops: int = 2
+    max_brightness_change: float = 1.3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or value <= 0:
+                raise ConfigError(f"MarkerTestParams.{f.name} is {value!r}; give a positive number.")
+        if self.min_detected_fraction > 1 or self.static_fraction > 1:
+            raise ConfigError("MarkerTestParams fractions must lie in (0, 1].")
+        if self.max_brightness_change <= 1:
+            raise ConfigError(
+                f"MarkerTestParams.max_brightness_change is {self.max_brightness_change}; give a ratio above 1."
+            )
+
+
+def track_behaviour(frame: np.ndarray, time: np.ndarray, uv: np.ndarray, measured: np.ndarray,
+                    brightness: np.ndarray | None, params: MarkerTestParams) -> str:
+    """Why one track is not a marker's, or ``""`` when it behaves like one.
+
+    Parameters
+    ----------
+    frame : ndarray of shape (R,), int
+        The track's rows' frames, increasing.
+    time : ndarray of shape (R,)
+        s.
+    uv : ndarray of shape (R, 2)
+        px.
+    measured : ndarray of shape (R,), bool
+        Rows that were detected (or placed), not coasted.
+    brightness : ndarray of shape (R,), or None
+        ``peak × diameter²`` of the measured rows (others ignored).
+    params : MarkerTestParams
+
+    Returns
+    -------
+    str
+        One of :data:`REASONS`, or ``""``.
+    """
+    n = int(measured.sum())
+    t = time[measured]
+    if n < params.min_rows or t[-1] - t[0] < params.min_duration_s:
+        return "short"
+    first, last = np.flatnonzero(measured)[[0, -1]]
+    if n < params.min_detected_fraction * (last - first + 1):
+        return "intermittent"
+    f, p = frame[measured], uv[measured]
+    noise, deviation = _noise_and_deviation(f, p)
+    extent = max(params.static_extent_px, params.static_noise_factor * noise)
+    if np.mean(np.hypot(*(p - np.median(p, axis=0)).T) <= extent) >= params.static_fraction:
+        return "static"
+    hop = max(params.hop_px, params.hop_noise_factor * noise)
+    if int((deviation > hop).sum()) >= params.min_hops:
+        return "hopping"
+    if brightness is not None:
+        b = np.asarray(brightness, float)[measured]
+        b = b[np.isfinite(b) & (b > 0)]
+        if len(b) >= 2 and np.median(np.abs(np.diff(np.log(b)))) > math.log(params.max_brightness_change):
+            return "inconsistent brightness"
+    return ""
+
+
+def _noise_and_deviation(frame: np.ndarray, uv: np.ndarray) -> tuple[float, np.ndarray]:
+    """A track's noise σ (px) and each interior row's distance (px) from its neighbours' midpoint.
+
+    Only rows whose neighbours are the frames just before and after count.
+    """
+    if len(frame) < 3:
+        return 0.0, np.zeros(0)
+    step = np.diff(frame)
+    consecutive = (step[:-1] == 1) & (step[1:] == 1)
+    deviation = np.hypot(*(uv[1:-1] - (uv[:-2] + uv[2:]) / 2)[consecutive].T)
+    if deviation.size == 0:
+        return 0.0, deviation
+    # Per axis the deviation has std σ√1.5; its 2D length has a Rayleigh
+    # median of σ√1.5 · √(2 ln 2).
+    noise = float(np.median(deviation)) / (math.sqrt(1.5) * math.sqrt(2 * math.log(2)))
+    return noise, deviation
+
+
+def verdicts(tracks: Tracks2D, brightness: np.ndarray | None = None,
+             params: MarkerTestParams = MarkerTestParams()) -> dict[str, str]:
+    """``{track name: reason}`` of the tracks that are not markers' (arguments of :func:`filter_tracks`)."""
+    if brightness is not None and len(brightness) != len(tracks):
+        raise ValueError(f"brightness has {len(brightness)} rows for {len(tracks)} track rows")
+    manual = set(np.unique(tracks.target[tracks.source == "manual"]).tolist())
+    measured = tracks.source != "predicted"
+    out = {}
+    for name in tracks.targets:
+        if name in manual:
+            continue
+        rows = np.flatnonzero(tracks.target == name)
+        rows = rows[np.argsort(tracks.frame[rows], kind="stable")]
+        reason = track_behaviour(tracks.frame[rows], tracks.time[rows], tracks.uv[rows], measured[rows],
+                                 None if brightness is None else brightness[rows], params)
+        if reason:
+            out[name] = reason
+    return out
+
+
+def background_rows(tracks: Tracks2D, not_markers: dict[str, str], radius_px: float = 1.0,
+                    min_repeats: int = 5) -> np.ndarray:
+    """Rows (indices) of ``tracks`` that are background: detections of non-marker tracks at a place that recurs.
+
+    A detected row of a track in ``not_markers`` (other than ``short``)
+    with at least ``min_repeats`` such rows, itself included, within
+    ``radius_px`` is a still spot of the room. A marker's detection that a
+    clutter track took once in passing has no such company: it is kept.
+    """
+    from scipy.spatial import cKDTree
+
+    names = [n for n, reason in not_markers.items() if reason != "short"]
+    rows = np.flatnonzero(np.isin(tracks.target, names) & (tracks.source == "detected"))
+    if len(rows) < min_repeats:
+        return np.zeros(0, dtype=np.int64)
+    tree = cKDTree(tracks.uv[rows])
+    company = tree.query_ball_point(tracks.uv[rows], radius_px, return_length=True)
+    return rows[company >= min_repeats]
+
+
+def filter_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,
+                  params: MarkerTestParams = MarkerTestParams()) -> Tracks2D:
+    """``tracks`` without the tracks that do not behave like markers.
+
+    Parameters
+    ----------
+    tracks : Tracks2D
+        One camera's tracks.
+    brightness : ndarray of shape (R,), optional
+        ``peak × diameter²`` per row of ``tracks`` (NaN on coasted rows);
+        without it the brightness test is not made.
+    params : MarkerTestParams
+
+    Returns
+    -------
+    Tracks2D
+        The kept rows (order unchanged); ``dropped`` counts the dropped
+        tracks by reason (added to those already counted).
+    """
+    dropped: dict[str, list[str]] = {}
+    for name, reason in verdicts(tracks, brightness, params).items():
+        dropped.setdefault(reason, []).append(name)
+    keep = ~np.isin(tracks.target, [n for names in dropped.values() for n in names])
+    if not keep.all():
+        log.debug("filter_tracks: not markers: %s", "; ".join(f"{r} {', '.join(n)}" for r, n in dropped.items()))
+    counts = dict(tracks.dropped)
+    for reason, names in dropped.items():
+        counts[reason] = counts.get(reason, 0) + len(names)
+    sel = np.flatnonzero(keep)
+    return dataclasses.replace(
+        tracks, frame=tracks.frame[sel], time=tracks.time[sel], target=tracks.target[sel], u=tracks.u[sel],
+        v=tracks.v[sel], source=tracks.source[sel], merged=tracks.merged[sel],
+        dropped=counts,
+    )
