@@ -52,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     process.add_argument("--jca", type=Path, metavar="JCA.toml", help="compute ankle angles (see docs/files.md)")
     process.add_argument("--time-matching", choices=("cubic", "linear"), default="cubic",
                          help="interpolation onto the common time base (linear is the thesis's TMAT01)")
+    process.add_argument("--targets", type=int, metavar="N",
+                         help="the number of markers filmed (default: the corrections file's first-frame rows, "
+                              "else decided from the videos)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")

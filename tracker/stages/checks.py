@@ -138,6 +138,15 @@ def timing_warnings(camera: str, scans) -> list[str]:
     return out
 
 
+def target_count_warnings(naming) -> list[str]:
+    """A sentence when fewer targets were found than the number stated (``--targets`` or the corrections)."""
+    stated, found = naming.stated_targets, len(naming.cameras_per_target)
+    if stated is None or found >= stated:
+        return []
+    return [f"{stated} targets were stated but only {found} were seen consistently by two or more cameras; "
+            "check the videos where markers are hidden, or place the missing ones in the corrections file"]
+
+
 def merged_warnings(camera: str, tracks) -> list[str]:
     """Targets whose image merged with another's in a camera, and in which frames.
 

@@ -43,6 +43,7 @@ def _jca(path: Path | None, unit: str):
 
 def load_options(args: argparse.Namespace):
     """``ProcessOptions`` from the ``process`` command's arguments."""
+    from tracker.stages.naming import NamingParams
     from tracker.stages.process import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
@@ -53,6 +54,9 @@ def load_options(args: argparse.Namespace):
     except ValueError as error:
         raise ConfigError(str(error)) from None
     structure = _structure(args.structure)
+    targets = getattr(args, "targets", None)
+    if targets is not None and targets < 1:
+        raise ConfigError(f"--targets is {targets}; give the number of markers filmed (1 or more)")
     return ProcessOptions(
         videos=tuple(args.videos),
         out=args.out,
@@ -61,6 +65,7 @@ def load_options(args: argparse.Namespace):
         corrections=_corrections(args.corrections),
         jca=_jca(args.jca, structure.unit),
         reconstruct=reconstruct,
+        naming=NamingParams(targets=targets),
         show_progress=not args.quiet,
     )
 

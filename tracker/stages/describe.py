@@ -74,6 +74,12 @@ def tracking(stage, results) -> None:
 def naming(stage, result, cameras, named_tracks) -> None:
     """Cross-camera names, how well each camera's rays met, and targets whose images merged."""
     stage.figure("cameras_per_target", dict(result.cameras_per_target))
+    if result.decision:
+        stage.figure("number_of_targets", result.decision)
+    if result.left_out:
+        stage.figure("tracks_left_out", dict(result.left_out))
+    for text in checks.target_count_warnings(result):
+        stage.warn(text)
     if result.costs:
         stage.figure("median_join_residual_px", round(float(np.median(list(result.costs.values()))), 3))
     for text in result.warnings:

@@ -3,20 +3,33 @@
 Each camera's tracker names its tracks on its own (``T1``, ``T2``, … or a
 person's names from the corrections file). Two tracks in two calibrated
 cameras belong to the same target when their rays meet, consistently, over
-many frames: intersect them at the times both saw the target and take the
-median reprojection residual as the cost. Cameras are taken in order; every
-new camera's tracks are matched against the targets built so far (with all
-the cameras those already have, so a third camera is checked against a 3D
-point, not a pair). A track that matches nothing starts a new target, seen by
-one camera so far.
+time: at the times both saw it, intersect them (the cameras' DLTs) and look
+at the reprojection residual of every sample. A pair is a candidate when
 
-Assignment is greedy on ascending cost under two constraints: a target takes
-at most one track per camera at any time (tracks of one camera that do not
-overlap in time may both join it: a track broken by a long occlusion), and a
-track joins at most one target. Greedy on a sorted cost list equals the
-Hungarian optimum whenever the costs separate true and false pairs, which
-the gate ``max_residual_px`` is chosen to ensure; it also handles the broken
-tracks the Hungarian method cannot.
+- they share at least ``min_overlap`` samples, and at least
+  ``min_overlap_fraction`` of the shorter track's samples;
+- at least ``min_consistent_fraction`` of the shared samples have a
+  residual within ``max_residual_px`` (a robust test: rays of two clutter
+  tracks cross in a few frames by chance, not in most of them; a track that
+  followed a marker and then a spot of the room fails it);
+
+its cost is the median residual. Candidates are joined greedily on
+ascending cost into targets (union of the two tracks' targets) under two
+constraints: a target takes at most one track per camera at any time
+(tracks of one camera that do not overlap in time may both join it: the
+pieces of a track broken by an occlusion, re-associated through the other
+cameras' view of the target), and where the joined target is seen by three
+or more cameras, every track of the smaller side must meet the other side's
+cameras (the 3D point they give, reprojected) by the same test.
+
+Targets hidden from every camera at once come back as new targets; they are
+joined to the target they continue by :mod:`tracker.reidentify` (predicted
+path and rigid neighbours). Which targets are reported — the number of real
+markers — is decided there too.
+
+Greedy on a sorted cost list equals the Hungarian optimum whenever the costs
+separate true and false pairs, which the gate ensures; it also handles the
+broken tracks the Hungarian method cannot.
 """
 
 from __future__ import annotations
@@ -35,7 +48,7 @@ from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
 
-__all__ = ["NamingParams", "TargetNaming", "name_targets", "rename_tracks"]
+__all__ = ["NamingParams", "TargetNaming", "name_targets", "rename_tracks", "track_samples", "target_uv"]
 
 
 @dataclass(frozen=True)
@@ -45,23 +58,46 @@ class NamingParams:
     Attributes
     ----------
     max_residual_px : float
-        Largest median reprojection residual (pixels) at which two tracks are
-        taken to be the same target.
+        Largest reprojection residual (pixels) of a sample at which two
+        tracks' rays meet.
     min_overlap : int
-        Fewest common samples for a cost to count.
+        Fewest common samples for a pair to count.
+    min_overlap_fraction : float
+        Least share of the shorter track's samples that the pair shares.
+    min_consistent_fraction : float
+        Least share of the common samples whose residual is within
+        ``max_residual_px``.
     max_gap_s : float
         Longest gap (seconds) bridged when comparing tracks at common times.
+    targets : int or None
+        The number of real markers, when known (``--targets`` or the
+        corrections file); None decides it from the evidence.
+    max_rejoin_gap_s : float
+        Longest time (s) a target may be hidden from every camera and still
+        be recognised when it returns (:mod:`tracker.reidentify`).
     """
 
     max_residual_px: float = 4.0
     min_overlap: int = 5
+    min_overlap_fraction: float = 0.5
+    min_consistent_fraction: float = 0.8
     max_gap_s: float = 0.025
+    targets: int | None = None
+    max_rejoin_gap_s: float = 0.5
 
     def __post_init__(self):
         if not self.max_residual_px > 0:
             raise ValueError("max_residual_px must be positive")
         if self.min_overlap < 1:
             raise ValueError("min_overlap must be at least 1")
+        for name in ("min_overlap_fraction", "min_consistent_fraction"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must lie in (0, 1]")
+        if self.targets is not None and (isinstance(self.targets, bool) or int(self.targets) != self.targets
+                                         or self.targets < 1):
+            raise ValueError("targets must be a whole number of at least 1")
+        if not self.max_rejoin_gap_s >= 0:
+            raise ValueError("max_rejoin_gap_s must not be negative")
 
 
 @dataclass
@@ -77,22 +113,32 @@ class TargetNaming:
     Attributes
     ----------
     mapping : list of dict
-        Per camera, ``{track name: target name}``.
+        Per camera, ``{track name: target name}``; tracks not in it are not
+        any reported target's (see ``left_out``).
     cameras_per_target : dict
         ``{target name: number of cameras whose tracks joined it}``.
     costs : dict
         ``{(camera, track): median residual px}`` of each accepted join.
     warnings : list of str
         Conflicts and targets seen by one camera only.
+    left_out : dict
+        ``{reason: number of tracks}`` of the tracks no reported target took.
+    decision : str
+        How the number of targets was decided, for the report.
+    stated_targets : int or None
+        The number of targets stated (``NamingParams.targets``).
     """
 
     mapping: list[dict[str, str]]
     cameras_per_target: dict[str, int]
     costs: dict[tuple[int, str], float]
     warnings: list[str]
+    left_out: dict[str, int] = field(default_factory=dict)
+    decision: str = ""
+    stated_targets: int | None = None
 
 
-def _samples(tracks: Tracks2D, name: str) -> tuple[np.ndarray, np.ndarray]:
+def track_samples(tracks: Tracks2D, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Observed (not predicted) samples of one track: times (n,), uv (n, 2)."""
     keep = (tracks.target == name) & (tracks.source != "predicted")
     keep &= np.isfinite(tracks.u) & np.isfinite(tracks.v)
@@ -102,14 +148,14 @@ def _samples(tracks: Tracks2D, name: str) -> tuple[np.ndarray, np.ndarray]:
     return times, uv
 
 
-def _uv_at(tracks: Tracks2D, names: list[str], times: np.ndarray, max_gap_s: float) -> np.ndarray:
+def target_uv(tracks: Tracks2D, names: list[str], times: np.ndarray, max_gap_s: float) -> np.ndarray:
     """One camera's image position of a target at ``times``, from its tracks.
 
     Returns (len(times), 2) pixels, NaN where none of the tracks covers the time.
     """
     out = np.full((len(times), 2), np.nan)
     for name in names:
-        t, uv = _samples(tracks, name)
+        t, uv = track_samples(tracks, name)
         if len(t) == 0:
             continue
         matched = time_match(t, uv, times, method="linear", max_gap=max_gap_s)
@@ -118,24 +164,26 @@ def _uv_at(tracks: Tracks2D, names: list[str], times: np.ndarray, max_gap_s: flo
     return out
 
 
-def _join_cost(
-    cameras: Sequence[DLTCamera],
-    tracks: Sequence[Tracks2D],
-    camera: int,
-    track: str,
-    target: _Target,
-    params: NamingParams,
-) -> float:
-    """Median residual (px) of intersecting ``track`` with ``target``'s cameras."""
-    times, uv = _samples(tracks[camera], track)
-    others = sorted(target.members)
-    views = [uv] + [_uv_at(tracks[c], target.members[c], times, params.max_gap_s) for c in others]
-    image_points = np.stack(views)  # (C, n, 2)
-    result = intersect([cameras[camera]] + [cameras[c] for c in others], image_points)
+def _meet(cameras: Sequence[DLTCamera], tracks: Sequence[Tracks2D], camera: int, track: str,
+          members: dict[int, list[str]], params: NamingParams) -> float:
+    """Median residual (px) of ``track``'s rays with ``members``' cameras, or inf when they do not meet.
+
+    ``members``: {camera: track names} of the other side. The robust tests of
+    the module notes decide whether they meet.
+    """
+    times, uv = track_samples(tracks[camera], track)
+    others = sorted(members)
+    views = [uv] + [target_uv(tracks[c], members[c], times, params.max_gap_s) for c in others]
+    result = intersect([cameras[camera]] + [cameras[c] for c in others], np.stack(views))
     ok = result.n_cameras >= 2
-    if ok.sum() < params.min_overlap:
+    n = int(ok.sum())
+    other_n = sum(len(track_samples(tracks[c], m)[0]) for c in others for m in members[c])
+    if n < params.min_overlap or n < params.min_overlap_fraction * min(len(times), max(other_n, 1)):
         return np.inf
-    return float(np.median(result.residual[ok]))
+    residual = result.residual[ok]
+    if np.mean(residual <= params.max_residual_px) < params.min_consistent_fraction:
+        return np.inf
+    return float(np.median(residual))
 
 
 def _time_span(tracks: Tracks2D, name: str) -> tuple[float, float]:
@@ -154,6 +202,68 @@ def _overlaps(tracks: Tracks2D, name: str, others: list[str]) -> bool:
 
 def _manual_names(tracks: Tracks2D) -> set[str]:
     return set(np.unique(tracks.target[tracks.source == "manual"]).tolist())
+
+
+def _compatible(a: _Target, b: _Target, tracks: Sequence[Tracks2D]) -> bool:
+    """True when no camera has tracks of ``a`` and ``b`` at the same time."""
+    return not any(c in a.members and any(_overlaps(tracks[c], n, a.members[c]) for n in names)
+                   for c, names in b.members.items())
+
+
+def _joined(a: _Target, b: _Target) -> _Target:
+    members = {c: list(n) for c, n in a.members.items()}
+    for c, names in b.members.items():
+        members.setdefault(c, []).extend(names)
+    return _Target(members, a.manual_names | b.manual_names)
+
+
+def _candidate_pairs(cameras, tracks, params) -> list[tuple[float, int, str, int, str]]:
+    """(cost, camera, track, camera, track) of every pair of tracks whose rays meet."""
+    names = [[str(n) for n in np.unique(t.target)] for t in tracks]
+    spans = [{n: _time_span(t, n) for n in ns} for t, ns in zip(tracks, names)]
+    pairs = []
+    for a in range(len(tracks)):
+        for b in range(a + 1, len(tracks)):
+            for na in names[a]:
+                for nb in names[b]:
+                    (s0, e0), (s1, e1) = spans[a][na], spans[b][nb]
+                    if s0 > e1 or s1 > e0:
+                        continue
+                    cost = _meet(cameras, tracks, a, na, {b: [nb]}, params)
+                    if np.isfinite(cost):
+                        pairs.append((cost, a, na, b, nb))
+    return sorted(pairs)
+
+
+def _group(cameras, tracks, params) -> tuple[list[_Target], dict[tuple[int, str], float]]:
+    """Tracks grouped into targets by their candidate pairs, cheapest first."""
+    owner: dict[tuple[int, str], _Target] = {}
+    for c, t in enumerate(tracks):
+        manual = _manual_names(t)
+        for n in np.unique(t.target):
+            owner[(c, str(n))] = _Target({c: [str(n)]}, {str(n)} if n in manual else set())
+    costs: dict[tuple[int, str], float] = {}
+    for cost, a, na, b, nb in _candidate_pairs(cameras, tracks, params):
+        x, y = owner[(a, na)], owner[(b, nb)]
+        if x is y or not _compatible(x, y, tracks):
+            continue
+        if len(set(x.members) | set(y.members)) >= 3 and not _consistent(cameras, tracks, x, y, params):
+            continue
+        union = _joined(x, y)
+        for c, names in union.members.items():
+            for n in names:
+                owner[(c, n)] = union
+        costs.setdefault((a, na), cost)
+        costs.setdefault((b, nb), cost)
+    unique = list({id(t): t for t in owner.values()}.values())
+    return unique, costs
+
+
+def _consistent(cameras, tracks, x: _Target, y: _Target, params: NamingParams) -> bool:
+    """True when every track of the smaller of ``x``, ``y`` meets the other's cameras."""
+    small, large = sorted((x, y), key=lambda t: sum(map(len, t.members.values())))
+    return all(np.isfinite(_meet(cameras, tracks, c, n, large.members, params))
+               for c, names in small.members.items() for n in names)
 
 
 def name_targets(
@@ -179,48 +289,23 @@ def name_targets(
     TargetNaming
         Names taken from the corrections file where a person gave them
         (tracks with ``manual`` rows), otherwise ``T1``, ``T2``, … in order of
-        first appearance.
+        first appearance; only the targets reported (see
+        :func:`tracker.reidentify.choose_targets`) are in ``mapping``.
     """
-    targets: list[_Target] = []
-    costs: dict[tuple[int, str], float] = {}
-    warnings: list[str] = []
-    for c, camera_tracks in enumerate(tracks):
-        manual = _manual_names(camera_tracks)
-        names = [str(n) for n in np.unique(camera_tracks.target)]
-        pairs = []
-        for name in names:
-            for g, target in enumerate(targets):
-                if c in target.members and _overlaps(camera_tracks, name, target.members[c]):
-                    continue
-                cost = _join_cost(cameras, tracks, c, name, target, params)
-                if cost <= params.max_residual_px:
-                    pairs.append((cost, name, g))
-        joined: set[str] = set()
-        for cost, name, g in sorted(pairs):
-            target = targets[g]
-            if name in joined:
-                continue
-            if c in target.members and _overlaps(camera_tracks, name, target.members[c]):
-                continue
-            target.members.setdefault(c, []).append(name)
-            if name in manual:
-                target.manual_names.add(name)
-            costs[(c, name)] = cost
-            joined.add(name)
-        for name in names:
-            if name not in joined:
-                new = _Target(members={c: [name]})
-                if name in manual:
-                    new.manual_names.add(name)
-                targets.append(new)
-    return _assign_names(targets, tracks, camera_names, costs, warnings)
+    from tracker.reidentify import choose_targets, rejoin_hidden
+
+    targets, costs = _group(cameras, tracks, params)
+    targets = rejoin_hidden(cameras, tracks, targets, params)
+    kept, left_out, decision = choose_targets(cameras, tracks, targets, params)
+    naming = _assign_names(kept, tracks, camera_names, costs, [], left_out, decision)
+    return dataclasses.replace(naming, stated_targets=params.targets)
 
 
 def _first_time(target: _Target, tracks: Sequence[Tracks2D]) -> float:
     return min(_time_span(tracks[c], n)[0] for c, names in target.members.items() for n in names)
 
 
-def _assign_names(targets, tracks, camera_names, costs, warnings) -> TargetNaming:
+def _assign_names(targets, tracks, camera_names, costs, warnings, left_out, decision) -> TargetNaming:
     targets = sorted(targets, key=lambda t: _first_time(t, tracks))
     used = {n for t in targets for n in t.manual_names}
     mapping: list[dict[str, str]] = [dict() for _ in tracks]
@@ -251,10 +336,16 @@ def _assign_names(targets, tracks, camera_names, costs, warnings) -> TargetNamin
     for name, n in per_target.items():
         if n < 2:
             warnings.append(f"target {name} was seen by one camera only: it has no 3D trajectory")
-    return TargetNaming(mapping, per_target, costs, warnings)
+    kept_costs = {k: v for k, v in costs.items() if k[1] in mapping[k[0]]}
+    return TargetNaming(mapping, per_target, kept_costs, warnings, left_out, decision)
 
 
 def rename_tracks(tracks: Tracks2D, mapping: dict[str, str]) -> Tracks2D:
-    """A copy of ``tracks`` with target names replaced through ``mapping``."""
-    renamed = np.array([mapping.get(str(n), str(n)) for n in tracks.target], dtype=object)
-    return dataclasses.replace(tracks, target=renamed)
+    """The rows of the tracks in ``mapping``, their target names replaced through it."""
+    keep = np.isin(tracks.target, list(mapping))
+    sel = np.flatnonzero(keep)
+    renamed = np.array([mapping[str(n)] for n in tracks.target[sel]], dtype=object)
+    return dataclasses.replace(
+        tracks, frame=tracks.frame[sel], time=tracks.time[sel], target=renamed, u=tracks.u[sel],
+        v=tracks.v[sel], source=tracks.source[sel], merged=tracks.merged[sel],
+    )

@@ -21,6 +21,7 @@ editing the corrections file and re-running never decodes again.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -261,7 +262,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         results = finished(outcomes, "track")
         describe.tracking(stage, results)
     with timed_stage("name", report) as stage:
-        naming = name_targets(dlt, [r.tracks for r in results], names, options.naming)
+        naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         describe.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
@@ -288,6 +289,26 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     with timed_stage("write", report):
         outputs.write_all(trial, result, named, options, plotter=pool)
     return result
+
+
+def _naming_params(options: ProcessOptions, results: Sequence[CameraResult]) -> NamingParams:
+    """The naming options, with the number of targets the corrections file states when none was given.
+
+    A person who names targets in a camera's first motion frame names every
+    marker there is (SPEC §4's use: the corrections name the targets); the
+    most names given in one camera's first motion frame are that number.
+    """
+    if options.naming.targets is not None or options.corrections is None:
+        return options.naming
+    stated = 0
+    for i, r in enumerate(results):
+        if len(r.motion_frames) == 0:
+            continue
+        first = int(r.motion_frames[0])
+        rows = _manual_for(options.corrections, r.camera, i + 1)
+        named = {m.target for m in rows if m.frame == first and m.target not in options.structure.names}
+        stated = max(stated, len(named))
+    return dataclasses.replace(options.naming, targets=stated) if stated else options.naming
 
 
 def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str]) -> None:

@@ -1,0 +1,92 @@
+"""Cross-camera naming on exact synthetic detections with room clutter: no spurious target, no switch."""
+
+import numpy as np
+import pytest
+
+from marker_scene import lab_cameras, marker_scene
+from tracker.stages.naming import NamingParams, name_targets, rename_tracks
+from tracker.stages.track import _row_brightness  # noqa: F401 (the brightness lookup track_targets uses)
+from tracker.trackfilter import background_rows, filter_tracks, verdicts
+from tracker.tracking import ManualPoint, TrackingParams, link
+
+
+def track_scene(scene, manual=None, tracking=TrackingParams()):
+    """Each camera's tracks as ``track_targets`` makes them (link, filter, background out, link again)."""
+    from tracker.stages import track as stage
+
+    out = []
+    for c, dets in enumerate(scene.detections):
+        points = (manual or {}).get(c, [])
+        tracks = link(dets, tracking, manual=points)
+        brightness = stage._row_brightness(tracks, dets)
+        background = background_rows(tracks, verdicts(tracks, brightness))
+        if len(background):
+            dets = stage._without(dets, tracks, background)
+            tracks = link(dets, tracking, manual=points)
+        out.append((filter_tracks(tracks, stage._row_brightness(tracks, dets)), dets))
+    return out
+
+
+def row_labels(tracks, dets, labels):
+    """The marker (or -1 for clutter) of each measured row; -2 on coasted rows."""
+    lab = np.full(len(tracks), -2)
+    by_frame = {d.frame: (d, labels[i]) for i, d in enumerate(dets)}
+    for r in np.flatnonzero(tracks.source != "predicted"):
+        d, lb = by_frame[int(tracks.frame[r])]
+        same = np.flatnonzero((d.uv[:, 0] == tracks.u[r]) & (d.uv[:, 1] == tracks.v[r]))
+        if len(same):
+            lab[r] = lb[same[0]]
+    return lab
+
+
+def outcome(scene, per_camera, naming):
+    """Spurious targets, identity switches, fragments and completeness against the truth."""
+    rows = {}  # target -> list of labels
+    seen = {}  # (frame, marker) -> cameras whose reported target has it there
+    for c, (tracks, dets) in enumerate(per_camera):
+        named = rename_tracks(tracks, naming.mapping[c])
+        lab = row_labels(named, scene.detections[c], scene.labels[c])
+        for name, label, frame in zip(named.target, lab, named.frame):
+            if label >= -1:
+                rows.setdefault(str(name), []).append(label)
+            if label >= 0:
+                seen.setdefault((int(frame), int(label)), []).append((c, str(name)))
+    spurious = switches = 0
+    owner = {}
+    for name, labels in rows.items():
+        values, counts = np.unique(labels, return_counts=True)
+        main = values[np.argmax(counts)]
+        if main < 0:
+            spurious += 1
+            continue
+        switches += int(sum(n >= 3 for v, n in zip(values, counts) if v >= 0 and v != main))
+        owner.setdefault(int(main), []).append(name)
+    fragments = sum(len(v) - 1 for v in owner.values()) + sum(m not in owner for m in range(6))
+    visible = 0
+    complete = 0
+    for f in range(len(scene.times)):
+        for m in range(6):
+            cams = sum(m in scene.labels[c][f] for c in range(len(scene.cameras)))
+            if cams >= 2:
+                visible += 1
+                named_here = seen.get((f, m), [])
+                complete += len(named_here) >= 2 and len({n for _, n in named_here}) == 1 and \
+                    owner.get(m, [None])[0] == named_here[0][1]
+    return spurious, switches, fragments, complete / visible
+
+
+def scene_for(seed, n_cameras=2, **kwargs):
+    cameras = lab_cameras(np.random.default_rng(seed), n_cameras)
+    return marker_scene(cameras, seed=seed, **kwargs)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_clutter_gives_no_spurious_target_and_no_switch_and_an_occluded_marker_keeps_its_name(seed):
+    scene = scene_for(seed, hidden=[(1, 2, 0.8, 1.3)])
+    per_camera = track_scene(scene)
+    naming = name_targets(scene.cameras, [t for t, _ in per_camera], ["a", "b"])
+    spurious, switches, fragments, completeness = outcome(scene, per_camera, naming)
+    print(seed, spurious, switches, fragments, completeness, naming.decision, naming.left_out)
+    assert (spurious, switches, fragments) == (0, 0, 0)
+    assert len(naming.cameras_per_target) == 6
+    assert completeness >= 0.85
