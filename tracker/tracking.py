@@ -226,6 +226,12 @@ class TrackingParams:
         A confirmed track unseen for longer than this ends, s.
     manual_match_px : float
         A manual point names the nearest program-named track within this, px.
+    max_return_px : float
+        A track that coasted (missed a frame or more) takes a detection
+        only this close to its prediction, however wide its gate has grown:
+        a marker hidden for long returns to where it was going, and a
+        spot nearby that the gate would reach is not taken for it (the
+        track ends instead), px.
     drop_static : bool
         Drop tracks that never move (see ``static_max_px``).
     static_max_px : float
@@ -251,6 +257,7 @@ class TrackingParams:
     confirm_hits: int = 3
     max_coast_s: float = 0.1
     manual_match_px: float = 10.0
+    max_return_px: float = 10.0
     drop_static: bool = True
     static_max_px: float = 0.5
     static_min_rows: int = 5
@@ -558,9 +565,12 @@ def _detections(fd: FrameDetections, frame: int) -> tuple[np.ndarray, list[float
     return dets, None if brightness is None else brightness.tolist()
 
 
-def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float
-            ) -> tuple[list[tuple[int, int]], np.ndarray]:
+def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float,
+            max_px: np.ndarray | None = None) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Gated Hungarian assignment of ``tracks`` to detections ``dets`` (N, 2).
+
+    ``max_px`` (T,), optional: per track, the farthest a detection may lie
+    from its prediction (px; inf for no limit).
 
     Returns
     -------
@@ -576,6 +586,8 @@ def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px
     det = s_uu * s_vv - s_uv * s_vu
     d2 = (s_vv * yu * yu - (s_uv + s_vu) * yu * yv + s_uu * yv * yv) / det
     in_gate = (d2 <= gate) | (np.hypot(yu, yv) <= min_gate_px)
+    if max_px is not None:
+        in_gate &= np.hypot(yu, yv) <= max_px[:, None]
     cost = np.where(in_gate, d2 + np.log(det), _INFEASIBLE)
     rows, cols = linear_sum_assignment(cost)
     pairs = [(r, c) for r, c in zip(rows.tolist(), cols.tolist()) if in_gate[r, c]]
@@ -636,6 +648,7 @@ def link_iter(
                 f"frame {frame} has time {t} s, not after the previous frame's {last_time} s; "
                 "pass frames in increasing time."
             )
+        last_frame_time = last_time
         step, last_time = t - last_time, t
         seen_frames.add(frame)
         dets, brightness = _detections(fd, frame)
@@ -674,7 +687,10 @@ def link_iter(
 
         # 2-3. Confirmed tracks, with the merged-blob check.
         confirmed = [tr for tr in tracks if tr.confirmed and tr.number not in fixed]
-        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px)
+        # A track that missed the last frame returns only close to its prediction.
+        returning = np.array([params.max_return_px if tr.last_seen < last_frame_time else np.inf
+                              for tr in confirmed])
+        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px, returning)
         withheld, partners = _merged(confirmed, dict(pairs), in_gate, dets, free, brightness, params)
         hit_tracks: dict[int, int] = {confirmed[a].number: free[b] for a, b in pairs if a not in withheld}
         merged = {confirmed[a].number for a in withheld | partners}  # tracks that coast for a merged blob

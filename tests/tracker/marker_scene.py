@@ -88,7 +88,7 @@ def marker_paths(times: np.ndarray) -> np.ndarray:
 
 
 def marker_scene(cameras, seconds=2.0, rate_hz=100.0, seed=0, clutter=True, hidden=None,
-                 sigma_px=0.1) -> MarkerScene:
+                 sigma_px=0.1, n_static=12, n_clusters=8) -> MarkerScene:
     """Detections of six markers in every camera, with clutter.
 
     Parameters
@@ -99,6 +99,8 @@ def marker_scene(cameras, seconds=2.0, rate_hz=100.0, seed=0, clutter=True, hidd
     seed : int
     clutter : bool
         Add static, flickering, hopping and transient clutter detections.
+    n_static, n_clusters : int
+        Static spots, and clusters of four flickering spots, per camera.
     hidden : list of (camera, marker, start_s, stop_s), optional
         A marker's detections left out of one camera over ``[start, stop)``.
     sigma_px : float
@@ -111,7 +113,7 @@ def marker_scene(cameras, seconds=2.0, rate_hz=100.0, seed=0, clutter=True, hidd
     for c, camera in enumerate(cameras):
         uv = project(camera, points)  # (F, K, 2)
         lo, hi = uv.reshape(-1, 2).min(axis=0) - 40, uv.reshape(-1, 2).max(axis=0) + 40
-        spots = _clutter_spots(rng, lo, hi) if clutter else None
+        spots = _clutter_spots(rng, lo, hi, n_static, n_clusters) if clutter else None
         frames, labels = [], []
         for f, t in enumerate(times):
             keep = np.ones(len(points[f]), bool)
@@ -134,9 +136,8 @@ def marker_scene(cameras, seconds=2.0, rate_hz=100.0, seed=0, clutter=True, hidd
     return MarkerScene(list(cameras), times, points, all_detections, all_labels)
 
 
-def _clutter_spots(rng, lo, hi) -> dict:
+def _clutter_spots(rng, lo, hi, n_static, n_clusters) -> dict:
     """Clutter of one camera: static spots, hopping clusters (positions, sizes, how often seen)."""
-    n_static, n_clusters = 12, 8
     static = rng.uniform(lo, hi, (n_static, 2))
     centres = rng.uniform(lo, hi, (n_clusters, 1, 2))
     cluster = (centres + rng.uniform(-5, 5, (n_clusters, 4, 2))).reshape(-1, 2)

@@ -475,3 +475,34 @@ def test_a_merged_blob_pulled_towards_an_unseen_neighbour_is_withheld():
     assert (_pulled_blob(0.85, 4.0).source[rows] == "detected").any()
     with_sizes = _pulled_blob(0.85, 4.0, sizes=True)
     assert np.all(with_sizes.source[rows] == "predicted") and np.all(with_sizes.merged[rows])
+
+
+def _seeded_marker_behind_a_limb(max_return_px):
+    """A seeded marker hidden 0.5 s while a room spot sits 14 px off its path: the seeded track's rows."""
+    t = np.arange(120) / FPS
+    truth = np.stack([100 + 300 * t, 200 + 40 * np.sin(2 * np.pi * t)], axis=1)
+    spot = truth[40] + np.array([0.0, 14.0])  # inside the grown gate a few frames into the coast
+    frames = []
+    for f in range(len(t)):
+        pts = [] if 30 <= f < 80 else [truth[f]]
+        if f >= 33:
+            pts.append(spot)
+        frames.append(FrameDetections(f, float(t[f]), np.array(pts).reshape(-1, 2)))
+    params = TrackingParams(max_return_px=max_return_px, drop_static=False)
+    tracks = link(frames, params, manual=[ManualPoint(0, "heel", truth[0])])
+    return tracks, truth, spot
+
+
+def test_a_seeded_track_ends_when_its_marker_is_hidden_instead_of_taking_a_spot_nearby():
+    tracks, truth, spot = _seeded_marker_behind_a_limb(TrackingParams().max_return_px)
+    heel = tracks.for_target("heel")
+    measured = heel.source != "predicted"
+    # Every measured row of the seeded track is the marker's, none the spot's.
+    assert np.allclose(heel.uv[measured], truth[heel.frame[measured]], atol=1e-9)
+    assert heel.frame.max() < 80
+    # The marker's return is a track of its own (naming joins it through the other cameras).
+    returned = [n for n in tracks.targets if n != "heel" and tracks.for_target(n).frame.min() >= 80]
+    assert len(returned) == 1
+    # With an unbounded return the gate grows onto the spot and the seeded track follows it.
+    latched = _seeded_marker_behind_a_limb(1e6)[0].for_target("heel")
+    assert np.any(np.hypot(*(latched.uv[latched.source == "detected"] - spot).T) < 1e-9)
