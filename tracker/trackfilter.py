@@ -11,21 +11,22 @@ whole life and drops those that do not move like a marker:
   than ``min_duration_s``;
 - ``intermittent``: measured in fewer than ``min_detected_fraction`` of its
   rows (the rest coasting), as a spot flickering at the detection threshold;
+- ``hopping``: at least ``min_hops`` jumps — a frame-to-frame step of
+  ``hop_px`` (or ``hop_noise_factor`` × its noise) or more between two
+  steps under a quarter of it: from one spot to another, where a body can
+  at most stop or start in a frame;
 - ``static``: its measured positions stay within ``static_extent_px`` (or
   ``static_noise_factor`` × its own noise, when that is larger) of their
   median for ``static_fraction`` of its rows — a still spot whose centroid
   jitters more than the tracker's 0.5 px static test allows;
-- ``hopping``: at least ``min_hops`` measured rows ``hop_px`` (or
-  ``hop_noise_factor`` × its noise) or more off the midpoint of their two
-  neighbours — a jump from one spot to another, not a smooth path;
 - ``inconsistent brightness``: the median change of ``peak × diameter²``
   from one measured row to the next exceeds ``max_brightness_change`` (a
   factor) — a track stepping between different spots.
 
 The noise of a track is read off the same second differences: for a smooth
 path sampled with white noise σ, ``x_k − (x_{k−1} + x_{k+1}) / 2`` has a
-standard deviation of σ √1.5, so ``1.4826 · median |…| / √1.5`` estimates σ
-whatever the path, while a hop stands out of it.
+standard deviation of σ √1.5 per axis, so the lower quartile of its length
+(Rayleigh) estimates σ whatever the path, and whatever share of it hops.
 
 Tracks with a manual row are never dropped: a person said they are targets.
 """
@@ -47,7 +48,7 @@ log = logging.getLogger(__name__)
 __all__ = ["MarkerTestParams", "REASONS", "filter_tracks", "track_behaviour", "verdicts", "background_rows"]
 
 #: Why a track is not a marker, in the order the tests are made.
-REASONS = ("short", "intermittent", "static", "hopping", "inconsistent brightness")
+REASONS = ("short", "intermittent", "hopping", "static", "inconsistent brightness")
 
 
 @dataclass(frozen=True)
@@ -70,11 +71,11 @@ class MarkerTestParams:
     static_fraction : float
         Share of the measured rows that must stay that close.
     hop_px : float
-        A measured row this far off its neighbours' midpoint is a hop, px.
+        A step this long between two short ones is a jump, px.
     hop_noise_factor : float
         ... when it is also this many times the track's noise.
     min_hops : int
-        Hops that make a track hopping.
+        Jumps that make a track hopping.
     max_brightness_change : float
         Largest median ratio of consecutive measured brightnesses (> 1).
     """
@@ -85,7 +86,7 @@ class MarkerTestParams:
     static_extent_px: float = 2.0
     static_noise_factor: float = 4.0
     static_fraction: float = 0.9
-    hop_px: float = 1.5
+    hop_px: float = 2.0
     hop_noise_factor: float = 8.0
     min_hops: int = 2
     max_brightness_change: float = 1.3
@@ -136,18 +137,34 @@ def track_behaviour(frame: np.ndarray, time: np.ndarray, uv: np.ndarray, measure
         return "intermittent"
     f, p = frame[measured], uv[measured]
     noise, deviation = _noise_and_deviation(f, p)
+    if _hops(f, p, max(params.hop_px, params.hop_noise_factor * noise)) >= params.min_hops:
+        return "hopping"
     extent = max(params.static_extent_px, params.static_noise_factor * noise)
     if np.mean(np.hypot(*(p - np.median(p, axis=0)).T) <= extent) >= params.static_fraction:
         return "static"
-    hop = max(params.hop_px, params.hop_noise_factor * noise)
-    if int((deviation > hop).sum()) >= params.min_hops:
-        return "hopping"
     if brightness is not None:
         b = np.asarray(brightness, float)[measured]
         b = b[np.isfinite(b) & (b > 0)]
         if len(b) >= 2 and np.median(np.abs(np.diff(np.log(b)))) > math.log(params.max_brightness_change):
             return "inconsistent brightness"
     return ""
+
+
+def _hops(frame: np.ndarray, uv: np.ndarray, min_jump_px: float) -> int:
+    """Jumps: a frame-to-frame step over ``min_jump_px`` with both neighbouring steps under a quarter of it.
+
+    A body stops or starts within a frame at most (a heel strike: steps
+    5, 5, 0, 0 px), so one step between two still ones is a track moving
+    from one spot to another, not a marker.
+    """
+    if len(frame) < 4:
+        return 0
+    consecutive = np.diff(frame) == 1
+    step = np.where(consecutive, np.hypot(*np.diff(uv, axis=0).T), np.nan)
+    middle, before, after = step[1:-1], step[:-2], step[2:]
+    with np.errstate(invalid="ignore"):
+        jump = (middle > min_jump_px) & (before < middle / 4) & (after < middle / 4)
+    return int(jump.sum())
 
 
 def _noise_and_deviation(frame: np.ndarray, uv: np.ndarray) -> tuple[float, np.ndarray]:
@@ -162,9 +179,10 @@ def _noise_and_deviation(frame: np.ndarray, uv: np.ndarray) -> tuple[float, np.n
     deviation = np.hypot(*(uv[1:-1] - (uv[:-2] + uv[2:]) / 2)[consecutive].T)
     if deviation.size == 0:
         return 0.0, deviation
-    # Per axis the deviation has std σ√1.5; its 2D length has a Rayleigh
-    # median of σ√1.5 · √(2 ln 2).
-    noise = float(np.median(deviation)) / (math.sqrt(1.5) * math.sqrt(2 * math.log(2)))
+    # Per axis the deviation has std σ√1.5; its 2D length is Rayleigh, whose
+    # lower quartile is σ√1.5 · √(2 ln 4/3): a quartile, not the median, so
+    # that a track hopping every other frame does not look noisy instead.
+    noise = float(np.percentile(deviation, 25)) / (math.sqrt(1.5) * math.sqrt(2 * math.log(4 / 3)))
     return noise, deviation
 
 
