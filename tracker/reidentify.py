@@ -6,12 +6,15 @@ other cameras' view. A marker hidden from *every* camera at once (a limb in
 front of it) comes back as a new target. :func:`rejoin_hidden` joins such a
 target to the one it continues when, at most ``max_rejoin_gap_s`` later,
 
-- its first 3D position is where the ended target's path, extrapolated at
-  constant velocity from its last samples, leads — closer to it than any
-  other target there is (half as far when nothing else tells), and
-- where the ended target had rigid neighbours (targets of its body: their
-  distance to it stayed constant over its last ``_RIGID_WINDOW_S``), its
-  distances to them are those the ended target had.
+- where the ended target had two or more rigid neighbours (targets of its
+  body: their distance to it stayed constant over its last
+  ``_RIGID_WINDOW_S``), its distances to them are those the ended target
+  had (within ``_RIGID_TOLERANCE``), or
+- with fewer, its first 3D position is where the ended target's path,
+  extrapolated at constant velocity from its last samples, leads: less
+  than half as far from it as any other target there.
+
+Among several candidates the one nearest the extrapolated path wins.
 
 :func:`choose_targets` then decides which targets are reported: those a
 person named, and those seen by two or more cameras whose rays met; when
@@ -103,7 +106,8 @@ def _continues(paths, a: int, b: int, params: NamingParams, tolerance_s: float) 
     nearest = min((float(np.linalg.norm(p - points_b[0])) for p in others if p is not None), default=np.inf)
     n_rigid, agree = _rigid_agree(paths, a, b, t_end, t_start, tolerance_s)
     if n_rigid >= 2:
-        return error if agree and error < nearest else np.inf
+        # The body says where it is; a path extrapolated over a long gap may not.
+        return error if agree else np.inf
     return error if error < 0.5 * nearest else np.inf
 
 

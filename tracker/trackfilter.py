@@ -210,20 +210,23 @@ def background_rows(tracks: Tracks2D, not_markers: dict[str, str], radius_px: fl
                     min_repeats: int = 5) -> np.ndarray:
     """Rows (indices) of ``tracks`` that are background: detections of non-marker tracks at a place that recurs.
 
-    A detected row of a track in ``not_markers`` (other than ``short``)
-    with at least ``min_repeats`` such rows, itself included, within
-    ``radius_px`` is a still spot of the room. A marker's detection that a
-    clutter track took once in passing has no such company: it is kept.
+    A detected row of a track in ``not_markers`` with at least
+    ``min_repeats`` such rows, itself included, within ``radius_px``, of at
+    least two different tracks, is a spot of the room that comes and goes
+    (each return a new track). A marker's detection that a clutter track
+    took once in passing has no such company, nor has a slow marker's
+    short piece of track: they are kept.
     """
     from scipy.spatial import cKDTree
 
-    names = [n for n, reason in not_markers.items() if reason != "short"]
-    rows = np.flatnonzero(np.isin(tracks.target, names) & (tracks.source == "detected"))
+    rows = np.flatnonzero(np.isin(tracks.target, list(not_markers)) & (tracks.source == "detected"))
     if len(rows) < min_repeats:
         return np.zeros(0, dtype=np.int64)
     tree = cKDTree(tracks.uv[rows])
-    company = tree.query_ball_point(tracks.uv[rows], radius_px, return_length=True)
-    return rows[company >= min_repeats]
+    owner = np.unique(tracks.target[rows], return_inverse=True)[1]
+    near = tree.query_ball_point(tracks.uv[rows], radius_px)
+    recurs = np.array([len(n) >= min_repeats and len(set(owner[n].tolist())) >= 2 for n in near], bool)
+    return rows[recurs]
 
 
 def filter_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,

@@ -220,6 +220,11 @@ class TrackingParams:
         A detection whose ``peak × diameter²`` exceeds this many times the
         brightest of the track's recent detections is two images merged
         (used only when the frames give ``peak`` and ``diameter``; > 1).
+    brightness_sigma : float
+        Spread (a factor, > 1) of one marker's brightness from frame to frame
+        that the assignment cost allows for: a detection ``brightness_sigma``
+        × brighter or dimmer than a track's reference costs as much as one
+        standard deviation of position (used only with blob sizes).
     confirm_hits : int
         Consecutive hits that make a tentative track a target.
     max_coast_s : float
@@ -254,6 +259,7 @@ class TrackingParams:
     merge_distance_px: float = 10.0
     merge_pull_sigma: float = 2.0
     merge_brightness: float = 1.4
+    brightness_sigma: float = 1.25
     confirm_hits: int = 3
     max_coast_s: float = 0.1
     manual_match_px: float = 10.0
@@ -285,6 +291,10 @@ class TrackingParams:
         if not 0 < self.static_fraction <= 1:
             raise ConfigError(
                 f"TrackingParams.static_fraction is {self.static_fraction}; give a value in (0, 1]."
+            )
+        if self.brightness_sigma <= 1:
+            raise ConfigError(
+                f"TrackingParams.brightness_sigma is {self.brightness_sigma}; give a factor above 1 (default 1.25)."
             )
         if self.merge_brightness <= 1:
             raise ConfigError(
@@ -566,11 +576,13 @@ def _detections(fd: FrameDetections, frame: int) -> tuple[np.ndarray, list[float
 
 
 def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float,
-            max_px: np.ndarray | None = None) -> tuple[list[tuple[int, int]], np.ndarray]:
+            max_px: np.ndarray | None = None, penalty: np.ndarray | None = None
+            ) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Gated Hungarian assignment of ``tracks`` to detections ``dets`` (N, 2).
 
     ``max_px`` (T,), optional: per track, the farthest a detection may lie
-    from its prediction (px; inf for no limit).
+    from its prediction (px; inf for no limit). ``penalty`` (T, N),
+    optional: added to the cost of each pair (the brightness term).
 
     Returns
     -------
@@ -588,10 +600,28 @@ def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px
     in_gate = (d2 <= gate) | (np.hypot(yu, yv) <= min_gate_px)
     if max_px is not None:
         in_gate &= np.hypot(yu, yv) <= max_px[:, None]
-    cost = np.where(in_gate, d2 + np.log(det), _INFEASIBLE)
+    cost = np.where(in_gate, d2 + np.log(det) + (0.0 if penalty is None else penalty), _INFEASIBLE)
     rows, cols = linear_sum_assignment(cost)
     pairs = [(r, c) for r, c in zip(rows.tolist(), cols.tolist()) if in_gate[r, c]]
     return pairs, in_gate
+
+
+def _brightness_penalty(tracks: Sequence[_Track], brightness: list[float], free: list[int],
+                        params: TrackingParams) -> np.ndarray | None:
+    """(T, len(free)) cost of each detection's brightness against each track's steady reference.
+
+    ``(ln(b / reference) / brightness_sigma)²``, like a squared Mahalanobis
+    term, for tracks with a steady reference (0 for the others); None when no
+    track has one. A track that passes a spot of the room keeps its own
+    marker's blob rather than the spot nearer its prediction, unless the
+    spot is as bright.
+    """
+    refs = np.array([tr.reference_brightness() or np.nan for tr in tracks])
+    if not np.isfinite(refs).any() or not free:
+        return None
+    b = np.maximum(np.asarray(brightness, float)[free], 1e-9)
+    ratio = np.log(b[None, :] / refs[:, None]) / math.log(params.brightness_sigma)
+    return np.nan_to_num(ratio * ratio, nan=0.0)
 
 
 def _untaken(free: list[int], pairs: list[tuple[int, int]]) -> list[int]:
@@ -690,7 +720,8 @@ def link_iter(
         # A track that missed the last frame returns only close to its prediction.
         returning = np.array([params.max_return_px if tr.last_seen < last_frame_time else np.inf
                               for tr in confirmed])
-        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px, returning)
+        penalty = None if brightness is None else _brightness_penalty(confirmed, brightness, free, params)
+        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px, returning, penalty)
         withheld, partners = _merged(confirmed, dict(pairs), in_gate, dets, free, brightness, params)
         hit_tracks: dict[int, int] = {confirmed[a].number: free[b] for a, b in pairs if a not in withheld}
         merged = {confirmed[a].number for a in withheld | partners}  # tracks that coast for a merged blob

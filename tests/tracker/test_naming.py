@@ -5,26 +5,13 @@ import pytest
 
 from marker_scene import lab_cameras, marker_scene
 from tracker.stages.naming import NamingParams, name_targets, rename_tracks
-from tracker.stages.track import _row_brightness  # noqa: F401 (the brightness lookup track_targets uses)
-from tracker.trackfilter import background_rows, filter_tracks, verdicts
-from tracker.tracking import ManualPoint, TrackingParams, link
+from tracker.stages.track import TrackParams, track_detections
 
 
-def track_scene(scene, manual=None, tracking=TrackingParams()):
-    """Each camera's tracks as ``track_targets`` makes them (link, filter, background out, link again)."""
-    from tracker.stages import track as stage
-
-    out = []
-    for c, dets in enumerate(scene.detections):
-        points = (manual or {}).get(c, [])
-        tracks = link(dets, tracking, manual=points)
-        brightness = stage._row_brightness(tracks, dets)
-        background = background_rows(tracks, verdicts(tracks, brightness))
-        if len(background):
-            dets = stage._without(dets, tracks, background)
-            tracks = link(dets, tracking, manual=points)
-        out.append((filter_tracks(tracks, stage._row_brightness(tracks, dets)), dets))
-    return out
+def track_scene(scene, manual=None):
+    """Each camera's tracks as the pipeline makes them (:func:`track_detections`), with its detections."""
+    return [(track_detections(dets, (manual or {}).get(c, []), TrackParams()), dets)
+            for c, dets in enumerate(scene.detections)]
 
 
 def row_labels(tracks, dets, labels):
@@ -62,6 +49,9 @@ def outcome(scene, per_camera, naming):
         switches += int(sum(n >= 3 for v, n in zip(values, counts) if v >= 0 and v != main))
         owner.setdefault(int(main), []).append(name)
     fragments = sum(len(v) - 1 for v in owner.values()) + sum(m not in owner for m in range(6))
+    if fragments:
+        print("fragmented:", {m: v for m, v in owner.items() if len(v) > 1}, "missing:",
+              [m for m in range(6) if m not in owner])
     visible = 0
     complete = 0
     for f in range(len(scene.times)):

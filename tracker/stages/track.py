@@ -52,6 +52,7 @@ __all__ = [
     "identify_structure",
     "identify_camera",
     "track_targets",
+    "track_detections",
     "track_camera",
     "control_point_rows",
 ]
@@ -420,16 +421,10 @@ def track_targets(
     exclude: np.ndarray | None = None,
     exclude_radius_px: float = 3.0,
 ) -> Tracks2D:
-    """Kalman-track the blobs of ``frames``; drop the tracks that do not behave like markers.
+    """Kalman-track the blobs of ``frames`` (:func:`track_detections`).
 
     ``exclude`` (n, 2) px are positions of still things known not to be
     targets (e.g. the control points when a calibration frame is tracked).
-    The tracks left out are counted in the result's ``dropped``
-    (:func:`tracker.trackfilter.filter_tracks`, with the blobs' brightness).
-    When some were still spots of the room that came and went (not the
-    tracker's always-there static spots), their recurring detections are
-    taken out and the frames tracked again, so that no marker's track is
-    drawn aside by them; the counts are those of both passes.
     """
     timeline = scan.timeline
     detections = []
@@ -444,20 +439,34 @@ def track_targets(
                                           diameter=diameter, peak=peak))
     frame_set = {int(i) for i in frames}
     manual = [m for m in manual if m.frame in frame_set]
+    return track_detections(detections, manual, params)
+
+
+def track_detections(detections: list[FrameDetections], manual: Sequence[ManualPoint], params: TrackParams
+                     ) -> Tracks2D:
+    """Kalman-track one camera's detections and keep the tracks that behave like markers.
+
+    The tracks left out are counted in the result's ``dropped``
+    (:func:`tracker.trackfilter.filter_tracks`, with the blobs' brightness).
+    When some of them were spots of the room that came and went (not the
+    tracker's always-there static spots), their recurring detections are
+    taken out and the frames tracked again, so that no marker's track is
+    drawn aside by them; the counts are those of both passes.
+    """
     tracks = link(detections, params.tracking, manual=manual)
     brightness = _row_brightness(tracks, detections)
     not_markers = verdicts(tracks, brightness, params.markers)
     background = background_rows(tracks, not_markers)
-    if len(background) == 0:
-        return filter_tracks(tracks, brightness, params.markers)
     first = filter_tracks(tracks, brightness, params.markers)
+    if len(background) == 0:
+        return first
     detections = _without(detections, tracks, background)
     tracks = link(detections, params.tracking, manual=manual)
     second = filter_tracks(tracks, _row_brightness(tracks, detections), params.markers)
     counts = dict(first.dropped)
     for reason, n in second.dropped.items():
         counts[reason] = counts.get(reason, 0) + n
-    log.debug("%s: %d background detections taken out; tracked again", scan.camera, len(background))
+    log.debug("%d background detections taken out; tracked again", len(background))
     return dataclasses.replace(second, dropped=counts)
 
 
