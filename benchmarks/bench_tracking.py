@@ -22,7 +22,15 @@ Parts 2 and 3 link twice: with positions only ("uv"), and with the blobs'
 merged blobs; "merged" counts the rows withheld as merged blobs, "bad"
 the detected rows more than 0.4 px from their target's truth.
 
+Part 4: the realistic preset (``realistic_trial(seed, size)``: a lab room,
+posters and clutter spots, a leg that hides a target, flicker, MJPEG) for
+``--realistic-seeds``: each camera scanned (``scan_video``), its motion
+frames tracked as ``process`` tracks them (``track_targets``: link, the
+marker tests, the room's recurring spots out, link again) and named across
+cameras with the render's true DLTs; scored against the truth.
+
     python benchmarks/bench_tracking.py [--seconds 5] [--targets 8] [--render-frames 100] [--standard-frames 200]
+                                        [--realistic-seeds 0 1 2] [--realistic-size small]
 
 Swaps: changes of the true target along one reported name. Fragments: extra
 names per true target. Times are CPU time of this process, OpenCV on one
@@ -192,19 +200,100 @@ def part3(n_frames):
         link_both(fd, found, np.arange(len(fd)), np.array(truth), "  ")
 
 
+def part4(seeds, size):
+    """The realistic preset: scan, track and name every camera's targets against the render's truth.
+
+    Naming uses the render's true DLT cameras, so the figures are the
+    tracking and naming ones whatever the calibration does.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from tracker.render import realistic_trial, render_realistic_trial
+    from tracker.stages.naming import name_targets, rename_tracks
+    from tracker.stages.track import TrackParams, scan_video, track_targets
+
+    print(f"part 4: realistic preset ({size}), per seed: raw tracks (link alone) and kept, per camera; "
+          "names reported; spurious (rows mostly of no marker), identity switches (rows of a second "
+          "marker, ≥ 3), fragments (extra names per marker), 2D completeness (visible marker-frames "
+          "under the marker's name)")
+    for seed in seeds:
+        with tempfile.TemporaryDirectory() as folder:
+            truth = render_realistic_trial(realistic_trial(seed, size), Path(folder))
+            named, raw, kept, dropped, cost = [], [], [], [], 0.0
+            for cam in truth.cameras:
+                scan = scan_video(cam.video, cam.name)
+                frames = np.flatnonzero(~cam.calibration)
+                t0 = time.process_time()
+                tracks = track_targets(scan, frames, [], TrackParams())
+                cost += (time.process_time() - t0) / len(frames)
+                raw.append(len(tracks.targets) + sum(tracks.dropped.values()) + len(tracks.static_spots))
+                kept.append(len(tracks.targets))
+                dropped.append(dict(tracks.dropped))
+                named.append(tracks)
+            naming = name_targets([c.dlt for c in truth.cameras], named, [c.name for c in truth.cameras])
+            final = [rename_tracks(t, m) for t, m in zip(named, naming.mapping)]
+            spurious, switches, fragments, completeness = realistic_score(truth, final)
+        print(f"  seed {seed}: tracks {raw} -> {kept} (dropped {dropped}); {len(naming.cameras_per_target)} names; "
+              f"spurious {spurious}, switches {switches}, fragments {fragments}, completeness "
+              f"{100 * completeness:.1f} %; track {1000 * cost / len(truth.cameras):.2f} ms/frame")
+
+
+def realistic_score(truth, tracks_per_camera, tol_px=2.0):
+    """Spurious names, identity switches, fragments and 2D completeness of named tracks against the truth."""
+    labels: dict[str, list[int]] = {}
+    found = visible = 0
+    owner_rows = []
+    for cam, tracks in zip(truth.cameras, tracks_per_camera):
+        measured = tracks.source != "predicted"
+        for r in np.flatnonzero(measured):
+            f = int(tracks.frame[r])
+            d = np.hypot(*(cam.target_uv[f] - [tracks.u[r], tracks.v[r]]).T)
+            d[~cam.visible[f]] = np.inf
+            k = int(np.argmin(d))
+            label = k if d[k] <= tol_px else -1
+            labels.setdefault(str(tracks.target[r]), []).append(label)
+            owner_rows.append((cam.name, f, label, str(tracks.target[r])))
+    owner: dict[int, list[str]] = {}
+    spurious = switches = 0
+    for name, lab in labels.items():
+        values, counts = np.unique(lab, return_counts=True)
+        main = int(values[np.argmax(counts)])
+        if main < 0:
+            spurious += 1
+            continue
+        owner.setdefault(main, []).append(name)
+        switches += int(sum(n >= 3 for v, n in zip(values, counts) if v >= 0 and v != main))
+    fragments = sum(len(v) - 1 for v in owner.values()) + sum(k not in owner for k in range(len(truth.target_names)))
+    name_of = {k: v[0] for k, v in owner.items()}
+    under_name = {(c, f, k) for c, f, k, n in owner_rows if k >= 0 and name_of.get(k) == n}
+    for cam in truth.cameras:
+        motion = np.flatnonzero(~cam.calibration)
+        for f in motion:
+            for k in np.flatnonzero(cam.visible[f]):
+                visible += 1
+                found += (cam.name, int(f), int(k)) in under_name
+    return spurious, switches, fragments, found / max(visible, 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--targets", type=int, default=8)
     ap.add_argument("--render-frames", type=int, default=100)
     ap.add_argument("--standard-frames", type=int, default=200)
+    ap.add_argument("--realistic-seeds", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--realistic-size", choices=("small", "full"), default="small")
     args = ap.parse_args()
     cv2.setNumThreads(1)
-    part1(args.seconds, args.targets)
+    if args.seconds:
+        part1(args.seconds, args.targets)
     if args.render_frames:
         part2(args.render_frames)
     if args.standard_frames:
         part3(args.standard_frames)
+    if args.realistic_seeds:
+        part4(args.realistic_seeds, args.realistic_size)
 
 
 if __name__ == "__main__":

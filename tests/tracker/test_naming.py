@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from marker_scene import lab_cameras, marker_scene
+from tracker.stages import checks
 from tracker.stages.naming import NamingParams, name_targets, rename_tracks
 from tracker.stages.track import TrackParams, track_detections
 
@@ -73,7 +74,7 @@ def scene_for(seed, n_cameras=2, **kwargs):
 @pytest.mark.parametrize("seed", [0, 2])
 def test_clutter_gives_no_spurious_target_and_no_switch_and_an_occluded_marker_keeps_its_name(seed):
     # Marker 2 hidden from camera 1 for 0.5 s (five times the coasting limit).
-    scene = scene_for(seed, seconds=0.9, n_static=5, n_clusters=3, hidden=[(1, 2, 0.25, 0.75)])
+    scene = scene_for(seed, seconds=0.8, n_static=5, n_clusters=3, hidden=[(1, 2, 0.2, 0.7)])
     per_camera = track_scene(scene)
     naming = name_targets(scene.cameras, [t for t, _ in per_camera], ["a", "b"])
     spurious, switches, fragments, completeness = outcome(scene, per_camera, naming)
@@ -94,3 +95,57 @@ def test_a_marker_hidden_from_every_camera_returns_under_its_name(seed):
     # Without the rejoin the return is a seventh target.
     apart = name_targets(scene.cameras, [t for t, _ in per_camera], ["a", "b"], NamingParams(max_rejoin_gap_s=0))
     assert len(apart.cameras_per_target) == 7
+
+
+def test_a_stated_number_of_targets_keeps_the_best_supported_and_counts_the_rest():
+    scene = scene_for(3, seconds=0.6, clutter=False)
+    per_camera = track_scene(scene)
+    tracks = [t for t, _ in per_camera]
+    free = name_targets(scene.cameras, tracks, ["a", "b"])
+    assert len(free.cameras_per_target) == 6 and "from the evidence" in free.decision
+    four = name_targets(scene.cameras, tracks, ["a", "b"], NamingParams(targets=4))
+    assert len(four.cameras_per_target) == 4
+    assert four.left_out == {"beyond the stated number of targets": 4}  # two targets, a track in each camera
+    assert not checks.target_count_warnings(four)
+    eight = name_targets(scene.cameras, tracks, ["a", "b"], NamingParams(targets=8))
+    assert len(eight.cameras_per_target) == 6
+    assert "8 targets were stated but only 6" in checks.target_count_warnings(eight)[0]
+
+
+def test_targets_option_reaches_naming_and_a_bad_count_is_one_line(tmp_path):
+    from tracker.cli import build_parser
+    from tracker.errors import ConfigError
+    from tracker.stages.commands import load_options
+
+    videos = [str(tmp_path / "cam1.mkv"), str(tmp_path / "cam2.mkv")]
+    args = build_parser().parse_args(["process", *videos, "--out", str(tmp_path / "out"), "--targets", "6"])
+    assert load_options(args).naming.targets == 6
+    args = build_parser().parse_args(["process", *videos, "--out", str(tmp_path / "out"), "--targets", "0"])
+    with pytest.raises(ConfigError, match="--targets is 0"):
+        load_options(args)
+
+
+def test_rays_that_meet_only_in_a_few_frames_are_not_a_target():
+    import dataclasses
+
+    from tracker.stages.naming import _meet
+
+    scene = scene_for(4, seconds=0.6, clutter=False)
+    per_camera = track_scene(scene)
+    tracks = [t for t, _ in per_camera]
+
+    def name_of(c, marker):
+        lab = row_labels(tracks[c], scene.detections[c], scene.labels[c])
+        return str(tracks[c].target[np.flatnonzero(lab == marker)[0]])
+
+    a0, b0, b1 = name_of(0, 0), name_of(1, 0), name_of(1, 1)
+    assert np.isfinite(_meet(scene.cameras, tracks, 0, a0, {1: [b0]}, NamingParams()))
+    # Camera 1's track of marker 0 followed marker 1 after its first 10 frames (a latch): the
+    # rays meet in 10 of 60 samples, fewer than the consistent share asked for.
+    b = tracks[1]
+    spliced = ((b.target == b0) & (b.frame < 10)) | ((b.target == b1) & (b.frame >= 10))
+    keep = spliced | ~np.isin(b.target, [b0, b1])
+    target = np.where(spliced, "X", b.target)
+    latched = dataclasses.replace(b, frame=b.frame[keep], time=b.time[keep], target=target[keep], u=b.u[keep],
+                                  v=b.v[keep], source=b.source[keep], merged=b.merged[keep])
+    assert not np.isfinite(_meet(scene.cameras, [tracks[0], latched], 0, a0, {1: ["X"]}, NamingParams()))
