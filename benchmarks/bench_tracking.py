@@ -221,8 +221,8 @@ def part4(seeds, size):
         with tempfile.TemporaryDirectory() as folder:
             truth = render_realistic_trial(realistic_trial(seed, size), Path(folder))
             named, raw, kept, dropped, cost = [], [], [], [], 0.0
-            for cam in truth.cameras:
-                scan = scan_video(cam.video, cam.name)
+            for cam, video in zip(truth.cameras, truth.video_paths):
+                scan = scan_video(video, cam.name)
                 frames = np.flatnonzero(~cam.calibration)
                 t0 = time.process_time()
                 tracks = track_targets(scan, frames, [], TrackParams())
@@ -231,7 +231,7 @@ def part4(seeds, size):
                 kept.append(len(tracks.targets))
                 dropped.append(dict(tracks.dropped))
                 named.append(tracks)
-            naming = name_targets([c.dlt for c in truth.cameras], named, [c.name for c in truth.cameras])
+            naming = name_targets([c.dlt() for c in truth.cameras], named, [c.name for c in truth.cameras])
             final = [rename_tracks(t, m) for t, m in zip(named, naming.mapping)]
             spurious, switches, fragments, completeness = realistic_score(truth, final)
         print(f"  seed {seed}: tracks {raw} -> {kept} (dropped {dropped}); {len(naming.cameras_per_target)} names; "

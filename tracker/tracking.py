@@ -232,11 +232,12 @@ class TrackingParams:
     manual_match_px : float
         A manual point names the nearest program-named track within this, px.
     max_return_px : float
-        A track that coasted (missed a frame or more) takes a detection
-        only this close to its prediction, however wide its gate has grown:
-        a marker hidden for long returns to where it was going, and a
-        spot nearby that the gate would reach is not taken for it (the
-        track ends instead), px.
+        A manually named (seeded) track that coasted (missed a frame or
+        more) takes a detection only this close to its prediction, however
+        wide its gate has grown: a spot near the hidden marker's path that
+        the gate would reach is not taken for the marker a person named
+        (the track ends instead; the marker's return is a new track, which
+        naming gives back its name through the other cameras), px.
     drop_static : bool
         Drop tracks that never move (see ``static_max_px``).
     static_max_px : float
@@ -717,8 +718,8 @@ def link_iter(
 
         # 2-3. Confirmed tracks, with the merged-blob check.
         confirmed = [tr for tr in tracks if tr.confirmed and tr.number not in fixed]
-        # A track that missed the last frame returns only close to its prediction.
-        returning = np.array([params.max_return_px if tr.last_seen < last_frame_time else np.inf
+        # A seeded track that missed the last frame returns only close to its prediction.
+        returning = np.array([params.max_return_px if tr.manual and tr.last_seen < last_frame_time else np.inf
                               for tr in confirmed])
         penalty = None if brightness is None else _brightness_penalty(confirmed, brightness, free, params)
         pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px, returning, penalty)
