@@ -213,7 +213,7 @@ def part4(seeds, size):
     from tracker.stages.naming import name_targets, rename_tracks
     from tracker.stages.track import TrackParams, scan_video, track_targets
 
-    print(f"part 4: realistic preset ({size}), per seed: raw tracks (link alone) and kept, per camera; "
+    print(f"part 4: realistic preset ({size}), per seed: tracks per camera (kept + dropped + static spots, both passes) and kept; "
           "names reported; spurious (rows mostly of no marker), identity switches (rows of a second "
           "marker, ≥ 3), fragments (extra names per marker), 2D completeness (visible marker-frames "
           "under the marker's name)")

@@ -45,7 +45,11 @@ from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MarkerTestParams", "REASONS", "filter_tracks", "track_behaviour", "verdicts", "background_rows"]
+__all__ = ["MarkerTestParams", "REASONS", "filter_tracks", "track_behaviour", "verdicts", "background_rows",
+           "split_tracks"]
+
+#: Rows each side of a possible change of brightness level.
+_LEVEL_ROWS = 5
 
 #: Why a track is not a marker, in the order the tests are made.
 REASONS = ("short", "intermittent", "hopping", "static", "inconsistent brightness")
@@ -78,6 +82,13 @@ class MarkerTestParams:
         Jumps that make a track hopping.
     max_brightness_change : float
         Largest median ratio of consecutive measured brightnesses (> 1).
+    split_level_change : float
+        A track whose brightness level (median of ``_LEVEL_ROWS`` measured
+        rows) before a row and after it differ by this factor or more is
+        two objects: it is split there (:func:`split_tracks`).
+    split_jump_px : float
+        A measured row this far (or ``hop_noise_factor`` × the noise) off
+        the midpoint of its neighbours starts a new piece, px.
     """
 
     min_rows: int = 8
@@ -90,6 +101,8 @@ class MarkerTestParams:
     hop_noise_factor: float = 8.0
     min_hops: int = 2
     max_brightness_change: float = 1.3
+    split_level_change: float = 1.6
+    split_jump_px: float = 6.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -99,6 +112,10 @@ class MarkerTestParams:
                 raise ConfigError(f"MarkerTestParams.{f.name} is {value!r}; give a positive number.")
         if self.min_detected_fraction > 1 or self.static_fraction > 1:
             raise ConfigError("MarkerTestParams fractions must lie in (0, 1].")
+        if self.split_level_change <= 1:
+            raise ConfigError(
+                f"MarkerTestParams.split_level_change is {self.split_level_change}; give a ratio above 1."
+            )
         if self.max_brightness_change <= 1:
             raise ConfigError(
                 f"MarkerTestParams.max_brightness_change is {self.max_brightness_change}; give a ratio above 1."
@@ -227,6 +244,70 @@ def background_rows(tracks: Tracks2D, not_markers: dict[str, str], radius_px: fl
     near = tree.query_ball_point(tracks.uv[rows], radius_px)
     recurs = np.array([len(n) >= min_repeats and len(set(owner[n].tolist())) >= 2 for n in near], bool)
     return rows[recurs]
+
+
+def split_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,
+                 params: MarkerTestParams = MarkerTestParams()) -> Tracks2D:
+    """``tracks`` with each program track cut where it passed from one object to another.
+
+    A track is cut before a measured row that lies ``split_jump_px`` (or
+    ``hop_noise_factor`` × its noise) off the midpoint of its neighbours —
+    a change of velocity of twice that within a frame, which no body makes
+    —, before the first row after a coast that lies as far off the path
+    before it, extrapolated (the spot the track coasted past, then a
+    marker passing it), and where its brightness level changes by ``split_level_change``
+    (the blob of a spot of the room, then a marker's, or the reverse). The
+    pieces after the first get fresh names ``T<n>`` above every name in
+    use; tracks with manual rows are not cut.
+    """
+    manual = set(np.unique(tracks.target[tracks.source == "manual"]).tolist())
+    target = tracks.target.astype(object).copy()
+    numbers = [int(n[1:]) for n in np.unique(tracks.target) if n[:1] == "T" and n[1:].isdigit()]
+    fresh = max(numbers, default=0)
+    for name in tracks.targets:
+        if name in manual:
+            continue
+        rows = np.flatnonzero(tracks.target == name)
+        rows = rows[np.argsort(tracks.frame[rows], kind="stable")]
+        cuts = _cuts(tracks, rows, None if brightness is None else brightness[rows], params)
+        for start, stop in zip(cuts, cuts[1:] + [len(rows)]):
+            fresh += 1
+            target[rows[start:stop]] = f"T{fresh}"
+    if (target == tracks.target).all():
+        return tracks
+    log.debug("split_tracks: %d track(s) cut into %d", len(tracks.targets), len(np.unique(target)))
+    return dataclasses.replace(tracks, target=target.astype(str))
+
+
+def _cuts(tracks: Tracks2D, rows: np.ndarray, brightness: np.ndarray | None, params: MarkerTestParams) -> list[int]:
+    """Positions (into ``rows``) where a new piece of the track starts (none: [])."""
+    measured = np.flatnonzero(tracks.source[rows] != "predicted")
+    if len(measured) < 2 * _LEVEL_ROWS:
+        return []
+    f, p = tracks.frame[rows][measured], tracks.uv[rows][measured]
+    noise, _ = _noise_and_deviation(f, p)
+    starts = set()
+    step = np.diff(f)
+    consecutive = (step[:-1] == 1) & (step[1:] == 1)
+    deviation = np.hypot(*(p[1:-1] - (p[:-2] + p[2:]) / 2).T)
+    limit = max(params.split_jump_px, params.hop_noise_factor * noise)
+    jump = consecutive & (deviation > limit)
+    starts.update((np.flatnonzero(jump) + 1).tolist())
+    # After a coast: the first row back against the path before it, extrapolated.
+    for k in np.flatnonzero(step > 1) + 1:
+        if k >= 2 and f[k - 1] - f[k - 2] == 1:
+            ahead = p[k - 1] + (p[k - 1] - p[k - 2]) * (f[k] - f[k - 1])
+            if np.hypot(*(p[k] - ahead)) > limit:
+                starts.add(int(k))
+    if brightness is not None:
+        level = np.log(np.maximum(brightness[measured], 1e-9))
+        for k in range(_LEVEL_ROWS, len(level) - _LEVEL_ROWS + 1):
+            before, after = np.median(level[k - _LEVEL_ROWS:k]), np.median(level[k:k + _LEVEL_ROWS])
+            if abs(after - before) >= math.log(params.split_level_change):
+                starts.add(k)
+                break  # one cut at a level change per pass: the rest are judged on their own
+    # A cut starts at the measured row; coasted rows before it stay with the piece they follow.
+    return sorted(int(measured[k]) for k in starts if 0 < k < len(measured))
 
 
 def filter_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,

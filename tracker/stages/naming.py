@@ -78,8 +78,8 @@ class NamingParams:
     """
 
     max_residual_px: float = 4.0
-    min_overlap: int = 5
-    min_overlap_fraction: float = 0.5
+    min_overlap: int = 8
+    min_overlap_fraction: float = 0.3
     min_consistent_fraction: float = 0.8
     max_gap_s: float = 0.025
     targets: int | None = None

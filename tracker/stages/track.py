@@ -36,7 +36,7 @@ from tracker.controlpoints import (
 from tracker.errors import CalibrationError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.timeline import Timeline, build_timeline
-from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, verdicts
+from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link
 from tracker.video import VideoReader
 
@@ -446,6 +446,10 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
                      ) -> Tracks2D:
     """Kalman-track one camera's detections and keep the tracks that behave like markers.
 
+    A track that passed from one object to another is cut there first
+    (:func:`tracker.trackfilter.split_tracks`); naming joins a marker's
+    pieces again.
+
     The tracks left out are counted in the result's ``dropped``
     (:func:`tracker.trackfilter.filter_tracks`, with the blobs' brightness).
     When some of them were spots of the room that came and went (not the
@@ -455,6 +459,7 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
     """
     tracks = link(detections, params.tracking, manual=manual)
     brightness = _row_brightness(tracks, detections)
+    tracks = split_tracks(tracks, brightness, params.markers)
     not_markers = verdicts(tracks, brightness, params.markers)
     background = background_rows(tracks, not_markers)
     first = filter_tracks(tracks, brightness, params.markers)
@@ -462,7 +467,8 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
         return first
     detections = _without(detections, tracks, background)
     tracks = link(detections, params.tracking, manual=manual)
-    second = filter_tracks(tracks, _row_brightness(tracks, detections), params.markers)
+    brightness = _row_brightness(tracks, detections)
+    second = filter_tracks(split_tracks(tracks, brightness, params.markers), brightness, params.markers)
     counts = dict(first.dropped)
     for reason, n in second.dropped.items():
         counts[reason] = counts.get(reason, 0) + n
