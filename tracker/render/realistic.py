@@ -23,19 +23,18 @@ from __future__ import annotations
 
 import functools
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tracker.errors import InputError
 from tracker.render.lab import Optics, clutter_rows, render_lab_camera
 from tracker.render.encode import LabVideoWriter
 from tracker.render.motion import RigidBody, Trajectory, target_positions
 from tracker.render.rig import structure_segments
 from tracker.render.room import Poster, Room
 from tracker.render.scene import CameraSetup, Scene
-from tracker.render.standard import _PANELS, _SIZES, _camera_model, _standard_motion, _targets, FOOT_WIDTH_CM, SHANK_WIDTH_CM
+from tracker.render.standard import _PANELS, _camera_model, _checked_options, _standard_motion, _targets, FOOT_WIDTH_CM, SHANK_WIDTH_CM
 from tracker.render.subject import PomPom, occluder_solids, subject_solids
 from tracker.render.trial import render_trial
 
@@ -52,7 +51,7 @@ _ROOM = (-300.0, 330.0, -220.0, 340.0, FLOOR_Z, 230.0)
 _CENTRE = np.array([17.5, 17.5, -15.0])
 _MOTION_S = {"small": 1.2, "full": 2.0}
 _POSTERS = ("astronaut", "coffee", "rocket", "chelsea", "hubble_deep_field", "coins", "clock", "camera", "text", "page", "immunohistochemistry")
-_OCCLUDER_GAP_CM = 35.0
+_OCCLUDER_GAP_CM = 18.0
 _OCCLUDER_HEIGHT_CM = 12.0  # the target's line of sight crosses the other shank this far above its ankle
 _OCCLUDER_HALF_WIDTH_CM = 3.0  # semi-axis of that shank across the line of sight
 
@@ -132,15 +131,17 @@ def _views(rng: np.random.Generator, count: int) -> list[dict]:
 
 def _room(rng: np.random.Generator, views: list, models: list) -> tuple[Room, np.ndarray]:
     """Materials, posters and their drawing pins on the walls the cameras face; lamps under the ceiling."""
-    walls = ("brick", "gravel", "moon")
-    pick = rng.permutation(3)
+    # Brick, or painted plaster (gravel seen large and faint), on the two walls the cameras face.
+    plaster = ("gravel", 320.0, 0.58, 0.12)
+    brick = ("brick", 110.0, 0.45, 0.65)
+    first = rng.random() < 0.5
     materials = {
-        "wall_y0": (walls[pick[0]], 130.0, 0.5, 0.7 if walls[pick[0]] == "brick" else 0.25),
-        "wall_x1": (walls[pick[1]], 130.0, 0.55, 0.7 if walls[pick[1]] == "brick" else 0.25),
-        "wall_x0": ("moon", 200.0, 0.55, 0.15),
-        "wall_y1": ("moon", 200.0, 0.55, 0.15),
-        "floor": (("gravel", "grass")[rng.integers(2)], 70.0, 0.33, 0.7),
-        "ceiling": ("moon", 300.0, 0.7, 0.05),
+        "wall_y0": brick if first else plaster,
+        "wall_x1": plaster if first else brick,
+        "wall_x0": plaster,
+        "wall_y1": plaster,
+        "floor": (("gravel", "grass")[rng.integers(2)], 110.0, 0.32, 0.35),
+        "ceiling": ("gravel", 400.0, 0.7, 0.05),
     }
     posters, pins = [], []
     images = rng.permutation(len(_POSTERS))
@@ -250,15 +251,8 @@ def realistic_trial(
     (faster), with the shutter open half of every frame interval (longer
     blur). Timing: calibration and motion start as in the standard trial.
     """
-    if size not in _SIZES:
-        raise InputError(f"realistic_trial: size must be 'small' or 'full', got {size!r}")
-    rates = tuple(float(r) for r in rates_hz)
-    if not 1 <= len(rates) <= 2:
-        raise InputError(f"realistic_trial: give 1 or 2 frame rates, got {len(rates)}")
-    spec = _SIZES[size]
-    duration = float(_MOTION_S[size] if motion_seconds is None else motion_seconds)
-    if duration <= 0:
-        raise InputError("realistic_trial: motion_seconds must be > 0")
+    default_s = _MOTION_S.get(size, 1.0) if motion_seconds is None else motion_seconds
+    spec, rates, duration = _checked_options("realistic_trial", size, rates_hz, default_s)
     rng = np.random.default_rng([seed, 8])
     cal_start, motion_t0 = (3.2, 4.05) if size == "small" else (6.2, 8.9)
     foot, shank = _standard_motion(motion_t0, duration, period_s=float(rng.uniform(0.42, 0.55)), scale=1.3)
