@@ -18,6 +18,7 @@ again:
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -556,13 +557,17 @@ def _without(detections: list[FrameDetections], tracks: Tracks2D, rows: np.ndarr
 
 def _row_brightness(tracks: Tracks2D, detections: Sequence[FrameDetections]) -> np.ndarray:
     """``peak × diameter²`` of the blob each detected row is (NaN on other rows), (R,)."""
+    # A detected row carries its blob's exact centroid: frame and position find it.
+    blob = {}
+    for d in detections:
+        if d.peak is None or d.diameter is None:
+            continue
+        light = (np.asarray(d.peak, float) * np.asarray(d.diameter, float) ** 2).tolist()
+        blob.update(zip(zip(itertools.repeat(d.frame), d.uv[:, 0].tolist(), d.uv[:, 1].tolist()), light))
+    rows = np.flatnonzero(tracks.source == "detected")
+    keys = zip(tracks.frame[rows].tolist(), tracks.u[rows].tolist(), tracks.v[rows].tolist())
     out = np.full(len(tracks), np.nan)
-    by_frame = {d.frame: d for d in detections}
-    for r in np.flatnonzero(tracks.source == "detected"):
-        d = by_frame[int(tracks.frame[r])]
-        same = np.flatnonzero((d.uv[:, 0] == tracks.u[r]) & (d.uv[:, 1] == tracks.v[r]))
-        if len(same):
-            out[r] = d.peak[same[0]] * d.diameter[same[0]] ** 2
+    out[rows] = [blob.get(k, np.nan) for k in keys]
     return out
 
 
