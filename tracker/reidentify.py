@@ -12,7 +12,7 @@ target to the one it continues when, at most ``max_rejoin_gap_s`` later,
   had (within ``_RIGID_TOLERANCE``), or
 - with fewer, its first 3D position is where the ended target's path,
   extrapolated at constant velocity from its last samples, leads: less
-  than half as far from it as any other target there.
+  than a quarter as far from it as any other target there.
 
 Among several candidates the one nearest the extrapolated path wins.
 
@@ -40,6 +40,10 @@ __all__ = ["rejoin_hidden", "choose_targets"]
 _RIGID_WINDOW_S = 0.3  # how long a neighbour's distance must have held, s
 _RIGID_TOLERANCE = 0.05  # relative change of a rigid neighbour's distance allowed across the gap
 _PATH_SAMPLES = 5  # samples the ended path is extrapolated from
+# Without rigid neighbours, the return must lie this share of the distance to the nearest
+# other target from the extrapolated path: a path extrapolated over a few tenths of a
+# second can be centimetres off (4.8 cm over 0.17 s on the realistic preset, seed 0).
+_PATH_SHARE = 0.25
 
 
 def _trajectory(cameras, tracks, target: _Target, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +112,7 @@ def _continues(paths, a: int, b: int, params: NamingParams, tolerance_s: float) 
     if n_rigid >= 2:
         # The body says where it is; a path extrapolated over a long gap may not.
         return error if agree else np.inf
-    return error if error < 0.5 * nearest else np.inf
+    return error if error < _PATH_SHARE * nearest else np.inf
 
 
 def rejoin_hidden(cameras, tracks, targets: list[_Target], params: NamingParams) -> list[_Target]:

@@ -139,9 +139,9 @@ class TargetNaming:
 
 
 def track_samples(tracks: Tracks2D, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Observed (not predicted) samples of one track: times (n,), uv (n, 2)."""
+    """Observed (not predicted) samples of one track that have a time: times (n,), uv (n, 2)."""
     keep = (tracks.target == name) & (tracks.source != "predicted")
-    keep &= np.isfinite(tracks.u) & np.isfinite(tracks.v)
+    keep &= np.isfinite(tracks.u) & np.isfinite(tracks.v) & np.isfinite(tracks.time)
     order = np.argsort(tracks.time[keep], kind="stable")
     times = tracks.time[keep][order]
     uv = np.column_stack([tracks.u[keep], tracks.v[keep]])[order]
@@ -188,7 +188,8 @@ def _meet(cameras: Sequence[DLTCamera], tracks: Sequence[Tracks2D], camera: int,
 
 def _time_span(tracks: Tracks2D, name: str) -> tuple[float, float]:
     times = tracks.time[tracks.target == name]
-    return float(times.min()), float(times.max())
+    times = times[np.isfinite(times)]
+    return (float(times.min()), float(times.max())) if len(times) else (np.inf, -np.inf)
 
 
 def _overlaps(tracks: Tracks2D, name: str, others: list[str]) -> bool:
