@@ -19,10 +19,8 @@ Among several candidates the one nearest the extrapolated path wins.
 :func:`choose_targets` then decides which targets are reported: those a
 person named, and those seen by two or more cameras whose rays met; when
 the number of markers is known (``NamingParams.targets``), the best
-supported ones up to it (most samples in the most cameras), and a target
-beyond that number joins the stated one whose path it clearly continues
-(:func:`_assign_extra`). Tracks that no reported target took are left out
-and counted.
+supported ones up to it (most samples in the most cameras). Tracks that no
+reported target took are left out and counted.
 """
 
 from __future__ import annotations
@@ -156,34 +154,6 @@ def rejoin_hidden(cameras, tracks, targets: list[_Target], params: NamingParams)
         del targets[b]
 
 
-def _assign_extra(cameras, tracks, kept: list[_Target], extra: list[_Target], params: NamingParams
-                  ) -> tuple[list[_Target], list[_Target]]:
-    """Targets beyond the stated number joined to the stated one they continue, when one clearly does.
-
-    The markers are the stated number, so a target beyond it that starts
-    after a kept target ended (within ``max_rejoin_gap_s``, no camera
-    seeing both at once) is that target's return when its start lies less
-    than half as far from that target's extrapolated path as from any other
-    candidate's. The others stay left out.
-    """
-    left = []
-    for target in sorted(extra, key=lambda t: -_support(tracks, t)):
-        times_b, points_b = _trajectory(cameras, tracks, target, params.max_gap_s)
-        errors = []
-        for k, candidate in enumerate(kept):
-            times_a, points_a = _trajectory(cameras, tracks, candidate, params.max_gap_s)
-            if len(times_a) < 2 or len(times_b) == 0 or not _compatible(candidate, target, tracks):
-                continue
-            if 0 < times_b[0] - times_a[-1] <= params.max_rejoin_gap_s:
-                errors.append((float(np.linalg.norm(points_b[0] - _predicted(times_a, points_a, times_b[0]))), k))
-        errors.sort()
-        if errors and (len(errors) == 1 or errors[0][0] < 0.5 * errors[1][0]):
-            kept[errors[0][1]] = _joined(kept[errors[0][1]], target)
-        else:
-            left.append(target)
-    return kept, left
-
-
 def _support(tracks, target: _Target) -> int:
     return sum(len(track_samples(tracks[c], n)[0]) for c, names in target.members.items() for n in names)
 
@@ -203,7 +173,6 @@ def choose_targets(cameras, tracks, targets: list[_Target], params: NamingParams
     else:
         room = max(params.targets - len(named), 0)
         kept, extra = named + seen[:room], seen[room:]
-        kept, extra = _assign_extra(cameras, tracks, kept, extra, params)
         decision = f"{params.targets} targets as stated; {len(kept)} found"
     left_out = {}
     n_single = sum(len(n) for t in single for n in t.members.values())

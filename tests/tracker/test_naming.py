@@ -149,21 +149,3 @@ def test_rays_that_meet_only_in_a_few_frames_are_not_a_target():
     latched = dataclasses.replace(b, frame=b.frame[keep], time=b.time[keep], target=target[keep], u=b.u[keep],
                                   v=b.v[keep], source=b.source[keep], merged=b.merged[keep])
     assert not np.isfinite(_meet(scene.cameras, [tracks[0], latched], 0, a0, {1: ["X"]}, NamingParams()))
-
-
-def test_a_target_beyond_the_stated_number_joins_the_stated_one_it_continues():
-    from tracker.reidentify import _assign_extra
-    from tracker.stages.naming import _group
-
-    scene = scene_for(0, seconds=1.2, clutter=False, hidden=[(0, 4, 0.4, 0.7), (1, 4, 0.4, 0.7)])
-    tracks = [t for t, _ in track_scene(scene)]
-    targets, _ = _group(scene.cameras, tracks, NamingParams())
-    assert len(targets) == 7
-    first = {id(t): min(float(tracks[c].time[tracks[c].target == n].min()) for c, ns in t.members.items()
-                        for n in ns) for t in targets}
-    returned = max(targets, key=lambda t: first[id(t)])
-    stated = [t for t in targets if t is not returned]
-    kept, left = _assign_extra(scene.cameras, tracks, stated, [returned], NamingParams(targets=6))
-    assert left == [] and len(kept) == 6
-    joined = [t for t in kept if sum(map(len, t.members.values())) == 4]
-    assert len(joined) == 1  # the hidden marker's target, now with its return in both cameras
