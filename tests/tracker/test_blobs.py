@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 from tracker.blobs import BlobParams, Blobs, detect_blobs, detect_blobs_batch
 from tracker.errors import ConfigError, InputError
 from tracker.lights import PanelLocation, panel_mask
+from tracker.render.busy import brick_crop, pompom, step_edge
 from tracker.render.spots import draw_spots
 
 SHAPE = (256, 320)
@@ -192,6 +193,7 @@ def test_gaussian_refinement_agrees_on_a_gaussian_spot():
         {"background_cell_px": 2},
         {"refine": "fourier"},
         {"max_iterations": 2.5},
+        {"follow_steps": 1},
     ],
 )
 def test_bad_params_are_rejected(kwargs):
@@ -302,6 +304,9 @@ def varied_frames(rng):
     centres = np.stack([xx.ravel(), yy.ravel()], axis=1) + rng.uniform(-8, 8, (xx.size, 2))
     draw_spots(img, centres, rng.uniform(3.0, 9.0, xx.size), rng.uniform(60, 180, xx.size))
     frames.append(grey(img))
+    img = step_edge(SHAPE, np.array([150.0, 120.0]), 5.0, 0.7)  # markers next to a bright step (busy seeds)
+    draw_spots(img, np.array([[150.0, 120.0], [40.0, 40.0], [60.0, 200.0]]), 7.0, 150.0)
+    frames.append(grey(img))
     return frames
 
 
@@ -366,3 +371,110 @@ def test_batch_of_no_frames_is_empty():
 def test_bad_batches_are_rejected(frames, mask, names):
     with pytest.raises(InputError, match=names):
         detect_blobs_batch(frames, mask=mask)
+
+
+def as_frame(img, rng, sigma=2.0):
+    return np.clip(np.rint(img + rng.normal(0, sigma, img.shape)), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("dark, bright, peak", [(40.0, 150.0, 150.0), (150.0, 40.0, 100.0)],
+                         ids=["on-the-dark-side", "on-the-bright-side"])
+def test_a_marker_5_px_from_a_bright_edge_is_measured_on_its_own(dark, bright, peak):
+    """A 7 px marker whose centre is 5 px from a 110-grey-level step, at 16 orientations of the edge."""
+    rng = np.random.default_rng(4)
+    errors, others = [], 0
+    for angle in np.linspace(0, 2 * np.pi, 16, endpoint=False):
+        centre = np.array([64.3, 63.7]) + rng.uniform(-0.5, 0.5, 2)
+        img = step_edge((128, 128), centre, 5.0, angle, dark, bright)
+        draw_spots(img, centre[None], 7.0, peak)
+        blobs = detect_blobs(as_frame(img, rng))
+        d = np.hypot(*(blobs.uv - centre).T)
+        errors.append(d.min())
+        others += int((d > 3).sum())
+    assert max(errors) <= 0.3
+    assert others <= 2  # the edge itself is not a row of blobs (at most where it meets the frame's corner)
+
+
+def test_markers_on_a_brick_wall_are_found_to_a_fraction_of_a_pixel():
+    rng = np.random.default_rng(5)
+    errors = []
+    for _ in range(10):
+        img = brick_crop(rng)
+        centre = np.array([64.0, 64.0]) + rng.uniform(-0.5, 0.5, 2)
+        draw_spots(img, centre[None], 7.0, 150.0)
+        blobs = detect_blobs(as_frame(img, rng))
+        errors.append(np.hypot(*(blobs.uv - centre).T).min())
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.3
+    assert max(errors) < 1.5  # every one found
+
+
+@pytest.mark.parametrize("light_deg", [None, 90.0], ids=["even-light", "lit-from-one-side"])
+@pytest.mark.parametrize("background", ["flat", "edge"])
+def test_fuzzy_pompoms_give_one_centroid_each_with_a_steady_size(light_deg, background):
+    """Pom-poms (9 px) with fibres, new strands every frame, on a flat background or 7 px from a step."""
+    rng = np.random.default_rng(6)
+    errors, diameters = [], []
+    for _ in range(16):
+        centre = np.array([64.3, 63.6]) + rng.uniform(-0.5, 0.5, 2)
+        if background == "flat":
+            img = np.full((128, 128), 40.0, np.float32)
+        else:
+            img = step_edge((128, 128), centre, 7.0, rng.uniform(0, 2 * np.pi))
+        pompom(img, centre, 4.5, 160.0, rng, light_deg)
+        blobs = detect_blobs(as_frame(img, rng))
+        d = np.hypot(*(blobs.uv - centre).T)
+        assert (d < 6).sum() == 1  # one blob per pom-pom
+        errors.append(d.min())
+        diameters.append(blobs.diameter[d.argmin()])
+    assert np.std(diameters) / np.mean(diameters) < 0.1
+    # Light from one side moves the intensity centroid towards it (about 1 px here); even light does not.
+    assert max(errors) < (0.35 if light_deg is None else 1.5)
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    n=st.integers(1, 3),
+    k=st.integers(3, 11),
+    s=st.integers(1, 5),
+    seed=st.integers(0, 2**16),
+)
+def test_window_openings_are_the_largest_line_openings_of_each_window_alone(n, k, s, seed):
+    """open_windows == per window, per segment: erosion (outside and invalid pixels +inf) then dilation
+    (outside and invalid -inf), the largest of the four; brute force."""
+    from tracker.blobs_busy import _lines, open_windows
+
+    rng = np.random.default_rng(seed)
+    windows = rng.integers(0, 256, (n, k, k)).astype(np.uint8)
+    invalid = rng.random((n, k, k)) < 0.2
+    got = open_windows(windows, invalid, s)
+    for w, bad, out in zip(windows, invalid, got):
+        best = np.zeros((k, k), int)
+        for line in _lines(s):
+            offsets = np.argwhere(line) - s
+            eroded = np.full((k, k), 255)
+            for r in range(k):
+                for c in range(k):
+                    vals = [int(w[r + dr, c + dc]) for dr, dc in offsets
+                            if 0 <= r + dr < k and 0 <= c + dc < k and not bad[r + dr, c + dc]]
+                    eroded[r, c] = min(vals, default=255)
+            eroded[bad] = 0
+            opened = np.zeros((k, k), int)
+            for r in range(k):
+                for c in range(k):
+                    vals = [int(eroded[r - dr, c - dc]) for dr, dc in offsets if 0 <= r - dr < k and 0 <= c - dc < k]
+                    opened[r, c] = max(vals, default=0)
+            best = np.maximum(best, opened)
+        np.testing.assert_array_equal(out[~bad], best[~bad])
+
+
+def test_without_follow_steps_a_marker_by_an_edge_is_pulled_towards_it():
+    """The switch does what it says: the ring plane alone puts the 5 px case off by more than a pixel."""
+    rng = np.random.default_rng(4)
+    centre = np.array([64.3, 63.7])
+    img = step_edge((128, 128), centre, 5.0, 0.3)
+    draw_spots(img, centre[None], 7.0, 150.0)
+    frame = as_frame(img, rng)
+    on = detect_blobs(frame)
+    off = detect_blobs(frame, BlobParams(follow_steps=False))
+    assert np.hypot(*(on.uv - centre).T).min() <= 0.3
+    assert np.hypot(*(off.uv - centre).T).min() > 1.0
