@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     process.add_argument("--workers", type=_count, metavar="N",
                          help="worker processes to start (default: one per usable core beyond this one, "
                               "at most one per camera beyond the first; 0: everything in this process)")
+    process.add_argument("--targets", type=int, metavar="N",
+                         help="the number of markers filmed (default: the corrections file's first-frame rows, "
+                              "else decided from the videos)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")

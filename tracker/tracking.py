@@ -220,12 +220,24 @@ class TrackingParams:
         A detection whose ``peak × diameter²`` exceeds this many times the
         brightest of the track's recent detections is two images merged
         (used only when the frames give ``peak`` and ``diameter``; > 1).
+    brightness_sigma : float
+        Spread (a factor, > 1) of one marker's brightness from frame to frame
+        that the assignment cost allows for: a detection ``brightness_sigma``
+        × brighter or dimmer than a track's reference costs as much as one
+        standard deviation of position (used only with blob sizes).
     confirm_hits : int
         Consecutive hits that make a tentative track a target.
     max_coast_s : float
         A confirmed track unseen for longer than this ends, s.
     manual_match_px : float
         A manual point names the nearest program-named track within this, px.
+    max_return_px : float
+        A manually named (seeded) track that coasted (missed a frame or
+        more) takes a detection only this close to its prediction, however
+        wide its gate has grown: a spot near the hidden marker's path that
+        the gate would reach is not taken for the marker a person named
+        (the track ends instead; the marker's return is a new track, which
+        naming gives back its name through the other cameras), px.
     drop_static : bool
         Drop tracks that never move (see ``static_max_px``).
     static_max_px : float
@@ -248,9 +260,11 @@ class TrackingParams:
     merge_distance_px: float = 10.0
     merge_pull_sigma: float = 2.0
     merge_brightness: float = 1.4
+    brightness_sigma: float = 1.25
     confirm_hits: int = 3
     max_coast_s: float = 0.1
     manual_match_px: float = 10.0
+    max_return_px: float = 10.0
     drop_static: bool = True
     static_max_px: float = 0.5
     static_min_rows: int = 5
@@ -278,6 +292,10 @@ class TrackingParams:
         if not 0 < self.static_fraction <= 1:
             raise ConfigError(
                 f"TrackingParams.static_fraction is {self.static_fraction}; give a value in (0, 1]."
+            )
+        if self.brightness_sigma <= 1:
+            raise ConfigError(
+                f"TrackingParams.brightness_sigma is {self.brightness_sigma}; give a factor above 1 (default 1.25)."
             )
         if self.merge_brightness <= 1:
             raise ConfigError(
@@ -341,6 +359,10 @@ class Tracks2D:
         True on the ``predicted`` rows where the target coasted because its
         detection was withheld as a merged blob (two images in one); None
         when constructing gives all False.
+    dropped : mapping of str to int
+        Tracks left out because they do not behave like markers, counted
+        by reason (:func:`tracker.trackfilter.filter_tracks`); empty from
+        :func:`link`.
     """
 
     frame: np.ndarray
@@ -351,6 +373,7 @@ class Tracks2D:
     source: np.ndarray
     static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     merged: np.ndarray | None = None
+    dropped: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.merged is None:
@@ -375,7 +398,7 @@ class Tracks2D:
         sel = self.target == name
         return Tracks2D(
             self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
-            self.source[sel], self.static_spots, self.merged[sel],
+            self.source[sel], self.static_spots, self.merged[sel], self.dropped,
         )
 
     @property
@@ -553,9 +576,14 @@ def _detections(fd: FrameDetections, frame: int) -> tuple[np.ndarray, list[float
     return dets, None if brightness is None else brightness.tolist()
 
 
-def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float
+def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px: float,
+            max_px: np.ndarray | None = None, penalty: np.ndarray | None = None
             ) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Gated Hungarian assignment of ``tracks`` to detections ``dets`` (N, 2).
+
+    ``max_px`` (T,), optional: per track, the farthest a detection may lie
+    from its prediction (px; inf for no limit). ``penalty`` (T, N),
+    optional: added to the cost of each pair (the brightness term).
 
     Returns
     -------
@@ -571,10 +599,30 @@ def _assign(tracks: Sequence[_Track], dets: np.ndarray, gate: float, min_gate_px
     det = s_uu * s_vv - s_uv * s_vu
     d2 = (s_vv * yu * yu - (s_uv + s_vu) * yu * yv + s_uu * yv * yv) / det
     in_gate = (d2 <= gate) | (np.hypot(yu, yv) <= min_gate_px)
-    cost = np.where(in_gate, d2 + np.log(det), _INFEASIBLE)
+    if max_px is not None:
+        in_gate &= np.hypot(yu, yv) <= max_px[:, None]
+    cost = np.where(in_gate, d2 + np.log(det) + (0.0 if penalty is None else penalty), _INFEASIBLE)
     rows, cols = linear_sum_assignment(cost)
     pairs = [(r, c) for r, c in zip(rows.tolist(), cols.tolist()) if in_gate[r, c]]
     return pairs, in_gate
+
+
+def _brightness_penalty(tracks: Sequence[_Track], brightness: list[float], free: list[int],
+                        params: TrackingParams) -> np.ndarray | None:
+    """(T, len(free)) cost of each detection's brightness against each track's steady reference.
+
+    ``(ln(b / reference) / brightness_sigma)²``, like a squared Mahalanobis
+    term, for tracks with a steady reference (0 for the others); None when no
+    track has one. A track that passes a spot of the room keeps its own
+    marker's blob rather than the spot nearer its prediction, unless the
+    spot is as bright.
+    """
+    refs = np.array([tr.reference_brightness() or np.nan for tr in tracks])
+    if not np.isfinite(refs).any() or not free:
+        return None
+    b = np.maximum(np.asarray(brightness, float)[free], 1e-9)
+    ratio = np.log(b[None, :] / refs[:, None]) / math.log(params.brightness_sigma)
+    return np.nan_to_num(ratio * ratio, nan=0.0)
 
 
 def _untaken(free: list[int], pairs: list[tuple[int, int]]) -> list[int]:
@@ -631,6 +679,7 @@ def link_iter(
                 f"frame {frame} has time {t} s, not after the previous frame's {last_time} s; "
                 "pass frames in increasing time."
             )
+        last_frame_time = last_time
         step, last_time = t - last_time, t
         seen_frames.add(frame)
         dets, brightness = _detections(fd, frame)
@@ -669,7 +718,11 @@ def link_iter(
 
         # 2-3. Confirmed tracks, with the merged-blob check.
         confirmed = [tr for tr in tracks if tr.confirmed and tr.number not in fixed]
-        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px)
+        # A seeded track that missed the last frame returns only close to its prediction.
+        returning = np.array([params.max_return_px if tr.manual and tr.last_seen < last_frame_time else np.inf
+                              for tr in confirmed])
+        penalty = None if brightness is None else _brightness_penalty(confirmed, brightness, free, params)
+        pairs, in_gate = _assign(confirmed, dets[free], gate, params.min_gate_px, returning, penalty)
         withheld, partners = _merged(confirmed, dict(pairs), in_gate, dets, free, brightness, params)
         hit_tracks: dict[int, int] = {confirmed[a].number: free[b] for a, b in pairs if a not in withheld}
         merged = {confirmed[a].number for a in withheld | partners}  # tracks that coast for a merged blob

@@ -101,6 +101,7 @@ def check_numbers(args: argparse.Namespace) -> None:
 
 def load_options(args: argparse.Namespace):
     """``ProcessOptions`` from the ``process`` command's arguments, each checked before any work."""
+    from tracker.stages.naming import NamingParams
     from tracker.stages.process import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
@@ -112,6 +113,9 @@ def load_options(args: argparse.Namespace):
     except ValueError as error:
         raise ConfigError(str(error)) from None
     structure = _structure(args.structure)
+    targets = getattr(args, "targets", None)
+    if targets is not None and targets < 1:
+        raise ConfigError(f"--targets is {targets}; give the number of markers filmed (1 or more)")
     return ProcessOptions(
         videos=tuple(args.videos),
         out=args.out,
@@ -120,6 +124,7 @@ def load_options(args: argparse.Namespace):
         corrections=_corrections(args.corrections),
         jca=_jca(args.jca, structure.unit),
         reconstruct=reconstruct,
+        naming=NamingParams(targets=targets),
         show_progress=show_progress(args),
         workers=getattr(args, "workers", None),
         structure_path=args.structure,

@@ -60,19 +60,28 @@ def validation(stage, figures: dict) -> None:
 
 
 def tracking(stage, results) -> None:
-    """Per camera: targets tracked and where their samples came from."""
+    """Per camera: targets tracked, where their samples came from, tracks dropped as not markers."""
     for r in results:
         sources, counts = np.unique(r.tracks.source, return_counts=True)
         stage.figure(r.camera, {
             "motion_frames": int(len(r.motion_frames)),
             "tracks": int(len(np.unique(r.tracks.target))),
             **{f"{s}_samples": int(c) for s, c in zip(sources, counts)},
+            "static_spots_dropped": int(len(r.tracks.static_spots)),
+            **({"not_markers_dropped": dict(r.tracks.dropped)}
+               if r.tracks.dropped else {}),
         })
 
 
 def naming(stage, result, cameras, named_tracks) -> None:
     """Cross-camera names, how well each camera's rays met, and targets whose images merged."""
     stage.figure("cameras_per_target", dict(result.cameras_per_target))
+    if result.decision:
+        stage.figure("number_of_targets", result.decision)
+    if result.left_out:
+        stage.figure("tracks_left_out", dict(result.left_out))
+    for text in checks.target_count_warnings(result):
+        stage.warn(text)
     if result.costs:
         stage.figure("median_join_residual_px", round(float(np.median(list(result.costs.values()))), 3))
     for text in result.warnings:

@@ -18,7 +18,7 @@ again:
 from __future__ import annotations
 
 import dataclasses
-
+import itertools
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +39,7 @@ from tracker.controlpoints import (
 from tracker.errors import CalibrationError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.timeline import Timeline, build_timeline
+from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link
 from tracker.video import VideoReader
 
@@ -54,6 +55,7 @@ __all__ = [
     "identify_structure",
     "identify_camera",
     "track_targets",
+    "track_detections",
     "track_camera",
     "control_point_rows",
 ]
@@ -69,6 +71,8 @@ class TrackParams:
         Detection options.
     tracking : TrackingParams
         Kalman tracking options.
+    markers : MarkerTestParams
+        What a marker's track must look like (:mod:`tracker.trackfilter`).
     static_tolerance_px : float
         How far (px) a bead may move between calibration frames and still
         count as standing still.
@@ -82,6 +86,7 @@ class TrackParams:
 
     blobs: BlobParams = field(default_factory=BlobParams)
     tracking: TrackingParams = field(default_factory=TrackingParams)
+    markers: MarkerTestParams = field(default_factory=MarkerTestParams)
     static_tolerance_px: float = 1.0
     min_calibration_frames: int = 5
     background: StaticParams | None = field(default_factory=StaticParams)
@@ -484,8 +489,9 @@ def track_camera(
     frames = frames[motion.timeline.flag[frames] != "duplicate"]
     targets = [m for m in manual if m.target not in structure.names]
     tracks = track_targets(motion, frames, targets, params)
-    log.info("%s: %d targets tracked through %d frames; %d static spot(s) dropped", motion.camera,
-             len(tracks.targets), len(frames), len(tracks.static_spots))
+    log.info("%s: %d targets tracked through %d frames; %d static spot(s) dropped; not markers: %s",
+             motion.camera, len(tracks.targets), len(frames), len(tracks.static_spots),
+             ", ".join(f"{n} {r}" for r, n in tracks.dropped.items()) or "none")
     return CameraResult(
         motion.camera, calibrated.scan, motion, calibrated.frames, frames,
         calibrated.identification, tracks, calibrated.fixed,
@@ -500,7 +506,7 @@ def track_targets(
     exclude: np.ndarray | None = None,
     exclude_radius_px: float = 3.0,
 ) -> Tracks2D:
-    """Kalman-track the blobs of ``frames``.
+    """Kalman-track the blobs of ``frames`` (:func:`track_detections`).
 
     Detections on the room's static spots, learned over ``frames``
     (``params.background``, :mod:`tracker.background`), are not tracked;
@@ -526,7 +532,7 @@ def track_targets(
         # The blobs' sizes let the tracker tell two targets' images merged into one.
         detections.append(FrameDetections(frame=int(i), time=float(clock[i]), uv=uv,
                                           diameter=diameter, peak=peak))
-    tracks = link(detections, params.tracking, manual=manual)
+    tracks = track_detections(detections, manual, params)
     if len(spots):
         tracks = dataclasses.replace(tracks, static_spots=np.vstack([spots, tracks.static_spots]))
     # Positions in untimed frames are kept (a person reads them in tracks2d.csv), without a time.
@@ -534,6 +540,74 @@ def track_targets(
     if untimed.any():
         tracks = dataclasses.replace(tracks, time=np.where(untimed, np.nan, tracks.time))
     return tracks
+
+
+def track_detections(detections: list[FrameDetections], manual: Sequence[ManualPoint], params: TrackParams
+                     ) -> Tracks2D:
+    """Kalman-track one camera's detections and keep the tracks that behave like markers.
+
+    A track that passed from one object to another is cut there first
+    (:func:`tracker.trackfilter.split_tracks`); naming joins a marker's
+    pieces again.
+
+    The tracks left out are counted in the result's ``dropped``
+    (:func:`tracker.trackfilter.filter_tracks`, with the blobs' brightness).
+    When some of them were spots of the room that came and went (not the
+    tracker's always-there static spots), their recurring detections are
+    taken out and the frames tracked again, so that no marker's track is
+    drawn aside by them; the counts are those of both passes.
+    """
+    tracks = link(detections, params.tracking, manual=manual)
+    brightness = _row_brightness(tracks, detections)
+    tracks = split_tracks(tracks, brightness, params.markers)
+    not_markers = verdicts(tracks, brightness, params.markers)
+    background = background_rows(tracks, not_markers)
+    first = filter_tracks(tracks, brightness, params.markers)
+    if len(background) == 0:
+        return first
+    detections = _without(detections, tracks, background)
+    tracks = link(detections, params.tracking, manual=manual)
+    brightness = _row_brightness(tracks, detections)
+    second = filter_tracks(split_tracks(tracks, brightness, params.markers), brightness, params.markers)
+    counts = dict(first.dropped)
+    for reason, n in second.dropped.items():
+        counts[reason] = counts.get(reason, 0) + n
+    log.debug("%d background detections taken out; tracked again", len(background))
+    return dataclasses.replace(second, dropped=counts)
+
+
+def _without(detections: list[FrameDetections], tracks: Tracks2D, rows: np.ndarray) -> list[FrameDetections]:
+    """``detections`` less the blobs that ``rows`` of ``tracks`` were."""
+    drop: dict[int, list[tuple[float, float]]] = {}
+    for r in rows.tolist():
+        drop.setdefault(int(tracks.frame[r]), []).append((tracks.u[r], tracks.v[r]))
+    out = []
+    for d in detections:
+        if d.frame not in drop:
+            out.append(d)
+            continue
+        gone = np.zeros(len(d.uv), bool)
+        for u, v in drop[d.frame]:
+            gone |= (d.uv[:, 0] == u) & (d.uv[:, 1] == v)
+        keep = ~gone
+        out.append(FrameDetections(d.frame, d.time, d.uv[keep], diameter=d.diameter[keep], peak=d.peak[keep]))
+    return out
+
+
+def _row_brightness(tracks: Tracks2D, detections: Sequence[FrameDetections]) -> np.ndarray:
+    """``peak × diameter²`` of the blob each detected row is (NaN on other rows), (R,)."""
+    # A detected row carries its blob's exact centroid: frame and position find it.
+    blob = {}
+    for d in detections:
+        if d.peak is None or d.diameter is None:
+            continue
+        light = (np.asarray(d.peak, float) * np.asarray(d.diameter, float) ** 2).tolist()
+        blob.update(zip(zip(itertools.repeat(d.frame), d.uv[:, 0].tolist(), d.uv[:, 1].tolist()), light))
+    rows = np.flatnonzero(tracks.source == "detected")
+    keys = zip(tracks.frame[rows].tolist(), tracks.u[rows].tolist(), tracks.v[rows].tolist())
+    out = np.full(len(tracks), np.nan)
+    out[rows] = [blob.get(k, np.nan) for k in keys]
+    return out
 
 
 def _tracking_clock(time: np.ndarray) -> np.ndarray:
