@@ -28,12 +28,12 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tracker.errors import ConfigError
+from tracker.errors import ConfigError, check_positive_fields
 
 __all__ = ["StaticParams", "static_spots", "at_static_spots"]
 
@@ -65,10 +65,7 @@ class StaticParams:
     min_seconds: float = 1.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-                raise ConfigError(f"StaticParams.{f.name} is {value!r}; give a positive number.")
+        check_positive_fields(self)
         for name in ("min_presence", "min_span"):
             if getattr(self, name) > 1:
                 raise ConfigError(f"StaticParams.{name} is {getattr(self, name)}; give a fraction in (0, 1].")

@@ -1,5 +1,8 @@
 """Errors of the pixel side: videos, lights, files a person wrote."""
 
+import math
+from dataclasses import fields
+
 from solver.errors import CalibrationError, Cine3dError, InputError
 
 __all__ = [
@@ -11,6 +14,7 @@ __all__ = [
     "CorrectionsError",
     "ConfigError",
     "OutputError",
+    "check_positive_fields",
 ]
 
 
@@ -32,3 +36,15 @@ class ConfigError(Cine3dError):
 
 class OutputError(Cine3dError):
     """The output folder cannot be written."""
+
+
+def check_positive_fields(params) -> None:
+    """Raise :class:`ConfigError` unless every field of the dataclass ``params`` is a finite number > 0.
+
+    For parameter classes whose every field is a count, length or fraction;
+    the message names the class and the field.
+    """
+    for f in fields(params):
+        value = getattr(params, f.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ConfigError(f"{type(params).__name__}.{f.name} is {value!r}; give a positive number.")

@@ -36,11 +36,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from tracker.errors import ConfigError
+from tracker.errors import ConfigError, check_positive_fields
 from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
@@ -105,11 +105,7 @@ class MarkerTestParams:
     split_jump_px: float = 6.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                    or value <= 0:
-                raise ConfigError(f"MarkerTestParams.{f.name} is {value!r}; give a positive number.")
+        check_positive_fields(self)
         if self.min_detected_fraction > 1 or self.static_fraction > 1:
             raise ConfigError("MarkerTestParams fractions must lie in (0, 1].")
         if self.split_level_change <= 1:
