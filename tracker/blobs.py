@@ -22,7 +22,7 @@ across. Measurement runs on the full-resolution frame.
    ``background_cell_px`` full pixels, median-filtered over
    ``background_cells`` × ``background_cells`` cells (a blob, smaller than
    the cell block, does not raise it) and interpolated back.
-2. Noise: robust standard deviation (1.4826 × median absolute deviation) of
+2. Noise: robust standard deviation (:data:`solver.robust.MAD_TO_SIGMA` × median absolute deviation) of
    frame minus background on a sparse pixel grid, unmasked pixels only — of
    the full frame (σ, used for every test) and of the half frame (for the
    threshold).
@@ -91,14 +91,13 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from solver.robust import MAD_TO_SIGMA
 from tracker.blobs_busy import open_windows
 from tracker.errors import ConfigError, InputError
 
 __all__ = ["BlobParams", "Blobs", "detect_blobs", "detect_blobs_batch"]
 
 log = logging.getLogger(__name__)
-
-_MAD_TO_SIGMA = 1.4826
 
 
 @dataclass(frozen=True)
@@ -552,7 +551,7 @@ def _noise_sigma(differences: list[np.ndarray], params: BlobParams) -> np.ndarra
     deviation = np.rint(np.abs(np.arange(511) - centre[:, None])).astype(np.intp)
     deviation += offset.reshape(-1, 1) - 255
     spread = np.bincount(deviation.ravel(), weights=counts.ravel(), minlength=counts.size).reshape(g * b, 511)
-    sigma = np.maximum(_MAD_TO_SIGMA * _histogram_median(spread), float(params.min_noise_sigma))
+    sigma = np.maximum(MAD_TO_SIGMA * _histogram_median(spread), float(params.min_noise_sigma))
     sigma[np.repeat([d.shape[1] == 0 for d in differences], b)] = params.min_noise_sigma  # all masked
     return sigma.reshape(g, b)
 

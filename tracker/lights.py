@@ -57,6 +57,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from solver.robust import MAD_TO_SIGMA
 from tracker.errors import InputError, TimingError
 from tracker.render.panel import (
     BOARD_HEIGHT,
@@ -530,7 +531,7 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
         no_clean = saturated.any(axis=1).all(axis=1)
         saturated = np.where(no_clean[:, None, None], levels >= SATURATION_LEVEL, saturated)
     coarse = excess[:, :, :3].reshape(n_frames, -1)
-    noise = 1.4826 * _row_median(np.abs(coarse - _row_median(coarse)[:, None]))
+    noise = MAD_TO_SIGMA * _row_median(np.abs(coarse - _row_median(coarse)[:, None]))
     sums = excess.sum(axis=1)  # (F, 4)
     clean = ~saturated.any(axis=1) & (sums > 0)
     if calibrated:

@@ -43,10 +43,12 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
+from solver.robust import MAD_TO_SIGMA
+from tracker.artefacts import SegmentFit, Timeline
 from tracker.errors import TimingError
 from tracker.lights import (
     LightReading,
@@ -64,90 +66,6 @@ _NOISE_S = 0.05e-3
 _BACKWARD_S = 0.5
 """How far before the last accepted time a reading may be and still count as
 near it (noise, duplicates); anything earlier is taken as forward by the wrap."""
-
-
-@dataclass(frozen=True)
-class SegmentFit:
-    """One recording segment's frame grid.
-
-    Attributes
-    ----------
-    index : int
-        Segment number, from 0.
-    first_frame, last_frame : int
-        First and last frame index of the segment (accepted readings).
-    rate : float
-        Fitted frame rate, frames per second.
-    offset : float
-        Fitted time of slot 0 (the segment's first accepted frame's slot), s.
-    rms_ms : float
-        RMS residual of the accepted readings about the fitted line, ms.
-    max_ms : float
-        Largest absolute residual of the accepted readings, ms.
-    n_readings : int
-        Accepted readings.
-    n_dropped : int
-        Frame slots missing between accepted frames (dropped frames).
-    n_duplicated : int
-        Frames that repeat the previous frame's slot.
-    exposure_s : float
-        The camera's exposure duration, s (NaN if unknown).
-    """
-
-    index: int
-    first_frame: int
-    last_frame: int
-    rate: float
-    offset: float
-    rms_ms: float
-    max_ms: float
-    n_readings: int
-    n_dropped: int
-    n_duplicated: int
-    exposure_s: float
-
-
-@dataclass(frozen=True)
-class Timeline:
-    """Every frame's time for one camera.
-
-    Attributes
-    ----------
-    time : ndarray of shape (F,)
-        Fitted mid-exposure time per frame, s, unwrapped forward from the
-        first reading; NaN for a frame between two segments whose own
-        reading was not accepted (it may belong to either clock).
-    confidence : ndarray of shape (F,)
-        0–1: the reading's confidence for frames whose reading fits; lower for
-        frames timed from their neighbours.
-    segment : ndarray of shape (F,) int
-        Segment of each frame.
-    flag : ndarray of shape (F,) str
-        '' for a good reading; else ``duplicate`` (repeats the previous
-        frame's slot), ``dropped-before`` (slots missing before it),
-        ``misread`` (the reading disagrees with the fit), ``low-confidence``
-        (the reading was doubtful), ``unreadable`` (no reading).
-    slot : ndarray of shape (F,) int
-        Frame slot ``k`` within its segment.
-    reading : ndarray of shape (F,)
-        The reading itself, unwrapped onto the fitted time, s (NaN where there
-        is none).
-    residual_ms : ndarray of shape (F,)
-        Reading minus fitted time, ms (NaN where there is no reading).
-    segments : tuple of SegmentFit
-    exposure_s : float
-        The camera's exposure duration, s (NaN if unknown).
-    """
-
-    time: np.ndarray
-    confidence: np.ndarray
-    segment: np.ndarray
-    flag: np.ndarray
-    slot: np.ndarray
-    reading: np.ndarray
-    residual_ms: np.ndarray
-    segments: tuple
-    exposure_s: float
 
 
 class _OpenSegment:
@@ -613,14 +531,14 @@ def _assemble(
 
 
 def _level_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Robust size of the difference of lamp levels (..., 10, 4): 1.4826 x median |a - b|.
+    """Robust size of the difference of lamp levels (..., 10, 4): ``MAD_TO_SIGMA`` × median |a - b|.
 
     The median over the 40 lamps ignores the few lamps whose state changed,
     so for two exposures of one scene it measures the noise (about √2 times
     a lamp's noise), and for a repeated image it is 0.
     """
     diff = np.abs(np.asarray(a) - np.asarray(b)).reshape(*np.shape(a)[:-2], -1)
-    return 1.4826 * np.median(diff, axis=-1)
+    return MAD_TO_SIGMA * np.median(diff, axis=-1)
 
 
 def _typical_change(levels: np.ndarray) -> float:

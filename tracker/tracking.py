@@ -98,7 +98,7 @@ import logging
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
@@ -108,6 +108,7 @@ from scipy.linalg import lapack
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
+from tracker.artefacts import Tracks2D
 from tracker.errors import ConfigError, InputError
 
 __all__ = [
@@ -122,7 +123,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-SOURCES = ("detected", "predicted", "manual")
 
 _INFEASIBLE = 1e12
 
@@ -337,74 +337,6 @@ class Assignment:
     v: float
     source: str
     merged: bool = False
-
-
-@dataclass(frozen=True)
-class Tracks2D:
-    """One camera's tracks as columns, rows sorted by frame then target.
-
-    Attributes
-    ----------
-    frame : ndarray of shape (R,), int
-    time : ndarray of shape (R,), float
-        s.
-    target : ndarray of shape (R,), str
-    u, v : ndarray of shape (R,), float
-        px (SPEC §2 convention).
-    source : ndarray of shape (R,), str
-        ``detected``, ``predicted`` or ``manual``.
-    static_spots : ndarray of shape (K, 2)
-        Median positions of tracks dropped as static spots, px.
-    merged : ndarray of shape (R,), bool
-        True on the ``predicted`` rows where the target coasted because its
-        detection was withheld as a merged blob (two images in one); None
-        when constructing gives all False.
-    dropped : mapping of str to int
-        Tracks left out because they do not behave like markers, counted
-        by reason (:func:`tracker.trackfilter.filter_tracks`); empty from
-        :func:`link`.
-    """
-
-    frame: np.ndarray
-    time: np.ndarray
-    target: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    source: np.ndarray
-    static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    merged: np.ndarray | None = None
-    dropped: Mapping[str, int] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.merged is None:
-            object.__setattr__(self, "merged", np.zeros(len(self.frame), bool))
-
-    def __len__(self) -> int:
-        return int(self.frame.shape[0])
-
-    def merged_frames(self) -> dict[str, np.ndarray]:
-        """Frames (int, sorted) withheld as merged blobs, per target that has any."""
-        return {str(name): np.sort(self.frame[self.merged & (self.target == name)])
-                for name in np.unique(self.target[self.merged])}
-
-    @property
-    def targets(self) -> tuple[str, ...]:
-        """Target names in order of first appearance."""
-        names, first = np.unique(self.target, return_index=True)
-        return tuple(str(n) for n in names[np.argsort(first, kind="stable")])
-
-    def for_target(self, name: str) -> Tracks2D:
-        """The rows of one target (a new table; this one is unchanged)."""
-        sel = self.target == name
-        return Tracks2D(
-            self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
-            self.source[sel], self.static_spots, self.merged[sel], self.dropped,
-        )
-
-    @property
-    def uv(self) -> np.ndarray:
-        """Positions as an (R, 2) array, px."""
-        return np.stack([self.u, self.v], axis=1)
 
 
 _IDENTITY_2 = np.eye(2)

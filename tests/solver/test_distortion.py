@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import look_at_rotation
+from tests.conftest import look_at_rotation
 from solver import (THESIS_STRUCTURE, CalibrationError, DLTCamera, InputError, LensDistortion,
                     calibrate_distorted, calibrate_dlt, fit_lens, intersect, project)
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import look_at_rotation
+from tests.conftest import look_at_rotation
 from solver import (DLTCamera, InputError, calibrate_dlt, calibration_noise, detection_noise,
                     intersect, outlier_rays, project)
 from solver.rays import drop_outliers, noise_array

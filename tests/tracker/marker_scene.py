@@ -50,7 +50,7 @@ class MarkerScene:
 
 def lab_cameras(rng, n_cameras: int) -> list[DLTCamera]:
     """``n_cameras`` cameras 220-300 cm from the walkway, 50-80° apart, 1280 × 1024 px, f 1100-1400 px."""
-    from conftest import look_at_rotation
+    from tests.conftest import look_at_rotation
 
     cameras = []
     azimuth = rng.uniform(0, 2 * np.pi)

@@ -16,7 +16,7 @@ import pytest
 from solver.dlt import project
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE
-from test_controlpoints import random_camera, symmetric_structure
+from tests.tracker.test_controlpoints import random_camera, symmetric_structure
 from tracker.controlpoints import (
     StaticConstellation,
     bead_likeness,

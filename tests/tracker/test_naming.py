@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from marker_scene import lab_cameras, marker_scene
+from tests.tracker.marker_scene import lab_cameras, marker_scene
 from tracker.stages import checks
 from tracker.stages.naming import NamingParams, name_targets, rename_tracks
 from tracker.stages.track import TrackParams, track_detections

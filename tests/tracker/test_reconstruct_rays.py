@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from conftest import look_at_rotation
+from tests.conftest import look_at_rotation
 from solver import DLTCamera, calibrate_dlt, project
 from solver.structure import THESIS_STRUCTURE
 from tracker.stages import describe

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker.formats.atomic import atomic_write_bytes
-from tracker.stages.track import Scan
+from tracker.artefacts import Scan
 from tracker.timeline import SegmentFit, Timeline
 
 __all__ = ["CacheMiss", "save_scan", "load_scan", "cache_matches", "SCAN_FORMAT"]

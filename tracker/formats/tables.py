@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.artefacts import SOURCES
 from tracker.errors import ConfigError, InputError
 from tracker.formats.atomic import atomic_open
 
@@ -55,8 +56,6 @@ __all__ = [
 ANGLE_NAMES: tuple[str, str, str] = ("dorsi_plantar", "inversion_eversion", "medial_lateral")
 """The three ankle angles of thesis section V, in ``angles.csv`` column order."""
 
-SOURCES: tuple[str, str, str] = ("detected", "predicted", "manual")
-"""Allowed values of ``tracks2d.csv``'s ``source`` column (SPEC §5)."""
 
 TIMESTAMPS_COLUMNS = ("camera", "frame", "time", "confidence", "segment", "flag")
 TRACKS2D_COLUMNS = ("camera", "frame", "time", "target", "u", "v", "source")

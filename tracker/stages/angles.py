@@ -10,7 +10,6 @@ unfiltered trajectories, and from the filtered ones (the thesis's Figures
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,29 +17,12 @@ from solver.errors import GeometryError, InputError
 from solver.filtering import butterworth_filter
 from solver.jca import AnkleAngles, ankle_angles
 from tracker.errors import ConfigError
-from tracker.stages.reconstruct import Points3D
+from tracker.artefacts import AnglesResult, Points3D
 
 __all__ = ["AnglesResult", "FOOT_ROLES", "SHANK_ROLES", "compute_angles"]
 
 FOOT_ROLES = ("A", "B", "C")
 SHANK_ROLES = ("D", "E", "F")
-
-
-@dataclass(frozen=True)
-class AnglesResult:
-    """Ankle angles on the common time base, degrees.
-
-    Attributes
-    ----------
-    times : ndarray of shape (T,)
-        Seconds.
-    unfiltered, filtered : AnkleAngles
-        From the unfiltered and the filtered trajectories.
-    """
-
-    times: np.ndarray
-    unfiltered: AnkleAngles
-    filtered: AnkleAngles
 
 
 def _body(points: np.ndarray, names: tuple[str, ...], roles, mapping, where: str) -> np.ndarray:

@@ -40,7 +40,7 @@ from solver.filtering import butterworth_filter, residual_analysis
 from solver.intersection import intersect, propagate_pixel_noise
 from solver.rays import calibration_noise, detection_noise
 from solver.timematch import common_time_base, time_match
-from tracker.tracking import Tracks2D
+from tracker.artefacts import Points3D, Tracks2D
 
 log = logging.getLogger(__name__)
 
@@ -76,53 +76,6 @@ class ReconstructParams:
             raise ValueError("--cutoff must be positive (Hz), or 0 for no filtering")
         if self.method not in ("cubic", "linear"):
             raise ValueError("time-matching method must be 'cubic' or 'linear'")
-
-
-@dataclass(frozen=True)
-class Points3D:
-    """3D trajectories on the common time base.
-
-    Attributes
-    ----------
-    times : ndarray of shape (T,)
-        Seconds on the timing-light clock.
-    names : tuple of str
-        Target names, P of them.
-    points : ndarray of shape (T, P, 3)
-        Unfiltered positions in the structure's frame and unit; NaN where
-        fewer than two cameras saw the target.
-    residual : ndarray of shape (T, P)
-        RMS reprojection residual, pixels.
-    n_cameras : ndarray of shape (T, P)
-        Cameras whose rays were intersected (saw the target, ray not dropped).
-    filtered : ndarray of shape (T, P, 3)
-        Low-pass filtered positions (NaN where ``points`` is).
-    cutoff_hz : ndarray of shape (P,)
-        The cutoff used per target (NaN: not filtered).
-    dropped : ndarray of shape (T, P, C), bool
-        Rays dropped as outliers, per camera in the order of the cameras.
-    sigma : ndarray of shape (T, P, 3)
-        Standard error of ``points`` along x, y, z (structure unit),
-        propagated from ``noise_px``; NaN where ``points`` is.
-    noise_px : ndarray of shape (C,)
-        Each camera's pixel noise used (px, one coordinate), NaN when no
-        point was intersected.
-    """
-
-    times: np.ndarray
-    names: tuple[str, ...]
-    points: np.ndarray
-    residual: np.ndarray
-    n_cameras: np.ndarray
-    filtered: np.ndarray
-    cutoff_hz: np.ndarray
-    dropped: np.ndarray | None = None
-    sigma: np.ndarray | None = None
-    noise_px: np.ndarray | None = None
-
-    @property
-    def rate_hz(self) -> float:
-        return float(1.0 / np.median(np.diff(self.times))) if len(self.times) > 1 else float("nan")
 
 
 def _frame_interval(tracks: Tracks2D) -> float:

@@ -38,9 +38,10 @@ from tracker.controlpoints import (
 )
 from tracker.errors import CalibrationError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
-from tracker.timeline import Timeline, build_timeline
+from tracker.artefacts import Scan, Timeline, Tracks2D
+from tracker.timeline import build_timeline
 from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
-from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link
+from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
 from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)
@@ -90,51 +91,6 @@ class TrackParams:
     static_tolerance_px: float = 1.0
     min_calibration_frames: int = 5
     background: StaticParams | None = field(default_factory=StaticParams)
-
-
-@dataclass(frozen=True)
-class Scan:
-    """What one decoding pass over a video found, frame by frame.
-
-    Attributes
-    ----------
-    camera : str
-        Camera name (the video's file stem).
-    path : str
-        The video file.
-    shape : tuple of int
-        Frame (height, width), pixels.
-    panel_corners : ndarray of shape (4, 2)
-        The timing-light board's corners, px.
-    timeline : Timeline
-        Every frame's time, confidence, segment and flag.
-    offsets : ndarray of shape (F + 1,)
-        Blobs of frame ``i`` are rows ``offsets[i]:offsets[i+1]`` of the arrays below.
-    uv : ndarray of shape (B, 2)
-        Blob centroids, px.
-    diameter : ndarray of shape (B,)
-        Blob diameters, px.
-    peak : ndarray of shape (B,)
-        Background-subtracted peak grey level.
-    """
-
-    camera: str
-    path: str
-    shape: tuple[int, int]
-    panel_corners: np.ndarray
-    timeline: Timeline
-    offsets: np.ndarray
-    uv: np.ndarray
-    diameter: np.ndarray
-    peak: np.ndarray
-
-    @property
-    def n_frames(self) -> int:
-        return len(self.offsets) - 1
-
-    def frame_uv(self, frame: int) -> np.ndarray:
-        """Blob centroids (n, 2) of one frame."""
-        return self.uv[self.offsets[frame] : self.offsets[frame + 1]]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,283 @@
+"""The typed values the stages hand each other and the output files hold.
+
+One type per artefact: a camera's frame times (:class:`Timeline`), what one
+decoding pass found (:class:`Scan`), a camera's 2D tracks (:class:`Tracks2D`),
+the 3D trajectories (:class:`Points3D`) and the ankle angles
+(:class:`AnglesResult`). Producers build them, :mod:`tracker.formats` writes
+and reads them, and nothing here imports anything of the pipeline: this module
+sits below every other part of :mod:`tracker` but :mod:`tracker.errors`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solver.jca import AnkleAngles
+
+__all__ = ["SOURCES", "AnglesResult", "Points3D", "Scan", "SegmentFit", "Timeline", "Tracks2D"]
+
+SOURCES: tuple[str, str, str] = ("detected", "predicted", "manual")
+"""Where a 2D position came from (``tracks2d.csv``'s ``source`` column, SPEC §5)."""
+
+@dataclass(frozen=True)
+class SegmentFit:
+    """One recording segment's frame grid.
+
+    Attributes
+    ----------
+    index : int
+        Segment number, from 0.
+    first_frame, last_frame : int
+        First and last frame index of the segment (accepted readings).
+    rate : float
+        Fitted frame rate, frames per second.
+    offset : float
+        Fitted time of slot 0 (the segment's first accepted frame's slot), s.
+    rms_ms : float
+        RMS residual of the accepted readings about the fitted line, ms.
+    max_ms : float
+        Largest absolute residual of the accepted readings, ms.
+    n_readings : int
+        Accepted readings.
+    n_dropped : int
+        Frame slots missing between accepted frames (dropped frames).
+    n_duplicated : int
+        Frames that repeat the previous frame's slot.
+    exposure_s : float
+        The camera's exposure duration, s (NaN if unknown).
+    """
+
+    index: int
+    first_frame: int
+    last_frame: int
+    rate: float
+    offset: float
+    rms_ms: float
+    max_ms: float
+    n_readings: int
+    n_dropped: int
+    n_duplicated: int
+    exposure_s: float
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """Every frame's time for one camera.
+
+    Attributes
+    ----------
+    time : ndarray of shape (F,)
+        Fitted mid-exposure time per frame, s, unwrapped forward from the
+        first reading; NaN for a frame between two segments whose own
+        reading was not accepted (it may belong to either clock).
+    confidence : ndarray of shape (F,)
+        0–1: the reading's confidence for frames whose reading fits; lower for
+        frames timed from their neighbours.
+    segment : ndarray of shape (F,) int
+        Segment of each frame.
+    flag : ndarray of shape (F,) str
+        '' for a good reading; else ``duplicate`` (repeats the previous
+        frame's slot), ``dropped-before`` (slots missing before it),
+        ``misread`` (the reading disagrees with the fit), ``low-confidence``
+        (the reading was doubtful), ``unreadable`` (no reading).
+    slot : ndarray of shape (F,) int
+        Frame slot ``k`` within its segment.
+    reading : ndarray of shape (F,)
+        The reading itself, unwrapped onto the fitted time, s (NaN where there
+        is none).
+    residual_ms : ndarray of shape (F,)
+        Reading minus fitted time, ms (NaN where there is no reading).
+    segments : tuple of SegmentFit
+    exposure_s : float
+        The camera's exposure duration, s (NaN if unknown).
+    """
+
+    time: np.ndarray
+    confidence: np.ndarray
+    segment: np.ndarray
+    flag: np.ndarray
+    slot: np.ndarray
+    reading: np.ndarray
+    residual_ms: np.ndarray
+    segments: tuple
+    exposure_s: float
+
+
+@dataclass(frozen=True)
+class Scan:
+    """What one decoding pass over a video found, frame by frame.
+
+    Attributes
+    ----------
+    camera : str
+        Camera name (the video's file stem).
+    path : str
+        The video file.
+    shape : tuple of int
+        Frame (height, width), pixels.
+    panel_corners : ndarray of shape (4, 2)
+        The timing-light board's corners, px.
+    timeline : Timeline
+        Every frame's time, confidence, segment and flag.
+    offsets : ndarray of shape (F + 1,)
+        Blobs of frame ``i`` are rows ``offsets[i]:offsets[i+1]`` of the arrays below.
+    uv : ndarray of shape (B, 2)
+        Blob centroids, px.
+    diameter : ndarray of shape (B,)
+        Blob diameters, px.
+    peak : ndarray of shape (B,)
+        Background-subtracted peak grey level.
+    """
+
+    camera: str
+    path: str
+    shape: tuple[int, int]
+    panel_corners: np.ndarray
+    timeline: Timeline
+    offsets: np.ndarray
+    uv: np.ndarray
+    diameter: np.ndarray
+    peak: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.offsets) - 1
+
+    def frame_uv(self, frame: int) -> np.ndarray:
+        """Blob centroids (n, 2) of one frame."""
+        return self.uv[self.offsets[frame] : self.offsets[frame + 1]]
+
+
+@dataclass(frozen=True)
+class Tracks2D:
+    """One camera's tracks as columns, rows sorted by frame then target.
+
+    Attributes
+    ----------
+    frame : ndarray of shape (R,), int
+    time : ndarray of shape (R,), float
+        s.
+    target : ndarray of shape (R,), str
+    u, v : ndarray of shape (R,), float
+        px (SPEC §2 convention).
+    source : ndarray of shape (R,), str
+        ``detected``, ``predicted`` or ``manual``.
+    static_spots : ndarray of shape (K, 2)
+        Median positions of tracks dropped as static spots, px.
+    merged : ndarray of shape (R,), bool
+        True on the ``predicted`` rows where the target coasted because its
+        detection was withheld as a merged blob (two images in one); None
+        when constructing gives all False.
+    dropped : mapping of str to int
+        Tracks left out because they do not behave like markers, counted
+        by reason (:func:`tracker.trackfilter.filter_tracks`); empty from
+        :func:`link`.
+    """
+
+    frame: np.ndarray
+    time: np.ndarray
+    target: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    source: np.ndarray
+    static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    merged: np.ndarray | None = None
+    dropped: Mapping[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.merged is None:
+            object.__setattr__(self, "merged", np.zeros(len(self.frame), bool))
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+    def merged_frames(self) -> dict[str, np.ndarray]:
+        """Frames (int, sorted) withheld as merged blobs, per target that has any."""
+        return {str(name): np.sort(self.frame[self.merged & (self.target == name)])
+                for name in np.unique(self.target[self.merged])}
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """Target names in order of first appearance."""
+        names, first = np.unique(self.target, return_index=True)
+        return tuple(str(n) for n in names[np.argsort(first, kind="stable")])
+
+    def for_target(self, name: str) -> Tracks2D:
+        """The rows of one target (a new table; this one is unchanged)."""
+        sel = self.target == name
+        return Tracks2D(
+            self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
+            self.source[sel], self.static_spots, self.merged[sel], self.dropped,
+        )
+
+    @property
+    def uv(self) -> np.ndarray:
+        """Positions as an (R, 2) array, px."""
+        return np.stack([self.u, self.v], axis=1)
+
+
+@dataclass(frozen=True)
+class Points3D:
+    """3D trajectories on the common time base.
+
+    Attributes
+    ----------
+    times : ndarray of shape (T,)
+        Seconds on the timing-light clock.
+    names : tuple of str
+        Target names, P of them.
+    points : ndarray of shape (T, P, 3)
+        Unfiltered positions in the structure's frame and unit; NaN where
+        fewer than two cameras saw the target.
+    residual : ndarray of shape (T, P)
+        RMS reprojection residual, pixels.
+    n_cameras : ndarray of shape (T, P)
+        Cameras whose rays were intersected (saw the target, ray not dropped).
+    filtered : ndarray of shape (T, P, 3)
+        Low-pass filtered positions (NaN where ``points`` is).
+    cutoff_hz : ndarray of shape (P,)
+        The cutoff used per target (NaN: not filtered).
+    dropped : ndarray of shape (T, P, C), bool
+        Rays dropped as outliers, per camera in the order of the cameras.
+    sigma : ndarray of shape (T, P, 3)
+        Standard error of ``points`` along x, y, z (structure unit),
+        propagated from ``noise_px``; NaN where ``points`` is.
+    noise_px : ndarray of shape (C,)
+        Each camera's pixel noise used (px, one coordinate), NaN when no
+        point was intersected.
+    """
+
+    times: np.ndarray
+    names: tuple[str, ...]
+    points: np.ndarray
+    residual: np.ndarray
+    n_cameras: np.ndarray
+    filtered: np.ndarray
+    cutoff_hz: np.ndarray
+    dropped: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+    noise_px: np.ndarray | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.times))) if len(self.times) > 1 else float("nan")
+
+
+@dataclass(frozen=True)
+class AnglesResult:
+    """Ankle angles on the common time base, degrees.
+
+    Attributes
+    ----------
+    times : ndarray of shape (T,)
+        Seconds.
+    unfiltered, filtered : AnkleAngles
+        From the unfiltered and the filtered trajectories.
+    """
+
+    times: np.ndarray
+    unfiltered: AnkleAngles
+    filtered: AnkleAngles
