@@ -50,11 +50,70 @@ def test_trajectory_plots_are_pngs(tmp_path):
         assert image[..., :3].std() > 0.05  # not a blank canvas
 
 
-def test_control_volume_is_drawn():
+@pytest.fixture
+def drawn(monkeypatch):
+    """The matplotlib figures saved during the test, in order (each saved as drawn)."""
+    from matplotlib.figure import Figure
+
+    figures, save = [], Figure.savefig
+
+    def record(figure, *args, **kwargs):
+        figures.append(figure)
+        return save(figure, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return figures
+
+
+def _grey_along_edges(image: np.ndarray, ax, corners: np.ndarray) -> list[float]:
+    """Per edge of the rectangle ``corners`` (2, 2) in ``ax``'s data units: the fraction of its pixels drawn 0.6 grey.
+
+    A pixel counts when, within one pixel across the edge, there is one of
+    grey level 0.6 ± 0.05 (the dashed control-volume line); the dashes'
+    gaps and the ends are not counted against it.
+    """
+    (x0, y0), (x1, y1) = ax.transData.transform(corners)
+    rows = image.shape[0]
+    rgb = image[..., :3]
+    grey = (np.abs(rgb - 0.6) < 0.05).all(axis=-1)
+    fractions = []
+    for horizontal, at, start, stop in ((True, y0, x0, x1), (True, y1, x0, x1), (False, x0, y0, y1),
+                                        (False, x1, y0, y1)):
+        along = np.arange(int(min(start, stop)) + 3, int(max(start, stop)) - 2)
+        if horizontal:
+            row = int(round(rows - at))
+            hit = grey[row - 1:row + 2, along].any(axis=0)
+        else:
+            column = int(round(at))
+            hit = grey[(rows - along)[:, None], np.arange(column - 1, column + 2)].any(axis=1)
+        fractions.append(float(hit.mean()))
+    return fractions
+
+
+def test_control_volume_is_drawn(drawn):
+    """The structure's bounding box: 12 dashed edges in 3D, its rectangle drawn in each 2D view where it lies."""
     times, names, points = _trajectories()
-    with_box = render_trajectories(times, names, points, structure_points=THESIS_STRUCTURE.points)["views"]
-    without = render_trajectories(times, names, points)["views"]
-    assert with_box != without
+    structure = THESIS_STRUCTURE.points
+    box = np.stack([structure.min(axis=0), structure.max(axis=0)])  # (2, 3) min and max corners, cm
+    images = render_trajectories(times, names, points, structure_points=structure)
+    figure3d, views = drawn
+    edges = [line.get_data_3d() for line in figure3d.axes[0].lines if line.get_linestyle() == "--"]
+    assert len(edges) == 12
+    corners = {tuple(np.asarray(edge)[:, end]) for edge in edges for end in (0, 1)}
+    assert corners == {(box[i, 0], box[j, 1], box[k, 2]) for i in (0, 1) for j in (0, 1) for k in (0, 1)}
+    for edge in edges:  # each edge runs along one axis
+        assert (np.ptp(np.asarray(edge), axis=1) > 0).sum() == 1
+
+    image = _pixels(images["views"])
+    plain = _pixels(render_trajectories(times, names, points)["views"])  # the same views without the box
+    assert not any(ax.patches for ax in drawn[-1].axes)
+    for ax in views.axes:
+        h, v = "xyz".index(ax.get_xlabel()[0]), "xyz".index(ax.get_ylabel()[0])
+        (rectangle,) = ax.patches
+        np.testing.assert_allclose(rectangle.get_bbox().get_points(), box[:, [h, v]])
+        assert min(_grey_along_edges(image, ax, box[:, [h, v]])) > 0.4, ax.get_title()
+        # the grey there is the box's: the same pixels of the plain views are not grey
+        assert max(_grey_along_edges(plain, ax, box[:, [h, v]])) < 0.1, ax.get_title()
 
 
 def test_angle_plot(tmp_path):

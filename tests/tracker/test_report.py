@@ -11,23 +11,39 @@ from tracker.errors import OutputError
 from tracker.stages.report import Report, StageReport, format_figure, render_report, timed_stage, write_report
 
 
-def test_timed_stage_measures_and_adds():
+class FakeClock:
+    """``time.perf_counter`` stand-in: returns the readings given, one per call."""
+
+    def __init__(self, *readings: float) -> None:
+        self.readings = list(readings)
+
+    def __call__(self) -> float:
+        return self.readings.pop(0)
+
+
+def test_timed_stage_measures_and_adds(monkeypatch):
+    clock = FakeClock(100.0, 102.25)  # the stage starts at 100 s and ends at 102.25 s
+    monkeypatch.setattr(time, "perf_counter", clock)
     report = Report()
     with timed_stage("scan", report) as stage:
-        time.sleep(0.05)
         stage.figure("frames", 1200)
-    assert report.stages == [stage]
-    assert 0.05 <= stage.seconds < 1.0
-    assert report.seconds == pytest.approx(stage.seconds)
+    assert report.stages == [stage] and stage.figures == {"frames": 1200}
+    assert stage.seconds == 2.25 and clock.readings == []
+    monkeypatch.setattr(time, "perf_counter", FakeClock(7.0, 7.5))
+    with timed_stage("calibrate", report) as other:
+        pass
+    assert other.seconds == 0.5 and report.stages == [stage, other]
+    assert report.seconds == 2.75  # the stages' times add
 
 
-def test_timed_stage_records_a_failure():
+def test_timed_stage_records_a_failure(monkeypatch):
+    monkeypatch.setattr(time, "perf_counter", FakeClock(3.0, 4.5))
     report = Report()
     with pytest.raises(ValueError):
         with timed_stage("calibrate", report):
             raise ValueError("bad structure")
     (stage,) = report.stages
-    assert stage.notes == ["stopped by ValueError: bad structure"] and stage.seconds >= 0
+    assert stage.notes == ["stopped by ValueError: bad structure"] and stage.seconds == 1.5
 
 
 def test_one_warning_line_per_doubtful_thing():
