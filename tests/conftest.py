@@ -78,6 +78,25 @@ def thesis_table():
     return read_table
 
 
+@pytest.fixture
+def short_videos(tmp_path):
+    """Two 64×48 MJPG videos ``cam1.avi``, ``cam2.avi`` of 20 frames at 100 frames/s (0.2 s), as str paths.
+
+    Enough for the checks made before any scan; there is no timing-light
+    panel in them, so a run that gets as far as scanning stops there.
+    """
+    from tracker.video import VideoWriter
+
+    paths = []
+    for name in ("cam1", "cam2"):
+        path = tmp_path / f"{name}.avi"
+        with VideoWriter(path, 64, 48, 100.0, codec="MJPG") as writer:
+            for i in range(20):
+                writer.write(np.full((48, 64), 10 * i, np.uint8))
+        paths.append(str(path))
+    return paths
+
+
 # --- a small processed trial for cine3d review (tests/tracker/test_review_*.py) ---
 @pytest.fixture(scope="session")
 def processed_for_review(tmp_path_factory):

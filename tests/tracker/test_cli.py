@@ -41,7 +41,9 @@ def test_malformed_structure_names_file_and_line(tmp_path, capsys):
     a, b = tmp_path / "cam1.avi", tmp_path / "cam2.avi"
     code, err = run(["process", str(a), str(b), "--out", str(tmp_path / "o"), "--structure", str(structure)],
                     capsys)
-    assert code == 2 and "s.csv" in err
+    assert code == 2 and err.count("\n") == 1
+    assert f"{structure}:3: " in err and "'zero'" in err  # the file, the line of the bad row and its value
+    assert not (tmp_path / "o").exists()
 
 
 def test_malformed_corrections_names_file_and_line(tmp_path, capsys):
@@ -50,7 +52,8 @@ def test_malformed_corrections_names_file_and_line(tmp_path, capsys):
     a, b = tmp_path / "cam1.avi", tmp_path / "cam2.avi"
     code, err = run(["process", str(a), str(b), "--out", str(tmp_path / "o"), "--corrections", str(corrections)],
                     capsys)
-    assert code == 2 and "c.csv:2" in err
+    assert code == 2 and err.count("\n") == 1 and f"{corrections}:2: " in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_malformed_jca_names_the_key(tmp_path, capsys):
@@ -58,7 +61,9 @@ def test_malformed_jca_names_the_key(tmp_path, capsys):
     jca.write_text('side = "left"\nbogus = 1\n')
     a, b = tmp_path / "cam1.avi", tmp_path / "cam2.avi"
     code, err = run(["process", str(a), str(b), "--out", str(tmp_path / "o"), "--jca", str(jca)], capsys)
-    assert code == 2 and "j.toml" in err
+    assert code == 2 and err.count("\n") == 1
+    assert f"{jca}: " in err and "'bogus'" in err and "side" in err  # the file, the bad key, the keys allowed
+    assert not (tmp_path / "o").exists()
 
 
 def test_bad_time_step_is_refused(tmp_path, capsys):

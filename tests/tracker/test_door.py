@@ -14,20 +14,6 @@ from tracker.errors import CorrectionsError, TimingError
 from tracker.corrections import read_corrections
 from tracker.stages.process import ProcessOptions, _check_shared_time, run_cameras
 from tracker.trial import MemoryTrial
-from tracker.video import VideoWriter
-
-
-@pytest.fixture
-def videos(tmp_path):
-    """Two 64×48 videos of 20 frames at 100 frames/s (0.2 s): enough for the checks before any scan."""
-    paths = []
-    for name in ("cam1", "cam2"):
-        path = tmp_path / f"{name}.avi"
-        with VideoWriter(path, 64, 48, 100.0, codec="MJPG") as writer:
-            for i in range(20):
-                writer.write(np.full((48, 64), 10 * i, np.uint8))
-        paths.append(str(path))
-    return paths
 
 
 def _run(args, capsys) -> tuple[int, str]:
@@ -36,8 +22,8 @@ def _run(args, capsys) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1"])
-def test_cutoff_must_be_finite_and_not_negative(videos, tmp_path, capsys, value):
-    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), f"--cutoff={value}"], capsys)
+def test_cutoff_must_be_finite_and_not_negative(short_videos, tmp_path, capsys, value):
+    code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), f"--cutoff={value}"], capsys)
     assert code == 2 and err.startswith(f"cine3d: error: --cutoff {float(value)}") and err.count("\n") == 1
     assert not (tmp_path / "o" / "manifest.json").exists()
 
@@ -50,16 +36,16 @@ def test_cutoff_must_be_finite_and_not_negative(videos, tmp_path, capsys, value)
     ("5", "as long as the trial or longer (the longest video lasts 0.2 s)"),
     ("1e-7", "time base of 2,000,000 samples over 0.2 s, needing gigabytes of memory; give a step of at least 2e-07 s"),
 ])
-def test_time_step_is_refused_before_any_work(videos, tmp_path, capsys, value, says):
-    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), f"--time-step={value}"], capsys)
+def test_time_step_is_refused_before_any_work(short_videos, tmp_path, capsys, value, says):
+    code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), f"--time-step={value}"], capsys)
     assert code == 2 and "--time-step" in err and says in err and err.count("\n") == 1
     assert not (tmp_path / "o" / "stages").exists() or not any((tmp_path / "o" / "stages").iterdir())
 
 
-def test_a_correction_outside_the_image_names_file_and_line(videos, tmp_path):
+def test_a_correction_outside_the_image_names_file_and_line(short_videos, tmp_path):
     corrections = tmp_path / "c.csv"
     corrections.write_text("camera,frame,target,u,v\ncam1,3,A,10,10\ncam2,3,A,1e9,5\n")
-    options = ProcessOptions(videos=tuple(map(Path, videos)), out=tmp_path / "o",
+    options = ProcessOptions(videos=tuple(map(Path, short_videos)), out=tmp_path / "o",
                              corrections=read_corrections(corrections), show_progress=False)
     with pytest.raises(CorrectionsError) as error:
         run_cameras(options, ["cam1", "cam2"], MemoryTrial())  # before any scan

@@ -197,12 +197,15 @@ def test_missing_structure_is_a_calibration_error(rendered, tmp_path, capsys):
     assert code == 2 and "calibration" in err and err.count("\n") == 1
 
 
-def test_unwritable_output_folder(rendered, tmp_path, capsys):
-    _, truth, _, _ = rendered
+def test_unwritable_output_folder(short_videos, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    code, err = _process_cli(truth.video_paths, blocker / "out", capsys)
-    assert code == 2 and "out" in err and err.count("\n") == 1
+    before = sorted(tmp_path.iterdir())
+    code, err = _process_cli(short_videos, blocker / "out", capsys)
+    assert code == 2 and err.count("\n") == 1
+    # names the folder, says why and what to do
+    assert f"output folder {blocker / 'out'}: " in err and "choose an --out folder you can write" in err
+    assert sorted(tmp_path.iterdir()) == before and blocker.read_text() == "not a folder"  # nothing written
 
 
 def test_dropped_and_duplicated_frames_keep_sync(tmp_path):
