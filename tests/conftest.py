@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -97,13 +98,37 @@ def short_videos(tmp_path):
     return paths
 
 
-# --- a small processed trial for cine3d review (tests/tracker/test_review_*.py) ---
-@pytest.fixture(scope="session")
-def processed_for_review(tmp_path_factory):
-    """A small MJPG render processed once per test session (read-only: edit a :func:`review_copy`): ``(out folder, truth)``.
+# --- one small processed trial shared by the end-to-end tests (test_process, test_review_*) ---
+@dataclass(frozen=True)
+class ProcessedTrial:
+    """A render processed as ``cine3d demo`` leaves it (see :func:`standard_processed`)."""
 
-    The output folder holds ``corrections.csv`` (the targets named once) and
-    ``jca.toml`` beside the outputs, as ``cine3d demo`` leaves them.
+    out: Path  # the output folder, with corrections.csv and jca.toml beside the outputs
+    truth: object  # tracker.render.TrialTruth
+    result: object  # the run's ProcessResult
+    options: object  # the ProcessOptions it ran with
+    data: dict  # {file name: bytes} of the data files as the run wrote them
+
+    @property
+    def corrections(self) -> Path:
+        return self.out / "corrections.csv"
+
+    @property
+    def jca(self) -> Path:
+        return self.out / "jca.toml"
+
+
+DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
+"""The data outputs of ``cine3d process`` (its report and plots aside)."""
+
+
+@pytest.fixture(scope="session")
+def standard_processed(tmp_path_factory):
+    """The small standard render (seed 3, MJPG) processed once per test session, with its workers.
+
+    Read-only: a test that edits or re-runs copies the folder first
+    (:func:`review_copy`, ``shutil.copytree``); the session's end checks the
+    data files are as the run wrote them.
     """
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
@@ -112,14 +137,26 @@ def processed_for_review(tmp_path_factory):
     from tracker.stages.process import ProcessOptions, run_process
     from tracker.trial import TrialFolder
 
-    videos = tmp_path_factory.mktemp("review-videos")
+    videos = tmp_path_factory.mktemp("standard-videos")
     truth = render_trial(standard_trial("small", seed=3, codec="MJPG"), videos)
-    out = tmp_path_factory.mktemp("review-out")
+    out = tmp_path_factory.mktemp("standard-out")
     corrections, jca = write_demo_inputs(out, truth)
     options = ProcessOptions(videos=tuple(truth.video_paths), out=out, corrections=read_corrections(corrections),
                              jca=read_jca_toml(jca), show_progress=False)
-    run_process(options, TrialFolder(out))
-    return out, truth
+    result = run_process(options, TrialFolder(out))
+    data = {name: (out / name).read_bytes() for name in DATA_FILES}
+    yield ProcessedTrial(out, truth, result, options, data)
+    assert {name: (out / name).read_bytes() for name in DATA_FILES} == data, "a test wrote into the shared trial"
+
+
+@pytest.fixture(scope="session")
+def processed_for_review(standard_processed):
+    """``(out folder, truth)`` of :func:`standard_processed` (read-only: edit a :func:`review_copy`).
+
+    The output folder holds ``corrections.csv`` (the targets named once) and
+    ``jca.toml`` beside the outputs, as ``cine3d demo`` leaves them.
+    """
+    return standard_processed.out, standard_processed.truth
 
 
 @pytest.fixture

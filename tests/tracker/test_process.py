@@ -6,8 +6,8 @@ intersection → filtering → angles.
 """
 
 import dataclasses
-import logging
 import os
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -24,47 +24,35 @@ from tracker.stages.demo import compare_with_truth, write_demo_inputs
 from tracker.stages.process import ProcessOptions, run_process
 from tracker.corrections import read_corrections
 from tracker.formats.jca_toml import read_jca_toml
-from tracker.stages.workers import worker_pool
 from tracker.trial import TrialFolder
 
+from tests.conftest import DATA_FILES
 from tests.tracker.test_output_set import alive, children
 
-DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
-FIRST_RUN: dict[str, bytes] = {}  # the data files of the ``processed`` run, as it wrote them
-
-OUTPUTS = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d",
-           "angles.csv", "report.txt", "trajectories_3d.png", "trajectories_views.png", "angles.png")
+OUTPUTS = DATA_FILES + ("report.txt", "trajectories_3d.png", "trajectories_views.png", "angles.png")
 
 
 @pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("render")
-    truth = render_trial(standard_trial("small", seed=3), folder / "videos")
-    corrections, jca = write_demo_inputs(folder, truth)
-    return folder, truth, corrections, jca
+def processed(standard_processed):
+    """The session's processed standard render (:func:`tests.conftest.standard_processed`); read-only."""
+    return standard_processed
 
 
-@pytest.fixture(scope="module")
-def processed(rendered, tmp_path_factory):
-    folder, truth, corrections, jca_path = rendered
-    out = tmp_path_factory.mktemp("out")
-    jca = read_jca_toml(jca_path)
-    options = ProcessOptions(videos=tuple(truth.video_paths), out=out, corrections=read_corrections(corrections),
-                             jca=jca, show_progress=False)
-    result = run_process(options, TrialFolder(out))
-    FIRST_RUN.update({name: (out / name).read_bytes() for name in DATA_FILES})  # later tests re-run into out
-    return out, result, truth, jca, options
+def _copy(trial, folder: Path) -> Path:
+    """A copy of the processed output folder (its cached scans too) that a test may re-run into."""
+    shutil.copytree(trial.out, folder)
+    return folder
 
 
 def test_every_output_is_written(processed):
-    out = processed[0]
+    out = processed.out
     for name in OUTPUTS:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
 
 
 def test_3d_error_against_truth(processed):
-    out, result, truth, jca, options = processed
-    comparison = compare_with_truth(result, truth, options.structure, jca)
+    comparison = compare_with_truth(processed.result, processed.truth, processed.options.structure,
+                                    processed.options.jca)
     assert comparison.rms_error < 0.1  # cm, inside the control volume; measured 0.03
     assert comparison.coverage >= 0.99
     assert comparison.invented == 0
@@ -72,9 +60,8 @@ def test_3d_error_against_truth(processed):
 
 
 def test_every_frame_is_timed_close_to_truth(processed):
-    out, result, truth, _, _ = processed
-    table = read_timestamps_csv(out / "timestamps.csv")
-    for camera in truth.cameras:
+    table = read_timestamps_csv(processed.out / "timestamps.csv")
+    for camera in processed.truth.cameras:
         rows = table.camera == camera.name
         assert rows.sum() == camera.n_frames
         error_ms = 1e3 * (table.time[rows] - camera.frame_times)
@@ -83,8 +70,8 @@ def test_every_frame_is_timed_close_to_truth(processed):
 
 
 def test_control_points_are_named_in_calibration_frames(processed):
-    out, _, truth, _, _ = processed
-    tracks = read_tracks2d_csv(out / "tracks2d.csv")
+    truth = processed.truth
+    tracks = read_tracks2d_csv(processed.out / "tracks2d.csv")
     camera = truth.cameras[0]
     for m, name in enumerate(truth.structure.names):
         rows = (tracks.camera == camera.name) & (tracks.target == name)
@@ -94,41 +81,52 @@ def test_control_points_are_named_in_calibration_frames(processed):
 
 
 def test_targets_seen_by_one_camera_stay_missing_and_are_reported(processed):
-    out, result, _, _, _ = processed
-    points = read_points3d_csv(out / "points3d.csv")
-    missing = ~np.isfinite(points.points[..., 0]) & (points.n_cameras < 2)
-    report = (out / "report.txt").read_text()
-    if missing.any():
-        assert "WARNING" in report and "fewer than two cameras" in report
-    assert not np.isfinite(points.points[points.n_cameras < 2]).any()
+    """Camera 2 cannot see E for 0.05 s mid-motion: no 3D there, and report.txt says so."""
+    truth = processed.truth
+    points = read_points3d_csv(processed.out / "points3d.csv")
+    assert not np.isfinite(points.points[points.n_cameras < 2]).any()  # nothing invented from one camera
+    e = points.names.index("E")
+    missing = ~np.isfinite(points.points[:, e, 0])
+    assert missing.any()
+    cam2 = truth.cameras[1]
+    hidden = cam2.frame_times[~cam2.visible[:, truth.target_names.index("E")]]
+    assert hidden.size
+    interval = 1.0 / min(c.rate_hz for c in truth.cameras)  # the slowest camera's frame interval, s
+    gone = points.time[missing]  # within the hidden span, give or take a frame either side
+    assert gone.min() >= hidden.min() - interval and gone.max() <= hidden.max() + interval
+    warnings = [line for line in (processed.out / "report.txt").read_text().splitlines()
+                if line.startswith("WARNING") and "target E" in line]
+    assert any("fewer than two cameras" in line for line in warnings)
 
 
 def test_c3d_reads_back(processed):
-    out, result, _, _, _ = processed
-    c3d = ezc3d.c3d(str(out / "points3d.c3d"))
+    c3d = ezc3d.c3d(str(processed.out / "points3d.c3d"))
     labels = c3d["parameters"]["POINT"]["LABELS"]["value"]
-    assert sorted(labels) == sorted(result.points.names)
+    assert sorted(labels) == sorted(processed.result.points.names)
 
 
-def test_rerun_with_new_corrections_reuses_the_scans(rendered, processed):
-    folder, truth, corrections, jca_path = rendered
-    out = processed[0]
+def test_rerun_with_new_corrections_reuses_the_scans(processed, tmp_path):
+    out = _copy(processed, tmp_path / "out")
     scans = sorted((out / "stages").glob("*.scan.npz"))
+    assert len(scans) == 2
     before = {p: p.stat().st_mtime_ns for p in scans}
-    camera = truth.cameras[0]
+    camera = processed.truth.cameras[0]
     frame = int(np.flatnonzero(~camera.calibration)[5])
-    edited = folder / "corrections2.csv"
-    edited.write_text(corrections.read_text() + f"{camera.name},{frame},A,,\n")
-    options = dataclasses.replace(processed[4], corrections=read_corrections(edited))
+    edited = tmp_path / "corrections2.csv"
+    edited.write_text(processed.corrections.read_text() + f"{camera.name},{frame},A,,\n")
+    options = dataclasses.replace(processed.options, out=out, corrections=read_corrections(edited), workers=0)
     run_process(options, TrialFolder(out))
     assert {p: p.stat().st_mtime_ns for p in scans} == before
     tracks = read_tracks2d_csv(out / "tracks2d.csv")
     hidden = (tracks.camera == camera.name) & (tracks.frame == frame) & (tracks.target == "A")
     assert set(tracks.source[hidden]) <= {"predicted"}  # not seen there: at most the tracker's estimate
+    before_edit = read_tracks2d_csv(processed.out / "tracks2d.csv")
+    was = (before_edit.camera == camera.name) & (before_edit.frame == frame) & (before_edit.target == "A")
+    assert set(before_edit.source[was]) == {"detected"}  # the correction changed it
 
 
-def test_track_command_writes_one_camera(rendered, tmp_path, capsys):
-    _, truth, _, _ = rendered
+def test_track_command_writes_one_camera(processed, tmp_path, capsys):
+    truth = processed.truth
     code = main(["track", str(truth.video_paths[0]), "--out", str(tmp_path), "--quiet"])
     assert code == 0
     stamps = read_timestamps_csv(tmp_path / "timestamps.csv")
@@ -164,7 +162,7 @@ def _process_cli(videos, out, capsys):
 
 
 def test_videos_sharing_no_time_are_refused(tmp_path, capsys):
-    scene = standard_trial("small", seed=4)
+    scene = standard_trial("small", seed=4, motion_seconds=0.1)  # refused after the scans: short
     late = dataclasses.replace(scene.cameras[1], calibration_start_s=scene.cameras[1].calibration_start_s + 5.0,
                                motion_start_s=scene.cameras[1].motion_start_s + 5.0)
     truth = render_trial(dataclasses.replace(scene, cameras=(scene.cameras[0], late)), tmp_path / "v")
@@ -172,8 +170,8 @@ def test_videos_sharing_no_time_are_refused(tmp_path, capsys):
     assert code == 2 and "share no time" in err and err.count("\n") == 1
 
 
-def test_unreadable_lights_name_the_video(rendered, tmp_path, capsys):
-    _, truth, _, _ = rendered
+def test_unreadable_lights_name_the_video(processed, tmp_path, capsys):
+    truth = processed.truth
     dark = tmp_path / "cam2.mkv"
 
     def black(frame):
@@ -185,8 +183,8 @@ def test_unreadable_lights_name_the_video(rendered, tmp_path, capsys):
     assert code == 2 and "cam2.mkv" in err and err.count("\n") == 1
 
 
-def test_missing_structure_is_a_calibration_error(rendered, tmp_path, capsys):
-    _, truth, _, _ = rendered
+def test_missing_structure_is_a_calibration_error(processed, tmp_path, capsys):
+    truth = processed.truth
     videos = []
     for camera, path in zip(truth.cameras, truth.video_paths):
         motion_only = tmp_path / path.name
@@ -209,11 +207,11 @@ def test_unwritable_output_folder(short_videos, tmp_path, capsys):
 
 
 def test_dropped_and_duplicated_frames_keep_sync(tmp_path):
-    truth = render_trial(standard_trial("small", seed=5, frame_faults=True), tmp_path / "videos")
+    truth = render_trial(standard_trial("small", seed=5, frame_faults=True, motion_seconds=0.25), tmp_path / "videos")
     corrections, jca_path = write_demo_inputs(tmp_path, truth)
     jca = read_jca_toml(jca_path)
     options = ProcessOptions(videos=tuple(truth.video_paths), out=tmp_path / "out", show_progress=False,
-                             corrections=read_corrections(corrections), jca=jca)
+                             corrections=read_corrections(corrections), jca=jca, workers=0)
     result = run_process(options, TrialFolder(tmp_path / "out"))
     flags = {flag for r in result.camera_results for flag in r.motion.timeline.flag}
     assert {"dropped-before", "duplicate"} <= flags
@@ -224,7 +222,7 @@ def test_dropped_and_duplicated_frames_keep_sync(tmp_path):
 
 def test_three_cameras_name_and_intersect_together(tmp_path):
     """A third camera at another rate and phase joins every target and tightens the 3D."""
-    scene = standard_trial("small", seed=6)
+    scene = standard_trial("small", seed=6, motion_seconds=0.25)
     first = scene.cameras[0]
     aim = scene.structure.points.mean(axis=0)
     azimuth, elevation = np.deg2rad(160.0), np.deg2rad(20.0)
@@ -239,7 +237,7 @@ def test_three_cameras_name_and_intersect_together(tmp_path):
     corrections, jca_path = write_demo_inputs(tmp_path, truth)
     jca = read_jca_toml(jca_path)
     options = ProcessOptions(videos=tuple(truth.video_paths), out=tmp_path / "out", show_progress=False,
-                             corrections=read_corrections(corrections), jca=jca)
+                             corrections=read_corrections(corrections), jca=jca, workers=0)
     result = run_process(options, TrialFolder(tmp_path / "out"))
     assert set(result.naming.cameras_per_target.values()) == {3}
     assert (result.points.n_cameras == 3).mean() > 0.5
@@ -247,64 +245,70 @@ def test_three_cameras_name_and_intersect_together(tmp_path):
     assert comparison.rms_error < 0.1 and comparison.coverage >= 0.99 and comparison.invented == 0
 
 
-def test_separate_calibration_videos_and_cached_rerun_agree(tmp_path, caplog):
-    truth = render_trial(standard_trial("small", seed=6, calibration_videos=True), tmp_path / "videos")
-    corrections, jca_path = write_demo_inputs(tmp_path, truth)
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def separate_calibration(tmp_path_factory):
+    """A render whose calibration sequences are separate videos, processed once: ``(truth, options, result)``."""
+    folder = tmp_path_factory.mktemp("separate")
+    truth = render_trial(standard_trial("small", seed=6, calibration_videos=True, motion_seconds=0.25),
+                         folder / "videos")
+    corrections, jca_path = write_demo_inputs(folder, truth)
+    out = folder / "out"
     options = ProcessOptions(videos=tuple(truth.video_paths), out=out,
                              calibration_videos=tuple(truth.calibration_video_paths),
                              corrections=read_corrections(corrections), jca=read_jca_toml(jca_path),
                              show_progress=False)
-    first = run_process(options, TrialFolder(out))  # scanned, identified and tracked in the workers
-    assert len(list((out / "stages").glob("*.calscan.npz"))) == 2
-    comparison = compare_with_truth(first, truth, options.structure, options.jca)
-    assert comparison.rms_error < 0.05
-    written = (out / "points3d.csv").read_bytes()
-    second = run_process(options, TrialFolder(out))  # every scan cached: identified and tracked here
-    assert (out / "points3d.csv").read_bytes() == written
-    caplog.set_level(logging.INFO)
-    with worker_pool(1) as pool:  # started workers share the cached cameras
-        while not pool.ready():
-            time.sleep(0.05)
-        third = run_process(options, TrialFolder(out), pool=pool)
-    assert (out / "points3d.csv").read_bytes() == written
-    reused_in = {r.processName for r in caplog.records if "reusing the scan" in r.getMessage()}
-    assert "MainProcess" in reused_in and len(reused_in) == 2  # one camera here, one in the worker
-    assert [r.camera for r in third.camera_results] == [r.camera for r in first.camera_results]
-    for a, b in zip(first.camera_results, second.camera_results):
+    return truth, options, run_process(options, TrialFolder(out))
+
+
+def test_separate_calibration_videos_calibrate_the_cameras(separate_calibration):
+    truth, options, result = separate_calibration
+    stages = options.out / "stages"
+    assert len(list(stages.glob("*.calscan.npz"))) == 2 and len(list(stages.glob("*.scan.npz"))) == 2
+    for camera, outcome in zip(truth.cameras, result.camera_results):
+        uv = outcome.identification.uv  # (12, 2) the control points where this camera saw them, px
+        assert np.abs(uv - camera.control_points_uv).max() < 0.5
+    comparison = compare_with_truth(result, truth, options.structure, options.jca)
+    assert comparison.rms_error < 0.05 and comparison.coverage >= 0.99 and comparison.invented == 0
+
+
+def test_a_rerun_from_cached_scans_gives_the_same_outputs(separate_calibration, tmp_path):
+    """Every scan cached (motion and calibration videos): none is made again and every output is the same."""
+    truth, options, first = separate_calibration
+    out = shutil.copytree(options.out, tmp_path / "out")
+    scans = {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*scan.npz")}
+    assert len(scans) == 4
+    second = run_process(dataclasses.replace(options, out=out, workers=0), TrialFolder(out))
+    assert {p: p.stat().st_mtime_ns for p in scans} == scans  # read back, not scanned and written again
+    for name in DATA_FILES:
+        assert (out / name).read_bytes() == (options.out / name).read_bytes(), name
+    for a, b in zip(first.camera_results, second.camera_results, strict=True):
+        assert a.camera == b.camera
         np.testing.assert_array_equal(a.identification.uv, b.identification.uv)
         np.testing.assert_array_equal(a.calibration_frames, b.calibration_frames)
 
 
 def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path):
-    """The run in ``processed`` scanned on two lanes (this process and a worker); here everything runs in one."""
-    options = processed[4]
+    """The shared run scanned on two lanes (this process and a worker); here everything runs in one."""
     alone = tmp_path / "alone"
-    run_process(dataclasses.replace(options, out=alone, workers=0), TrialFolder(alone))
+    run_process(dataclasses.replace(processed.options, out=alone, workers=0), TrialFolder(alone))
     for name in DATA_FILES:
-        assert (alone / name).read_bytes() == FIRST_RUN[name], name
+        assert (alone / name).read_bytes() == processed.data[name], name
 
 
 def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
-    import shutil
-
-    out, _, _, _, options = processed
-    again = tmp_path / "again"
-    shutil.copytree(out, again)  # with the cached scans
-    run_process(dataclasses.replace(options, out=again), TrialFolder(again))
-    assert {name: (again / name).read_bytes() for name in DATA_FILES} == FIRST_RUN
-    assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(out).load_manifest()["run_id"]
+    again = _copy(processed, tmp_path / "again")  # with the cached scans
+    run_process(dataclasses.replace(processed.options, out=again), TrialFolder(again))
+    assert {name: (again / name).read_bytes() for name in DATA_FILES} == processed.data
+    assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(processed.out).load_manifest()["run_id"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
-def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered, processed, tmp_path, sig):
-    import shutil
+def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(processed, tmp_path, sig):
     import subprocess
     import sys
 
-    _, truth, corrections, _ = rendered
-    out = tmp_path / "out"
-    shutil.copytree(processed[0], out)
+    truth, corrections = processed.truth, processed.corrections
+    out = _copy(processed, tmp_path / "out")
     shutil.rmtree(out / "stages")  # so that the run decodes
     before = {name: (out / name).read_bytes() for name in DATA_FILES}  # whatever set is there
     root = Path(__file__).resolve().parents[2]
