@@ -31,12 +31,16 @@ PROCESS_OPTIONS = ("structure", "corrections", "jca", "time_step", "cutoff", "ti
 
 @pytest.fixture(scope="module")
 def trials(tmp_path_factory):
-    """TRIALS_DIR with walk1 and walk2 (0.1 s of motion each, their own corrections and JCA) and a broken one."""
+    """TRIALS_DIR with walk1 and walk2 (0.1 s of motion each, their own corrections; walk1 a JCA file) and a broken one.
+
+    walk2 has no JCA file, so no angles (and no angle plot, a third of a
+    small run's drawing): a batch must give it none either.
+    """
     root = tmp_path_factory.mktemp("trials")
     for seed, name in ((3, "walk1"), (4, "walk2")):
         truth = render_trial(standard_trial("small", seed=seed, motion_seconds=0.1), root / name, show_progress=False)
         write_demo_inputs(root / name, truth)
-        for extra in ("truth.json", "truth.npz"):
+        for extra in ("truth.json", "truth.npz") + ("jca.toml",) * (name == "walk2"):
             (root / name / extra).unlink(missing_ok=True)
     (root / "broken").mkdir()
     shutil.copy(root / "walk1" / "cam1.mkv", root / "broken" / "cam1.mkv")
@@ -50,15 +54,16 @@ def trials(tmp_path_factory):
 def singles(trials, tmp_path_factory):
     """Each good trial through a single ``cine3d process`` with its folder's files.
 
-    walk1 with the default worker processes, walk2 all in one process (as a
-    batch worker runs a trial): the batch must match either.
+    All in one process, as a batch worker runs a trial (that a run's
+    worker processes do not change its bytes is test_process's
+    ``test_one_lane_or_two_give_the_same_bytes``).
     """
     out = tmp_path_factory.mktemp("singles")
-    for name, workers in (("walk1", []), ("walk2", ["--workers", "0"])):
+    for name in ("walk1", "walk2"):
         folder = trials / name
+        jca = ["--jca", str(folder / "jca.toml")] if (folder / "jca.toml").exists() else []
         code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
-                     "--corrections", str(folder / "corrections.csv"), "--jca", str(folder / "jca.toml"),
-                     "-q", *workers])
+                     "--corrections", str(folder / "corrections.csv"), *jca, "-q", "--workers", "0"])
         assert code == 0
     return out
 
@@ -68,16 +73,21 @@ def _summary(out):
         return {row["trial"]: row for row in csv.DictReader(handle)}
 
 
-def _check_batch(out, singles):
+def _check_batch(out, singles, good=("walk1", "walk2")):
     rows = _summary(out)
-    assert list(rows) == ["broken", "walk1", "walk2"]
+    assert list(rows) == ["broken", *good]
     assert rows["broken"]["status"] == "failed" and "cam2.mkv" in rows["broken"]["error"]
     assert not (out / "broken").exists()  # refused before any work: nothing written
-    for name in ("walk1", "walk2"):
+    for name in good:
         assert rows[name]["status"] == "ok" and rows[name]["error"] == "" and rows[name]["cameras"] == "2"
         assert int(rows[name]["samples"]) > 0 and 0 < float(rows[name]["completeness"]) <= 1
-        for file in DATA_FILES + ("angles.csv",) * (singles / name / "angles.csv").exists():
+        for file in DATA_FILES:
             assert (out / name / file).read_bytes() == (singles / name / file).read_bytes(), (name, file)
+        # the trial's own JCA file was used: angles for walk1, none for walk2 which has none
+        has_jca = name == "walk1"
+        assert (out / name / "angles.csv").exists() == (singles / name / "angles.csv").exists() == has_jca
+        if has_jca:
+            assert (out / name / "angles.csv").read_bytes() == (singles / name / "angles.csv").read_bytes()
     text = (out / "summary.txt").read_text()
     assert "FAILED (1):\n  broken: " in text and "cam2.mkv" in text
     return rows
@@ -120,12 +130,16 @@ def test_local_pool_batch_reports_the_broken_trial_matches_single_runs_and_skips
 
 
 def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(trials, singles, tmp_path):
+    """A good trial and the broken one on a LocalCluster of one worker (the local pool runs all three)."""
     pytest.importorskip("distributed")
+    root = tmp_path / "trials"
+    for name in ("broken", "walk2"):
+        shutil.copytree(trials / name, root / name)
     children = {p.pid for p in psutil.Process().children(recursive=True)}
     out = tmp_path / "out"
-    assert main(["batch", str(trials), "-o", str(out), "-q", "--scheduler", "local", "--workers", "2"]) == 1
-    _check_batch(out, singles)
-    _rerun_skips_everything(trials, out, ["--scheduler", "local"])
+    assert main(["batch", str(root), "-o", str(out), "-q", "--scheduler", "local", "--workers", "1"]) == 1
+    _check_batch(out, singles, good=("walk2",))
+    _rerun_skips_everything(root, out, ["--scheduler", "local"])
     left = [p for p in psutil.Process().children(recursive=True) if p.pid not in children]
     psutil.wait_procs(left, timeout=5)
     assert not [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
@@ -155,9 +169,10 @@ def test_changed_inputs_run_again(trials, tmp_path):
 def test_discovery_by_convention(trials, tmp_path):
     specs = find_trials(trials, trials / "walk1", PROCESS_OPTIONS)  # an output folder inside is not a trial
     assert [s.name for s in specs] == ["broken", "walk2"]
-    walk2 = find_trials(trials, tmp_path, PROCESS_OPTIONS)[2]
-    assert [v.name for v in walk2.videos] == ["cam1.mkv", "cam2.mkv"]
-    assert set(walk2.settings) == {"corrections", "jca"}
+    broken, walk1, walk2 = find_trials(trials, tmp_path, PROCESS_OPTIONS)
+    assert [v.name for v in walk1.videos] == ["cam1.mkv", "cam2.mkv"]
+    assert walk1.settings == {"corrections": trials / "walk1" / "corrections.csv", "jca": trials / "walk1" / "jca.toml"}
+    assert walk2.settings == {"corrections": trials / "walk2" / "corrections.csv"} and broken.settings == {}
 
 
 def test_manifest_lists_trials_with_their_files_and_options(tmp_path):
