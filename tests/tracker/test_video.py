@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
 
 import cv2
@@ -85,24 +84,67 @@ def test_fast_grey_reading_matches_bgr_to_grey(tmp_path, codec, name):
     assert fast.min() < 10 and fast.max() > 245  # full range, not 16-235
 
 
-def test_ffmpeg_codecs_need_the_bundled_ffmpeg(tmp_path):
-    path = tmp_path / "cam1.mkv"
-    if importlib.util.find_spec("imageio_ffmpeg") is None:
-        for codec in ("H264", "FFVHUFF"):
-            with pytest.raises(VideoError, match="imageio-ffmpeg"):
-                VideoWriter(path, WIDTH, HEIGHT, 100.0, codec)
-    else:
-        lossless = _write(tmp_path / "huff.mkv", "FFVHUFF")
-        np.testing.assert_array_equal(read_all_frames(tmp_path / "huff.mkv"), np.stack(lossless))
-        assert VideoReader(tmp_path / "huff.mkv").info.pixel_format == "Y800"
-        frames = _write(path, "H264", [np.full((HEIGHT, WIDTH), 8 * i, np.uint8) for i in range(COUNT)])
-        decoded = read_all_frames(path)
-        assert decoded.shape == (COUNT, HEIGHT, WIDTH)
-        assert np.abs(decoded.astype(int) - np.stack(frames)).mean() < 3
-        # The raw luma plane of limited-range H.264: 16 + 219/255 of the grey level.
-        with VideoReader(path, luma_direct=True) as video:
-            luma = np.stack([grey for _, grey in video.frames()]).astype(float)
-        assert np.abs(luma - (16 + np.stack(frames).astype(float) * 219 / 255)).mean() < 3
+def _square_frames(level: int = 60) -> list[np.ndarray]:
+    """Flat grey frames with a white 10×10 square moving 2 px a frame: each frame's index is where its square is."""
+    frames = []
+    for index in range(COUNT):
+        frame = np.full((HEIGHT, WIDTH), level, np.uint8)
+        frame[20:30, 2 * index + 5 : 2 * index + 15] = 255
+        frames.append(frame)
+    return frames
+
+
+def _square_column(grey: np.ndarray) -> float:
+    """Column of the bright square's centre, px (weighted by brightness above the background)."""
+    weight = np.clip(grey.astype(float) - 128, 0, None).sum(axis=0)
+    return float((weight * np.arange(grey.shape[1])).sum() / weight.sum())
+
+
+def test_ffvhuff_round_trip_is_lossless_and_grey(tmp_path):
+    """FFVHUFF (through imageio-ffmpeg's ffmpeg, a ``test`` extra) decodes to the very frames written."""
+    path = tmp_path / "huff.mkv"
+    frames = _write(path, "FFVHUFF")
+    assert VideoReader(path).info.pixel_format == "Y800"
+    np.testing.assert_array_equal(read_all_frames(path), np.stack(frames))
+
+
+def test_h264_frames_decode_in_order_within_a_grey_level(tmp_path):
+    """H.264 (yuv420p, CRF 18): flat frames within 1 grey level, a moving square where it was, in file order."""
+    flat = [np.full((HEIGHT, WIDTH), 8 * i, np.uint8) for i in range(COUNT)]
+    _write(tmp_path / "flat.mkv", "H264", flat)
+    decoded = read_all_frames(tmp_path / "flat.mkv").astype(int)
+    assert decoded.shape == (COUNT, HEIGHT, WIDTH)
+    assert np.abs(decoded - np.stack(flat)).max() <= 1
+    # The raw luma plane of limited-range H.264: 16 + 219/255 of the grey level, rounded.
+    with VideoReader(tmp_path / "flat.mkv", luma_direct=True) as video:
+        luma = np.stack([grey for _, grey in video.frames()]).astype(float)
+    assert np.abs(luma - (16 + np.stack(flat).astype(float) * 219 / 255)).max() <= 0.5 + 1e-9
+
+    squares = _square_frames()
+    _write(tmp_path / "square.mkv", "H264", squares)
+    with VideoReader(tmp_path / "square.mkv") as video:
+        got = list(video.frames())
+    assert [index for index, _ in got] == list(range(COUNT))
+    for (index, grey), written in zip(got, squares):
+        assert abs(_square_column(grey) - _square_column(written)) < 0.25, index
+        assert np.abs(grey.astype(int) - written)[:, :2].max() <= 2  # the background, away from the square
+
+
+def test_ffmpeg_codecs_without_imageio_ffmpeg_say_how_to_install_it(tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_imageio_ffmpeg(name, *args, **kwargs):
+        if name.split(".")[0] == "imageio_ffmpeg":
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_imageio_ffmpeg)
+    for codec in ("H264", "FFVHUFF"):
+        with pytest.raises(VideoError, match=rf"cam1.mkv: codec {codec} needs the imageio-ffmpeg package"):
+            VideoWriter(tmp_path / "cam1.mkv", WIDTH, HEIGHT, 100.0, codec)
+    assert not (tmp_path / "cam1.mkv").exists()
 
 
 def test_missing_path_and_directory(tmp_path):
