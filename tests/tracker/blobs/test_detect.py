@@ -247,7 +247,7 @@ def test_standard_render_meets_the_goals(sigma, bound):
 
 def test_seeds_match_a_brute_force_local_maximum_search():
     """Sparse seed search == the definition: no brighter foreground neighbour, first of a plateau wins."""
-    from tracker.blobs import _seeds
+    from tracker.blobs.measure import _seeds
 
     rng = np.random.default_rng(8)
     half = rng.integers(0, 6, (24, 30)).astype(np.uint8) * 40  # many plateaus, values at the border
@@ -273,7 +273,7 @@ def test_seeds_match_a_brute_force_local_maximum_search():
 
 
 def test_one_masked_pixel_of_four_masks_the_half_pixel():
-    from tracker.blobs import _halve_mask
+    from tracker.blobs.measure import _halve_mask
 
     mask = np.zeros((16, 16), bool)
     mask[5, 7] = True
@@ -345,11 +345,11 @@ def test_batch_gives_each_frame_what_it_gives_alone(params, masked):
 
 
 def test_pair_search_by_tree_gives_what_brute_force_gives(monkeypatch):
-    import tracker.blobs
+    import tracker.blobs.measure
 
     frames = varied_frames(np.random.default_rng(10))
     brute = detect_blobs_batch(frames)
-    monkeypatch.setattr(tracker.blobs, "_BRUTE_FORCE_POINTS", 4)
+    monkeypatch.setattr(tracker.blobs.measure, "_BRUTE_FORCE_POINTS", 4)
     for got, expected in zip(detect_blobs_batch(frames), brute):
         assert_same_blobs(got, expected)
 
@@ -441,7 +441,7 @@ def test_fuzzy_pompoms_give_one_centroid_each_with_a_steady_size(light_deg, back
 def test_window_openings_are_the_largest_line_openings_of_each_window_alone(n, k, s, seed):
     """open_windows == per window, per segment: erosion (outside and invalid pixels +inf) then dilation
     (outside and invalid -inf), the largest of the four; brute force."""
-    from tracker.blobs_busy import _lines, open_windows
+    from tracker.blobs.busy import _lines, open_windows
 
     rng = np.random.default_rng(seed)
     windows = rng.integers(0, 256, (n, k, k)).astype(np.uint8)

@@ -92,7 +92,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from solver.robust import MAD_TO_SIGMA
-from tracker.blobs_busy import open_windows
+from tracker.blobs.busy import open_windows
 from tracker.errors import ConfigError, InputError
 
 __all__ = ["BlobParams", "Blobs", "detect_blobs", "detect_blobs_batch"]
