@@ -1,13 +1,14 @@
 """A local background that follows a step: grey openings of batches of small windows.
 
-:mod:`tracker.blobs` measures a blob against a plane fitted to a ring around
-it. That fails next to anything larger than a blob that is brighter than the
-blob's own surroundings — a marker on a dark shoe a few pixels from bare
-skin, a bead in front of a poster's edge: the bright region is foreground,
-joins the blob's own pixels, and the centroid slides onto it (1–8 px). Such
-seeds are told in :mod:`tracker.blobs` (``_apertures``: own pixels reaching
-the edge of their search disc, directly or through a neighbour; a ring
-partly foreground with no other blob near).
+:mod:`tracker.blobs.measure` measures a blob against a plane fitted to a
+ring around it. That fails next to anything larger than a blob that is
+brighter than the blob's own surroundings — a marker on a dark shoe a few
+pixels from bare skin, a bead in front of a poster's edge: the bright region
+is foreground, joins the blob's own pixels, and the centroid slides onto it
+(1–8 px). Such seeds are told in :mod:`tracker.blobs.apertures`
+(``_apertures``: own pixels reaching the edge of their search disc, directly
+or through a neighbour) and :mod:`tracker.blobs.measure` (a ring partly
+foreground with no other blob near).
 
 For those seeds, the background of each window is the largest of its grey
 openings (an erosion then a dilation) by line segments at 0°, 45°, 90° and
