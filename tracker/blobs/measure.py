@@ -226,7 +226,7 @@ def _opened_signal(win: _Windows, square: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _subtract_background(
     win: _Windows, distance: np.ndarray, centre: np.ndarray, radius: np.ndarray, params: BlobParams
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signal above a plane fitted to a ring around each aperture.
 
     The ring runs from ``radius + 1`` to ``radius + 1 + ring_width_px`` around
