@@ -10,7 +10,7 @@ import pytest
 
 from tracker.cli import main
 from tracker.corrections import parse_corrections
-from tracker.errors import CorrectionsError, TimingError
+from tracker.errors import ConfigError, CorrectionsError, TimingError
 from tracker.corrections import read_corrections
 from tracker.stages.process import ProcessOptions, _check_shared_time, run_cameras
 from tracker.trial import MemoryTrial
@@ -39,7 +39,7 @@ def test_cutoff_must_be_finite_and_not_negative(short_videos, tmp_path, capsys, 
 def test_time_step_is_refused_before_any_work(short_videos, tmp_path, capsys, value, says):
     code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), f"--time-step={value}"], capsys)
     assert code == 2 and "--time-step" in err and says in err and err.count("\n") == 1
-    assert not (tmp_path / "o" / "stages").exists() or not any((tmp_path / "o" / "stages").iterdir())
+    assert not (tmp_path / "o").exists()  # refused before the output folder is made
 
 
 def test_a_correction_outside_the_image_names_file_and_line(short_videos, tmp_path):
@@ -89,5 +89,5 @@ def test_a_camera_without_motion_frames_is_named_with_its_own_span():
 def test_a_time_step_longer_than_the_shared_time_is_refused():
     a, b = _result(np.arange(0, 1, 0.01), range(100)), _result(np.arange(0.5, 1.5, 0.01), range(100))
     _check_shared_time([a, b], ["cam1", "cam2"], 0.2)
-    with pytest.raises(Exception, match=r"--time-step 0.3 s leaves fewer than 3 samples in the 0.49 s"):
+    with pytest.raises(ConfigError, match=r"--time-step 0.3 s leaves fewer than 3 samples in the 0.49 s"):
         _check_shared_time([a, b], ["cam1", "cam2"], 0.3)
