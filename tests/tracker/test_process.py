@@ -170,8 +170,8 @@ def test_videos_sharing_no_time_are_refused(tmp_path, capsys):
     assert code == 2 and "share no time" in err and err.count("\n") == 1
 
 
-def test_unreadable_lights_name_the_video(processed, tmp_path, capsys):
-    truth = processed.truth
+def test_unreadable_lights_name_the_video(separate_render, tmp_path, capsys):
+    truth = separate_render[0]
     dark = tmp_path / "cam2.mkv"
 
     def black(frame):
@@ -180,19 +180,17 @@ def test_unreadable_lights_name_the_video(processed, tmp_path, capsys):
 
     _copy_frames(truth.video_paths[1], dark, paint=black)
     code, err = _process_cli([truth.video_paths[0], dark], tmp_path / "out", capsys)
-    assert code == 2 and "cam2.mkv" in err and err.count("\n") == 1
+    assert code == 2 and err.count("\n") == 1
+    assert f"{dark}: frame 0: no 4 x 10 timing-light lamp grid" in err and "check the panel is in view" in err
 
 
-def test_missing_structure_is_a_calibration_error(processed, tmp_path, capsys):
-    truth = processed.truth
-    videos = []
-    for camera, path in zip(truth.cameras, truth.video_paths):
-        motion_only = tmp_path / path.name
-        first = int(np.flatnonzero(~camera.calibration)[0])
-        _copy_frames(path, motion_only, keep=lambda i, first=first: i >= first)
-        videos.append(motion_only)
-    code, err = _process_cli(videos, tmp_path / "out", capsys)
-    assert code == 2 and "calibration" in err and err.count("\n") == 1
+def test_missing_structure_is_a_calibration_error(separate_render, tmp_path, capsys):
+    """Motion videos without the calibration sequence (it went to the separate videos), given alone."""
+    truth = separate_render[0]
+    code, err = _process_cli(truth.video_paths, tmp_path / "out", capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "calibration structure was not seen standing still" in err and "--calibration-videos" in err
+    assert str(truth.video_paths[0]) in err or str(truth.video_paths[1]) in err
 
 
 def test_unwritable_output_folder(short_videos, tmp_path, capsys):
@@ -246,16 +244,22 @@ def test_three_cameras_name_and_intersect_together(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def separate_calibration(tmp_path_factory):
-    """A render whose calibration sequences are separate videos, processed once: ``(truth, options, result)``."""
+def separate_render(tmp_path_factory):
+    """A render whose calibration sequences are separate videos: ``(truth, corrections, jca)`` (0.25 s of motion)."""
     folder = tmp_path_factory.mktemp("separate")
     truth = render_trial(standard_trial("small", seed=6, calibration_videos=True, motion_seconds=0.25),
                          folder / "videos")
-    corrections, jca_path = write_demo_inputs(folder, truth)
-    out = folder / "out"
+    return truth, *write_demo_inputs(folder, truth)
+
+
+@pytest.fixture(scope="module")
+def separate_calibration(separate_render, tmp_path_factory):
+    """:func:`separate_render` processed once with its calibration videos: ``(truth, options, result)``."""
+    truth, corrections, jca = separate_render
+    out = tmp_path_factory.mktemp("separate-out")
     options = ProcessOptions(videos=tuple(truth.video_paths), out=out,
                              calibration_videos=tuple(truth.calibration_video_paths),
-                             corrections=read_corrections(corrections), jca=read_jca_toml(jca_path),
+                             corrections=read_corrections(corrections), jca=read_jca_toml(jca),
                              show_progress=False)
     return truth, options, run_process(options, TrialFolder(out))
 
