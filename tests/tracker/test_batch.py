@@ -1,7 +1,7 @@
-"""``cine3d batch``: three tiny trials, one broken, on the local pool and on a Dask LocalCluster.
+"""``cine3d batch``: tiny trials, one broken, on the local pool and on a Dask LocalCluster.
 
-Truths: the broken trial is reported with its error and the others still
-run; their outputs are byte for byte those of single ``cine3d process`` runs
+Truths: the broken trial is reported with its error and the other still
+runs (walk2 on the local pool, walk1 on Dask); their outputs are byte for byte those of single ``cine3d process`` runs
 with the same files (so the trial folder's own corrections and JCA files were
 used); a second run skips every trial; a trial whose record is gone runs
 again (resume); nothing of the cluster is left running.
@@ -50,22 +50,39 @@ def trials(tmp_path_factory):
     return root
 
 
-@pytest.fixture(scope="module")
-def singles(trials, tmp_path_factory):
-    """Each good trial through a single ``cine3d process`` with its folder's files.
+def _single(trials, out, name):
+    """``cine3d process`` of one trial with its folder's files, all in one process (as a batch worker runs it).
 
-    All in one process, as a batch worker runs a trial (that a run's
-    worker processes do not change its bytes is test_process's
-    ``test_one_lane_or_two_give_the_same_bytes``).
+    That a run's worker processes do not change its bytes is
+    test_process's ``test_one_lane_or_two_give_the_same_bytes``.
     """
-    out = tmp_path_factory.mktemp("singles")
-    for name in ("walk1", "walk2"):
-        folder = trials / name
-        jca = ["--jca", str(folder / "jca.toml")] if (folder / "jca.toml").exists() else []
-        code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
-                     "--corrections", str(folder / "corrections.csv"), *jca, "-q", "--workers", "0"])
-        assert code == 0
+    folder = trials / name
+    jca = ["--jca", str(folder / "jca.toml")] if (folder / "jca.toml").exists() else []
+    code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
+                 "--corrections", str(folder / "corrections.csv"), *jca, "-q", "--workers", "0"])
+    assert code == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def singles_folder(tmp_path_factory):
+    return tmp_path_factory.mktemp("singles")
+
+
+@pytest.fixture(scope="module")
+def single_walk1(trials, singles_folder):
+    return _single(trials, singles_folder, "walk1")
+
+
+@pytest.fixture(scope="module")
+def single_walk2(trials, singles_folder):
+    return _single(trials, singles_folder, "walk2")
+
+
+@pytest.fixture(scope="module")
+def singles(single_walk1, single_walk2):
+    """The folder of each good trial's single ``cine3d process`` output folder."""
+    return single_walk1
 
 
 def _summary(out):
@@ -93,9 +110,9 @@ def _check_batch(out, singles, good=("walk1", "walk2")):
     return rows
 
 
-def test_a_processed_trials_trc_holds_its_points3d_in_opensim_axes(singles):
-    points = read_points3d_csv(singles / "walk1" / "points3d.csv")
-    _, meta, names, times, trc = read_trc_strictly((singles / "walk1" / "points3d.trc").read_text())
+def test_a_processed_trials_trc_holds_its_points3d_in_opensim_axes(single_walk1):
+    points = read_points3d_csv(single_walk1 / "walk1" / "points3d.csv")
+    _, meta, names, times, trc = read_trc_strictly((single_walk1 / "walk1" / "points3d.trc").read_text())
     assert names == list(points.names) and meta["Units"] == "mm"
     np.testing.assert_allclose(times, points.time, atol=1e-6)
     x, y, z = np.moveaxis(points.points, -1, 0)
@@ -113,32 +130,57 @@ def _rerun_skips_everything(trials, out, extra=()):
     assert {p: t for p, t in _mtimes(out).items() if p in before} == before
 
 
-def test_local_pool_batch_reports_the_broken_trial_matches_single_runs_and_skips_on_rerun(trials, singles,
-                                                                                           tmp_path):
-    out = tmp_path / "out"
-    assert main(["batch", str(trials), "-o", str(out), "-q", "--workers", "2"]) == 1
-    rows = _check_batch(out, singles)
+def test_a_trial_without_a_jca_file_has_no_angles(single_walk2):
+    out = single_walk2 / "walk2"
+    assert (out / "points3d.csv").is_file() and not (out / "angles.csv").exists()
+    assert not (out / "angles.png").exists() and (out / "trajectories_3d.png").is_file()
+
+
+def _some_trials(trials, folder, names):
+    """A TRIALS_DIR holding copies of the trials ``names``."""
+    for name in names:
+        shutil.copytree(trials / name, folder / name)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def pool_batch(trials, singles, tmp_path_factory):
+    """walk2 and the broken trial batched on a local pool of two workers: ``(TRIALS_DIR, output folder)``.
+
+    One good trial each here and on Dask (walk1, with its JCA file): a
+    small trial's run costs about as much as starting the workers.
+    """
+    root = _some_trials(trials, tmp_path_factory.mktemp("pool-trials"), ("broken", "walk2"))
+    out = tmp_path_factory.mktemp("pool") / "out"
+    assert main(["batch", str(root), "-o", str(out), "-q", "--workers", "2"]) == 1
+    return root, out
+
+
+def test_local_pool_batch_reports_the_broken_trial_and_matches_single_runs(pool_batch, singles):
+    rows = _check_batch(pool_batch[1], singles, good=("walk2",))
     assert {row["run"] for row in rows.values()} == {"processed"}
-    _rerun_skips_everything(trials, out)
+
+
+def test_a_second_batch_skips_what_is_done_and_runs_what_has_no_record(pool_batch, tmp_path):
+    root, done = pool_batch
+    out = shutil.copytree(done, tmp_path / "out")
+    _rerun_skips_everything(root, out)
     # An interrupted batch lacks the records of the trials it did not finish: those run, the rest not.
     state = json.loads((out / "batch.json").read_text())
     del state["trials"]["broken"]
     (out / "batch.json").write_text(json.dumps(state))
-    assert main(["batch", str(trials), "-o", str(out), "-q", "--workers", "0"]) == 1
-    assert {name: row["run"] for name, row in _summary(out).items()} == {
-        "broken": "processed", "walk1": "skipped", "walk2": "skipped"}
+    assert main(["batch", str(root), "-o", str(out), "-q", "--workers", "0"]) == 1
+    assert {name: row["run"] for name, row in _summary(out).items()} == {"broken": "processed", "walk2": "skipped"}
 
 
 def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(trials, singles, tmp_path):
-    """A good trial and the broken one on a LocalCluster of one worker (the local pool runs all three)."""
+    """walk1 (its own JCA file) and the broken trial on a LocalCluster of one worker."""
     pytest.importorskip("distributed")
-    root = tmp_path / "trials"
-    for name in ("broken", "walk2"):
-        shutil.copytree(trials / name, root / name)
+    root = _some_trials(trials, tmp_path / "trials", ("broken", "walk1"))
     children = {p.pid for p in psutil.Process().children(recursive=True)}
     out = tmp_path / "out"
     assert main(["batch", str(root), "-o", str(out), "-q", "--scheduler", "local", "--workers", "1"]) == 1
-    _check_batch(out, singles, good=("walk2",))
+    _check_batch(out, singles, good=("walk1",))
     _rerun_skips_everything(root, out, ["--scheduler", "local"])
     left = [p for p in psutil.Process().children(recursive=True) if p.pid not in children]
     psutil.wait_procs(left, timeout=5)
