@@ -100,9 +100,16 @@ def test_targets_seen_by_one_camera_stay_missing_and_are_reported(processed):
 
 
 def test_c3d_reads_back(processed):
+    """points3d.c3d holds points3d.csv's trajectories, in mm, at its rate, missing samples as NaN."""
     c3d = ezc3d.c3d(str(processed.out / "points3d.c3d"))
     labels = c3d["parameters"]["POINT"]["LABELS"]["value"]
-    assert sorted(labels) == sorted(processed.result.points.names)
+    points = read_points3d_csv(processed.out / "points3d.csv")
+    assert labels == list(points.names) and sorted(labels) == sorted(processed.result.points.names)
+    assert c3d["parameters"]["POINT"]["UNITS"]["value"] == ["mm"]
+    assert c3d["parameters"]["POINT"]["RATE"]["value"][0] == pytest.approx(1 / np.diff(points.time).mean())
+    xyz = np.moveaxis(c3d["data"]["points"][:3], (0, 1, 2), (2, 1, 0))  # (T, P, 3), mm
+    np.testing.assert_array_equal(np.isnan(xyz), np.isnan(points.points))
+    np.testing.assert_allclose(xyz, 10.0 * points.points, atol=1e-3, equal_nan=True)  # the CSV's 4 decimals, cm
 
 
 def test_rerun_with_new_corrections_reuses_the_scans(processed, tmp_path):
