@@ -163,8 +163,8 @@ def _copy_frames(source: Path, target: Path, keep=lambda i: True, paint=None):
     writer.release()
 
 
-def _process_cli(videos, out, capsys):
-    code = main(["process", *map(str, videos), "--out", str(out), "--quiet"])
+def _process_cli(videos, out, capsys, *options):
+    code = main(["process", *map(str, videos), "--out", str(out), "--quiet", *options])
     return code, capsys.readouterr().err
 
 
@@ -173,8 +173,9 @@ def test_videos_sharing_no_time_are_refused(tmp_path, capsys):
     late = dataclasses.replace(scene.cameras[1], calibration_start_s=scene.cameras[1].calibration_start_s + 5.0,
                                motion_start_s=scene.cameras[1].motion_start_s + 5.0)
     truth = render_trial(dataclasses.replace(scene, cameras=(scene.cameras[0], late)), tmp_path / "v")
-    code, err = _process_cli(truth.video_paths, tmp_path / "out", capsys)
-    assert code == 2 and "share no time" in err and err.count("\n") == 1
+    code, err = _process_cli(truth.video_paths, tmp_path / "out", capsys, "--workers", "0")  # checked after the scans
+    assert code == 2 and err.count("\n") == 1
+    assert "share no time" in err and "cam1" in err and "cam2" in err
 
 
 def test_unreadable_lights_name_the_video(separate_render, tmp_path, capsys):
