@@ -6,7 +6,7 @@ from 200-320 cm (strong perspective for a ~65 cm structure), elevation -20 to
 50 degrees, any azimuth, roll up to 10 degrees, with the structure filling 40 to
 80 % of the image height. Image points are the exact projections plus
 Gaussian noise, with beads hidden and spurious points added near the
-structure. Each run of :func:`tracker.controlpoints.identify_control_points`
+structure. Each run of :func:`tracker.identify.identify_control_points`
 is classed as
 
 * ``correct`` -- every visible bead found under its own name, none invented;
@@ -42,7 +42,7 @@ import numpy as np
 from solver.dlt import calibrate_dlt
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.controlpoints import StaticConstellation, bead_likeness, identify_control_points
+from tracker.identify import StaticConstellation, bead_likeness, identify_control_points
 from tracker.render import PinholeCamera, look_at
 
 class Scenario(NamedTuple):
@@ -170,7 +170,7 @@ def render_check(size: str, seed: int) -> None:
     import cv2
 
     from tracker.blobs import detect_blobs
-    from tracker.controlpoints import count_static_frames, static_constellation
+    from tracker.identify import count_static_frames, static_constellation
     from tracker.render import render_camera, standard_trial
 
     scene = standard_trial(size, seed=seed)
@@ -213,7 +213,7 @@ def main() -> None:
                         help="only run the real chain on this standard render")
     args = parser.parse_args()
     # Beads left out of a calibration are logged as warnings; the table counts them.
-    logging.getLogger("tracker.controlpoints").setLevel(logging.ERROR)
+    logging.getLogger("tracker.identify").setLevel(logging.ERROR)
     if args.render:
         for size in args.render:
             render_check(size, args.seed)

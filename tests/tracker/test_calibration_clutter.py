@@ -17,7 +17,7 @@ from solver.dlt import project
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE
 from tests.tracker.test_controlpoints import random_camera, symmetric_structure
-from tracker.controlpoints import (
+from tracker.identify import (
     StaticConstellation,
     bead_likeness,
     count_static_frames,

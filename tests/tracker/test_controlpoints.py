@@ -1,4 +1,4 @@
-"""Tests of tracker.controlpoints: static constellation and bead identification.
+"""Tests of tracker.identify: static constellation and bead identification.
 
 Image points come from known cameras ``P = K [R | t]`` built here, so the
 right answer is known exactly; noise, hidden beads and spurious points are
@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from solver.dlt import DLTCamera, project
 from solver.errors import CalibrationError, InputError
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.controlpoints import (
+from tracker.identify import (
     count_static_frames,
     identify_control_points,
     static_constellation,
@@ -301,7 +301,7 @@ def test_fixed_points_place_missed_beads_and_hide_others():
 
 
 def test_differences_are_described_as_cycles():
-    from tracker.controlpoints.geometry import _describe_differences
+    from tracker.identify.geometry import _describe_differences
 
     names = ("A", "B", "C", "D", "E")
     winner = np.array([0, 1, 2, 3, -1])
@@ -312,7 +312,7 @@ def test_differences_are_described_as_cycles():
 
 
 def test_growth_offers_a_bead_the_fit_left_out():
-    import tracker.controlpoints.search as cp
+    import tracker.identify.search as cp
 
     rng = np.random.default_rng(60)
     camera = random_camera(rng, THESIS_STRUCTURE.points)

@@ -11,7 +11,7 @@ again:
    constellation of beads (within the first timeline segment), or the whole
    separate calibration video;
 3. the control points: averaged over those frames and identified
-   (:mod:`tracker.controlpoints`), a person's ``CP…`` rows winning;
+   (:mod:`tracker.identify`), a person's ``CP…`` rows winning;
 4. the targets: Kalman-tracked through the motion frames (:mod:`tracker.tracking`).
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 from solver.structure import Structure
 from tracker.background import StaticParams, at_static_spots, static_spots
 from tracker.blobs import BlobParams, detect_blobs_batch
-from tracker.controlpoints import (
+from tracker.identify import (
     Identification,
     bead_likeness,
     count_static_frames,
@@ -338,7 +338,7 @@ def identify_structure(
     Every point seen at one place in more than 30 % of the frames is a
     candidate, scored by how bead-like it is (its presence, a size shared
     with the other beads, brightness:
-    :func:`tracker.controlpoints.bead_likeness`) so that in a cluttered room
+    :func:`tracker.identify.bead_likeness`) so that in a cluttered room
     the least bead-like are set aside first.
     """
     rows = [slice(scan.offsets[i], scan.offsets[i + 1]) for i in frames]

@@ -11,10 +11,10 @@ from scipy.spatial import cKDTree
 
 from solver.dlt import DLTCamera, calibrate_dlt, project
 from solver.errors import CalibrationError, InputError
-from tracker.controlpoints.geometry import _MIN_DLT_POINTS, _describe_differences, _similarity
-from tracker.controlpoints.results import Candidate, Identification
-from tracker.controlpoints.placed import identify_from_placed
-from tracker.controlpoints.search import (
+from tracker.identify.geometry import _MIN_DLT_POINTS, _describe_differences, _similarity
+from tracker.identify.results import Candidate, Identification
+from tracker.identify.placed import identify_from_placed
+from tracker.identify.search import (
     _grow,
     _hypotheses,
     _leave_worst_out,
@@ -96,7 +96,7 @@ def identify_control_points(
         sparsest surroundings); placed points are always kept.
     priority : array_like of shape (N,), optional
         How bead-like each image point is (larger is more; e.g. from
-        :func:`tracker.controlpoints.bead_candidates`); used only to drop
+        :func:`tracker.identify.bead_candidates`); used only to drop
         points beyond ``max_points``.
 
     Returns

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from solver.errors import CalibrationError, InputError
-from tracker.controlpoints.geometry import (
+from tracker.identify.geometry import (
     _BATCH,
     _MIN_DLT_POINTS,
     _distinct,

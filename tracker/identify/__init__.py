@@ -56,10 +56,10 @@ The search (see ``docs/control-points.md`` for the reasoning and the figures):
 """
 
 
-from tracker.controlpoints.candidates import bead_likeness
-from tracker.controlpoints.identify import identify_control_points
-from tracker.controlpoints.results import Candidate, Identification
-from tracker.controlpoints.static import (
+from tracker.identify.candidates import bead_likeness
+from tracker.identify.identify import identify_control_points
+from tracker.identify.results import Candidate, Identification
+from tracker.identify.static import (
     StaticConstellation,
     count_static_frames,
     static_constellation,

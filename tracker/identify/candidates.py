@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracker.controlpoints.static import StaticConstellation
+from tracker.identify.static import StaticConstellation
 
 #: Beads of one size differ in image diameter by perspective (the structure's
 #: depth over the camera distance, ~+-15 %) and measurement: within this factor.

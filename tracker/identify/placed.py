@@ -15,8 +15,8 @@ from scipy.optimize import linear_sum_assignment
 
 from solver.dlt import calibrate_dlt, project
 from solver.errors import CalibrationError
-from tracker.controlpoints.geometry import _MIN_DLT_POINTS
-from tracker.controlpoints.results import Candidate, Identification
+from tracker.identify.geometry import _MIN_DLT_POINTS
+from tracker.identify.results import Candidate, Identification
 
 logger = logging.getLogger(__name__)
 
