@@ -1,4 +1,5 @@
-"""Shared test helpers: random pinhole cameras looking at a control volume."""
+"""Shared test helpers: random pinhole cameras looking at a control volume, and
+the calibration structure's beads seen through a known camera."""
 
 import json
 import shutil
@@ -8,6 +9,8 @@ import numpy as np
 import pytest
 
 from solver import DLTCamera
+from solver.dlt import project
+from solver.structure import THESIS_STRUCTURE, Structure
 
 
 def look_at_rotation(centre, target, roll):
@@ -117,3 +120,86 @@ def review_copy(processed_for_review, tmp_path):
     manifest["corrections"] = str(copy / "corrections.csv")
     (copy / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return copy, truth
+
+
+# ---------------------------------------------------------------------------
+# bead scenes: the calibration structure seen by a known camera
+# ---------------------------------------------------------------------------
+
+
+
+
+def camera_matrix(centre, target, f_px, principal_point, *, up=(0.0, 0.0, 1.0), roll_deg=0.0,
+                  aspect=1.0) -> np.ndarray:
+    """``P = K [R | -R c]`` of a right-handed camera (x right, y down, z forward)."""
+    centre = np.asarray(centre, dtype=float)
+    z = np.asarray(target, dtype=float) - centre
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    roll = np.radians(roll_deg)
+    x, y = np.cos(roll) * x + np.sin(roll) * y, -np.sin(roll) * x + np.cos(roll) * y
+    rotation = np.stack([x, y, z])
+    k = np.array([[f_px, 0.0, principal_point[0]],
+                  [0.0, aspect * f_px, principal_point[1]],
+                  [0.0, 0.0, 1.0]])
+    p = k @ np.column_stack([rotation, -rotation @ centre])
+    return p / p[2, 3]
+
+
+def dlt_from_matrix(p: np.ndarray) -> DLTCamera:
+    """The 11 coefficients A..L from ``P`` scaled to ``P[2, 3] = 1``."""
+    p = p / p[2, 3]
+    return DLTCamera.from_coefficients(np.concatenate([p[0], p[2, :3], p[1]]))
+
+
+def structure_camera(rng: np.random.Generator, points: np.ndarray) -> DLTCamera:
+    """A realistic camera: 200-320 cm away (strong perspective), 1280 x 1024 px."""
+    target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
+    azimuth = rng.uniform(0, 2 * np.pi)
+    elevation = np.radians(rng.uniform(-20, 50))
+    distance = rng.uniform(200, 320)
+    centre = target + distance * np.array([np.cos(elevation) * np.cos(azimuth),
+                                           np.cos(elevation) * np.sin(azimuth),
+                                           np.sin(elevation)])
+    f_px = rng.uniform(0.4, 0.8) * 1024 * distance / np.ptp(points, axis=0).max()
+    principal_point = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
+    p = camera_matrix(centre, target, f_px, principal_point,
+                      roll_deg=rng.uniform(-10, 10), aspect=rng.uniform(0.98, 1.02))
+    return dlt_from_matrix(p)
+
+
+def observe(rng, camera, structure, *, noise=0.3, hidden=0, extra=0):
+    """Noisy, shuffled image points; returns (points, truth (M, 2), seen (M,))."""
+    truth = project(camera, structure.points)
+    seen = np.ones(len(truth), dtype=bool)
+    seen[rng.choice(len(truth), hidden, replace=False)] = False
+    points = [truth[seen] + rng.normal(0.0, noise, (seen.sum(), 2))]
+    low, high = truth.min(axis=0) - 40, truth.max(axis=0) + 40
+    spurious = []
+    while len(spurious) < extra:
+        candidate = rng.uniform(low, high)
+        if np.min(np.linalg.norm(truth - candidate, axis=1)) > 10:
+            spurious.append(candidate)
+    points = np.concatenate(points + [np.reshape(spurious, (-1, 2))])
+    return points[rng.permutation(len(points))], truth, seen
+
+
+def assert_identified(found, truth, seen, tolerance):
+    """Every visible bead under its own name, nothing invented."""
+    np.testing.assert_array_equal(found.matched, seen)
+    np.testing.assert_allclose(found.uv[seen], truth[seen], atol=tolerance)
+    assert np.isnan(found.uv[~seen]).all()
+
+
+def symmetric_structure() -> Structure:
+    """The thesis structure made exactly four-fold symmetric about its axis."""
+    centre = np.array([17.5, 17.5])
+    top = [(17.5, 0.0), (35.0, 17.5), (0.0, 17.5), (17.5, 35.0)]
+    middle = [(35.0, 0.0), (0.0, 0.0), (35.0, 35.0), (0.0, 35.0)]
+    bottom = [(17.5, 3.5), (31.5, 17.5), (3.5, 17.5), (17.5, 31.5)]
+    assert np.allclose(np.mean(top, axis=0), centre)
+    points = [(x, y, z) for layer, z in ((top, 17.0), (middle, 0.0), (bottom, -46.5))
+              for x, y in layer]
+    return Structure(names=THESIS_STRUCTURE.names, points=np.array(points))

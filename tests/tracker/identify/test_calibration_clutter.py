@@ -1,7 +1,7 @@
 """Calibration in a room: clutter, beads a few pixels off, and the corrections file.
 
-Image points are projections through known cameras (the helpers of
-``test_controlpoints``), so every bead's true name and position is known;
+Image points are projections through known cameras (the bead-scene
+helpers of ``tests.conftest``), so every bead's true name and position is known;
 clutter, jitter and missing beads are seeded. No videos: the scans the stage
 functions read are built from the same synthetic points.
 """
@@ -16,7 +16,7 @@ import pytest
 from solver.dlt import project
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE
-from tests.tracker.test_controlpoints import random_camera, symmetric_structure
+from tests.conftest import structure_camera, symmetric_structure
 from tracker.identify import (
     StaticConstellation,
     bead_likeness,
@@ -32,7 +32,7 @@ NAMES = THESIS_STRUCTURE.names
 def beads_and_clutter(seed, *, n_clutter, noise=0.3, near=True):
     """Shuffled image points of the 12 beads and clutter; (points, truth, is_bead)."""
     rng = np.random.default_rng(seed)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     truth = project(camera, THESIS_STRUCTURE.points)
     low, high = (truth.min(axis=0) - 60, truth.max(axis=0) + 60) if near else \
         (np.zeros(2), np.array([1280.0, 1024.0]))
@@ -180,7 +180,7 @@ def test_two_beads_merged_with_clutter_do_not_make_it_refuse(seed):
 def test_leaving_a_point_out_never_settles_true_symmetry():
     structure = symmetric_structure()
     points, truth, is_bead, _ = beads_and_clutter(5, n_clutter=0)
-    truth = project(random_camera(np.random.default_rng(5), structure.points), structure.points)
+    truth = project(structure_camera(np.random.default_rng(5), structure.points), structure.points)
     points = truth + np.random.default_rng(6).normal(0, 0.3, truth.shape)
     points[4] += [3.0, 3.0]
     with pytest.raises(CalibrationError, match="ambiguous"):

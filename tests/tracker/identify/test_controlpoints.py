@@ -16,92 +16,19 @@ from hypothesis import strategies as st
 from solver.dlt import DLTCamera, project
 from solver.errors import CalibrationError, InputError
 from solver.structure import THESIS_STRUCTURE, Structure
+from tests.conftest import (
+    assert_identified,
+    camera_matrix,
+    dlt_from_matrix,
+    observe,
+    structure_camera,
+    symmetric_structure,
+)
 from tracker.identify import (
     count_static_frames,
     identify_control_points,
     static_constellation,
 )
-
-# ---------------------------------------------------------------------------
-# helpers: cameras and image points with exact ground truth
-# ---------------------------------------------------------------------------
-
-
-def camera_matrix(centre, target, f_px, principal_point, *, up=(0.0, 0.0, 1.0), roll_deg=0.0,
-                  aspect=1.0) -> np.ndarray:
-    """``P = K [R | -R c]`` of a right-handed camera (x right, y down, z forward)."""
-    centre = np.asarray(centre, dtype=float)
-    z = np.asarray(target, dtype=float) - centre
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    roll = np.radians(roll_deg)
-    x, y = np.cos(roll) * x + np.sin(roll) * y, -np.sin(roll) * x + np.cos(roll) * y
-    rotation = np.stack([x, y, z])
-    k = np.array([[f_px, 0.0, principal_point[0]],
-                  [0.0, aspect * f_px, principal_point[1]],
-                  [0.0, 0.0, 1.0]])
-    p = k @ np.column_stack([rotation, -rotation @ centre])
-    return p / p[2, 3]
-
-
-def dlt_from_matrix(p: np.ndarray) -> DLTCamera:
-    """The 11 coefficients A..L from ``P`` scaled to ``P[2, 3] = 1``."""
-    p = p / p[2, 3]
-    return DLTCamera.from_coefficients(np.concatenate([p[0], p[2, :3], p[1]]))
-
-
-def random_camera(rng: np.random.Generator, points: np.ndarray) -> DLTCamera:
-    """A realistic camera: 200-320 cm away (strong perspective), 1280 x 1024 px."""
-    target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
-    azimuth = rng.uniform(0, 2 * np.pi)
-    elevation = np.radians(rng.uniform(-20, 50))
-    distance = rng.uniform(200, 320)
-    centre = target + distance * np.array([np.cos(elevation) * np.cos(azimuth),
-                                           np.cos(elevation) * np.sin(azimuth),
-                                           np.sin(elevation)])
-    f_px = rng.uniform(0.4, 0.8) * 1024 * distance / np.ptp(points, axis=0).max()
-    principal_point = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
-    p = camera_matrix(centre, target, f_px, principal_point,
-                      roll_deg=rng.uniform(-10, 10), aspect=rng.uniform(0.98, 1.02))
-    return dlt_from_matrix(p)
-
-
-def observe(rng, camera, structure, *, noise=0.3, hidden=0, extra=0):
-    """Noisy, shuffled image points; returns (points, truth (M, 2), seen (M,))."""
-    truth = project(camera, structure.points)
-    seen = np.ones(len(truth), dtype=bool)
-    seen[rng.choice(len(truth), hidden, replace=False)] = False
-    points = [truth[seen] + rng.normal(0.0, noise, (seen.sum(), 2))]
-    low, high = truth.min(axis=0) - 40, truth.max(axis=0) + 40
-    spurious = []
-    while len(spurious) < extra:
-        candidate = rng.uniform(low, high)
-        if np.min(np.linalg.norm(truth - candidate, axis=1)) > 10:
-            spurious.append(candidate)
-    points = np.concatenate(points + [np.reshape(spurious, (-1, 2))])
-    return points[rng.permutation(len(points))], truth, seen
-
-
-def assert_identified(found, truth, seen, tolerance):
-    """Every visible bead under its own name, nothing invented."""
-    np.testing.assert_array_equal(found.matched, seen)
-    np.testing.assert_allclose(found.uv[seen], truth[seen], atol=tolerance)
-    assert np.isnan(found.uv[~seen]).all()
-
-
-def symmetric_structure() -> Structure:
-    """The thesis structure made exactly four-fold symmetric about its axis."""
-    centre = np.array([17.5, 17.5])
-    top = [(17.5, 0.0), (35.0, 17.5), (0.0, 17.5), (17.5, 35.0)]
-    middle = [(35.0, 0.0), (0.0, 0.0), (35.0, 35.0), (0.0, 35.0)]
-    bottom = [(17.5, 3.5), (31.5, 17.5), (3.5, 17.5), (17.5, 31.5)]
-    assert np.allclose(np.mean(top, axis=0), centre)
-    points = [(x, y, z) for layer, z in ((top, 17.0), (middle, 0.0), (bottom, -46.5))
-              for x, y in layer]
-    return Structure(names=THESIS_STRUCTURE.names, points=np.array(points))
-
 
 # ---------------------------------------------------------------------------
 # static constellation
@@ -184,7 +111,7 @@ def test_count_static_frames_finds_the_end_of_the_calibration_sequence():
 def test_identifies_the_thesis_structure_from_random_cameras(seed, hidden, extra):
     rng = np.random.default_rng(seed)
     for _ in range(2):
-        camera = random_camera(rng, THESIS_STRUCTURE.points)
+        camera = structure_camera(rng, THESIS_STRUCTURE.points)
         points, truth, seen = observe(rng, camera, THESIS_STRUCTURE, noise=0.3,
                                       hidden=hidden, extra=extra)
         found = identify_control_points(points, THESIS_STRUCTURE)
@@ -199,7 +126,7 @@ def test_identifies_the_thesis_structure_from_random_cameras(seed, hidden, extra
 
 def test_exact_data_gives_the_true_camera():
     rng = np.random.default_rng(20)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     points, truth, seen = observe(rng, camera, THESIS_STRUCTURE, noise=0.0, extra=1)
     found = identify_control_points(points, THESIS_STRUCTURE)
     assert_identified(found, truth, seen, tolerance=1e-6)
@@ -218,7 +145,7 @@ def test_identifies_an_arbitrary_structure():
     structure = Structure(names=tuple(f"P{i}" for i in range(9)),
                           points=rng.uniform(-30, 30, (9, 3)))
     for _ in range(2):
-        camera = random_camera(rng, structure.points)
+        camera = structure_camera(rng, structure.points)
         points, truth, seen = observe(rng, camera, structure, noise=0.3, hidden=1, extra=2)
         found = identify_control_points(points, structure)
         assert found.names == structure.names
@@ -287,7 +214,7 @@ def test_fixed_points_settle_the_ambiguity():
 
 def test_fixed_points_place_missed_beads_and_hide_others():
     rng = np.random.default_rng(43)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     points, truth, seen = observe(rng, camera, THESIS_STRUCTURE, noise=0.2, hidden=2)
     missed = int(np.flatnonzero(~seen)[0])
     hide = int(np.flatnonzero(seen)[0])
@@ -315,7 +242,7 @@ def test_growth_offers_a_bead_the_fit_left_out():
     import tracker.identify.search as cp
 
     rng = np.random.default_rng(60)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     truth = project(camera, THESIS_STRUCTURE.points)
     xyz_n = (THESIS_STRUCTURE.points - THESIS_STRUCTURE.points.mean(axis=0)) / 20.0
     xyz_h = np.column_stack([xyz_n, np.ones(12)])
@@ -334,7 +261,7 @@ def test_growth_offers_a_bead_the_fit_left_out():
 
 def test_bad_input_is_refused_with_a_reason():
     rng = np.random.default_rng(50)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     points, _, _ = observe(rng, camera, THESIS_STRUCTURE)
     with pytest.raises(CalibrationError, match="only 5 bead candidates"):
         identify_control_points(points[:5], THESIS_STRUCTURE, camera_name="cam1")
@@ -358,7 +285,7 @@ def test_bad_input_is_refused_with_a_reason():
 def test_too_few_beads_for_a_check_is_refused_not_guessed():
     # 6 visible beads: one redundant equation, below the default min_matched = 7
     rng = np.random.default_rng(51)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     points, _, _ = observe(rng, camera, THESIS_STRUCTURE, noise=0.3, hidden=6)
     with pytest.raises(CalibrationError, match="only 6 of the structure's 12 beads"):
         identify_control_points(points, THESIS_STRUCTURE)
@@ -367,7 +294,7 @@ def test_too_few_beads_for_a_check_is_refused_not_guessed():
 def test_a_six_point_structure_can_be_identified():
     rng = np.random.default_rng(53)
     structure = Structure(names=tuple("ABCDEF"), points=rng.uniform(-30, 30, (6, 3)))
-    camera = random_camera(rng, structure.points)
+    camera = structure_camera(rng, structure.points)
     points, truth, seen = observe(rng, camera, structure, noise=0.0, extra=1)
     found = identify_control_points(points, structure)
     assert_identified(found, truth, seen, tolerance=1e-6)
@@ -377,7 +304,7 @@ def test_mirror_image_is_not_a_camera():
     # a mirrored image (u -> -u) fits a DLT of the mirrored structure exactly,
     # but only as a left-handed camera; the search must not offer it.
     rng = np.random.default_rng(52)
-    camera = random_camera(rng, THESIS_STRUCTURE.points)
+    camera = structure_camera(rng, THESIS_STRUCTURE.points)
     points, truth, seen = observe(rng, camera, THESIS_STRUCTURE, noise=0.0)
     mirrored = points * np.array([-1.0, 1.0])
     with pytest.raises(CalibrationError):
