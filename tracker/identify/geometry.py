@@ -1,29 +1,22 @@
-"""Batched geometry of the identification: DLT fits, projection, matching."""
+"""Geometry of the identification search: normalisation, subsets, gated matching.
+
+Owns the pieces the search repeats over thousands of candidate assignments
+of image points to structure points: the Hartley similarity, the structure's
+non-coplanar 4-tuples, well-spread image 4-subsets, gated (Hungarian)
+matching of projected structure points to image points, the *distinct*
+matches a first fit may trust, and the batched DLT of assignments (the math
+is :func:`solver.dlt_batch.fit_dlt_batch`). Arrays in normalised units
+unless a name ends in ``_px``.
+"""
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-
-#: A DLT needs at least this many matched control points (2 equations each).
-_MIN_DLT_POINTS = 6
-
-#: Relative size below which structure points are taken as coplanar: |det| of
-#: a normalised homogeneous 4-tuple (no affine camera from it), and the
-#: smallest/largest scatter singular value of a candidate's matched points.
-_COPLANAR_TOL = 0.05
-
-#: Hypotheses evaluated per numpy batch (bounds the (H, M, 2) arrays to a few MB).
-_BATCH = 20000
-
-
-# --------------------------------------------------------------------------
-# Identification: geometry helpers
-# --------------------------------------------------------------------------
+from solver.dlt_batch import COPLANAR_TOL, DLTBatch, fit_dlt_batch
 
 
 def _similarity(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -54,7 +47,7 @@ def _structure_tuples(xyz_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     det = np.linalg.det(homogeneous)
     # |det| / 6 is the tetrahedron's volume; compare with the volume of the
     # normalised point cloud's typical tetrahedron (edge ~ 2).
-    keep = np.abs(det) > _COPLANAR_TOL * 8.0 / np.sqrt(2.0)
+    keep = np.abs(det) > COPLANAR_TOL * 8.0 / np.sqrt(2.0)
     tuples = tuples[keep]
     inverse = np.linalg.inv(homogeneous[keep])
     return tuples, inverse
@@ -224,11 +217,9 @@ def _distinct(distance2: np.ndarray, assignment: np.ndarray) -> np.ndarray:
     return matched & (own < 0.25 * np.minimum(alt_image, alt_structure))
 
 
-def _fit_dlt_batch(
-    xyz_h: np.ndarray, uv_n: np.ndarray, assignment: np.ndarray,
-    use: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Batched DLT (equation (2)) on normalised coordinates, with deleted residuals.
+def _fit_assignments(xyz_h: np.ndarray, uv_n: np.ndarray, assignment: np.ndarray,
+                     use: np.ndarray | None = None) -> DLTBatch:
+    """One DLT per candidate assignment (:func:`solver.dlt_batch.fit_dlt_batch`).
 
     Parameters
     ----------
@@ -243,166 +234,8 @@ def _fit_dlt_batch(
 
     Returns
     -------
-    p : ndarray of shape (C, 3, 4)
-        Normalised projection matrices with ``p[2, 3] = 1``.
-    conditioned : ndarray of shape (C,), bool
-        False where fewer than 6 points are used or they are (nearly)
-        coplanar in space (smallest scatter eigenvalue below
-        ``_COPLANAR_TOL**2`` of the largest).
-    deleted2 : ndarray of shape (C, M)
-        Squared residual of each used point under the fit *without* it
-        (normalised units), NaN where not used.
-
-    Notes
-    -----
-    Per candidate and used point ``j`` the thesis's two rows, with the
-    unknowns ordered ``(A, B, C, D, H, J, K, L, E, F, G)``::
-
-        [X_j 1  0   0  -u_j X_j] p = u_j
-        [0   0  X_j 1  -v_j X_j] p = v_j
-
-    solved by batched normal equations ``(D^T D) p = D^T b`` (11 x 11).
-    Fixing the denominator's constant at 1 is well posed here because the
-    normalised origin is the structure's centroid, which lies in front of the
-    camera (denominator = its depth, far from 0); the winner is refitted by
-    :func:`solver.dlt.calibrate_dlt`. The deleted residual of point ``j``
-    comes from the hat matrix without refitting:
-    ``e_(j) = (I - H_jj)^-1 e_j``, ``H_jj = D_j (D^T D)^-1 D_j^T`` (2 x 2).
-    One wrong pair among nine pulls an ordinary fit until its own residual
-    looks like the others'; its deleted residual stays large.
+    DLTBatch
+        ``p`` (C, 3, 4) normalised, ``conditioned`` (C,), ``deleted2`` (C, M).
     """
-    c, m = assignment.shape
     use = assignment >= 0 if use is None else use & (assignment >= 0)
-    uv = uv_n[np.maximum(assignment, 0)]  # (C, M, 2)
-    weighted = xyz_h * use[..., None]
-    design = np.zeros((c, m, 2, 11))
-    design[:, :, 0, 0:4] = weighted
-    design[:, :, 1, 4:8] = weighted
-    design[:, :, 0, 8:11] = -uv[..., :1] * weighted[..., :3]
-    design[:, :, 1, 8:11] = -uv[..., 1:] * weighted[..., :3]
-    rhs = (uv * use[..., None]).reshape(c, 2 * m, 1)
-    flat = design.reshape(c, 2 * m, 11)
-    normal = np.swapaxes(flat, 1, 2) @ flat
-    # Conditioning: at least 6 used points, not coplanar in space (the
-    # structure side decides; a 3 x 3 scatter per candidate is cheap).
-    count = use.sum(axis=1)
-    mean = (xyz_h[:, :3] * use[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
-    centred = (xyz_h[None, :, :3] - mean[:, None]) * use[..., None]
-    spread = np.linalg.eigvalsh(np.swapaxes(centred, 1, 2) @ centred)
-    conditioned = (count >= _MIN_DLT_POINTS) & (spread[:, 0] > _COPLANAR_TOL**2 * spread[:, -1])
-    normal[~conditioned] = np.eye(11)
-    # A ridge of 1e-12 of the mean diagonal changes no real solution but keeps
-    # an exactly singular system (collinear image points) from raising.
-    ridge = 1e-12 * np.trace(normal, axis1=1, axis2=2) / 11.0
-    inverse = np.linalg.inv(normal + ridge[:, None, None] * np.eye(11))
-    solution = inverse @ (np.swapaxes(flat, 1, 2) @ rhs)  # (C, 11, 1)
-    p = np.concatenate([solution[..., 0], np.ones((c, 1))], axis=1).reshape(c, 3, 4)
-
-    error = (rhs - flat @ solution).reshape(c, m, 2)
-    lever = (flat @ inverse).reshape(c, m, 2, 11)
-    design = flat.reshape(c, m, 2, 11)
-    a = 1.0 - np.sum(lever[:, :, 0] * design[:, :, 0], axis=2)
-    b = -np.sum(lever[:, :, 0] * design[:, :, 1], axis=2)
-    d = 1.0 - np.sum(lever[:, :, 1] * design[:, :, 1], axis=2)
-    det = a * d - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        du = (d * error[..., 0] - b * error[..., 1]) / det
-        dv = (a * error[..., 1] - b * error[..., 0]) / det
-    deleted2 = du**2 + dv**2
-    redundant = conditioned & (use.sum(axis=1) > _MIN_DLT_POINTS)
-    usable = use & redundant[:, None] & (det > 1e-9)
-    return p, conditioned, np.where(usable, deleted2, np.nan)
-
-
-def _project_batch(p: np.ndarray, xyz_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Project (M, 4) homogeneous points through (C, 3, 4) cameras.
-
-    Returns
-    -------
-    uv : ndarray of shape (C, M, 2)
-        Normalised image coordinates (NaN where the depth is 0).
-    depth : ndarray of shape (C, M)
-        Third homogeneous coordinate.
-    """
-    h = np.einsum("cij,mj->cmi", p, xyz_h)
-    depth = h[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = h[..., :2] / depth[..., None]
-    return uv, depth
-
-
-def _right_handed(p: np.ndarray, depth: np.ndarray, matched: np.ndarray) -> np.ndarray:
-    """Cheirality: matched points in front of a right-handed camera.
-
-    A real camera ``P = K [R | t]`` (positive focal lengths, ``v`` down,
-    proper rotation) has ``det(P[:, :3]) * depth > 0`` for every point in
-    front of it, whatever the scale sign of ``P``. A DLT fitted to the mirror
-    image of the structure has the opposite sign.
-
-    Parameters
-    ----------
-    p : ndarray of shape (C, 3, 4)
-    depth : ndarray of shape (C, M)
-    matched : ndarray of shape (C, M), bool
-
-    Returns
-    -------
-    ndarray of shape (C,), bool
-    """
-    det = np.linalg.det(p[:, :, :3])
-    signed = det[:, None] * depth
-    return np.all((signed > 0) | ~matched, axis=1)
-
-
-def _describe_differences(
-    names: Sequence[str], winner: np.ndarray, other: np.ndarray
-) -> str:
-    """Say how assignment ``other`` relabels the winner's image points.
-
-    Parameters
-    ----------
-    names : sequence of str, length M
-    winner, other : ndarray of shape (M,), int
-        Image index per structure point, -1 unmatched.
-
-    Returns
-    -------
-    str
-        Cycles like ``"CP1<->CP3"`` or ``"CP1->CP2->CP3->CP1"`` (the image
-        point the winner calls CP1 is CP2 in ``other`` ...), open chains
-        ``"CP5->CP9"``, and ``"CP7's point unused"`` (``other`` leaves the
-        winner's CP7 point unassigned) / ``"CP7 on a spare point"`` (``other``
-        puts CP7 on a point the winner does not use).
-    """
-    label_other = {int(i): j for j, i in enumerate(other) if i >= 0}
-    relabel: dict[int, int] = {}
-    notes = []
-    for j, i in enumerate(winner):
-        if i < 0:
-            if other[j] >= 0 and int(other[j]) not in set(winner.tolist()):
-                notes.append(f"{names[j]} on a spare point")
-            continue
-        k = label_other.get(int(i))
-        if k is None:
-            notes.append(f"{names[j]}'s point unused")
-        elif k != j:
-            relabel[j] = k
-    parts = []
-    seen: set[int] = set()
-    starts = [j for j in relabel if j not in relabel.values()] + list(relabel)
-    for start in starts:
-        if start in seen:
-            continue
-        chain = [start]
-        seen.add(start)
-        while chain[-1] in relabel and relabel[chain[-1]] not in seen:
-            chain.append(relabel[chain[-1]])
-            seen.add(chain[-1])
-        closed = relabel.get(chain[-1]) == start
-        if closed and len(chain) == 2:
-            parts.append(f"{names[chain[0]]}<->{names[chain[1]]}")
-        else:
-            tail = [names[chain[0]]] if closed else (
-                [names[relabel[chain[-1]]]] if chain[-1] in relabel else [])
-            parts.append("->".join([names[j] for j in chain] + tail))
-    return ", ".join(parts + notes)
+    return fit_dlt_batch(xyz_h, uv_n[np.maximum(assignment, 0)], use)

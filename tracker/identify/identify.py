@@ -1,30 +1,30 @@
-"""Which image point is which control point: the decision."""
+"""Which image point is which control point: the entry point and its inputs.
+
+Owns :func:`identify_control_points`: the arguments checked, the image
+points worth searching chosen (:func:`_most_bead_like`), the corrections
+file's placed beads merged in (:func:`_prepare_fixed`), then either the
+calibration from six or more placed beads (:mod:`.placed`) or the search
+(:mod:`.hypotheses`, :mod:`.refine`) and the decision (:mod:`.decide`).
+"""
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from solver.dlt import DLTCamera, calibrate_dlt, project
+from solver.dlt import MIN_CONTROL_POINTS
 from solver.errors import CalibrationError, InputError
-from tracker.identify.geometry import _MIN_DLT_POINTS, _describe_differences, _similarity
-from tracker.identify.results import Candidate, Identification
+from tracker.identify.decide import _decide, _Rules
 from tracker.identify.placed import identify_from_placed
-from tracker.identify.search import (
-    _grow,
-    _hypotheses,
-    _leave_worst_out,
-    _prepare_fixed,
-    _refine,
-    _regional_hypotheses,
-    _score,
-)
+from tracker.identify.refine import _search
+from tracker.identify.results import Identification
 
-logger = logging.getLogger(__name__)
+#: A point whose bead-likeness is below this share of the m-th best point's
+#: is not searched (a bead seen in only half the frames keeps about half).
+_PRIORITY_SHARE = 0.4
 
 
 def identify_control_points(
@@ -146,7 +146,7 @@ def identify_control_points(
                                                                gate_px / 2.0)
     original = np.array([keep[i] if i >= 0 else -1 for i in original], dtype=np.intp)
     m = len(names)
-    if manual.sum() >= _MIN_DLT_POINTS:
+    if manual.sum() >= MIN_CONTROL_POINTS:
         n_detected = int((original >= 0).sum())
         placed_uv = np.full((m, 2), np.nan)
         placed_uv[manual] = points[n_detected + np.arange(manual.sum())]
@@ -156,10 +156,10 @@ def identify_control_points(
         index = np.asarray(found.image_index)
         return replace(found, image_index=np.where(index >= 0, original[np.maximum(index, 0)],
                                                    -1))
-    if len(points) < _MIN_DLT_POINTS:
+    if len(points) < MIN_CONTROL_POINTS:
         raise CalibrationError(
             f"{prefix}only {len(points)} bead candidates in the calibration frames, a DLT "
-            f"needs {_MIN_DLT_POINTS}; make the structure's beads visible or {hint}."
+            f"needs {MIN_CONTROL_POINTS}; make the structure's beads visible or {hint}."
         )
     singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     if singular[-1] <= 1e-6 * max(singular[0], 1e-300):
@@ -245,279 +245,66 @@ def _most_bead_like(img: np.ndarray, priority, fixed, m: int, max_points: int,
     return np.flatnonzero(keep)
 
 
-#: At most this many points are left out to judge an ambiguous identification
-#: (two beads merged with a poster's spots, say).
-_MAX_LEFT_OUT = 2
-
-#: A point is left out of a calibration settled by leaving points out when the
-#: others' fit leaves it farther off than this (px) and 5 x their typical residual.
-_LEFT_OUT_PX = 3.0
-
-#: A point whose bead-likeness is below this share of the m-th best point's
-#: is not searched (a bead seen in only half the frames keeps about half).
-_PRIORITY_SHARE = 0.4
-
-
-@dataclass(frozen=True, eq=False)
-class _Search:
-    """Refined assignments with their residuals, in normalised image units."""
-
-    xyz_h: np.ndarray  # (M, 4)
-    uv_n: np.ndarray  # (N, 2)
-    scale: float  # normalised units per px
-    assignment: np.ndarray  # (C, M) int
-    residual2: np.ndarray  # (C, M)
-    valid: np.ndarray  # (C,) bool
-
-
-def _search(xyz, points, allowed, forced, *, gate_px, n_subsets, keep_per_subset,
-            max_candidates, n_regions: int = 4) -> _Search:
-    """Hypotheses, refinement and growth (see the package docstring)."""
-    m = len(xyz)
-    centre_3d, scale_3d = _similarity(xyz)
-    xyz_n = (xyz - centre_3d) * scale_3d
-    xyz_h = np.column_stack([xyz_n, np.ones(m)])
-    centre_2d, scale_2d = _similarity(points)
-    uv_n = (points - centre_2d) * scale_2d
-    # Gate for the affine stage: perspective makes a 4-point affine camera
-    # miss the other points by a fraction of the constellation's size.
-    affine_gate_n = max(0.25, 2.0 * gate_px * scale_2d)
-    initial, trusted = _hypotheses(xyz_n, uv_n, allowed, forced, n_subsets=n_subsets,
-                                   keep_per_subset=keep_per_subset, gate_n=affine_gate_n)
-    if len(points) > m + 6:
-        # Clutter: also hypotheses from compact neighbourhoods of the image.
-        local, local_trusted, _ = _regional_hypotheses(
-            xyz_n, points, allowed, forced, gate_px=gate_px, region_size=m + 6,
-            n_regions=n_regions, n_subsets=max(8, n_subsets // 3),
-            keep_per_subset=max(20, keep_per_subset // 2))
-        initial, first = np.unique(np.concatenate([initial.reshape(-1, m), local]), axis=0,
-                                   return_index=True)
-        trusted = np.concatenate([trusted.reshape(-1, m), local_trusted])[first]
-    gate_n = gate_px * scale_2d
-    if len(initial) == 0:
-        empty = np.empty((0, m))
-        return _Search(xyz_h, uv_n, scale_2d, initial, empty, np.zeros(0, dtype=bool))
-    gates = [*np.geomspace(affine_gate_n, gate_n, 4), gate_n]
-    assignment, residual2, valid, _ = _refine(
-        xyz_h, uv_n, initial, trusted, allowed, forced, gates, max_candidates)
-    for _ in range(2):
-        gated = np.where(valid, np.minimum(residual2, gate_n**2).sum(axis=1), np.inf)
-        variants = _grow(xyz_h, uv_n, assignment, gated, allowed, 2 * affine_gate_n, top=8)
-        if len(variants) == 0:
-            break
-        grown = _refine(xyz_h, uv_n, variants, variants >= 0, allowed, forced,
-                        [gate_n, gate_n], max_candidates, robust=False)
-        assignment, first = np.unique(np.concatenate([assignment, grown[0]]), axis=0,
-                                      return_index=True)
-        residual2 = np.concatenate([residual2, grown[1]])[first]
-        valid = np.concatenate([valid, grown[2]])[first]
-    return _Search(xyz_h, uv_n, scale_2d, assignment, residual2, valid)
-
-
-@dataclass(frozen=True)
-class _Rules:
-    """The acceptance rule (see :func:`identify_control_points`)."""
-
-    max_rms_px: float
-    min_ratio: float
-    noise_floor_px: float
-    min_matched: int
-
-
-def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules,
-            gate_px: float, *, label: str, prefix: str, frame: int,
-            hint: str) -> Identification:
-    """Accept the best assignment, or refuse with what the user can do.
-
-    The plain rule first (the best conflicting assignment leaves at least
-    ``min_ratio`` times the winner's RMS). When only the ratio fails, the
-    same rule on every candidate refitted without its worst point, then its
-    two worst (:func:`_leave_worst_out`): a bead or two detected a few pixels
-    off then no longer bring the true assignment close to a rotated one.
-    Points the accepted camera leaves far off are then left out of the
-    calibration (:func:`_without_far_points`).
-    """
-    m = len(names)
-    scored = _score(search.assignment, search.residual2 / search.scale**2, search.valid,
-                    gate_px)
-    plain = _verdict(scored, search.assignment, xyz, points, rules)
-    chosen, n_left_out = plain, 0
-    for n_drop in range(1, _MAX_LEFT_OUT + 1):
-        if chosen.problem != "ambiguous":
-            break
-        robust = _robust_verdict(search, xyz, points, manual, rules, gate_px, n_drop)
-        if robust is not None and robust.problem == "":
-            chosen, n_left_out = robust, n_drop
-    logger.info(
-        "%sframe %d: %d of %d control points matched, RMS %.3g px, runner-up %.3g px "
-        "(%d refined candidates)%s", prefix, frame, chosen.n_matched, m, chosen.camera.rms,
-        chosen.runner_up_rms, len(search.assignment),
-        f" after leaving {n_left_out} point(s) out" if n_left_out else "")
-    if chosen.problem:
-        raise _refusal(plain, search.assignment, names, manual, rules, label=label,
-                       prefix=prefix, frame=frame, hint=hint)
-    winner = search.assignment[chosen.best].copy()
-    uv = chosen.uv.copy()
-    camera = chosen.camera
-    if chosen is not plain:
-        winner, uv, camera = _without_far_points(winner, uv, camera, xyz, manual, names, prefix)
-    candidates = tuple(
-        Candidate(
-            assignment=tuple(int(original[i]) if i >= 0 else -1 for i in search.assignment[c]),
-            rms=float(chosen.footing[c]),
-            fit_rms=float(scored.fit_rms[c]),
-            n_matched=int(scored.n_matched[c]),
-            differences="" if c == chosen.best else _describe_differences(
-                names, search.assignment[chosen.best], search.assignment[c]),
-        )
-        for c in [chosen.best, *chosen.rivals[:4]]
-    )
-    image_index = np.where(winner >= 0, original[np.maximum(winner, 0)], -1)
-    return Identification(
-        names=tuple(names), uv=uv, camera=camera, rms=camera.rms,
-        runner_up_rms=chosen.runner_up_rms, matched=winner >= 0,
-        manual=manual & (winner >= 0), image_index=np.where(manual, -1, image_index),
-        candidates=candidates,
-    )
-
-
-@dataclass(frozen=True, eq=False)
-class _Verdict:
-    """One reading of the ranked candidates: the winner and what is wrong with it."""
-
-    best: int  # index into the search's candidates
-    rivals: np.ndarray  # (R,) conflicting candidates, best first
-    footing: np.ndarray  # (C,) px, on the winner's footing
-    n_matched: int
-    uv: np.ndarray  # (M, 2) the winner's image points, px
-    camera: DLTCamera  # fitted to all of them
-    rms: float  # the figure the ratio test uses, px
-    runner_up_rms: float
-    problem: str  # "", "few", "rms" or "ambiguous"
-
-
-def _without_far_points(winner, uv, camera, xyz, manual, names, prefix):
-    """Leave out of the calibration, one at a time, points far off the others' fit.
-
-    Used when an identification was settled by leaving points out: those the
-    camera fitted to the others leaves more than ``_LEFT_OUT_PX`` and 5 times
-    their typical (root median square) residual off (at most
-    ``_MAX_LEFT_OUT``, never a placed one) are detections of something else
-    (a bead merged with a poster's spot), not the bead.
-    """
-    winner, uv = winner.copy(), uv.copy()
-    for _ in range(_MAX_LEFT_OUT):
-        residual = np.where(manual, np.nan, camera.residuals)
-        if not np.isfinite(residual).any():
-            break
-        j = int(np.nanargmax(residual))
-        without = uv.copy()
-        without[j] = np.nan
-        others = calibrate_dlt(xyz, without)
-        off = float(np.linalg.norm(project(others, xyz[j:j + 1])[0] - uv[j]))
-        # the others' typical residual, robust to a second point off
-        typical = float(np.sqrt(np.nanmedian(others.residuals**2)))
-        if off <= max(_LEFT_OUT_PX, 5.0 * typical):
-            break
-        logger.warning("%s%s left out of the calibration: %.1f px off the other beads' fit",
-                       prefix, names[j], off)
-        winner[j] = -1
-        uv, camera = without, others
-    return winner, uv, camera
-
-
-def _verdict(scored, assignment, xyz, points, rules: _Rules, *, index=None, rms=None,
-             spare: int = 0) -> _Verdict:
-    """Apply the acceptance rule to ``scored`` (see :func:`_decide`).
-
-    ``index`` maps ``scored``'s candidates to ``assignment``'s rows; ``rms``
-    replaces the winner's plain RMS and ``spare`` points are not counted
-    toward ``min_matched`` (the robust reading, one point left out).
-    """
-    index = np.arange(len(assignment)) if index is None else index
-    best, rivals = int(index[scored.best]), index[scored.rivals]
-    footing = np.full(len(assignment), np.inf)
-    footing[index] = scored.footing
-    winner = assignment[best]
-    n_w = int(scored.n_matched[scored.best])
-    # A rival matching nothing leaves exactly the gate on the winner's footing,
-    # which bounds every rival's figure; it stands in when none was found.
-    runner_up_rms = float(footing[rivals[0]]) if len(rivals) else scored.gate
-    uv = np.full((len(xyz), 2), np.nan)
-    uv[winner >= 0] = points[winner[winner >= 0]]
-    camera = calibrate_dlt(xyz, uv)
-    rms = camera.rms if rms is None else rms
-    problem = ""
-    if n_w - spare < max(rules.min_matched, _MIN_DLT_POINTS):
-        problem = "few"
-    elif rms > rules.max_rms_px:
-        problem = "rms"
-    elif len(rivals) and runner_up_rms < rules.min_ratio * max(rms, rules.noise_floor_px):
-        problem = "ambiguous"
-    return _Verdict(best, rivals, footing, n_w, uv, camera, rms, runner_up_rms, problem)
-
-
-def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules, gate_px: float,
-                    n_drop: int, top: int = 100) -> _Verdict | None:
-    """The acceptance rule on the best candidates refitted without their worst points.
-
-    Points placed by hand (``manual``, (M,) bool) are never left out.
+def _prepare_fixed(
+    names: tuple[str, ...],
+    image_points: np.ndarray,
+    fixed: Mapping[str, tuple[float, float]] | None,
+    snap_px: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Merge manual correspondences into the image points.
 
     Returns
     -------
-    _Verdict or None
-        None when no candidate has ``n_drop`` points to spare.
+    points : ndarray of shape (N', 2)
+        Image points with detections within ``snap_px`` of a manual point
+        removed and the manual points appended.
+    original : ndarray of shape (N',), int
+        Index into the caller's ``image_points``, -1 for manual points.
+    allowed : ndarray of shape (M, N'), bool
+        Which structure point may take which image point.
+    manual : ndarray of shape (M,), bool
+        Structure points placed by hand.
+    hidden : ndarray of shape (M,), bool
+        Structure points declared not visible (NaN in ``fixed``).
     """
-    cost = np.where(search.valid, np.minimum(search.residual2, (gate_px * search.scale) ** 2)
-                    .sum(axis=1), np.inf)
-    index = np.argsort(cost, kind="stable")[:top]
-    index = index[np.isfinite(cost[index])]
-    assignment = search.assignment[index]
-    refit, dropped, residual2 = _leave_worst_out(search.xyz_h, search.uv_n, assignment,
-                                                 gate_px * search.scale, protected=manual,
-                                                 n_drop=n_drop)
-    if not np.isfinite(refit).any():
-        return None
-    residual_px2 = residual2 / search.scale**2
-    counted = residual_px2.copy()
-    rows, k = np.nonzero(dropped >= 0)
-    counted[rows, dropped[rows, k]] = 0.0
-    scored_r = _score(assignment, counted, np.isfinite(refit), gate_px)
-    n_w = int(scored_r.n_matched[scored_r.best])
-    # Put every footing on the winner's n_w - n_drop points that were fitted.
-    scored_r = replace(scored_r, footing=scored_r.footing * np.sqrt(
-        n_w / max(n_w - n_drop, 1)))
-    winner = scored_r.best
-    return _verdict(scored_r, search.assignment, xyz, points, rules, index=index,
-                    rms=float(scored_r.footing[winner]), spare=n_drop)
-
-
-def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, label: str,
-             prefix: str, frame: int, hint: str) -> CalibrationError:
-    """The one-line error for a refused identification, saying what to add."""
     m = len(names)
-    winner = assignment[verdict.best]
-    if verdict.problem == "few":
-        return CalibrationError(
-            f"{prefix}only {verdict.n_matched} of the structure's {m} beads were found in "
-            f"the calibration frames (at least {rules.min_matched} are needed to check "
-            f"which is which); make more beads visible or {hint}."
-        )
-    if verdict.problem == "rms":
-        return CalibrationError(
-            f"{prefix}the best assignment of the beads in frame {frame} leaves "
-            f"{verdict.rms:.2f} px RMS (limit {rules.max_rms_px:g} px): a bead merged with "
-            f"another spot, or clutter taken for beads; {hint}."
-        )
-    rival = assignment[verdict.rivals[0]]
-    disputed = [j for j in range(m) if winner[j] >= 0 and not manual[j]
-                and rival[j] != winner[j]]
-    rows = "; ".join(
-        f"'{label},{frame},{names[j]},{verdict.uv[j, 0]:.2f},{verdict.uv[j, 1]:.2f}'"
-        for j in (disputed or list(np.flatnonzero(winner >= 0)))[:2])
-    return CalibrationError(
-        f"{prefix}control points ambiguous in frame {frame}: best assignment "
-        f"{verdict.rms:.2f} px RMS, next {verdict.runner_up_rms:.2f} px "
-        f"({_describe_differences(names, winner, rival)}); add rows such as {rows} (each "
-        f"the point's true name and position) to the corrections file to settle it."
-    )
+    manual = np.zeros(m, dtype=bool)
+    hidden = np.zeros(m, dtype=bool)
+    manual_uv = np.full((m, 2), np.nan)
+    for name, value in (fixed or {}).items():
+        if name not in names:
+            raise InputError(
+                f"identify_control_points: fixed point {name!r} is not in the "
+                f"structure ({', '.join(names)}); fix the corrections file's target name."
+            )
+        try:
+            uv = np.asarray(value, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            uv = np.empty(0)
+        if uv.shape != (2,):
+            raise InputError(
+                f"identify_control_points: fixed point {name!r} must be (u, v), got {value!r}."
+            )
+        j = names.index(name)
+        if np.isnan(uv).all():
+            hidden[j] = True
+        elif np.isfinite(uv).all():
+            manual[j] = True
+            manual_uv[j] = uv
+        else:
+            raise InputError(
+                f"identify_control_points: fixed point {name!r} has a half-empty or "
+                f"infinite position {value!r}; give both u and v, or neither."
+            )
+    keep = np.ones(len(image_points), dtype=bool)
+    if manual.any() and len(image_points):
+        distance, _ = cKDTree(manual_uv[manual]).query(image_points, k=1)
+        keep = distance > snap_px
+    points = np.concatenate([image_points[keep], manual_uv[manual]])
+    original = np.concatenate([np.flatnonzero(keep), np.full(manual.sum(), -1)])
+    n_detected = int(keep.sum())
+    allowed = np.ones((m, len(points)), dtype=bool)
+    allowed[manual | hidden] = False
+    allowed[:, n_detected:] = False
+    allowed[np.flatnonzero(manual), n_detected + np.arange(manual.sum())] = True
+    return points, original.astype(np.intp), allowed, manual, hidden

@@ -13,9 +13,8 @@ import logging
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from solver.dlt import calibrate_dlt, project
+from solver.dlt import MIN_CONTROL_POINTS, calibrate_dlt, project
 from solver.errors import CalibrationError
-from tracker.identify.geometry import _MIN_DLT_POINTS
 from tracker.identify.results import Candidate, Identification
 
 logger = logging.getLogger(__name__)
@@ -109,7 +108,7 @@ def identify_from_placed(
             f"{label}: the {int(manual.sum())} control points placed in the corrections file "
             f"give no camera ({error}); place beads on more than one level of the structure."
         ) from None
-    if manual.sum() > _MIN_DLT_POINTS and camera.rms > max_rms_px:
+    if manual.sum() > MIN_CONTROL_POINTS and camera.rms > max_rms_px:
         worst = int(np.nanargmax(camera.residuals))
         raise CalibrationError(
             f"{label}: the control points placed in the corrections file disagree: "

@@ -228,7 +228,7 @@ def test_fixed_points_place_missed_beads_and_hide_others():
 
 
 def test_differences_are_described_as_cycles():
-    from tracker.identify.geometry import _describe_differences
+    from tracker.identify.decide import _describe_differences
 
     names = ("A", "B", "C", "D", "E")
     winner = np.array([0, 1, 2, 3, -1])
@@ -239,7 +239,7 @@ def test_differences_are_described_as_cycles():
 
 
 def test_growth_offers_a_bead_the_fit_left_out():
-    import tracker.identify.search as cp
+    import tracker.identify.refine as cp
 
     rng = np.random.default_rng(60)
     camera = structure_camera(rng, THESIS_STRUCTURE.points)
