@@ -6,73 +6,82 @@ top-left pixel at (0, 0)); object coordinates are in the calibration
 structure's frame and unit (cm for the default structure).
 """
 
-import importlib
+# DLT, eq. (1)-(2), one camera and a batch of candidate cameras
+from solver.dlt import DLTCamera, calibrate_dlt, project
+from solver.dlt_batch import DLTBatch, fit_dlt_batch, project_batch, right_handed
+# lens distortion
+from solver.lens import LensDistortion
+from solver.distortion import LensFit, calibrate_distorted, fit_lens
+# epipolar geometry of two DLT cameras
+from solver.epipolar import distance_to_line, epipolar_line, fundamental_matrix
+# errors
+from solver.errors import CalibrationError, Cine3dError, GeometryError, InputError
+# intersection, eq. (5), and its uncertainty
+from solver.intersection import Intersection, intersect
+from solver.uncertainty import propagate_pixel_noise
+# rays: outliers and pixel noise
+from solver.rays import calibration_noise, detection_noise, outlier_rays
+# calibration structure, Tables 1-3
+from solver.structure import THESIS_STRUCTURE, Structure, structure_axes, structure_frame
+# validation, section VI
+from solver.validation import (
+    LeaveOutResult,
+    LeaveOutSummary,
+    VectorMagnitudeResult,
+    leave_out_combinations,
+    leave_out_validation,
+    radius_of_error,
+    vector_magnitude_test,
+)
+# time matching (TMAT01)
+from solver.timematch import common_time_base, time_match
+# filtering
+from solver.filtering import butterworth_filter, residual_analysis, residual_analysis_cutoff
+# joint coordinate analysis, section V
+from solver.jca import AnkleAngles, JCAParams, ankle_angles
 
-#: Public name → the module that defines it. Imported on first use (PEP 562), so
-#: a process that needs one module (a camera's worker) does not pay for all.
-_EXPORTS = {
-    # DLT, eq. (1)-(2)
-    "DLTCamera": "solver.dlt",
-    "calibrate_dlt": "solver.dlt",
-    "project": "solver.dlt",
-    # lens distortion
-    "LensDistortion": "solver.lens",
-    "LensFit": "solver.distortion",
-    "calibrate_distorted": "solver.distortion",
-    "fit_lens": "solver.distortion",
-    # epipolar geometry of two DLT cameras
-    "distance_to_line": "solver.epipolar",
-    "epipolar_line": "solver.epipolar",
-    "fundamental_matrix": "solver.epipolar",
-    # errors
-    "CalibrationError": "solver.errors",
-    "Cine3dError": "solver.errors",
-    "GeometryError": "solver.errors",
-    "InputError": "solver.errors",
-    # intersection, eq. (5)
-    "Intersection": "solver.intersection",
-    "intersect": "solver.intersection",
-    "propagate_pixel_noise": "solver.intersection",
-    # rays: outliers and pixel noise
-    "calibration_noise": "solver.rays",
-    "detection_noise": "solver.rays",
-    "outlier_rays": "solver.rays",
-    # calibration structure, Tables 1-3
-    "THESIS_STRUCTURE": "solver.structure",
-    "Structure": "solver.structure",
-    "structure_axes": "solver.structure",
-    "structure_frame": "solver.structure",
-    # validation, section VI
-    "LeaveOutResult": "solver.validation",
-    "LeaveOutSummary": "solver.validation",
-    "VectorMagnitudeResult": "solver.validation",
-    "leave_out_combinations": "solver.validation",
-    "leave_out_validation": "solver.validation",
-    "radius_of_error": "solver.validation",
-    "vector_magnitude_test": "solver.validation",
-    # time matching (TMAT01)
-    "common_time_base": "solver.timematch",
-    "time_match": "solver.timematch",
-    # filtering
-    "butterworth_filter": "solver.filtering",
-    "residual_analysis": "solver.filtering",
-    "residual_analysis_cutoff": "solver.filtering",
-    # joint coordinate analysis, section V
-    "AnkleAngles": "solver.jca",
-    "JCAParams": "solver.jca",
-    "ankle_angles": "solver.jca",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__all__ = [
+    "AnkleAngles",
+    "CalibrationError",
+    "Cine3dError",
+    "DLTBatch",
+    "DLTCamera",
+    "GeometryError",
+    "InputError",
+    "Intersection",
+    "JCAParams",
+    "LeaveOutResult",
+    "LeaveOutSummary",
+    "LensDistortion",
+    "LensFit",
+    "Structure",
+    "THESIS_STRUCTURE",
+    "VectorMagnitudeResult",
+    "ankle_angles",
+    "butterworth_filter",
+    "calibrate_distorted",
+    "calibrate_dlt",
+    "calibration_noise",
+    "common_time_base",
+    "detection_noise",
+    "distance_to_line",
+    "epipolar_line",
+    "fit_dlt_batch",
+    "fit_lens",
+    "fundamental_matrix",
+    "intersect",
+    "leave_out_combinations",
+    "leave_out_validation",
+    "outlier_rays",
+    "project",
+    "project_batch",
+    "propagate_pixel_noise",
+    "radius_of_error",
+    "residual_analysis",
+    "residual_analysis_cutoff",
+    "right_handed",
+    "structure_axes",
+    "structure_frame",
+    "time_match",
+    "vector_magnitude_test",
+]

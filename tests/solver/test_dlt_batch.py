@@ -68,9 +68,11 @@ def test_each_item_of_a_batch_is_the_camera_calibrate_dlt_finds(seed, n_items, n
         seen = np.where(use[item][:, None], uv[item], np.nan)
         single = calibrate_dlt(xyz, seen)
         batched = to_pixels(p[item], t3, t2)
-        np.testing.assert_allclose(project(batched, fresh), project(single, fresh), atol=1e-6)
+        # 1e-4 px: the normal equations square the condition number of a
+        # 6-point fit; a wrong camera is off by pixels
+        np.testing.assert_allclose(project(batched, fresh), project(single, fresh), atol=1e-4)
         np.testing.assert_allclose(project(batched, xyz)[use[item]], uv[item][use[item]],
-                                   atol=1e-6)
+                                   atol=1e-4)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)

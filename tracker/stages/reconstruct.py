@@ -24,7 +24,7 @@ Decisions (see ``docs/decisions.md``):
   that disagrees with the others beyond that noise is dropped for that
   sample (:func:`solver.rays.outlier_rays`); two cameras are intersected as
   they are. Each sample's standard error is that noise propagated through
-  the intersection of the rays used (:func:`solver.intersection.propagate_pixel_noise`).
+  the intersection of the rays used (:func:`solver.uncertainty.propagate_pixel_noise`).
 """
 
 from __future__ import annotations
@@ -37,9 +37,10 @@ import numpy as np
 
 from solver.dlt import DLTCamera
 from solver.filtering import butterworth_filter, residual_analysis
-from solver.intersection import intersect, propagate_pixel_noise
+from solver.intersection import intersect
 from solver.rays import calibration_noise, detection_noise
 from solver.timematch import common_time_base, time_match
+from solver.uncertainty import propagate_pixel_noise
 from tracker.artefacts import Points3D, Tracks2D
 
 log = logging.getLogger(__name__)
