@@ -26,7 +26,6 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from solver.dlt import DLTCamera, calibrate_dlt, project
 from solver.errors import CalibrationError, InputError
@@ -111,6 +110,8 @@ def _residuals(params, terms, xyz, uv):
 
 def _fit(xyz, uv, terms, start: DLTCamera):
     """Least-squares camera with ``terms``, from ``start``; raises CalibrationError if undetermined."""
+    from scipy.optimize import least_squares  # imported when fitting: import solver stays cheap
+
     params = np.concatenate([start.coefficients, np.zeros(len(terms))])
     result = least_squares(_residuals, params, method="lm", x_scale="jac", args=(terms, xyz, uv))
     if not (result.success and np.isfinite(result.x).all() and np.isfinite(result.fun).all()):

@@ -36,7 +36,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from solver.errors import InputError
 
@@ -140,6 +139,8 @@ def butterworth_filter(
         If `data` is not 1-D or 2-D or contains inf, or `rate_hz`, `cutoff_hz`
         or `order` is out of range (the message gives the allowed range).
     """
+    from scipy.signal import sosfiltfilt  # imported when filtering: import solver stays cheap
+
     values = np.asarray(data, dtype=float)
     if values.ndim not in (1, 2):
         raise InputError(f"butterworth_filter: data must have shape (T,) or (T, K), got {values.shape}")
@@ -196,6 +197,8 @@ def _design(rate_hz: float, cutoff_hz: float, order: int, correction: bool, wher
 @functools.lru_cache(maxsize=1024)
 def _butter_sos(order: int, normalised_cutoff: float) -> np.ndarray:
     """The Butterworth low-pass SOS (designs repeat in residual analysis: cached, read-only)."""
+    from scipy.signal import butter
+
     sos = butter(order, normalised_cutoff, btype="low", output="sos")
     sos.setflags(write=False)
     return sos

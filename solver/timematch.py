@@ -34,7 +34,6 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from solver.errors import InputError
 
@@ -300,6 +299,8 @@ def _overwrite_with_splines(
     out : ndarray of shape (T, K)
         Linear result, overwritten inside runs of at least :data:`MIN_CUBIC_RUN`.
     """
+    from scipy.interpolate import CubicSpline  # imported when splining: import solver stays cheap
+
     breaks = np.flatnonzero(np.diff(obs_times) > max_gap) + 1
     starts = np.concatenate(([0], breaks))
     stops = np.concatenate((breaks, [obs_times.shape[0]]))
