@@ -96,7 +96,7 @@ def identify_control_points(
         sparsest surroundings); placed points are always kept.
     priority : array_like of shape (N,), optional
         How bead-like each image point is (larger is more; e.g. from
-        :func:`tracker.identify.bead_candidates`); used only to drop
+        :func:`tracker.identify.bead_likeness`); used only to drop
         points beyond ``max_points``.
 
     Returns
@@ -118,13 +118,13 @@ def identify_control_points(
     With six or more points placed in ``fixed`` no search is made: the
     placed points calibrate the camera and detections join where it
     projects their bead within ``gate_px / 2`` (:mod:`.placed`). Otherwise
-    the search and the decision rule are described in the package docstring
-    and, with measured success rates, in ``docs/control-points.md``; with
-    more than ``M + 6`` image points the hypotheses come from compact
-    neighbourhoods of the image (clutter spread over a room cannot spoil
-    them). Time is
-    about 0.35 s for the 12-point thesis structure on one unloaded core and
-    grows as ``M (M-1) (M-2) (M-3)`` with the number of structure points.
+    hypotheses (:mod:`.hypotheses`) are refined (:mod:`.refine`) and judged
+    (:mod:`.decide`), as ``docs/control-points.md`` describes with the
+    measured success rates; with more than ``M + 6`` image points the
+    hypotheses also come from compact neighbourhoods of the image (clutter
+    spread over a room cannot spoil them). Time grows as
+    ``M (M-1) (M-2) (M-3)`` with the number of structure points (figures in
+    ``docs/control-points.md``).
 
     Examples
     --------

@@ -221,7 +221,7 @@ class _Search:
 
 def _search(xyz, points, allowed, forced, *, gate_px, n_subsets, keep_per_subset,
             max_candidates, n_regions: int = 4) -> _Search:
-    """Hypotheses, refinement and growth (see the package docstring)."""
+    """Hypotheses, refinement and growth (``docs/control-points.md``, steps 1-2)."""
     m = len(xyz)
     centre_3d, scale_3d = _similarity(xyz)
     xyz_n = (xyz - centre_3d) * scale_3d

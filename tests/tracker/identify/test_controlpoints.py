@@ -161,33 +161,54 @@ _AXIS_CENTRE = (17.5, 17.5, 235.0)
 _AXIS_TARGET = (17.5, 17.5, -15.0)
 
 
-def axis_camera(f_px=2500.0, roll_deg=17.0) -> DLTCamera:
-    return dlt_from_matrix(camera_matrix(_AXIS_CENTRE, _AXIS_TARGET, f_px, (640.0, 512.0),
+def axis_camera(f_px=2500.0, roll_deg=17.0, tilt_cm=(0.0, 0.0)) -> DLTCamera:
+    """Looking down the structure's symmetry axis, its centre moved by ``tilt_cm`` (x, y)."""
+    centre = np.add(_AXIS_CENTRE, [tilt_cm[0], tilt_cm[1], 0.0])
+    return dlt_from_matrix(camera_matrix(centre, _AXIS_TARGET, f_px, (640.0, 512.0),
                                          up=(0.0, 1.0, 0.0), roll_deg=roll_deg))
 
 
+#: Views down the axis: principal distance px, pixel noise px. The structure's
+#: departure from four-fold symmetry is worth ~0.33 cm RMS: ~3.3 px at 10 px/cm
+#: (f = 2500 px), ~1.1 px at 3.2 px/cm (800 px); at 800 px with 1.5 px noise the
+#: best assignment is sometimes a rotation (that view's draw gives one), which
+#: only the margin over the runner-up refuses.
+_AXIS_VIEWS = ((2500.0, 0.0), (2500.0, 1.0), (1500.0, 0.5), (800.0, 1.5), (800.0, 0.3))
+
+#: A search smaller than the default: it meets fewer rivals, the harder case for
+#: the decision rule, and keeps five views near a second.
+_SMALL_SEARCH = dict(n_subsets=12, keep_per_subset=20, max_candidates=60)
+
+
 def test_down_the_symmetry_axis_never_accepts_a_wrong_assignment():
-    # The structure's departure from four-fold symmetry is worth ~0.33 cm
-    # RMS: ~3.3 px at 10 px/cm (f = 2500 px), ~1.1 px at 3.2 px/cm (800 px).
-    rng = np.random.default_rng(40)
-    outcomes = []
-    for f_px, noise in ((2500.0, 0.0), (2500.0, 0.5), (800.0, 1.0)):
-        points, truth, seen = observe(rng, axis_camera(f_px), THESIS_STRUCTURE, noise=noise)
+    # Whatever the draw (roll, a tilt of up to 3 cm in 250, the noise), an
+    # accepted identification names right every bead it names (at high noise
+    # a high-leverage bead may be left out of the calibration, never
+    # misnamed); otherwise it is refused with the candidates and a row to
+    # paste. Exact data on a large image must be settled with all 12 (else a
+    # rule that refuses everything would pass).
+    accepted = []
+    for seed, (f_px, noise) in enumerate(_AXIS_VIEWS):
+        rng = np.random.default_rng(400 + seed)
+        camera = axis_camera(f_px, roll_deg=rng.uniform(-180.0, 180.0),
+                             tilt_cm=rng.uniform(-3.0, 3.0, 2))
+        points, truth, seen = observe(rng, camera, THESIS_STRUCTURE, noise=noise)
         try:
-            found = identify_control_points(points, THESIS_STRUCTURE, camera_name="cam2")
+            found = identify_control_points(points, THESIS_STRUCTURE, camera_name="cam2",
+                                            **_SMALL_SEARCH)
         except CalibrationError as error:
             message = str(error)
             assert message.startswith("cam2: control points ambiguous")
             assert "next" in message and "corrections file" in message
             assert "->" in message  # names how the candidates differ
             assert "'cam2,0,CP" in message  # a row the user can paste
-            outcomes.append("refused")
-        else:
-            assert_identified(found, truth, seen, tolerance=4 * noise + 1e-6)
-            outcomes.append("correct")
-    # exact data settles even the nearly symmetric structure; heavy noise on a
-    # small image cannot, and must be refused
-    assert outcomes == ["correct", "correct", "refused"]
+            continue
+        named = found.matched
+        assert found.matched.sum() >= 7
+        np.testing.assert_allclose(found.uv[named], truth[named], atol=4 * noise + 1e-6)
+        assert np.isnan(found.uv[~named]).all()
+        accepted.append((f_px, noise, int(named.sum())))
+    assert (2500.0, 0.0, 12) in accepted
 
 
 def test_perfectly_symmetric_structure_is_refused_with_the_candidates():
