@@ -174,8 +174,10 @@ def test_a_second_batch_skips_what_is_done_and_runs_what_has_no_record(pool_batc
 
 
 def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(trials, singles, tmp_path):
-    """walk1 (its own JCA file) and the broken trial on a LocalCluster of one worker."""
-    pytest.importorskip("distributed")
+    """walk1 (its own JCA file) and the broken trial on a LocalCluster of one worker.
+
+    dask[distributed] is in the ``test`` extra: without it this fails rather than skips.
+    """
     root = _some_trials(trials, tmp_path / "trials", ("broken", "walk1"))
     children = {p.pid for p in psutil.Process().children(recursive=True)}
     out = tmp_path / "out"
