@@ -49,6 +49,11 @@ _SINGULAR_TOL = 1e-9
 _DENOMINATOR_TOL = 1e-12
 
 
+def _is_lens(lens) -> bool:
+    """A lens model: ``distort`` and ``undistort`` of pixel arrays (solver.lens, solver.board_lens)."""
+    return callable(getattr(lens, "distort", None)) and callable(getattr(lens, "undistort", None))
+
+
 def _readonly(array: np.ndarray) -> np.ndarray:
     """Return a read-only float64 copy of ``array``."""
     out = np.array(array, dtype=np.float64, copy=True)
@@ -79,9 +84,9 @@ class DLTCamera:
         noise, the 6-point calibrations below 2.5e-3 extrapolated to unknown
         points with errors of 1-770 cm, those above 0.14 below 1 cm
         (docs/solver.md).
-    distortion : LensDistortion or None, optional
+    distortion : LensDistortion, BoardLens or None, optional
         The lens between the DLT's ideal pixels and the observed ones
-        (:mod:`solver.lens`); None (the thesis's camera): observed = ideal.
+        (:mod:`solver.lens`, :mod:`solver.board_lens`); None (the thesis's camera): observed = ideal.
         :func:`project` applies it, :func:`solver.intersection.intersect`
         removes it from the measured pixels first.
 
@@ -117,9 +122,9 @@ class DLTCamera:
         object.__setattr__(self, "coefficients", _readonly(coefficients))
         object.__setattr__(self, "residuals", _readonly(residuals))
         object.__setattr__(self, "conditioning", float(self.conditioning))
-        if self.distortion is not None and not isinstance(self.distortion, LensDistortion):
+        if self.distortion is not None and not _is_lens(self.distortion):
             raise InputError(
-                f"DLTCamera: distortion must be a LensDistortion or None, got "
+                f"DLTCamera: distortion must be a LensDistortion, a BoardLens or None, got "
                 f"{type(self.distortion).__name__}."
             )
 

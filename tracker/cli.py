@@ -5,6 +5,7 @@
     cine3d demo [--out DIR] [--size full|small] [--scene standard|realistic] [--seed N]
     cine3d review DIR [--port N] [--no-browser] [--corrections FILE]
     cine3d batch TRIALS_DIR --out OUT_DIR [--scheduler local|ADDRESS] [--workers N] [process options]
+    cine3d lens VIDEO --board SPEC --out LENS.json [--model pinhole|fisheye]
     cine3d --version
 
 A user's mistake (a :class:`~solver.errors.Cine3dError`) prints one line
@@ -29,7 +30,8 @@ log = logging.getLogger("cine3d")
 
 # Options of ``process`` that make no sense for a whole batch: each trial
 # has its own videos and output folder, and the batch decides the workers.
-_NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "quiet", "verbose", "debug"}
+_NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "quiet", "verbose", "debug",
+                  "lens"}  # a lens file belongs to one camera of one trial
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -81,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     process.add_argument("--targets", type=int, metavar="N",
                          help="the number of markers filmed (default: the corrections file's first-frame rows, "
                               "else decided from the videos)")
+    process.add_argument("--lens", action="append", metavar="CAMERA=LENS.json",
+                         help="a camera's lens measured by cine3d lens (repeat per camera; see docs/lens.md)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")
@@ -112,7 +116,21 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the corrections file to write (default: the run's own, else DIR/corrections.csv)")
     _common(review)
     _batch_parser(commands, process)
+    _lens_parser(commands)
     return parser
+
+
+def _lens_parser(commands) -> None:
+    """``cine3d lens``: one camera's lens from a board video (docs/lens.md)."""
+    lens = commands.add_parser("lens", help="one camera's lens from a video of a board waved in front of it")
+    lens.add_argument("video", type=Path, metavar="VIDEO", help="the board video, filmed at the recording size")
+    lens.add_argument("--board", required=True, metavar="SPEC",
+                      help="checker:COLSxROWS:SQUARE_MM or charuco:COLSxROWS:SQUARE_MM:MARKER_MM:DICT, squares "
+                           "counted as printed (e.g. checker:9x7:25)")
+    lens.add_argument("-o", "--out", required=True, type=Path, metavar="LENS.json", help="the lens file to write")
+    lens.add_argument("--model", choices=("pinhole", "fisheye"), default="pinhole",
+                      help="pinhole: k1, k2, p1, p2, k3 (default); fisheye: k1..k4, for lenses wider than ~120°")
+    _common(lens)
 
 
 def _batch_parser(commands, process: argparse.ArgumentParser) -> None:
@@ -154,6 +172,8 @@ def _run(args: argparse.Namespace) -> int:
         return serve_review(args.folder, port=args.port, corrections=args.corrections, browser=not args.no_browser)
     if args.command == "batch":
         return commands.batch_command(args)
+    if args.command == "lens":
+        return commands.lens_command(args)
     return commands.demo_command(args)
 
 

@@ -29,7 +29,9 @@ or dataclasses (written as mappings of their fields). Reading turns lists of num
 thesis's camera; ``"DLT+k1,..."``: with those distortion terms of
 :mod:`solver.lens` about ``centre_px`` with scale ``scale_px``), the
 control-point RMS before (11-coefficient DLT) and after, and the
-leave-one-out figures that chose it; reading rebuilds the distortion, so
+leave-one-out figures that chose it (``"board"``: a lens file's model and
+terms under ``board``, see :mod:`tracker.formats.lens_json`, given with
+``process --lens``); reading rebuilds the distortion, so
 ``project`` and ``intersect`` with a read camera use the same lens.
 Floats are written with Python's shortest round-trip repr, so coefficients
 survive a write/read exactly.
@@ -49,10 +51,12 @@ from typing import Any
 import numpy as np
 
 from solver.dlt import DLTCamera
+from solver.board_lens import BoardLens
 from solver.lens import TERMS, LensDistortion
 from solver.structure import Structure
 from tracker.errors import ConfigError, InputError
 from tracker.formats.atomic import atomic_write_text
+from tracker.formats.lens_json import lens_from_record
 
 __all__ = [
     "COEFFICIENT_NAMES",
@@ -339,8 +343,10 @@ def calibration_from_json(text: str, source: str = "calibration.json") -> Calibr
     return Calibration(structure=structure, cameras=tuple(sections))
 
 
-def _distortion(lens: dict, where: str) -> LensDistortion | None:
+def _distortion(lens: dict, where: str) -> LensDistortion | BoardLens | None:
     """The :class:`LensDistortion` of a camera's ``lens`` section; None for the DLT alone."""
+    if lens.get("model") == "board":  # a lens file's terms (process --lens): tracker.formats.lens_json
+        return lens_from_record(_get(lens, "board", f"{where} lens"), f"{where} lens board")
     terms = lens.get("terms") or {}
     if not terms:
         return None

@@ -11,6 +11,7 @@ import numpy as np
 
 from solver.structure import Structure
 from solver.validation import leave_out_combinations, leave_out_validation
+from tracker.stages.lenses import board_lens_figures
 
 __all__ = [
     "MAX_CALIBRATION_RMS_PX",
@@ -266,6 +267,8 @@ def lens_figures(fit) -> dict:
     determined), and ``notes`` saying which larger model was not determined
     and what was kept instead.
     """
+    if fit.model == "board":  # a lens file's camera (process --lens)
+        return board_lens_figures(fit)
     lens = fit.camera.distortion
     out = {"model": fit.model}
     if lens is not None:

@@ -19,7 +19,8 @@ from pathlib import Path
 from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError
 
-__all__ = ["process_command", "track_command", "demo_command", "batch_command", "load_options", "show_progress"]
+__all__ = ["process_command", "track_command", "demo_command", "batch_command", "lens_command", "load_options",
+           "show_progress"]
 
 
 def _structure(path: Path | None):
@@ -128,7 +129,18 @@ def load_options(args: argparse.Namespace):
         show_progress=show_progress(args),
         workers=getattr(args, "workers", None),
         structure_path=args.structure,
+        lenses=_lenses(args),
     )
+
+
+def _lenses(args: argparse.Namespace) -> tuple:
+    """``--lens CAMERA=LENS.json`` values read and checked against the run (:mod:`tracker.stages.lenses`)."""
+    if not getattr(args, "lens", None):
+        return ()
+    from tracker.stages.lenses import read_lenses
+    from tracker.stages.process import camera_names, frame_size
+
+    return read_lenses(args.lens, camera_names(args.videos), [frame_size(v) for v in args.videos])
 
 
 def show_progress(args: argparse.Namespace) -> bool:
@@ -239,3 +251,15 @@ def summary(result, out: Path) -> str:
         lines.append(f"  {len(result.warnings)} warning(s): see {out / 'report.txt'}")
     lines.append(f"  outputs in {out}")
     return "\n".join(lines)
+
+
+def lens_command(args: argparse.Namespace) -> int:
+    """``cine3d lens``: one camera's LENS.json from a board video (:func:`tracker.stages.lenses.run_lens`)."""
+    from tracker.stages.lenses import run_lens
+
+    found = run_lens(args.video, args.board, args.model, args.out)
+    terms = ", ".join(f"{k} {v:.4g}" for k, v in found.lens.named_terms.items())
+    _say(args, f"{args.video}: {found.lens.model} lens, f {found.lens.fx:.1f} × {found.lens.fy:.1f} px, {terms}; "
+               f"{found.rms_px:.3f} px RMS over {len(found.frames_used)} views (board found in {found.frames_found} "
+               f"of {found.frames_searched} frames looked at). Wrote {args.out}")
+    return 0

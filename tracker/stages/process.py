@@ -38,6 +38,7 @@ from tracker.errors import ConfigError, TimingError
 from tracker.stages import checks, damage, describe
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
+from tracker.stages.lenses import calibrate_with_lens, lens_manifest
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
 from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
@@ -102,6 +103,7 @@ class ProcessOptions:
     show_progress: bool = True
     workers: int | None = None
     structure_path: Path | None = None
+    lenses: tuple = ()  # per camera, a LensFile or None (process --lens: tracker.stages.lenses)
 
     def manifest_record(self) -> dict:
         """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
@@ -112,7 +114,8 @@ class ProcessOptions:
             "corrections": None if self.corrections is None else self.corrections.source,
             "structure": self.structure_path,
             "jca": None if self.jca is None else self.jca.source,
-            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
+            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method,
+                        **lens_manifest(self.lenses)},
         }
 
 
@@ -238,10 +241,16 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
     return [o.calibrated if phase == "identify" else o.result for o in outcomes]
 
 
-def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure) -> list[LensFit]:
-    """Every camera's DLT, with the lens distortion terms its control points support (:func:`fit_lens`)."""
+def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure, lenses=()) -> list:
+    """Every camera's DLT, with the lens distortion terms its control points support (:func:`fit_lens`).
+
+    A camera with a lens file (``lenses``) is calibrated through it instead (:mod:`tracker.stages.lenses`).
+    """
     fits = []
-    for name, cal in zip(names, calibrated):
+    for index, (name, cal) in enumerate(zip(names, calibrated)):
+        if lenses and lenses[index] is not None:
+            fits.append(calibrate_with_lens(name, structure.points, cal.identification.uv, lenses[index]))
+            continue
         try:
             fits.append(fit_lens(structure.points, cal.identification.uv))
         except CalibrationError as error:
@@ -333,7 +342,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
             stage.warn(text)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
-        lenses = _calibrate(calibrated, names, options.structure)
+        lenses = _calibrate(calibrated, names, options.structure, options.lenses)
         dlt = [fit.camera for fit in lenses]
         describe.calibration(calibrate_stage, names, calibrated, dlt, lenses)
         # The leave-out validation feeds only the report and calibration.json:
