@@ -202,6 +202,7 @@ def run_cameras(
     outcomes = scan_and_track(
         options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
         show_progress=options.show_progress, pool=pool, then=then,
+        lenses=tuple(None if found is None else found.lens for found in options.lenses),
     )
     if corrections is not None:
         corrections.check_frames(names, [max(o.motion.n_frames, o.calibration.n_frames if o.calibration else 0)

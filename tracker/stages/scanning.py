@@ -93,6 +93,8 @@ class CameraJob:
     structure : Structure
     manual : tuple of ManualPoint
         The corrections file's rows for this camera.
+    lens : BoardLens or None
+        The camera's lens file (``process --lens``).
     """
 
     motion: ScanJob
@@ -100,6 +102,7 @@ class CameraJob:
     fresh: tuple[bool, ...]
     structure: Structure
     manual: tuple[ManualPoint, ...] = ()
+    lens: object | None = None
 
     @property
     def scan_jobs(self) -> tuple[ScanJob, ...]:
@@ -169,7 +172,7 @@ def _run_camera(job: CameraJob, params: TrackParams) -> CameraOutcome:
     scans = [_load_or_scan(j, ok, params) for j, ok in zip(job.scan_jobs, job.fresh)]
     motion, calibration = scans[0], (scans[1] if len(scans) > 1 else None)
     try:
-        calibrated = identify_camera(motion, calibration, job.structure, job.manual, params)
+        calibrated = identify_camera(motion, calibration, job.structure, job.manual, params, job.lens)
     except Cine3dError as error:
         return CameraOutcome(motion, calibration, error=error, phase="identify")
     try:
@@ -344,6 +347,7 @@ def scan_and_track(
     show_progress: bool = True,
     pool: WorkerPool | None = None,
     then: Callable[[], object] | None = None,
+    lenses: Sequence = (),
 ) -> list[CameraOutcome]:
     """Every camera's scan (or ``trial``'s cache of it), identification and tracking.
 
@@ -366,6 +370,8 @@ def scan_and_track(
     pool : WorkerPool, optional
     then : callable, optional
         See :func:`run_camera_jobs`.
+    lenses : sequence of BoardLens or None, optional
+        Per camera, its lens file's lens (``process --lens``); empty: none.
 
     Returns
     -------
@@ -404,6 +410,7 @@ def scan_and_track(
             fresh=(fresh[i], fresh[n + i]) if calibration_videos is not None else (fresh[i],),
             structure=structure,
             manual=tuple(manual[i]),
+            lens=lenses[i] if lenses else None,
         )
         for i in range(n)
     ]

@@ -332,6 +332,7 @@ def identify_structure(
     structure: Structure,
     fixed: dict[str, tuple[float, float]] | None,
     params: TrackParams,
+    lens=None,
 ) -> Identification:
     """Average the still frames and decide which blob is which control point.
 
@@ -349,6 +350,11 @@ def identify_structure(
         attributes=[np.column_stack([scan.diameter[r], scan.peak[r]]) for r in rows],
     )
     priority = bead_likeness(constellation, len(frames), n_beads=len(structure.names))
+    if lens is not None:  # a lens file's camera (process --lens): identified on ideal pixels
+        from tracker.lens.identify import identify_through_lens
+
+        return identify_through_lens(constellation.uv, structure, lens=lens, fixed=fixed, camera_name=scan.camera,
+                                     frame=int(frames[0]), priority=priority)
     return identify_control_points(
         constellation.uv, structure, fixed=fixed, camera_name=scan.camera, frame=int(frames[0]),
         priority=priority,
@@ -387,6 +393,7 @@ def identify_camera(
     structure: Structure,
     manual: Sequence[ManualPoint],
     params: TrackParams,
+    lens=None,
 ) -> CameraIdentification:
     """One camera's calibration frames and identified control points.
 
@@ -405,6 +412,9 @@ def identify_camera(
     manual : sequence of ManualPoint
         The corrections file's rows for this camera.
     params : TrackParams
+    lens : BoardLens, optional
+        The camera's lens file (``process --lens``): identified on ideal pixels
+        (:func:`tracker.lens.identify.identify_through_lens`).
 
     Raises
     ------
@@ -420,7 +430,7 @@ def identify_camera(
     fixed, placed_frames = _fixed_control_points(manual, structure, segment)
     frames = calibration_split(cal_scan, params, whole=separate, fixed=fixed,
                                placed_frames=placed_frames)
-    identification = identify_structure(cal_scan, frames, structure, fixed, params)
+    identification = identify_structure(cal_scan, frames, structure, fixed, params, lens)
     return CameraIdentification(cal_scan, np.asarray(frames), identification, fixed)
 
 
