@@ -46,6 +46,7 @@ __all__ = ["MODEL_TERMS", "BoardLens", "BoardLensFit", "calibrate_through_lens"]
 MODEL_TERMS = {"pinhole": ("k1", "k2", "p1", "p2", "k3"), "fisheye": ("k1", "k2", "k3", "k4")}
 
 _NEWTON_STEPS = 20
+_CONVERGED = 1e-15  # normalised units: far below 1e-9 px
 _SETTLED_PX = 1e-6
 
 
@@ -191,8 +192,11 @@ class BoardLens:
             ex, ey = self.displace(x, y)
             rx, ry = xd - ex, yd - ey
             det = a * d - cross * cross
-            x = x + (d * rx - cross * ry) / det
-            y = y + (a * ry - cross * rx) / det
+            step_x, step_y = (d * rx - cross * ry) / det, (a * ry - cross * rx) / det
+            x, y = x + step_x, y + step_y
+            moved = np.abs(step_x) + np.abs(step_y)
+            if not (moved[np.isfinite(moved)] > _CONVERGED).any():
+                break
         return x, y
 
     def _fisheye_inverse(self, xd, yd):
@@ -204,7 +208,10 @@ class BoardLens:
             t2 = theta * theta
             value = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
             slope = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + 9.0 * k4 * t2)))
-            theta = theta - value / slope
+            step = value / slope
+            theta = theta - step
+            if not (np.abs(step[np.isfinite(step)]) > _CONVERGED).any():
+                break
         theta = np.where((theta >= 0) & (theta < np.pi / 2), theta, np.nan)
         scale = np.where(theta_d > 1e-12, np.tan(theta) / np.where(theta_d > 1e-12, theta_d, 1.0), 1.0)
         return xd * scale, yd * scale
