@@ -13,7 +13,9 @@ points undistorted to ideal pixels, the linear DLT fitted to them), and the
 :class:`~solver.dlt.DLTCamera` carries the lens, so the targets' pixels are
 undistorted by ``intersect`` and every reprojection (report, review page)
 lands on the observed pixels. ``calibration.json`` gives such a camera the
-lens record of :func:`board_lens_figures` (``"model": "board"``).
+lens record of :func:`board_lens_figures` (``"model": "board"``), and
+the leave-out validation (linear DLTs, thesis section VI) runs on its ideal
+pixels (:func:`ideal_identifications`).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from tracker.errors import CalibrationError, ConfigError
 from tracker.formats.lens_json import LensFile, lens_record, read_lens_json, write_lens_json
 from tracker.lens import LensCalibration, LensOptions, calibrate_lens, parse_board
 
-__all__ = ["run_lens", "read_lenses", "calibrate_with_lens", "board_lens_figures", "lens_manifest"]
+__all__ = ["run_lens", "read_lenses", "calibrate_with_lens", "board_lens_figures", "lens_manifest",
+           "ideal_identifications"]
 
 
 def run_lens(video: Path, board: str, model: str, out: Path) -> LensCalibration:
@@ -137,3 +140,17 @@ def lens_manifest(lenses: Sequence[LensFile | None]) -> dict:
     if not any(lenses):
         return {}
     return {"lenses": [None if found is None else found.source for found in lenses]}
+
+
+def ideal_identifications(calibrated, lenses: Sequence[LensFile | None]) -> list:
+    """Every camera's identification, a lens file's camera's control points undistorted to ideal pixels.
+
+    The leave-out validation fits linear DLTs to the control points, which
+    hold on ideal pixels; the other cameras' are given as identified.
+    """
+    out = []
+    for index, cal in enumerate(calibrated):
+        found = lenses[index] if lenses else None
+        ident = cal.identification
+        out.append(ident if found is None else dataclasses.replace(ident, uv=found.lens.undistort(ident.uv)))
+    return out

@@ -38,7 +38,7 @@ from tracker.errors import ConfigError, TimingError
 from tracker.stages import checks, damage, describe
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
-from tracker.stages.lenses import calibrate_with_lens, lens_manifest
+from tracker.stages.lenses import calibrate_with_lens, ideal_identifications, lens_manifest
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
 from tracker.stages.plots import import_matplotlib
 from tracker.stages.report import Report, timed_stage
@@ -348,7 +348,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         describe.calibration(calibrate_stage, names, calibrated, dlt, lenses)
         # The leave-out validation feeds only the report and calibration.json:
         # an idle worker works it out while this process names and reconstructs.
-        validating = run_soon(pool, checks.validate_calibration, [c.identification for c in calibrated],
+        validating = run_soon(pool, checks.validate_calibration, ideal_identifications(calibrated, options.lenses),
                               options.structure, when_idle=True)
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
