@@ -141,33 +141,17 @@ class BoardLens:
         return x * q + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x), y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
 
     def distort(self, uv) -> np.ndarray:
-        """Ideal pixels to observed pixels.
+        """Ideal pixels (camera matrix ``K``) to observed pixels.
 
-        Parameters
-        ----------
-        uv : array_like of shape (..., 2)
-            Ideal pixels (camera matrix ``K``), px; NaN stays NaN.
-
-        Returns
-        -------
-        ndarray of shape (..., 2)
-            Where the lens puts them, px.
+        Shapes ``(..., 2)`` px in and out, NaN stays NaN, as :meth:`solver.lens.LensDistortion.distort`.
         """
         return self._pixels(*self.displace(*self._normalised(uv)))
 
     def undistort(self, uv) -> np.ndarray:
-        """Observed pixels to ideal pixels (camera matrix ``K``): :meth:`distort` inverted.
+        """Observed pixels to ideal pixels: :meth:`distort` inverted, as :meth:`solver.lens.LensDistortion.undistort`.
 
-        Parameters
-        ----------
-        uv : array_like of shape (..., 2)
-            Observed pixels, px; NaN stays NaN.
-
-        Returns
-        -------
-        ndarray of shape (..., 2)
-            Ideal pixels; NaN where the inverse does not settle to 1e-6 px
-            (beyond the field where the model folds back).
+        NaN where the inverse does not settle to 1e-6 px (beyond the field
+        where the model folds back); shapes ``(..., 2)`` px in and out.
         """
         xd, yd = self._normalised(uv)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):

@@ -27,15 +27,16 @@ import json
 import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from solver.board_lens import MODEL_TERMS, BoardLens
 from tracker.errors import ConfigError, InputError
 from tracker.formats.atomic import atomic_write_text
+from tracker.formats.text import read_user_text
 
-__all__ = ["LensFile", "lens_to_json", "lens_from_json", "lens_from_record", "lens_record", "write_lens_json", "read_lens_json"]
+__all__ = ["LensFile", "lens_to_json", "lens_from_json", "lens_from_record", "lens_record", "write_lens_json",
+           "read_lens_json"]
 
 _NUMBER_LIST = re.compile(r"\[[\s\d.eE+\-,]*\]")
 
@@ -72,7 +73,7 @@ class LensFile:
 
 
 def lens_record(lens: BoardLens) -> dict:
-    """``model``, ``image_size``, ``camera_matrix`` and ``distortion`` of ``lens`` (inverse of :func:`lens_from_record`)."""
+    """``model``, ``image_size``, ``camera_matrix``, ``distortion`` of ``lens`` (inverse of :func:`lens_from_record`)."""
     return {"model": lens.model, "image_size": list(lens.image_size), "camera_matrix": lens.camera_matrix.tolist(),
             "distortion": lens.named_terms}
 
@@ -146,7 +147,8 @@ def lens_from_json(text: str, source: str = "LENS.json") -> LensFile:
     try:
         document = json.loads(text)
     except json.JSONDecodeError as err:
-        raise ConfigError(f"{source}:{err.lineno}: not valid JSON ({err.msg}); write the file with cine3d lens") from None
+        raise ConfigError(f"{source}:{err.lineno}: not valid JSON ({err.msg}); "
+                          "write the file with cine3d lens") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise ConfigError(f"{source}: not a cine3d lens file (no \"format\": \"{FORMAT}\"); write it with cine3d lens")
     if document.get("version") != VERSION:
@@ -167,9 +169,6 @@ def write_lens_json(path: str | os.PathLike[str], record: LensFile) -> None:
 
 def read_lens_json(path: str | os.PathLike[str]) -> LensFile:
     """Read ``LENS.json`` (see :func:`lens_from_json`)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"cannot read lens file {path}: {err.strerror}; check the path after --lens") from None
+    text = read_user_text(path, what="lens file", option="--lens", expected="a LENS.json written by cine3d lens",
+                          error=ConfigError)
     return lens_from_json(text, source=str(path))
