@@ -135,4 +135,12 @@ def test_charuco_board_is_found_with_its_corner_ids():
 def test_lens_options_refuse_an_unknown_model():
     with pytest.raises(ConfigError, match="give pinhole or fisheye"):
         LensOptions(board=parse_board("checker:9x7:25"), model="brown")
-    assert calibrate_lens  # the public entry point the command uses
+
+
+def test_fisheye_model_follows_the_same_lens(board_video):
+    """``--model fisheye`` on the 90° action lens: another polynomial, the same mapping over the views."""
+    film, truth = board_video
+    found = calibrate_lens(truth.video, LensOptions(board=parse_board(film.board_spec), model="fisheye"))
+    assert found.lens.model == "fisheye" and found.rms_px < 0.3
+    covered = truth.corners.reshape(-1, 2)
+    assert np.max(np.linalg.norm(found.lens.distort(truth.lens.undistort(covered)) - covered, axis=-1)) < 0.3
