@@ -7,9 +7,11 @@ lens (:func:`tracker.lens.calibrate_lens`) and write LENS.json
 ``process --lens CAMERA=LENS.json`` (repeatable): :func:`read_lenses`
 reads every file before any work and refuses, in one line each, a camera
 that is not in the run, a camera given twice and a lens measured on frames
-of another size than the camera's video. Such a camera is calibrated through
-its lens (:func:`solver.board_lens.calibrate_through_lens`: its control
-points undistorted to ideal pixels, the linear DLT fitted to them), and the
+of another size than the camera's video. Such a camera's control points are
+identified on ideal pixels (:func:`tracker.lens.identify.identify_through_lens`,
+in the camera's job), it is calibrated through its lens
+(:func:`solver.board_lens.calibrate_through_lens`: its control points
+undistorted to ideal pixels, the linear DLT fitted to them), and the
 :class:`~solver.dlt.DLTCamera` carries the lens, so the targets' pixels are
 undistorted by ``intersect`` and every reprojection (report, review page)
 lands on the observed pixels. ``calibration.json`` gives such a camera the
