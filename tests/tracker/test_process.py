@@ -308,8 +308,13 @@ def test_one_lane_or_two_give_the_same_bytes(processed, tmp_path):
 
 
 def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
+    """Run again on the cached scans: the same bytes under a new run id.
+
+    In one process: that the lanes do not change the bytes is
+    :func:`test_one_lane_or_two_give_the_same_bytes`.
+    """
     again = _copy(processed, tmp_path / "again")  # with the cached scans
-    run_process(dataclasses.replace(processed.options, out=again), TrialFolder(again))
+    run_process(dataclasses.replace(processed.options, out=again, workers=0), TrialFolder(again))
     assert {name: (again / name).read_bytes() for name in DATA_FILES} == processed.data
     assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(processed.out).load_manifest()["run_id"]
 
