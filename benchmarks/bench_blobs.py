@@ -216,7 +216,7 @@ def realistic(size, seeds, n_frames, motion_s, cameras):
 
 def realistic_row(name, blobs, truths, times):
     """One row of :func:`realistic`: the frames' ``blobs`` against ``truths`` (per frame (n, 2) px)."""
-    from tracker.background import StaticParams, at_static_spots, static_spots
+    from tracker.tracking import StaticParams, at_static_spots, static_spots
 
     uvs = [b.uv for b in blobs]
     spots = static_spots(uvs, times[: len(blobs)])

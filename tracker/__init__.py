@@ -34,7 +34,7 @@ _EXPORTS = {
     "build_timeline": "tracker.timeline",
     "FrameDetections": "tracker.tracking",
     "ManualPoint": "tracker.tracking",
-    "Tracks2D": "tracker.tracking",
+    "Tracks2D": "tracker.artefacts",
     "TrackingParams": "tracker.tracking",
     "link": "tracker.tracking",
     "link_iter": "tracker.tracking",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tracker.stages.checks import gaps, merged_warnings
-from tracker.tracking import Tracks2D
+from tracker.artefacts import Tracks2D
 
 
 def _tracks(rows, merged):

@@ -9,7 +9,7 @@ from tracker.stages import describe
 from tracker.stages.outputs import _points_table
 from tracker.stages.reconstruct import ReconstructParams, reconstruct
 from tracker.stages.report import StageReport
-from tracker.tracking import Tracks2D
+from tracker.artefacts import Tracks2D
 
 CAMERAS = ("cam1", "cam2", "cam3", "cam4")
 

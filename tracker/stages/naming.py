@@ -44,7 +44,7 @@ import numpy as np
 from solver.dlt import DLTCamera
 from solver.intersection import intersect
 from solver.timematch import time_match
-from tracker.tracking import Tracks2D
+from tracker.artefacts import Tracks2D
 
 log = logging.getLogger(__name__)
 
@@ -293,7 +293,7 @@ def name_targets(
         first appearance; only the targets reported (see
         :func:`tracker.reidentify.choose_targets`) are in ``mapping``.
     """
-    from tracker.reidentify import choose_targets, rejoin_hidden
+    from tracker.tracking.reidentify import choose_targets, rejoin_hidden
 
     targets, costs = _group(cameras, tracks, params)
     targets = rejoin_hidden(cameras, tracks, targets, params)

@@ -45,7 +45,7 @@ from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
 from tracker.stages.scanning import CameraOutcome, scan_and_track
 from tracker.stages.workers import WorkerPool, run_soon, spare_cores, worker_pool
 from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
-from tracker.tracking import Tracks2D
+from tracker.artefacts import Tracks2D
 from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)

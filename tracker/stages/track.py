@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from solver.structure import Structure
-from tracker.background import StaticParams, at_static_spots, static_spots
+from tracker.tracking import StaticParams, at_static_spots, static_spots
 from tracker.blobs import BlobParams, detect_blobs_batch
 from tracker.controlpoints import (
     Identification,
@@ -40,7 +40,7 @@ from tracker.errors import CalibrationError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.artefacts import Scan, Timeline, Tracks2D
 from tracker.timeline import build_timeline
-from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
+from tracker.tracking import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
 from tracker.video import VideoReader
 

@@ -116,7 +116,6 @@ __all__ = [
     "ManualPoint",
     "TrackingParams",
     "Assignment",
-    "Tracks2D",
     "link_iter",
     "link",
 ]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tracker.errors import ConfigError
-from tracker.trackfilter import MarkerTestParams, filter_tracks, track_behaviour
+from tracker.tracking import MarkerTestParams, filter_tracks, track_behaviour
 from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
 
 RATE = 100.0

@@ -7,10 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tracker.artefacts import Tracks2D
 from tracker.blobs import detect_blobs
 from tracker.errors import ConfigError, InputError
 from tracker.render.spots import draw_spots
-from tracker.tracking import FrameDetections, ManualPoint, Tracks2D, TrackingParams, link, link_iter
+from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link, link_iter
 
 FPS = 100.0
 STATIC = np.array([30.0, 30.0])
@@ -213,7 +214,7 @@ def test_detections_with_nan_are_ignored():
 
 
 def test_innovation_inverse_matches_numpy_and_rejects_a_singular_matrix():
-    from tracker.tracking import _inverse
+    from tracker.tracking.linker import _inverse
 
     S = np.array([[2.0, 0.3], [0.3, 0.5]])
     np.testing.assert_allclose(_inverse(S), np.linalg.inv(S), rtol=1e-15)

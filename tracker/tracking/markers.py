@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.errors import ConfigError, check_positive_fields
-from tracker.tracking import Tracks2D
+from tracker.artefacts import Tracks2D
 
 log = logging.getLogger(__name__)
 

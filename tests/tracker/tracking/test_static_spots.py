@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tracker.background import StaticParams, at_static_spots, static_spots
+from tracker.tracking import StaticParams, at_static_spots, static_spots
 from tracker.errors import ConfigError
 from tracker.stages.track import Scan, TrackParams, track_targets
 from tracker.tracking import ManualPoint

@@ -1,0 +1,34 @@
+"""One camera's 2D tracking: detections in, named tracks out.
+
+:func:`link` (or the frame-by-frame :func:`link_iter`) Kalman-tracks one
+camera's detections into a :class:`tracker.artefacts.Tracks2D`;
+:func:`filter_tracks` drops the tracks that do not behave like markers;
+:func:`static_spots` / :func:`at_static_spots` find the room's spots that
+stay put through the motion frames, so they are not tracked. The rejoining
+of targets hidden from every camera, a cross-camera step, is
+:mod:`tracker.tracking.reidentify` (imported by its module path).
+"""
+
+from .linker import Assignment, FrameDetections, ManualPoint, TrackingParams, link, link_iter
+from .markers import (REASONS, MarkerTestParams, background_rows, filter_tracks, split_tracks, track_behaviour,
+                      verdicts)
+from .static_spots import StaticParams, at_static_spots, static_spots
+
+__all__ = [
+    "Assignment",
+    "FrameDetections",
+    "ManualPoint",
+    "TrackingParams",
+    "link",
+    "link_iter",
+    "REASONS",
+    "MarkerTestParams",
+    "background_rows",
+    "filter_tracks",
+    "split_tracks",
+    "track_behaviour",
+    "verdicts",
+    "StaticParams",
+    "at_static_spots",
+    "static_spots",
+]
