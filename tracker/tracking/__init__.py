@@ -9,9 +9,10 @@ of targets hidden from every camera, a cross-camera step, is
 :mod:`tracker.tracking.reidentify` (imported by its module path).
 """
 
-from .linker import Assignment, FrameDetections, ManualPoint, TrackingParams, link, link_iter
+from .linker import link, link_iter
 from .markers import (REASONS, MarkerTestParams, background_rows, filter_tracks, split_tracks, track_behaviour,
                       verdicts)
+from .params import Assignment, FrameDetections, ManualPoint, TrackingParams
 from .static_spots import StaticParams, at_static_spots, static_spots
 
 __all__ = [

@@ -26,7 +26,6 @@ reported target took are left out and counted.
 from __future__ import annotations
 
 import logging
-from typing import Sequence
 
 import numpy as np
 

@@ -214,7 +214,7 @@ def test_detections_with_nan_are_ignored():
 
 
 def test_innovation_inverse_matches_numpy_and_rejects_a_singular_matrix():
-    from tracker.tracking.linker import _inverse
+    from tracker.tracking.kalman import _inverse
 
     S = np.array([[2.0, 0.3], [0.3, 0.5]])
     np.testing.assert_allclose(_inverse(S), np.linalg.inv(S), rtol=1e-15)
