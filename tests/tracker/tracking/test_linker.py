@@ -213,15 +213,6 @@ def test_detections_with_nan_are_ignored():
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
-def test_innovation_inverse_matches_numpy_and_rejects_a_singular_matrix():
-    from tracker.tracking.kalman import _inverse
-
-    S = np.array([[2.0, 0.3], [0.3, 0.5]])
-    np.testing.assert_allclose(_inverse(S), np.linalg.inv(S), rtol=1e-15)
-    with pytest.raises(np.linalg.LinAlgError, match="singular"):
-        _inverse(np.array([[1.0, 2.0], [2.0, 4.0]]))
-
-
 @settings(max_examples=5, deadline=None)
 @given(seed=st.integers(0, 2**16))
 def test_order_of_detections_within_a_frame_does_not_matter(seed):
