@@ -29,8 +29,18 @@ frames tracked as ``process`` tracks them (``track_targets``: link, the
 marker tests, the room's recurring spots out, link again) and named across
 cameras with the render's true DLTs; scored against the truth.
 
-    python benchmarks/bench_tracking.py [--seconds 5] [--targets 8] [--render-frames 100] [--standard-frames 200]
-                                        [--realistic-seeds 0 1 2] [--realistic-size small]
+Part 5 (``--merged-step`` degrees, off by default): the brightness
+(``peak × diameter²``) of single and merged blobs against one target's
+recent detections, by the truth, seen by a third camera all round the small
+standard render (:func:`part5`): the figures behind
+``TrackingParams.merge_brightness``.
+
+    PYTHONPATH=. python -m benchmarks.bench_tracking [--seconds 5] [--targets 8] [--render-frames 100]
+        [--standard-frames 200] [--realistic-seeds 0 1 2] [--realistic-size small] [--merged-step 20]
+
+(from the repository root: ``-m`` with ``PYTHONPATH=.`` runs the checkout's
+``tracker``, not an installed one; a part given 0, or ``--realistic-seeds``
+with no seed, is skipped.)
 
 Swaps: changes of the true target along one reported name. Fragments: extra
 names per true target. Times are CPU time of this process, OpenCV on one
@@ -40,6 +50,7 @@ thread.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import cv2
@@ -276,6 +287,78 @@ def realistic_score(truth, tracks_per_camera, tol_px=2.0):
     return spurious, switches, fragments, found / max(visible, 1)
 
 
+def third_camera(scene, azimuth_deg, elevation_deg):
+    """A camera 280 cm from the structure's centre at 110 frames/s, built from the scene's first camera."""
+    from tracker.render import PinholeCamera, look_at
+
+    first = scene.cameras[0]
+    aim = scene.structure.points.mean(axis=0)
+    azimuth, elevation = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    centre = aim + 280.0 * np.array([np.cos(elevation) * np.cos(azimuth),
+                                     np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    model = PinholeCamera(principal_distance_px=first.model.principal_distance_px,
+                          principal_point=first.model.principal_point, rotation=look_at(centre, aim), centre=centre)
+    return dataclasses.replace(first, name="cam3", model=model, rate_hz=110.0, distractors=np.empty((0, 4)),
+                               calibration_start_s=first.calibration_start_s + 0.0031,
+                               motion_start_s=first.motion_start_s + 0.0043)
+
+
+def part5(step_deg):
+    """Brightness of single and merged blobs against one target's recent detections, all round the volume.
+
+    A third camera (:func:`third_camera`) looks at ``standard_trial("small", seed=6)`` from every
+    ``step_deg`` of azimuth at elevations 10°, 20° and 30°; its motion frames go through
+    ``detect_blobs`` (panel masked). By the truth, a blob is a single target's when exactly one
+    visible target lies within its diameter (and within 1.5 px), merged when two or more do. A
+    target's reference is the brightest (``peak × diameter²``) of its last 5 single detections,
+    used when they are steady (faintest ≥ 0.6 × brightest), as the tracker's; a merged blob is
+    compared with its nearest target's.
+    """
+    from tracker.render.standard import standard_trial
+    from tracker.render.trial import render_camera
+
+    scene = standard_trial("small", seed=6)
+    single, merged, views = [], [], 0
+    for elevation in (10.0, 20.0, 30.0):
+        for azimuth in np.arange(0.0, 360.0, step_deg):
+            cam = third_camera(scene, azimuth, elevation)
+            view = dataclasses.replace(scene, cameras=scene.cameras + (cam,))
+            mask = np.zeros((cam.height, cam.width), np.uint8)
+            hull = cv2.convexHull(np.asarray(cam.panel_corners, np.float32).reshape(-1, 2)).astype(np.int32)
+            cv2.fillConvexPoly(mask, hull, 1)
+            mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+            history: dict[int, list[float]] = {}
+            for fr in render_camera(view, len(view.cameras) - 1):
+                if fr.calibration:
+                    continue
+                blobs = detect_blobs(fr.image, mask=mask)
+                truth = np.where(fr.visible[:, None], fr.target_uv, np.inf)
+                for uv, brightness, diameter in zip(blobs.uv, blobs.peak * blobs.diameter**2, blobs.diameter):
+                    d = np.hypot(*(truth - uv).T)
+                    near = np.flatnonzero(d <= max(diameter, 1.5))
+                    if len(near) == 0:
+                        continue
+                    k = int(np.argmin(d))
+                    last = history.get(k, [])[-5:]
+                    reference = max(last) if len(last) == 5 and min(last) >= 0.6 * max(last) else None
+                    if len(near) >= 2:
+                        if reference is not None:
+                            merged.append(brightness / reference)
+                    elif d[k] <= 1.5:
+                        if reference is not None:
+                            single.append(brightness / reference)
+                        history.setdefault(k, []).append(brightness)
+            views += 1
+    single, merged = np.array(single), np.array(merged)
+    print(f"part 5: {views} views of a third camera round standard_trial('small', seed=6), brightness / reference:")
+    print(f"  single {single.size}: max {single.max():.2f}, 99.9 % {np.quantile(single, 0.999):.2f}, "
+          f"99 % {np.quantile(single, 0.99):.2f}")
+    if merged.size:
+        print(f"  merged {merged.size}: min {merged.min():.2f}, 10 % {np.quantile(merged, 0.1):.2f}, "
+              f"median {np.median(merged):.2f}, max {merged.max():.2f}; "
+              f"{100 * np.mean(merged > TrackingParams().merge_brightness):.0f} % above merge_brightness")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
@@ -284,6 +367,7 @@ def main() -> None:
     ap.add_argument("--standard-frames", type=int, default=200)
     ap.add_argument("--realistic-seeds", type=int, nargs="*", default=[0, 1, 2])
     ap.add_argument("--realistic-size", choices=("small", "full"), default="small")
+    ap.add_argument("--merged-step", type=float, default=0.0, help="part 5's azimuth step, degrees (0: skip)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     if args.seconds:
@@ -294,6 +378,8 @@ def main() -> None:
         part3(args.standard_frames)
     if args.realistic_seeds:
         part4(args.realistic_seeds, args.realistic_size)
+    if args.merged_step:
+        part5(args.merged_step)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ __all__ = ["link_iter", "link"]
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Frame:
     """One frame's working state while :meth:`_Linker.step` takes it through its phases.
 
@@ -211,8 +211,8 @@ class _Linker:
         pairs, in_gate = _assign(confirmed, f.dets[f.free], self.gate, params.min_gate_px, returning, penalty)
         withheld, partners = _merged(confirmed, dict(pairs), in_gate, f.dets, f.free, f.brightness, params)
         # A target a manual point hides takes no detection (the detection is still consumed).
-        f.hits.update((confirmed[a].number, f.free[b]) for a, b in pairs
-                      if a not in withheld and confirmed[a].name not in f.hidden)
+        f.hits = {confirmed[a].number: f.free[b] for a, b in pairs
+                  if a not in withheld and confirmed[a].name not in f.hidden}
         f.merged = {confirmed[a].number for a in withheld | partners}
         f.free = _untaken(f.free, pairs)
 

@@ -40,8 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracker.errors import ConfigError, check_positive_fields
 from tracker.artefacts import Tracks2D
+from tracker.errors import ConfigError, check_positive_fields
 
 log = logging.getLogger(__name__)
 

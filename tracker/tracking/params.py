@@ -209,14 +209,14 @@ class Assignment:
     track : int
         Track number, unique within one run.
     target : str
-        Target name (provisional for program-named tracks, see module notes).
+        Target name (provisional for program-named tracks, see :mod:`tracker.tracking.table`).
     u, v : float
         Position, px.
     source : str
         ``detected``, ``predicted`` or ``manual``.
     merged : bool
         True on a ``predicted`` row whose detection was withheld as a merged
-        blob (see the module notes); False otherwise.
+        blob (:mod:`tracker.tracking.merged`); False otherwise.
     """
 
     frame: int
