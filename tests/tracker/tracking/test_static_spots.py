@@ -1,4 +1,4 @@
-"""Static background (tracker.background) against exact synthetic detections, and in the tracking input."""
+"""Static background (tracker.tracking.static_spots) against exact synthetic detections, and in the tracking input."""
 
 from types import SimpleNamespace
 
