@@ -359,7 +359,6 @@ def _track_for_manual(tracks: list[_Track], name: str, uv: np.ndarray, params: T
     return best
 
 
-
 def link(
     frames: Iterable[FrameDetections],
     params: TrackingParams = TrackingParams(),
