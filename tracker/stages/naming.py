@@ -293,7 +293,7 @@ def name_targets(
         first appearance; only the targets reported (see
         :func:`tracker.reidentify.choose_targets`) are in ``mapping``.
     """
-    from tracker.tracking.reidentify import choose_targets, rejoin_hidden
+    from tracker.stages.reidentify import choose_targets, rejoin_hidden
 
     targets, costs = _group(cameras, tracks, params)
     targets = rejoin_hidden(cameras, tracks, targets, params)

@@ -5,8 +5,8 @@ camera's detections into a :class:`tracker.artefacts.Tracks2D`;
 :func:`filter_tracks` drops the tracks that do not behave like markers;
 :func:`static_spots` / :func:`at_static_spots` find the room's spots that
 stay put through the motion frames, so they are not tracked. The rejoining
-of targets hidden from every camera, a cross-camera step, is
-:mod:`tracker.tracking.reidentify` (imported by its module path).
+of targets hidden from every camera is a cross-camera step:
+:mod:`tracker.stages.reidentify`.
 """
 
 from .linker import link, link_iter
