@@ -39,7 +39,7 @@ DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.cs
 def render_trials(root: Path, n: int, seconds: float) -> list[Path]:
     """``n`` trial folders under ``root``, each: cam1.mkv, cam2.mkv, corrections.csv, jca.toml."""
     from tracker.render import render_trial, standard_trial
-    from tracker.stages.demo import write_demo_inputs
+    from tracker.pipeline.demo import write_demo_inputs
 
     folders = []
     for seed in range(n):

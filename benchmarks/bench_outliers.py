@@ -75,12 +75,12 @@ def main() -> None:
     from solver.intersection import intersect
     from tracker.corrections import read_corrections
     from tracker.render import render_trial
-    from tracker.stages import describe
-    from tracker.stages.demo import write_demo_inputs
+    from tracker.report import warnings
+    from tracker.pipeline.demo import write_demo_inputs
     from tracker.stages.naming import rename_tracks
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.process import ProcessOptions, run_process
     from tracker.stages.reconstruct import reconstruct
-    from tracker.stages.report import StageReport
+    from tracker.report.report import StageReport
     from tracker.trial import TrialFolder
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -124,7 +124,7 @@ def main() -> None:
     print(f"every ray used: 3D RMS there {rms(plain[bad]):.4f} cm "
           f"(ratio {rms(plain[bad]) / rms(error[clean]):.2f})")
     stage = StageReport("reconstruct")
-    describe.points(stage, points, options.structure, cameras=result.cameras)
+    warnings.points(stage, points, options.structure, cameras=result.cameras)
     print("report dropped_rays:", stage.figures.get("dropped_rays"))
     for line in stage.warnings:
         if "dropped" in line:

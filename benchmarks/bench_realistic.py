@@ -15,7 +15,7 @@ measures, per scene, the figures of issue 8:
 - **coverage**: % of samples seen by ≥ 2 cameras (truth) that have a 3D value
   under the right name, and **3D RMS** (cm, inside the control volume) — the
   reported targets renamed to the true targets they match, then scored by the
-  demo's :func:`~tracker.stages.demo.compare_with_truth`, as in
+  demo's :func:`~tracker.pipeline.demo.compare_with_truth`, as in
   ``bench_process``;
 - **time error**: RMS and largest error of every frame's time in
   ``timestamps.csv`` against the render's truth, ms;
@@ -74,7 +74,7 @@ def process(truth, out: Path, corrections: Path | None = None) -> tuple[object |
     """Run ``process`` on the videos (and a corrections file, if given); (result or None, seconds, failure message or '')."""
     from solver.errors import Cine3dError
     from tracker.corrections import read_corrections
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.process import ProcessOptions, run_process
     from tracker.trial import TrialFolder
 
     shutil.rmtree(out, ignore_errors=True)
@@ -177,7 +177,7 @@ def time_errors_ms(out: Path, truth) -> tuple[float, float, list[str]]:
 def score(result, truth, out: Path, seconds: float) -> dict:
     """Every figure of one run."""
     from solver.structure import THESIS_STRUCTURE
-    from tracker.stages.demo import compare_with_truth
+    from tracker.pipeline.demo import compare_with_truth
 
     rms_ms, max_ms, off = time_errors_ms(out, truth)
     figures = {"time_rms_ms": rms_ms, "time_max_ms": max_ms, "time_off": off, "run_s": seconds}

@@ -182,7 +182,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="cine3d-bench-review-") as scratch:
         trial = Path(scratch) / "trial"
         if args.trial is None:
-            from tracker.stages.demo import run_demo
+            from tracker.pipeline.demo import run_demo
 
             run_demo(trial, size="full", show_progress=True)
         else:

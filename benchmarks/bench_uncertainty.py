@@ -100,8 +100,8 @@ def render(size: str) -> None:
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import render_trial, standard_trial
-    from tracker.stages.demo import write_demo_inputs
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.demo import write_demo_inputs
+    from tracker.pipeline.process import ProcessOptions, run_process
     from tracker.trial import TrialFolder
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -89,8 +89,8 @@ def processed_for_review(tmp_path_factory):
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import render_trial, standard_trial
-    from tracker.stages.demo import write_demo_inputs
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.demo import write_demo_inputs
+    from tracker.pipeline.process import ProcessOptions, run_process
     from tracker.trial import TrialFolder
 
     videos = tmp_path_factory.mktemp("review-videos")

@@ -142,7 +142,7 @@ def _batch_parser(commands, process: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tracker.stages import commands
+    from tracker.pipeline import commands
 
     if args.command == "process":
         return commands.process_command(args)

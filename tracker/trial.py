@@ -232,7 +232,7 @@ class _Artefacts(abc.ABC):
 
     # --- report ----------------------------------------------------------
     def save_report(self, text: str) -> None:
-        """Write ``report.txt`` (see :func:`tracker.stages.report.render_report`)."""
+        """Write ``report.txt`` (see :func:`tracker.report.report.render_report`)."""
         self._save(self._key("report"), atomic_write_text, str(text))
 
     def load_report(self) -> str:
@@ -248,7 +248,7 @@ class _Artefacts(abc.ABC):
         return name if name.endswith(".png") else f"{name}.png"
 
     def save_plot(self, name: str, png: bytes) -> None:
-        """Write the PNG bytes ``png`` as ``<name>.png`` (see :mod:`tracker.stages.plots`)."""
+        """Write the PNG bytes ``png`` as ``<name>.png`` (see :mod:`tracker.report.plots`)."""
         self._save(self._plot_key(name), atomic_write_bytes, bytes(png))
 
     def load_plot(self, name: str) -> bytes:

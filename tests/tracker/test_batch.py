@@ -21,7 +21,7 @@ from tracker.cli import main
 from tracker.errors import ConfigError
 from tracker.formats.tables import read_points3d_csv
 from tracker.render import render_trial, standard_trial
-from tracker.stages.demo import write_demo_inputs
+from tracker.pipeline.demo import write_demo_inputs
 
 from tests.tracker.test_trc import read_trc_strictly
 

@@ -23,7 +23,7 @@ from tracker.controlpoints import (
     count_static_frames,
     identify_control_points,
 )
-from tracker.stages.track import TrackParams, calibration_split, identify_camera
+from tracker.camera import TrackParams, calibration_split, identify_camera
 from tracker.tracking import ManualPoint
 
 NAMES = THESIS_STRUCTURE.names

@@ -8,7 +8,7 @@ from solver.dlt import DLTCamera
 from tracker.errors import ConfigError
 from tracker.formats.calibration_json import (Calibration, CameraCalibration, calibration_from_json,
                                               calibration_to_json)
-from tracker.stages.checks import lens_figures
+from tracker.stages.validate import lens_figures
 
 
 def _fit(k1: float, seed: int):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracker.stages.checks import gaps, merged_warnings
+from tracker.stages.validate import gaps, merged_warnings
 from tracker.tracking import Tracks2D
 
 

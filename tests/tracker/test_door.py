@@ -12,7 +12,7 @@ from tracker.cli import main
 from tracker.corrections import parse_corrections
 from tracker.errors import CorrectionsError, TimingError
 from tracker.corrections import read_corrections
-from tracker.stages.process import ProcessOptions, _check_shared_time, run_cameras
+from tracker.pipeline.process import ProcessOptions, _check_shared_time, run_cameras
 from tracker.trial import MemoryTrial
 from tracker.video import VideoWriter
 

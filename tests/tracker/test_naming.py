@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from tests.tracker.marker_scene import lab_cameras, marker_scene
-from tracker.stages import checks
+from tracker.stages import validate
 from tracker.stages.naming import NamingParams, name_targets, rename_tracks
-from tracker.stages.track import TrackParams, track_detections
+from tracker.camera import TrackParams, track_detections
 
 
 def track_scene(scene, manual=None):
@@ -106,16 +106,16 @@ def test_a_stated_number_of_targets_keeps_the_best_supported_and_counts_the_rest
     four = name_targets(scene.cameras, tracks, ["a", "b"], NamingParams(targets=4))
     assert len(four.cameras_per_target) == 4
     assert four.left_out == {"beyond the stated number of targets": 4}  # two targets, a track in each camera
-    assert not checks.target_count_warnings(four)
+    assert not validate.target_count_warnings(four)
     eight = name_targets(scene.cameras, tracks, ["a", "b"], NamingParams(targets=8))
     assert len(eight.cameras_per_target) == 6
-    assert "8 targets were stated but only 6" in checks.target_count_warnings(eight)[0]
+    assert "8 targets were stated but only 6" in validate.target_count_warnings(eight)[0]
 
 
 def test_targets_option_reaches_naming_and_a_bad_count_is_one_line(tmp_path):
     from tracker.cli import build_parser
     from tracker.errors import ConfigError
-    from tracker.stages.commands import load_options
+    from tracker.pipeline.commands import load_options
 
     videos = [str(tmp_path / "cam1.mkv"), str(tmp_path / "cam2.mkv")]
     args = build_parser().parse_args(["process", *videos, "--out", str(tmp_path / "out"), "--targets", "6"])

@@ -208,7 +208,7 @@ def test_a_killed_run_leaves_one_whole_set(tmp_path, where, sig, new):
 
 _WORKERS = textwrap.dedent("""
     import time
-    from tracker.stages.workers import worker_pool
+    from tracker.parallel import worker_pool
     if __name__ == "__main__":
         with worker_pool(1) as pool:  # the worker is spawned now and starts importing
             time.sleep(0.3)

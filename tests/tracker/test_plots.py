@@ -11,7 +11,7 @@ import pytest
 
 from solver.structure import THESIS_STRUCTURE
 from tracker.errors import InputError, OutputError
-from tracker.stages.plots import plot_angles, plot_trajectories, render_angles, render_trajectories
+from tracker.report.plots import plot_angles, plot_trajectories, render_angles, render_trajectories
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -79,7 +79,7 @@ def test_plot_input_errors(tmp_path):
 
 
 def test_import_does_no_work():
-    code = ("import sys, tracker.stages.plots; "
+    code = ("import sys, tracker.report.plots; "
             "print('matplotlib' in sys.modules, 'matplotlib.pyplot' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]

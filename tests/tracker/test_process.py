@@ -20,11 +20,11 @@ import pytest
 from tracker.cli import main
 from tracker.formats.tables import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
 from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
-from tracker.stages.demo import compare_with_truth, write_demo_inputs
-from tracker.stages.process import ProcessOptions, run_process
+from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
+from tracker.pipeline.process import ProcessOptions, run_process
 from tracker.corrections import read_corrections
 from tracker.formats.jca_toml import read_jca_toml
-from tracker.stages.workers import worker_pool
+from tracker.parallel import worker_pool
 from tracker.trial import TrialFolder
 
 from tests.tracker.test_output_set import alive, children

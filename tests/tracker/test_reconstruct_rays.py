@@ -5,10 +5,10 @@ import numpy as np
 from tests.conftest import look_at_rotation
 from solver import DLTCamera, calibrate_dlt, project
 from solver.structure import THESIS_STRUCTURE
-from tracker.stages import describe
-from tracker.stages.outputs import _points_table
+from tracker.report import warnings
+from tracker.pipeline.outputs import _points_table
 from tracker.stages.reconstruct import ReconstructParams, reconstruct
-from tracker.stages.report import StageReport
+from tracker.report.report import StageReport
 from tracker.tracking import Tracks2D
 
 CAMERAS = ("cam1", "cam2", "cam3", "cam4")
@@ -64,7 +64,7 @@ def test_wrong_blob_in_one_camera_is_dropped_reported_and_written():
     assert (points.n_cameras[bad & points.dropped[..., 2]] == 3).all()
 
     stage = StageReport("reconstruct")
-    describe.points(stage, points, THESIS_STRUCTURE, cutoff_hz=0, cameras=CAMERAS)
+    warnings.points(stage, points, THESIS_STRUCTURE, cutoff_hz=0, cameras=CAMERAS)
     assert stage.figures["dropped_rays"]["cam3"]["T1"] >= 19
     assert set(stage.figures["pixel_noise_px"]) == set(CAMERAS)
     assert any(w.startswith("cam3: ray dropped as an outlier in") for w in stage.warnings)

@@ -262,7 +262,7 @@ def test_the_demo_scores_the_render_s_targets_and_lists_the_others():
     from types import SimpleNamespace
 
     from solver.structure import THESIS_STRUCTURE
-    from tracker.stages.demo import compare_with_truth
+    from tracker.pipeline.demo import compare_with_truth
 
     times = np.linspace(4.0, 4.2, 21)
     inside = np.array([[17.5, 17.5, -15.0], [10.0, 10.0, -20.0]])

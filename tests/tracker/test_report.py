@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tracker.errors import OutputError
-from tracker.stages.report import Report, StageReport, format_figure, render_report, timed_stage, write_report
+from tracker.report.report import Report, StageReport, format_figure, render_report, timed_stage, write_report
 
 
 def test_timed_stage_measures_and_adds():

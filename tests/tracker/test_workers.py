@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from tracker.stages.workers import progress_to, report_progress, spare_cores, worker_pool
+from tracker.parallel import progress_to, report_progress, spare_cores, worker_pool
 
 
 def test_no_pool_without_spare_cores():

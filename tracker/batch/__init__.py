@@ -22,7 +22,7 @@ from tracker.batch.trials import TrialSpec, find_trials, trial_arguments
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.atomic import atomic_write_text
 from tracker.provenance import cine3d_version
-from tracker.stages.workers import usable_cores
+from tracker.parallel import usable_cores
 
 __all__ = ["BatchResult", "run_batch", "TrialSpec", "TrialOutcome", "find_trials"]
 

@@ -40,7 +40,7 @@ from typing import Iterable, Iterator
 from solver.errors import Cine3dError
 from tracker.batch.record import TrialOutcome
 from tracker.errors import ConfigError
-from tracker.stages.workers import LogRelay
+from tracker.parallel import LogRelay
 
 __all__ = ["TrialJob", "run_trial", "run_here", "run_local_pool", "run_on_dask", "require_dask", "DASK_MISSING"]
 
@@ -90,8 +90,8 @@ def _statistics(result) -> dict:
 
 def _process(job: TrialJob):
     """``cine3d process`` of one trial, in this process."""
-    from tracker.stages.commands import load_options
-    from tracker.stages.process import check_inputs, run_process
+    from tracker.pipeline.commands import load_options
+    from tracker.pipeline.process import check_inputs, run_process
     from tracker.trial import TrialFolder
 
     options = load_options(job.args)
@@ -175,7 +175,7 @@ def _init_local_worker(records, level: int) -> None:
     root = logging.getLogger()
     root.handlers[:] = [logging.handlers.QueueHandler(records)]
     root.setLevel(level)
-    import tracker.stages.process  # noqa: F401  (imported now, while the first trials are handed out)
+    import tracker.pipeline.process  # noqa: F401  (imported now, while the first trials are handed out)
 
 
 def run_local_pool(jobs: list[TrialJob], workers: int) -> Iterator[tuple[TrialJob, TrialOutcome]]:

@@ -5,7 +5,7 @@ Saving it lets a re-run (new corrections, other filter options) skip decoding.
 
 The cache is addressed by content: each file carries the key it was made
 for (the video's content fingerprint and the scan options, see
-:func:`tracker.stages.scanning.video_fingerprint`), its camera and the
+:func:`tracker.pipeline.cameras.video_fingerprint`), its camera and the
 cine3d version that wrote it. :func:`load_scan` accepts it only when all
 three match and every array reads back whole (the zip members' CRC-32 is
 checked); anything else — a truncated, garbage or bit-flipped file, another

@@ -18,7 +18,7 @@ import numpy as np
 from solver.dlt import project
 from solver.epipolar import epipolar_line
 from tracker.review.record import RunRecord
-from tracker.stages.checks import MAX_RESIDUAL_PX
+from tracker.stages.validate import MAX_RESIDUAL_PX
 from tracker.trial import TrialFolder
 
 __all__ = ["ReviewTrial", "ReportWarning", "parse_warning"]

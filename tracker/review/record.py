@@ -161,8 +161,8 @@ def load_scans(record: RunRecord) -> dict:
         A cache is missing or was not made from the run's video.
     """
     from tracker.formats.scan_npz import CacheMiss, load_scan
-    from tracker.stages.scanning import video_fingerprint
-    from tracker.stages.track import TrackParams
+    from tracker.pipeline.cameras import video_fingerprint
+    from tracker.camera import TrackParams
 
     scans = {}
     for camera in record.cameras:
@@ -178,7 +178,7 @@ def process_options(record: RunRecord, corrections: Path | None):
     """The ``ProcessOptions`` that run the record's ``process`` again, with ``corrections``.
 
     The scans are cached in the folder, so the run decodes nothing
-    (:mod:`tracker.stages.scanning`).
+    (:mod:`tracker.pipeline.cameras`).
 
     Parameters
     ----------
@@ -191,7 +191,7 @@ def process_options(record: RunRecord, corrections: Path | None):
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.formats.structure_csv import read_structure_csv
-    from tracker.stages.process import ProcessOptions
+    from tracker.pipeline.process import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
     structure = read_structure_csv(record.structure) if record.structure else THESIS_STRUCTURE

@@ -72,8 +72,8 @@ class _Rerun:
         self.started = False
 
     def __call__(self) -> dict:
-        from tracker.stages.process import run_process
-        from tracker.stages.workers import spare_cores, worker_pool
+        from tracker.pipeline.process import run_process
+        from tracker.parallel import spare_cores, worker_pool
         from tracker.trial import TrialFolder
 
         if not self.started:

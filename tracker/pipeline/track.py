@@ -11,8 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.stages.process import ProcessOptions, camera_names, finished, run_cameras
-from tracker.stages.track import CameraResult
+from tracker.pipeline.process import ProcessOptions, camera_names, finished, run_cameras
+from tracker.camera import CameraResult
 
 __all__ = ["run_track"]
 
@@ -27,7 +27,7 @@ def run_track(
     structure_path: Path | None = None,
 ) -> CameraResult:
     """Track one video and write its timestamps.csv and tracks2d.csv into ``trial``."""
-    from tracker.stages import outputs
+    from tracker.pipeline import outputs
 
     options = ProcessOptions(videos=(video,), out=trial.path, structure=structure, corrections=corrections,
                              show_progress=show_progress, structure_path=structure_path)

@@ -27,9 +27,9 @@ from tracker.corrections import read_corrections
 from tracker.errors import InputError
 from tracker.formats.atomic import atomic_write_text
 from tracker.formats.jca_toml import read_jca_toml
-from tracker.stages.checks import outside_volume
-from tracker.stages.process import ProcessOptions, run_process
-from tracker.stages.workers import spare_cores, worker_pool
+from tracker.stages.validate import outside_volume
+from tracker.pipeline.process import ProcessOptions, run_process
+from tracker.parallel import spare_cores, worker_pool
 
 log = logging.getLogger(__name__)
 

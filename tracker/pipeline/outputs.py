@@ -16,10 +16,10 @@ import numpy as np
 
 from solver.structure import Structure
 from tracker.formats.calibration_json import Calibration, CameraCalibration
-from tracker.stages.checks import lens_figures
+from tracker.stages.validate import lens_figures
 from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
-from tracker.stages.plots import render_angles, render_trajectories
-from tracker.stages.track import CameraResult, control_point_rows
+from tracker.report.plots import render_angles, render_trajectories
+from tracker.camera import CameraResult, control_point_rows
 
 __all__ = ["timestamps_table", "tracks2d_table", "write_2d", "write_all"]
 
@@ -100,7 +100,7 @@ def _angles_table(angles) -> AnglesTable:
 def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
     """Every output file of ``cine3d process``.
 
-    With ``plotter`` (a :class:`tracker.stages.workers.WorkerPool`), its
+    With ``plotter`` (a :class:`tracker.parallel.WorkerPool`), its
     worker draws the plots while this process writes the tables; the angles
     plot is drawn here too if matplotlib is imported here already.
     """

@@ -102,7 +102,7 @@ def check_numbers(args: argparse.Namespace) -> None:
 def load_options(args: argparse.Namespace):
     """``ProcessOptions`` from the ``process`` command's arguments, each checked before any work."""
     from tracker.stages.naming import NamingParams
-    from tracker.stages.process import ProcessOptions
+    from tracker.pipeline.process import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
     check_numbers(args)
@@ -168,12 +168,12 @@ def _say(args, text: str) -> None:
 @stops_cleanly
 def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
-    from tracker.stages.workers import spare_cores, worker_pool
+    from tracker.parallel import spare_cores, worker_pool
 
     check_numbers(args)
     # The workers start first and import the pipeline while this process does.
     with worker_pool(spare_cores(len(args.videos), args.workers)) as pool:
-        from tracker.stages.process import check_inputs, run_process
+        from tracker.pipeline.process import check_inputs, run_process
         from tracker.trial import TrialFolder
 
         options = load_options(args)
@@ -186,7 +186,7 @@ def process_command(args: argparse.Namespace) -> int:
 @stops_cleanly
 def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
-    from tracker.stages.single import run_track
+    from tracker.pipeline.track import run_track
     from tracker.trial import TrialFolder
     from tracker.video import VideoReader
 
@@ -209,7 +209,7 @@ def track_command(args: argparse.Namespace) -> int:
 @stops_cleanly
 def demo_command(args: argparse.Namespace) -> int:
     """``cine3d demo``: render the standard (or the realistic) trial and process it."""
-    from tracker.stages.demo import run_demo
+    from tracker.pipeline.demo import run_demo
 
     report = run_demo(Path(args.out), size=args.size, show_progress=show_progress(args), scene=args.scene,
                       seed=args.seed)

@@ -205,7 +205,7 @@ def _init_worker(progress_queue, log_queue, log_level: int, parent: int) -> None
     import cv2
 
     cv2.setNumThreads(1)  # one process per core already fills the cores
-    import tracker.stages.scanning  # noqa: F401  (the cameras' work; imported now, not on the first camera)
+    import tracker.pipeline.cameras  # noqa: F401  (the cameras' work; imported now, not on the first camera)
 
 
 class LogRelay(logging.Handler):

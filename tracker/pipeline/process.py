@@ -2,10 +2,10 @@
 
 Stages, each writing its result into the output folder:
 
-1. scan every video once (lights + blobs; cached) — :mod:`tracker.stages.scanning`;
+1. scan every video once (lights + blobs; cached) — :mod:`tracker.pipeline.cameras`;
 2. per camera, in the same process right after its scan: calibration
    frames, control-point identification, target tracking —
-   :mod:`tracker.stages.track` (this process and one worker process per
+   :mod:`tracker.camera` (this process and one worker process per
    further core each take a camera at a time);
 3. DLT calibration and leave-out validation of the control points —
    :mod:`solver.validation`;
@@ -35,16 +35,17 @@ from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.corrections import Corrections
 from tracker.errors import ConfigError, TimingError
-from tracker.stages import checks, damage, describe
+from tracker.report import warnings
+from tracker.stages import damage, validate
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
-from tracker.stages.plots import import_matplotlib
-from tracker.stages.report import Report, timed_stage
+from tracker.report.plots import import_matplotlib
+from tracker.report.report import Report, timed_stage
 from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
-from tracker.stages.scanning import CameraOutcome, scan_and_track
-from tracker.stages.workers import WorkerPool, run_soon, spare_cores, worker_pool
-from tracker.stages.track import CameraIdentification, CameraResult, TrackParams
+from tracker.pipeline.cameras import CameraOutcome, scan_and_track
+from tracker.parallel import WorkerPool, run_soon, spare_cores, worker_pool
+from tracker.camera import CameraIdentification, CameraResult, TrackParams
 from tracker.tracking import Tracks2D
 from tracker.video import VideoReader
 
@@ -85,7 +86,7 @@ class ProcessOptions:
         Worker processes to start (``--workers N``): 0 runs everything in
         this process — what a batch worker, itself one of a pool, must do —
         None one per usable core beyond this process's (see
-        :func:`tracker.stages.workers.spare_cores`).
+        :func:`tracker.parallel.spare_cores`).
     structure_path : Path or None
         The file ``structure`` was read from (None: the default), for the run manifest.
     """
@@ -174,7 +175,7 @@ def run_cameras(
         Holds the scan caches.
     pool : WorkerPool, optional
         Worker processes that take cameras alongside this process
-        (:func:`tracker.stages.scanning.run_camera_jobs`); without it every
+        (:func:`tracker.pipeline.cameras.run_camera_jobs`); without it every
         camera runs here.
     then : callable, optional
         Handed to the workers once no camera is left for them.
@@ -295,7 +296,7 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
         The output folder (:mod:`tracker.trial`).
     pool : WorkerPool, optional
         Worker processes to use (one per core beyond this process's, see
-        :func:`tracker.stages.workers.spare_cores`); without it the run
+        :func:`tracker.parallel.spare_cores`); without it the run
         starts its own. A caller that opens the pool early lets the workers
         import while it does.
     command : str
@@ -317,7 +318,7 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
 
 def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: WorkerPool | None) -> ProcessResult:
     """The stages of :func:`run_process`, with ``pool``'s workers helping where they can."""
-    from tracker.stages import outputs
+    from tracker.pipeline import outputs
 
     report = Report()
     with timed_stage("scan", report) as stage:  # identification and tracking too, in the same lanes
@@ -327,7 +328,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
         if calibration is not None:
             check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
-        describe.scans(stage, [o.motion for o in outcomes], calibration)
+        warnings.scans(stage, [o.motion for o in outcomes], calibration)
         every_scan = [o.motion for o in outcomes] + (calibration or [])
         for text in damage.damaged_warnings(every_scan) + damage.untimed_warnings(every_scan):
             stage.warn(text)
@@ -335,35 +336,35 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         calibrated = finished(outcomes, "identify")
         lenses = _calibrate(calibrated, names, options.structure)
         dlt = [fit.camera for fit in lenses]
-        describe.calibration(calibrate_stage, names, calibrated, dlt, lenses)
+        warnings.calibration(calibrate_stage, names, calibrated, dlt, lenses)
         # The leave-out validation feeds only the report and calibration.json:
         # an idle worker works it out while this process names and reconstructs.
-        validating = run_soon(pool, checks.validate_calibration, [c.identification for c in calibrated],
+        validating = run_soon(pool, validate.validate_calibration, [c.identification for c in calibrated],
                               options.structure, when_idle=True)
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
-        describe.tracking(stage, results)
+        warnings.tracking(stage, results)
     with timed_stage("name", report) as stage:
         # Rows without a time (untimed frames, see tracker.timeline) are written, and name their
         # targets, but are never matched in time.
         timed = [_timed(r.tracks) for r in results]
         naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
-        describe.naming(stage, naming, names, named)
+        warnings.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names, options.reconstruct.time_step_s)
         points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
                              options.reconstruct)
-        describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
+        warnings.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
         for text in damage.suspect_3d_warnings(points, results, named):
             stage.warn(text)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:
             angles = compute_angles(points, options.jca)
-            describe.angles(stage, angles)
+            warnings.angles(stage, angles)
     validation = validating.result()
-    describe.validation(calibrate_stage, validation)
+    warnings.validation(calibrate_stage, validation)
     result = ProcessResult(
         cameras=names,
         camera_results=tuple(results),

@@ -6,7 +6,7 @@ separate calibration video, if any) and then, in the same process,
 identifies the control points and tracks the targets from that scan, so the
 cameras' identification and tracking run in parallel with each other and
 overlap the other cameras' decoding. Up to the number of cores run at once:
-this process is one lane and worker processes (:mod:`tracker.stages.workers`)
+this process is one lane and worker processes (:mod:`tracker.parallel`)
 are the others, the longest videos first; progress goes through a queue to
 one progress bar.
 
@@ -41,7 +41,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from solver.errors import Cine3dError
 from solver.structure import Structure
-from tracker.stages.track import (
+from tracker.camera import (
     CameraIdentification,
     CameraResult,
     Scan,
@@ -51,7 +51,7 @@ from tracker.stages.track import (
     track_camera,
 )
 from tracker.errors import VideoError
-from tracker.stages.workers import WorkerPool, progress_to, report_progress
+from tracker.parallel import WorkerPool, progress_to, report_progress
 from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
 
@@ -267,7 +267,7 @@ def _run_lanes(jobs, todo, here_first, params, bar, pool: WorkerPool, outcomes, 
     Each lane takes the next job in ``todo`` when it is free. This process is
     a lane of its own because it has imported everything already. The first
     (longest) job goes to this process unless the workers are already
-    started (a pool opened early, see :func:`tracker.stages.workers.worker_pool`):
+    started (a pool opened early, see :func:`tracker.parallel.worker_pool`):
     a worker needs about a second to start. The other lanes are threads that
     each hand their jobs to the pool and wait.
     """

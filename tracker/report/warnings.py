@@ -1,14 +1,14 @@
-"""Fill each stage's :class:`~tracker.stages.report.StageReport`: figures and warnings.
+"""Fill each stage's :class:`~tracker.report.report.StageReport`: figures and warnings.
 
-One function per stage of :mod:`tracker.stages.process`; the sentences of the
-warnings come from :mod:`tracker.stages.checks`.
+One function per stage of :mod:`tracker.pipeline.process`; the sentences of the
+warnings come from :mod:`tracker.stages.validate`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from tracker.stages import checks
+from tracker.stages import validate
 
 __all__ = ["scans", "calibration", "tracking", "naming", "points", "angles"]
 
@@ -33,7 +33,7 @@ def scans(stage, motion, calibration) -> None:
 
     for i, scan in enumerate(motion):
         own = [calibration[i], scan] if calibration else [scan]
-        for text in checks.timing_warnings(scan.camera, own):
+        for text in validate.timing_warnings(scan.camera, own):
             stage.warn(text)
 
 
@@ -49,13 +49,13 @@ def calibration(stage, names, calibrated, dlt, lenses=()) -> None:
             "runner_up_rms_px": round(float(ident.runner_up_rms), 3),
         })
     for name, fit in zip(names, lenses):
-        stage.figures[name]["lens"] = checks.lens_figures(fit)
-    for text in checks.calibration_warnings(names, calibrated, dlt):
+        stage.figures[name]["lens"] = validate.lens_figures(fit)
+    for text in validate.calibration_warnings(names, calibrated, dlt):
         stage.warn(text)
 
 
 def validation(stage, figures: dict) -> None:
-    """The leave-out validation of the control points (:func:`checks.validate_calibration`)."""
+    """The leave-out validation of the control points (:func:`validate.validate_calibration`)."""
     stage.figure("validation", figures)
 
 
@@ -80,14 +80,14 @@ def naming(stage, result, cameras, named_tracks) -> None:
         stage.figure("number_of_targets", result.decision)
     if result.left_out:
         stage.figure("tracks_left_out", dict(result.left_out))
-    for text in checks.target_count_warnings(result):
+    for text in validate.target_count_warnings(result):
         stage.warn(text)
     if result.costs:
         stage.figure("median_join_residual_px", round(float(np.median(list(result.costs.values()))), 3))
     for text in result.warnings:
         stage.warn(text)
     for camera, tracks in zip(cameras, named_tracks):
-        for text in checks.merged_warnings(camera, tracks):
+        for text in validate.merged_warnings(camera, tracks):
             stage.warn(text)
 
 
@@ -108,9 +108,9 @@ def points(stage, result, structure, cutoff_hz: float | None = None, cameras=())
     if unfiltered and cutoff_hz != 0:
         stage.warn(f"targets {', '.join(unfiltered)} left unfiltered (too few samples to choose a cutoff); "
                    "give --cutoff HZ to filter them")
-    for text in checks.point_warnings(result, structure):
+    for text in validate.point_warnings(result, structure):
         stage.warn(text)
-    for text in checks.dropped_warnings(result, cameras):
+    for text in validate.dropped_warnings(result, cameras):
         stage.warn(text)
 
 
@@ -122,7 +122,7 @@ def _uncertainty(stage, result, structure, cameras) -> None:
         median = np.nanmedian(result.sigma.reshape(-1, 3), axis=0)
         stage.figure(f"median_sigma_{structure.unit}", dict(zip("xyz", np.round(median, 4).tolist())))
     if len(cameras) >= 3:
-        stage.figure("dropped_rays", checks.dropped_rays(result, cameras) or "none")
+        stage.figure("dropped_rays", validate.dropped_rays(result, cameras) or "none")
 
 
 def angles(stage, result) -> None:
