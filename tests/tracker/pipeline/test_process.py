@@ -304,7 +304,7 @@ def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered
     shutil.copytree(processed[0], out)
     shutil.rmtree(out / "stages")  # so that the run decodes
     before = {name: (out / name).read_bytes() for name in DATA_FILES}  # whatever set is there
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     child = subprocess.Popen(
         [sys.executable, "-m", "tracker.cli", "process", *map(str, truth.video_paths), "--out", str(out),
          "--corrections", str(corrections)],
