@@ -21,8 +21,9 @@ from tracker.corrections import read_corrections
 from tracker.formats.jca_toml import read_jca_toml
 from tracker.render import render_trial, standard_trial
 from tracker.pipeline.demo import write_demo_inputs
-from tracker.pipeline.process import ProcessOptions, run_process
-from tracker.camera import scan_video
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import run_process
+from tracker.scan import scan_video
 from tracker.trial import TrialFolder
 from tracker.video import VideoReader, VideoWriter
 

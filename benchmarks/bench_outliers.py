@@ -78,7 +78,8 @@ def main() -> None:
     from tracker.report import warnings
     from tracker.pipeline.demo import write_demo_inputs
     from tracker.stages.naming import rename_tracks
-    from tracker.pipeline.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.stages.reconstruct import reconstruct
     from tracker.report.report import StageReport
     from tracker.trial import TrialFolder

@@ -81,7 +81,8 @@ def main() -> None:
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import load_truth, render_trial, standard_trial
     from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
-    from tracker.pipeline.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="cine3d-bench-"))

@@ -74,7 +74,8 @@ def process(truth, out: Path, corrections: Path | None = None) -> tuple[object |
     """Run ``process`` on the videos (and a corrections file, if given); (result or None, seconds, failure message or '')."""
     from solver.errors import Cine3dError
     from tracker.corrections import read_corrections
-    from tracker.pipeline.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     shutil.rmtree(out, ignore_errors=True)

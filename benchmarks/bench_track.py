@@ -25,7 +25,7 @@ def _child(task: str, path: str) -> tuple[float, int, float]:
     """(seconds, frames, peak RSS MB) of decoding or scanning ``path`` in this process."""
     import cv2
 
-    from tracker.camera import scan_video
+    from tracker.scan import scan_video
     from tracker.video import VideoReader
 
     cv2.setNumThreads(1)

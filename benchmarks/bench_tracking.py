@@ -211,7 +211,8 @@ def part4(seeds, size):
 
     from tracker.render import realistic_trial, render_realistic_trial
     from tracker.stages.naming import name_targets, rename_tracks
-    from tracker.camera import TrackParams, scan_video, track_targets
+    from tracker.camera import TrackParams, track_targets
+    from tracker.scan import scan_video
 
     print(f"part 4: realistic preset ({size}), per seed: tracks per camera (kept + dropped + static spots, both passes) and kept; "
           "names reported; spurious (rows mostly of no marker), identity switches (rows of a second "

@@ -101,7 +101,8 @@ def render(size: str) -> None:
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import render_trial, standard_trial
     from tracker.pipeline.demo import write_demo_inputs
-    from tracker.pipeline.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     with tempfile.TemporaryDirectory() as tmp:

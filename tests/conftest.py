@@ -90,7 +90,8 @@ def processed_for_review(tmp_path_factory):
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import render_trial, standard_trial
     from tracker.pipeline.demo import write_demo_inputs
-    from tracker.pipeline.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     videos = tmp_path_factory.mktemp("review-videos")

@@ -1,18 +1,14 @@
-"""One camera's part: the thesis's GO2 step, automated.
+"""One camera's part after its scan: the thesis's GO2 step, automated.
 
-``scan_video`` decodes the video once, streaming, and per frame reads the
-timing lights and detects the bright blobs (the panel masked out). Everything
-after that works on the scan, which is small (a few numbers per blob) and is
-cached in the trial folder, so a re-run with new corrections never decodes
-again:
+Everything here works on the camera's :class:`~tracker.artefacts.Scan`
+(:mod:`tracker.scan`), never on pixels, and on one camera only:
 
-1. the timeline: every frame's time from the lights (:mod:`tracker.timeline`);
-2. the calibration frames: the leading run of frames that show the same still
+1. the calibration frames: the leading run of frames that show the same still
    constellation of beads (within the first timeline segment), or the whole
    separate calibration video;
-3. the control points: averaged over those frames and identified
+2. the control points: averaged over those frames and identified
    (:mod:`tracker.controlpoints`), a person's ``CP…`` rows winning;
-4. the targets: Kalman-tracked through the motion frames (:mod:`tracker.tracking`).
+3. the targets: Kalman-tracked through the motion frames (:mod:`tracker.tracking`).
 """
 
 from __future__ import annotations
@@ -21,14 +17,13 @@ import dataclasses
 import itertools
 import logging
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from solver.structure import Structure
 from tracker.background import StaticParams, at_static_spots, static_spots
-from tracker.blobs import BlobParams, detect_blobs_batch
+from tracker.blobs import BlobParams
 from tracker.controlpoints import (
     Identification,
     bead_likeness,
@@ -36,22 +31,17 @@ from tracker.controlpoints import (
     identify_control_points,
     static_constellation,
 )
-from tracker.errors import CalibrationError, TimingError
-from tracker.lights import LightReader, find_panel, panel_mask
-from tracker.artefacts import Scan, Timeline, Tracks2D
-from tracker.timeline import build_timeline
+from tracker.artefacts import Scan, Tracks2D
+from tracker.errors import CalibrationError
 from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
-from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "TrackParams",
-    "Scan",
     "CameraResult",
     "CameraIdentification",
-    "scan_video",
     "calibration_split",
     "identify_structure",
     "identify_camera",
@@ -144,127 +134,6 @@ class CameraIdentification:
     frames: np.ndarray
     identification: Identification
     fixed: dict[str, tuple[float, float]] | None
-
-
-#: Frames whose blobs are measured together (:func:`tracker.blobs.detect_blobs_batch`):
-#: the per-call cost is shared, the memory held is a few frames.
-_BLOB_BATCH = 16
-
-
-def scan_video(
-    path: str | Path,
-    camera: str,
-    params: TrackParams = TrackParams(),
-    progress: Callable[[int], None] | None = None,
-) -> Scan:
-    """Decode a video once and read its lights and blobs, frame by frame.
-
-    Memory holds only the current frame and the per-frame results, so it
-    does not grow with video length beyond a few numbers per blob.
-
-    Parameters
-    ----------
-    path : str or Path
-        The video.
-    camera : str
-        Its name, for messages.
-    params : TrackParams
-    progress : callable, optional
-        Called with the number of frames done since the last call.
-
-    Raises
-    ------
-    VideoError
-        The video cannot be opened or decoded (file and frame named).
-    TimingError
-        The timing-light panel cannot be found or read.
-    """
-    panel = mask = lights = None
-    offsets, uv, diameter, peak = [0], [], [], []
-    shape = (0, 0)
-    batch: list[np.ndarray] = []
-
-    def detect() -> None:
-        for blobs in detect_blobs_batch(batch, params.blobs, mask):
-            uv.append(blobs.uv)
-            diameter.append(blobs.diameter)
-            peak.append(blobs.peak)
-            offsets.append(offsets[-1] + len(blobs.uv))
-        if progress is not None:
-            progress(len(batch))
-        batch.clear()
-
-    pending = 0  # missing frames before the first whole one
-    with VideoReader(path) as reader:
-        for index, grey in reader.frames(missing_ok=True):
-            if grey is None and panel is None:
-                pending += 1
-                continue
-            if panel is None:
-                shape = grey.shape
-                panel = _find_panel(grey, path)
-                mask = panel_mask(grey.shape, panel)
-                lights = LightReader(panel)  # samples the lamps now, decodes them all at the end
-                batch.extend(np.zeros(shape, np.uint8) for _ in range(pending))
-                for blank in batch:
-                    lights.add(blank)
-            # A missing frame is a black one here: no lamp reads, no blob; it is flagged below.
-            grey = np.zeros(shape, np.uint8) if grey is None else grey
-            lights.add(grey)
-            batch.append(grey)  # each frame the reader yields is a new array
-            if len(batch) >= _BLOB_BATCH:
-                detect()
-        damaged = dict(reader.damaged)
-    if batch:
-        detect()
-    timeline = _mark_damaged(_build_timeline(lights.readings() if lights is not None else [], path), damaged)
-    for index, why in sorted(damaged.items()):
-        log.debug("%s: frame %d of %s %s: missing", camera, index, path, why)
-    log.info("%s: %d frames; lights read, lamp radius %.1f px; %s", camera, len(offsets) - 1, panel.radius,
-             "; ".join(_segment_text(fit) for fit in timeline.segments))
-    return Scan(
-        camera=camera,
-        path=str(path),
-        shape=tuple(shape),
-        panel_corners=np.asarray(panel.corners, dtype=float),
-        timeline=timeline,
-        offsets=np.asarray(offsets, dtype=np.int64),
-        uv=np.concatenate(uv).reshape(-1, 2) if uv else np.empty((0, 2)),
-        diameter=np.concatenate(diameter) if diameter else np.empty(0),
-        peak=np.concatenate(peak) if peak else np.empty(0),
-    )
-
-
-def _mark_damaged(timeline: Timeline, damaged: dict[int, str]) -> Timeline:
-    """``timeline`` with the frames that did not decode flagged ``damaged`` (confidence 0)."""
-    if not damaged:
-        return timeline
-    frames = np.array(sorted(damaged))
-    flag = timeline.flag.astype(object)
-    flag[frames] = "damaged"
-    confidence = timeline.confidence.copy()
-    confidence[frames] = 0.0
-    return dataclasses.replace(timeline, flag=flag.astype(str), confidence=confidence)
-
-
-def _segment_text(fit) -> str:
-    """One timeline segment in a few words, for the log."""
-    return (f"frames {fit.first_frame}-{fit.last_frame} at {fit.rate:.4f} frames/s "
-            f"(RMS {fit.rms_ms:.3f} ms, {fit.n_dropped} dropped, {fit.n_duplicated} duplicated)")
-
-
-def _find_panel(grey: np.ndarray, path) -> object:
-    try:
-        return find_panel(grey)
-    except TimingError as error:
-        raise TimingError(f"{path}: frame 0: {error}") from None
-
-
-def _build_timeline(readings, path) -> Timeline:
-    try:
-        return build_timeline(readings)
-    except TimingError as error:
-        raise TimingError(f"{path}: {error}") from None
 
 
 def calibration_split(

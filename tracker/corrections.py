@@ -28,12 +28,15 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tracker.errors import CorrectionsError
-from tracker.tracking import ManualPoint
 from tracker.formats.text import read_user_text
+
+if TYPE_CHECKING:
+    from tracker.tracking import ManualPoint
 
 __all__ = ["Correction", "Corrections", "read_corrections", "parse_corrections", "HEADER"]
 
@@ -105,6 +108,9 @@ class Corrections:
             Sorted by frame then file order; ``uv`` an ndarray of shape (2,)
             in pixels, or None for "not visible".
         """
+        # Imported here: a command reads the corrections file before anything heavy is imported.
+        from tracker.tracking import ManualPoint
+
         chosen = [row for row in self.rows if self._matches(row.camera, camera_name, camera_index)]
         chosen.sort(key=lambda row: (row.frame, row.line))
         return [

@@ -1,45 +1,54 @@
-"""Worker processes for a run, and what they report back: progress and log records.
+"""The worker pool: spawned processes that take jobs beside this one, and what they report back.
+
+It knows nothing of what the jobs are. :func:`worker_pool` starts the
+workers; :func:`map_jobs` runs a callable over jobs on *lanes* (this process
+and each worker), the largest jobs first, and returns the results in job
+order; :func:`run_soon` hands one call to a worker. A job counts its
+progress with :func:`report_progress` wherever it runs, and the counts reach
+one progress bar here.
 
 A worker is spawned, not forked: a forked worker inherits whatever locks this
 process's threads (OpenCV's, BLAS's, a caller's) held at that moment and can
 hang on them. Spawning costs each worker about a second of CPU for its
 imports, so :func:`worker_pool` starts the workers at once and each imports
-the scanning stage while this process is still busy with its own start —
-``cine3d process`` opens the pool before it imports the pipeline. This module
-itself imports nothing heavy for that reason.
+the modules it is told to preload while this process does its own work.
+This module itself imports nothing heavy for that reason.
 
 The workers' log records go through a queue to this process's loggers of the
-same names, so one stream on stderr carries every camera's messages (above
-the progress bar); their progress (frames decoded) comes back on another
-queue.
+same names, so one stream on stderr carries every job's messages (above the
+progress bar); their progress comes back on another queue.
 
 A worker outlives no run: it watches its parent and exits as soon as the
 parent is gone (killed, even by SIGKILL, which leaves no chance to stop
 anyone), and a run that ends by an exception (Ctrl-C, SIGTERM, an error)
-stops its workers at once rather than waiting for their current camera.
+stops its workers at once rather than waiting for their current job.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import importlib
 import logging
 import logging.handlers
 import multiprocessing
 import os
+import queue as queue_module
 import threading
 import time
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 __all__ = [
     "WorkerPool",
     "worker_pool",
+    "map_jobs",
     "usable_cores",
     "spare_cores",
     "run_soon",
     "report_progress",
     "progress_to",
     "LogRelay",
+    "NotedCall",
 ]
 
 _progress = None  # where report_progress() puts frame counts: a queue, or None
@@ -65,8 +74,8 @@ def progress_to(queue) -> Iterator[None]:
 class WorkerPool:
     """Spawned worker processes kept for a whole run, and the queue their progress comes back on.
 
-    The cameras' jobs use them first; later stages hand them work too
-    (:meth:`submit`), such as drawing the plots.
+    :func:`map_jobs` shares its jobs with them; any caller hands them
+    single calls too (:meth:`submit`, :func:`run_soon`).
 
     Attributes
     ----------
@@ -87,7 +96,7 @@ class WorkerPool:
         self._submitted = list(self._starting)
 
     def ready(self) -> bool:
-        """True once every worker has started and imported what the cameras' work needs."""
+        """True once every worker has started and imported the modules it preloads."""
         return all(future.done() for future in self._starting)
 
     def idle(self) -> bool:
@@ -100,6 +109,23 @@ class WorkerPool:
         future = self.executor.submit(fn, *args, **kwargs)
         self._submitted.append(future)
         return future
+
+
+class NotedCall:
+    """``fn()``, noting whether it ran in this process: a copy handed to a worker notes it there, not here.
+
+    For a lane's last task (``then`` of :func:`map_jobs`), such as an
+    import, so that the caller knows afterwards whether this process paid
+    for it.
+    """
+
+    def __init__(self, fn: Callable[[], object]) -> None:
+        self.fn = fn
+        self.ran_here = False
+
+    def __call__(self) -> None:
+        self.fn()
+        self.ran_here = True
 
 
 def run_soon(pool: WorkerPool | None, fn: Callable, *args, when_idle: bool = False) -> concurrent.futures.Future:
@@ -144,8 +170,17 @@ def spare_cores(n_cameras: int, workers: int | None = None) -> int:
 
 
 @contextlib.contextmanager
-def worker_pool(size: int) -> Iterator[WorkerPool | None]:
-    """``size`` worker processes, started now, for the duration of the block; None when ``size`` < 1."""
+def worker_pool(size: int, preload: Sequence[str] = ()) -> Iterator[WorkerPool | None]:
+    """``size`` worker processes, started now, for the duration of the block; None when ``size`` < 1.
+
+    Parameters
+    ----------
+    size : int
+        Worker processes (:func:`spare_cores`).
+    preload : sequence of str
+        Modules each worker imports as it starts (what its jobs will need),
+        so that the first job does not wait for them.
+    """
     if size < 1:
         yield None
         return
@@ -157,7 +192,7 @@ def worker_pool(size: int) -> Iterator[WorkerPool | None]:
     try:
         with concurrent.futures.ProcessPoolExecutor(
             max_workers=size, mp_context=context, initializer=_init_worker,
-            initargs=(progress, records, level, os.getpid()),
+            initargs=(progress, records, level, os.getpid(), tuple(preload)),
         ) as executor:
             pool = WorkerPool(executor, progress, size)
             try:
@@ -194,7 +229,7 @@ def _watch_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _init_worker(progress_queue, log_queue, log_level: int, parent: int) -> None:
+def _init_worker(progress_queue, log_queue, log_level: int, parent: int, preload: tuple[str, ...]) -> None:
     """A worker's set-up: the parent watched, progress and log records sent to it, one OpenCV thread, the imports."""
     global _progress
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="parent-watch").start()
@@ -205,7 +240,8 @@ def _init_worker(progress_queue, log_queue, log_level: int, parent: int) -> None
     import cv2
 
     cv2.setNumThreads(1)  # one process per core already fills the cores
-    import tracker.pipeline.cameras  # noqa: F401  (the cameras' work; imported now, not on the first camera)
+    for module in preload:  # now, not on the first job
+        importlib.import_module(module)
 
 
 class LogRelay(logging.Handler):
@@ -213,3 +249,156 @@ class LogRelay(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         logging.getLogger(record.name).handle(record)
+
+
+def map_jobs(
+    fn: Callable[[Any], Any],
+    jobs: Sequence[Any],
+    sizes: Sequence[int | None],
+    *,
+    pool: WorkerPool | None = None,
+    show_progress: bool = False,
+    desc: str = "working",
+    unit: str = "frame",
+    then: Callable[[], object] | None = None,
+) -> list:
+    """``[fn(job) for job in jobs]``, the jobs shared between this process and ``pool``'s workers.
+
+    Parameters
+    ----------
+    fn : callable
+        Takes one job; with a pool, a module-level function (it is pickled,
+        as are the jobs and results).
+    jobs : sequence
+    sizes : sequence of int or None
+        Per job, the units of progress it will report (e.g. frames to
+        decode; 0 when unknown), or None for a light job that reports none
+        (e.g. one that loads a cache). Heavy jobs run the largest first, so
+        that the lanes finish close together; light ones run here first
+        while the workers are still starting (their start would cost more
+        than the work), else on the lanes after the heavy ones.
+    pool : WorkerPool, optional
+        Without it, or with one job to share, everything runs here.
+    show_progress : bool
+        A tqdm bar on stderr over the heavy jobs' units.
+    desc, unit : str
+        The bar's label and unit.
+    then : callable, optional
+        With ``pool``: what a lane does once no job is left for it, e.g. an
+        import a later step needs there. The workers are handed it always;
+        this process calls it only while workers are still busy (when it
+        would otherwise wait).
+
+    Returns
+    -------
+    list
+        ``fn(job)`` per job, in job order.
+
+    Raises
+    ------
+    Exception
+        The first job's (in job order) that raised, once every lane is done.
+    """
+    from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    light = [i for i, size in enumerate(sizes) if size is None]
+    heavy = {i: size for i, size in enumerate(sizes) if size is not None}
+    todo = sorted(heavy, key=lambda i: -heavy[i])
+    total = sum(heavy.values()) if all(heavy.values()) else None
+    bar = tqdm(total=total if todo else 0, unit=unit, desc=desc, disable=not show_progress or not todo, leave=False)
+    # Started workers share the light jobs too; a worker still starting up would only delay them.
+    shared, here_first = (todo + light, []) if pool is not None and pool.ready() else (todo, light)
+    results: dict[int, Any] = {}
+    try:
+        with logging_redirect_tqdm():  # log lines above the bar, not through it
+            if pool is None or len(shared) <= 1:
+                if pool is not None and then is not None:
+                    pool.submit(then)  # the workers have nothing else to do
+                _run_here(fn, jobs, light + todo, bar, results)
+            else:
+                _run_lanes(fn, jobs, shared, here_first, bar, pool, results, then)
+    finally:
+        bar.close()
+    return [results[i] for i in range(len(jobs))]
+
+
+def _run_here(fn, jobs, order, bar, results) -> None:
+    """Run ``fn`` on ``jobs[order]`` one after the other in this process."""
+    local: "queue_module.SimpleQueue[int]" = queue_module.SimpleQueue()
+    with progress_to(local):
+        for i in order:
+            results[i] = fn(jobs[i])
+            while not local.empty():
+                bar.update(local.get())
+
+
+def _run_lanes(fn, jobs, todo, here_first, bar, pool: WorkerPool, results, then=None) -> None:
+    """Run ``jobs[here_first]`` here, and ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
+
+    Each lane takes the next job in ``todo`` when it is free. This process is
+    a lane of its own because it has imported everything already. The first
+    (largest) job goes to this process unless the workers are already
+    started (a pool opened early, see :func:`worker_pool`): a worker needs
+    about a second to start. The other lanes are threads that each hand
+    their jobs to the pool and wait.
+    """
+    import cv2
+
+    waiting = list(reversed(todo))  # pop() takes the next
+    lock = threading.Lock()
+    failures: dict[int, BaseException] = {}
+    stop = threading.Event()
+
+    def next_job() -> int | None:
+        with lock:
+            return waiting.pop() if waiting else None
+
+    def record(i: int, run: Callable[[], Any]) -> None:
+        try:
+            results[i] = run()
+        except Exception as error:  # raised below in job order, once every lane is done
+            failures[i] = error
+
+    def remote_lane(i: int | None) -> None:
+        while i is not None:
+            record(i, lambda i=i: pool.submit(fn, jobs[i]).result())
+            i = next_job()
+        if then is not None and not stop.is_set():
+            with contextlib.suppress(RuntimeError):  # the pool is shutting down: the run is ending
+                pool.submit(then)
+
+    def pump() -> None:
+        while not stop.is_set():
+            try:
+                bar.update(pool.progress.get(timeout=0.1))
+            except queue_module.Empty:
+                continue
+
+    pumper = threading.Thread(target=pump, daemon=True)
+    threads_before = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # like the workers: one job per core already fills the cores
+    try:
+        # The largest jobs go to whoever can start them soonest: workers that
+        # have finished their imports, else this process first.
+        here = None if pool.ready() else next_job()
+        lanes = [threading.Thread(target=remote_lane, args=(next_job(),), daemon=True) for _ in range(pool.size)]
+        for lane in lanes:
+            lane.start()
+        pumper.start()
+        with progress_to(pool.progress):
+            for i in here_first + ([] if here is None else [here]):
+                record(i, lambda i=i: fn(jobs[i]))
+            while (i := next_job()) is not None:
+                record(i, lambda i=i: fn(jobs[i]))
+        if then is not None and any(lane.is_alive() for lane in lanes):
+            then()  # this core is free while the workers finish
+        for lane in lanes:
+            lane.join()
+    finally:
+        cv2.setNumThreads(threads_before)
+        stop.set()
+        if pumper.is_alive():
+            pumper.join()
+    if failures:
+        raise failures[min(failures)]

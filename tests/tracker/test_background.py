@@ -7,7 +7,8 @@ import pytest
 
 from tracker.background import StaticParams, at_static_spots, static_spots
 from tracker.errors import ConfigError
-from tracker.camera import Scan, TrackParams, track_targets
+from tracker.artefacts import Scan
+from tracker.camera import TrackParams, track_targets
 from tracker.tracking import ManualPoint
 
 RATE = 100.0

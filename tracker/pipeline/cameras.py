@@ -1,24 +1,21 @@
-"""Every camera's 2D part, the cameras in parallel, reusing cached scans.
+"""Every camera's 2D part as one job each, the cameras in parallel, reusing cached scans.
 
-Scanning (decode + lights + blobs) is the only stage that touches pixels and
-the slowest one. Each camera is one job that scans its video (and its
-separate calibration video, if any) and then, in the same process,
-identifies the control points and tracks the targets from that scan, so the
+Scanning (decode + lights + blobs, :mod:`tracker.scan`) is the only stage
+that touches pixels and the slowest one. Each camera is one job
+(:func:`run_camera`) that scans its video (and its separate calibration
+video, if any) and then, in the same process, identifies the control points
+and tracks the targets from that scan (:mod:`tracker.camera`), so the
 cameras' identification and tracking run in parallel with each other and
-overlap the other cameras' decoding. Up to the number of cores run at once:
-this process is one lane and worker processes (:mod:`tracker.parallel`)
-are the others, the longest videos first; progress goes through a queue to
-one progress bar.
+overlap the other cameras' decoding. :func:`tracker.parallel.map_jobs` runs
+the jobs on this process and the pool's workers, the longest videos first.
 
 A scan is cached in the trial folder under a key made of the video's content
 fingerprint and the detection options (:mod:`tracker.formats.scan_npz`), so
 a re-run whose videos did not change reads the cache instead of decoding
-again, and a cache that does not match or does not load is scanned again; the cameras whose scans are all cached are
-identified and tracked on the lanes too once the workers have started, and
-in this process while they are still starting (their start would cost more
-than the work).
+again, and a cache that does not match or does not load is scanned again. A
+camera whose scans are all cached is a light job.
 
-A user's error in identification or tracking is not raised in the worker but
+A user's error in identification or tracking is not raised in the job but
 returned in the camera's :class:`CameraOutcome`, so that the caller raises
 the errors in the order of the stages (every scan, then every
 identification, then every tracking) and in camera order, whichever worker
@@ -27,31 +24,20 @@ finished first.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
-import queue as queue_module
-import threading
 from pathlib import Path
 from typing import Callable, Sequence
 
-import cv2
-from tqdm import tqdm
-from tqdm.contrib.logging import logging_redirect_tqdm
-
 from solver.errors import Cine3dError
 from solver.structure import Structure
-from tracker.camera import (
-    CameraIdentification,
-    CameraResult,
-    Scan,
-    TrackParams,
-    identify_camera,
-    scan_video,
-    track_camera,
-)
+from tracker.artefacts import Scan
+from tracker.camera import CameraIdentification, CameraResult, TrackParams, identify_camera, track_camera
+from tracker.corrections import Corrections
 from tracker.errors import VideoError
-from tracker.parallel import WorkerPool, progress_to, report_progress
+from tracker.parallel import WorkerPool, map_jobs, report_progress
+from tracker.pipeline.options import ProcessOptions
+from tracker.scan import scan_video
 from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
 
@@ -62,8 +48,10 @@ __all__ = [
     "CameraJob",
     "CameraOutcome",
     "video_fingerprint",
-    "run_camera_jobs",
-    "scan_and_track",
+    "run_camera",
+    "camera_jobs",
+    "run_cameras",
+    "frame_size",
 ]
 
 
@@ -91,6 +79,8 @@ class CameraJob:
         Per video (motion, then calibration), True when its cache is up to
         date and is loaded instead of decoding.
     structure : Structure
+    params : TrackParams
+        Detection and tracking options.
     manual : tuple of ManualPoint
         The corrections file's rows for this camera.
     """
@@ -99,6 +89,7 @@ class CameraJob:
     calibration: ScanJob | None
     fresh: tuple[bool, ...]
     structure: Structure
+    params: TrackParams
     manual: tuple[ManualPoint, ...] = ()
 
     @property
@@ -145,6 +136,7 @@ def video_fingerprint(content: str, params: TrackParams) -> str:
 
 
 def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
+    """``job``'s scan: its cache when ``fresh`` and it loads, else the video scanned (and the cache written)."""
     from tracker.formats.scan_npz import CacheMiss, load_scan, save_scan
 
     if fresh:
@@ -155,17 +147,18 @@ def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
         else:
             log.info("%s: reusing the scan of %s", job.camera, job.path)
             return scan
-    scan = scan_video(job.path, job.camera, params, progress=report_progress)
+    scan = scan_video(job.path, job.camera, params.blobs, progress=report_progress)
     save_scan(job.cache, scan, job.key)
     return scan
 
 
-def _run_camera(job: CameraJob, params: TrackParams) -> CameraOutcome:
-    """Scan one camera's videos, then identify its control points and track its targets.
+def run_camera(job: CameraJob) -> CameraOutcome:
+    """Scan one camera's videos, then identify its control points and track its targets (one job).
 
     Errors of the scan (VideoError, TimingError) are raised; a Cine3dError of
     identification or tracking is returned in the outcome with its phase.
     """
+    params = job.params
     scans = [_load_or_scan(j, ok, params) for j, ok in zip(job.scan_jobs, job.fresh)]
     motion, calibration = scans[0], (scans[1] if len(scans) > 1 else None)
     try:
@@ -179,8 +172,10 @@ def _run_camera(job: CameraJob, params: TrackParams) -> CameraOutcome:
     return CameraOutcome(motion, calibration, calibrated, result)
 
 
-def _frame_count(job: CameraJob) -> int:
-    """Frames the container announces for the videos the job decodes (0 where it does not say)."""
+def _frame_count(job: CameraJob) -> int | None:
+    """Frames the container announces for the videos the job decodes (0 where it does not say); None: all cached."""
+    if job.cached:
+        return None
     total = 0
     for scan_job, fresh in zip(job.scan_jobs, job.fresh):
         if not fresh:
@@ -189,222 +184,107 @@ def _frame_count(job: CameraJob) -> int:
     return total
 
 
-def run_camera_jobs(
-    jobs: Sequence[CameraJob],
-    params: TrackParams,
-    *,
-    show_progress: bool = True,
-    pool: WorkerPool | None = None,
-    then: Callable[[], object] | None = None,
-) -> list[CameraOutcome]:
-    """Run every camera's job, in parallel where it decodes.
-
-    Parameters
-    ----------
-    jobs : sequence of CameraJob
-    params : TrackParams
-    show_progress : bool
-        A tqdm bar on stderr over all frames being decoded.
-    pool : WorkerPool, optional
-        With it, this process and the pool's workers each take a job at a
-        time, the longest videos first, then the cameras whose scans are all
-        cached (those run here first instead while the workers are still
-        starting). Without it, or with one job to share, everything runs
-        here.
-    then : callable, optional
-        With ``pool``: what a lane does once no camera is left for it, e.g.
-        an import a later stage needs there. The workers are handed it
-        always; this process calls it only while workers are still scanning
-        (when it would otherwise wait).
-
-    Returns
-    -------
-    list of CameraOutcome
-        In job order.
-
-    Raises
-    ------
-    VideoError, TimingError
-        From the first camera (in job order) whose video fails, naming it.
-    """
-    outcomes: dict[int, CameraOutcome] = {}
-    cached = [i for i, job in enumerate(jobs) if job.cached]
-    frames = {i: _frame_count(job) for i, job in enumerate(jobs) if not job.cached}
-    # The longest first, so that the lanes finish close together.
-    todo = sorted(frames, key=lambda i: -frames[i])
-    total = sum(frames.values()) if all(frames.values()) else None
-    bar = tqdm(total=total if todo else 0, unit="frame", desc="decoding",
-               disable=not show_progress or not todo, leave=False)
-    # Started workers share the cached cameras too (identification and
-    # tracking); a worker still starting up would only delay them.
-    shared, here_first = (todo + cached, []) if pool is not None and pool.ready() else (todo, cached)
-    try:
-        with logging_redirect_tqdm():  # log lines above the bar, not through it
-            if pool is None or len(shared) <= 1:
-                if pool is not None and then is not None:
-                    pool.submit(then)  # the workers have nothing else to do
-                _run_here(jobs, cached + todo, params, bar, outcomes)
-            else:
-                _run_lanes(jobs, shared, here_first, params, bar, pool, outcomes, then)
-    finally:
-        bar.close()
-    return [outcomes[i] for i in range(len(jobs))]
+def _manual_for(corrections: Corrections | None, camera: str, index: int) -> list[ManualPoint]:
+    """The corrections file's rows for one camera (``index`` 1-based), none without a file."""
+    if corrections is None:
+        return []
+    return corrections.for_camera(camera, index)
 
 
-def _run_here(jobs, order, params, bar, outcomes) -> None:
-    """Run ``jobs[order]`` one after the other in this process."""
-    local: "queue_module.SimpleQueue[int]" = queue_module.SimpleQueue()
-    with progress_to(local):
-        for i in order:
-            outcomes[i] = _run_camera(jobs[i], params)
-            while not local.empty():
-                bar.update(local.get())
+def frame_size(video: Path) -> tuple[int, int]:
+    """(width, height) of a video's frames, px, as its container says."""
+    with VideoReader(video) as reader:
+        return reader.info.width, reader.info.height
 
 
-def _run_lanes(jobs, todo, here_first, params, bar, pool: WorkerPool, outcomes, then=None) -> None:
-    """Run ``jobs[here_first]`` here, and ``jobs[todo]`` on lanes: this process, and each of the pool's workers.
-
-    Each lane takes the next job in ``todo`` when it is free. This process is
-    a lane of its own because it has imported everything already. The first
-    (longest) job goes to this process unless the workers are already
-    started (a pool opened early, see :func:`tracker.parallel.worker_pool`):
-    a worker needs about a second to start. The other lanes are threads that
-    each hand their jobs to the pool and wait.
-    """
-    waiting = list(reversed(todo))  # pop() takes the next
-    lock = threading.Lock()
-    failures: dict[int, BaseException] = {}
-
-    def next_job() -> int | None:
-        with lock:
-            return waiting.pop() if waiting else None
-
-    def record(i: int, run: Callable[[], CameraOutcome]) -> None:
-        try:
-            outcomes[i] = run()
-        except Exception as error:  # raised below in job order, once every lane is done
-            failures[i] = error
-
-    def remote_lane(i: int | None) -> None:
-        while i is not None:
-            record(i, lambda i=i: pool.submit(_run_camera, jobs[i], params).result())
-            i = next_job()
-        if then is not None and not stop.is_set():
-            with contextlib.suppress(RuntimeError):  # the pool is shutting down: the run is ending
-                pool.submit(then)
-
-    stop = threading.Event()
-
-    def pump() -> None:
-        while not stop.is_set():
-            try:
-                bar.update(pool.progress.get(timeout=0.1))
-            except queue_module.Empty:
-                continue
-
-    pumper = threading.Thread(target=pump, daemon=True)
-    threads_before = cv2.getNumThreads()
-    cv2.setNumThreads(1)  # like the workers: one job per core already fills the cores
-    try:
-        # The longest jobs go to whoever can start them soonest: workers that
-        # have finished their imports, else this process first.
-        ready = pool.ready()
-        here = None if ready else next_job()
-        lanes = [threading.Thread(target=remote_lane, args=(next_job(),), daemon=True) for _ in range(pool.size)]
-        for lane in lanes:
-            lane.start()
-        pumper.start()
-        with progress_to(pool.progress):
-            for i in here_first + ([] if here is None else [here]):
-                record(i, lambda i=i: _run_camera(jobs[i], params))
-            while (i := next_job()) is not None:
-                record(i, lambda i=i: _run_camera(jobs[i], params))
-        if then is not None and any(lane.is_alive() for lane in lanes):
-            then()  # this core is free while the workers finish
-        for lane in lanes:
-            lane.join()
-    finally:
-        cv2.setNumThreads(threads_before)
-        stop.set()
-        if pumper.is_alive():
-            pumper.join()
-    if failures:
-        raise failures[min(failures)]
-
-
-def scan_and_track(
-    videos: Sequence[Path],
-    calibration_videos: Sequence[Path] | None,
-    names: Sequence[str],
-    manual: Sequence[Sequence[ManualPoint]],
-    structure: Structure,
-    params: TrackParams,
-    trial,
-    *,
-    show_progress: bool = True,
-    pool: WorkerPool | None = None,
-    then: Callable[[], object] | None = None,
-) -> list[CameraOutcome]:
-    """Every camera's scan (or ``trial``'s cache of it), identification and tracking.
-
-    Parameters
-    ----------
-    videos : sequence of Path
-        One motion video per camera.
-    calibration_videos : sequence of Path or None
-        A separate calibration video per camera, in the same order.
-    names : sequence of str
-        The cameras' names.
-    manual : sequence of sequence of ManualPoint
-        Per camera, the corrections file's rows for it.
-    structure : Structure
-    params : TrackParams
-    trial : TrialFolder or MemoryTrial
-        Holds the scan caches; each video's content fingerprint is noted
-        in it for the run manifest.
-    show_progress : bool
-    pool : WorkerPool, optional
-    then : callable, optional
-        See :func:`run_camera_jobs`.
-
-    Returns
-    -------
-    list of CameraOutcome
-        One per camera, in ``videos`` order; identification and tracking
-        errors are in the outcomes, for the caller to raise.
-
-    Raises
-    ------
-    VideoError, TimingError
-        A video cannot be read, or its timing lights cannot.
-    """
+def _scan_job(trial, video: Path, camera: str, kind: str, params: TrackParams) -> tuple[ScanJob, bool]:
+    """One video's scan job, its content fingerprint noted in ``trial``, and whether its cache is fresh."""
     from tracker.formats.scan_npz import cache_matches
     from tracker.trial import file_fingerprint
 
-    scan_jobs, fresh = [], []
-    everything = list(videos) + list(calibration_videos or [])
-    for i, video in enumerate(everything):
-        camera = names[i % len(names)]
-        kind = "scan" if i < len(videos) else "calscan"
-        if not Path(video).is_file():
-            raise VideoError(f"{video}: no such video file; check the path")
-        content = file_fingerprint(video)
-        trial.note_video(video, content)
-        job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"),
-                      key=video_fingerprint(content, params))
-        scan_jobs.append(job)
-        fresh.append(cache_matches(job.cache, camera=camera, key=job.key))
-        if not fresh[-1] and job.cache.exists():
-            log.info("%s: the cached scan of %s does not match it; scanning again", camera, video)
-    n = len(videos)
-    jobs = [
+    if not Path(video).is_file():
+        raise VideoError(f"{video}: no such video file; check the path")
+    content = file_fingerprint(video)
+    trial.note_video(video, content)
+    job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"),
+                  key=video_fingerprint(content, params))
+    fresh = cache_matches(job.cache, camera=camera, key=job.key)
+    if not fresh and job.cache.exists():
+        log.info("%s: the cached scan of %s does not match it; scanning again", camera, video)
+    return job, fresh
+
+
+def camera_jobs(options: ProcessOptions, names: Sequence[str], trial) -> list[CameraJob]:
+    """One job per camera: its videos' scan jobs (``trial`` holds the caches) and its corrections rows.
+
+    Raises
+    ------
+    VideoError
+        A video file is missing.
+    """
+    params = options.track
+    motion = [_scan_job(trial, video, name, "scan", params) for video, name in zip(options.videos, names)]
+    separate = options.calibration_videos is not None
+    calibration = [_scan_job(trial, video, name, "calscan", params)
+                   for video, name in zip(options.calibration_videos, names)] if separate else []
+    return [
         CameraJob(
-            motion=scan_jobs[i],
-            calibration=scan_jobs[n + i] if calibration_videos is not None else None,
-            fresh=(fresh[i], fresh[n + i]) if calibration_videos is not None else (fresh[i],),
-            structure=structure,
-            manual=tuple(manual[i]),
+            motion=motion[i][0],
+            calibration=calibration[i][0] if separate else None,
+            fresh=(motion[i][1], calibration[i][1]) if separate else (motion[i][1],),
+            structure=options.structure,
+            params=params,
+            manual=tuple(_manual_for(options.corrections, name, i + 1)),
         )
-        for i in range(n)
+        for i, name in enumerate(names)
     ]
-    return run_camera_jobs(jobs, params, show_progress=show_progress, pool=pool, then=then)
+
+
+def run_cameras(
+    options: ProcessOptions,
+    names: Sequence[str],
+    trial,
+    *,
+    pool: WorkerPool | None = None,
+    then: Callable[[], object] | None = None,
+) -> list[CameraOutcome]:
+    """Every camera's scan (or ``trial``'s cache of it), identification and tracking, the cameras in parallel.
+
+    Parameters
+    ----------
+    options : ProcessOptions
+    names : sequence of str
+        The cameras' names (:func:`tracker.pipeline.inputs.camera_names`).
+    trial : TrialFolder or MemoryTrial
+        Holds the scan caches; each video's content fingerprint is noted
+        in it for the run manifest.
+    pool : WorkerPool, optional
+        Worker processes that take cameras alongside this process; without
+        it every camera runs here.
+    then : callable, optional
+        What a lane does once no camera is left for it (:func:`tracker.parallel.map_jobs`).
+
+    Returns
+    -------
+    list of CameraOutcome
+        One per camera, in ``options.videos`` order; identification and
+        tracking errors are in the outcomes, for the caller to raise.
+
+    Raises
+    ------
+    VideoError, TimingError
+        A video or its timing lights cannot be read.
+    CorrectionsError
+        A correction for a pixel outside the image (before any scan) or a
+        frame the video does not have (after the scans).
+    """
+    corrections = options.corrections
+    if corrections is not None:
+        corrections.check_pixels(names, [frame_size(v) for v in options.videos])
+    jobs = camera_jobs(options, names, trial)
+    outcomes = map_jobs(run_camera, jobs, [_frame_count(job) for job in jobs], pool=pool,
+                        show_progress=options.show_progress, desc="decoding", unit="frame", then=then)
+    if corrections is not None:
+        corrections.check_frames(names, [max(o.motion.n_frames, o.calibration.n_frames if o.calibration else 0)
+                                         for o in outcomes])
+    return outcomes

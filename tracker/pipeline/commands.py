@@ -1,133 +1,102 @@
-"""The command line's commands, from parsed arguments to stage calls.
+"""The command line's commands, from parsed arguments to the pipeline.
 
-Each function turns ``argparse`` values into typed options (reading the
-user's structure, corrections and JCA files, which is where their errors are
-reported), calls the stage, prints a short summary unless ``--quiet``, and
-returns the exit status.
+Each function reads and checks every option and user file first
+(:mod:`tracker.pipeline.inputs`: a mistake is one line within a fraction of a
+second, no worker started, no output folder made), then starts the workers,
+turns the values into typed options, runs the pipeline, prints a short
+summary unless ``--quiet``, and returns the exit status.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import math
 import signal
 import sys
 import threading
 from pathlib import Path
 
-from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError
+from tracker.pipeline.inputs import (
+    UserFiles,
+    check_numbers,
+    check_targets,
+    check_time_step,
+    check_videos,
+    read_user_files,
+)
+from tracker.pipeline.pool import camera_pool
 
-__all__ = ["process_command", "track_command", "demo_command", "batch_command", "load_options", "show_progress"]
-
-
-def _structure(path: Path | None):
-    if path is None:
-        return THESIS_STRUCTURE
-    from tracker.formats.structure_csv import read_structure_csv
-
-    return read_structure_csv(path)
-
-
-def _corrections(path: Path | None):
-    if path is None:
-        return None
-    from tracker.corrections import read_corrections
-
-    return read_corrections(path)
-
-
-def _jca(path: Path | None, unit: str):
-    if path is None:
-        return None
-    from tracker.formats.jca_toml import read_jca_toml
-
-    return read_jca_toml(path, length_unit=unit)
+__all__ = [
+    "process_command",
+    "track_command",
+    "demo_command",
+    "batch_command",
+    "read_process_inputs",
+    "load_options",
+    "show_progress",
+]
 
 
-MAX_TIME_BASE_SAMPLES = 1_000_000
-"""Most samples of the common time base a ``--time-step`` may ask for.
+def read_process_inputs(args: argparse.Namespace) -> UserFiles:
+    """Every option and user file of ``process`` read and checked, cheapest first, before any worker starts.
 
-A sample costs about a kilobyte per target through time matching and
-intersection, so a million samples of a few targets already need
-gigabytes; at 1000 samples/s it is a trial of 17 minutes.
-"""
+    The numbers, the structure, corrections and JCA files, ``--targets``,
+    the videos (their count, names and containers) and last ``--time-step``
+    against the videos' length.
 
-
-def _check_cutoff(cutoff: float | None) -> None:
-    if cutoff is not None and not (math.isfinite(cutoff) and cutoff >= 0):
-        raise ConfigError(f"--cutoff {cutoff}: give a finite frequency in Hz, > 0, or 0 for no filtering")
-
-
-def _longest_video_s(videos) -> float:
-    """The longest video's duration by its container, s (0 when no container says)."""
-    from tracker.video import VideoReader
-
-    longest = 0.0
-    for video in videos:
-        with VideoReader(video) as reader:
-            info = reader.info
-        if info.fps_hint > 0 and info.frame_count_hint > 0:
-            longest = max(longest, info.frame_count_hint / info.fps_hint)
-    return longest
+    Raises
+    ------
+    Cine3dError
+        The first mistake found, in one line.
+    """
+    check_numbers(args.cutoff, args.time_step)
+    files = read_user_files(args.structure, args.corrections, args.jca)
+    check_targets(getattr(args, "targets", None))
+    calibration = tuple(args.calibration_videos) if args.calibration_videos else None
+    check_videos(tuple(args.videos), calibration, files.corrections)
+    check_time_step(args.time_step, args.videos)
+    return files
 
 
-def _check_time_step(step: float | None, videos) -> None:
-    """Refuse a ``--time-step`` that is not a finite positive step within the trial, or needs too much memory."""
-    if step is None:
-        return
-    if not (math.isfinite(step) and step > 0):
-        raise ConfigError(f"--time-step {step}: give a finite step in seconds, > 0 (e.g. 0.01)")
-    longest = _longest_video_s(videos)
-    if longest > 0 and step >= longest:
-        raise ConfigError(
-            f"--time-step {step:g} s is as long as the trial or longer (the longest video lasts {longest:.3g} s); "
-            "give a step shorter than the trial, such as the frame interval"
-        )
-    if longest / step > MAX_TIME_BASE_SAMPLES:
-        raise ConfigError(
-            f"--time-step {step:g} s would make a time base of {longest / step:,.0f} samples over "
-            f"{longest:.3g} s, needing gigabytes of memory; give a step of at least "
-            f"{longest / MAX_TIME_BASE_SAMPLES:.2g} s"
-        )
+def load_options(args: argparse.Namespace, files: UserFiles | None = None):
+    """``ProcessOptions`` from the ``process`` command's arguments.
 
-
-def check_numbers(args: argparse.Namespace) -> None:
-    """The ``process`` command's numeric options, checked before anything starts."""
-    _check_cutoff(args.cutoff)
-    _check_time_step(args.time_step, args.videos)
-
-
-def load_options(args: argparse.Namespace):
-    """``ProcessOptions`` from the ``process`` command's arguments, each checked before any work."""
+    Parameters
+    ----------
+    args : argparse.Namespace
+    files : UserFiles, optional
+        The user's files as :func:`read_process_inputs` read them; without
+        them the options and files are read and checked here (not the
+        videos: :func:`tracker.pipeline.process.check_inputs` does).
+    """
+    from tracker.pipeline.options import ProcessOptions
     from tracker.stages.naming import NamingParams
-    from tracker.pipeline.process import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
-    check_numbers(args)
+    if files is None:
+        check_numbers(args.cutoff, args.time_step)
+        check_time_step(args.time_step, args.videos)
+        files = read_user_files(args.structure, args.corrections, args.jca)
+        check_targets(getattr(args, "targets", None))
     try:
         reconstruct = ReconstructParams(
             time_step_s=args.time_step, cutoff_hz=args.cutoff, method=args.time_matching
         )
     except ValueError as error:
         raise ConfigError(str(error)) from None
-    structure = _structure(args.structure)
-    targets = getattr(args, "targets", None)
-    if targets is not None and targets < 1:
-        raise ConfigError(f"--targets is {targets}; give the number of markers filmed (1 or more)")
     return ProcessOptions(
         videos=tuple(args.videos),
         out=args.out,
-        structure=structure,
+        structure=files.structure,
         calibration_videos=tuple(args.calibration_videos) if args.calibration_videos else None,
-        corrections=_corrections(args.corrections),
-        jca=_jca(args.jca, structure.unit),
+        corrections=files.corrections,
+        jca=files.jca,
         reconstruct=reconstruct,
-        naming=NamingParams(targets=targets),
+        naming=NamingParams(targets=getattr(args, "targets", None)),
         show_progress=show_progress(args),
         workers=getattr(args, "workers", None),
-        structure_path=args.structure,
+        structure_path=files.structure_path,
     )
 
 
@@ -168,16 +137,13 @@ def _say(args, text: str) -> None:
 @stops_cleanly
 def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
-    from tracker.parallel import spare_cores, worker_pool
-
-    check_numbers(args)
-    # The workers start first and import the pipeline while this process does.
-    with worker_pool(spare_cores(len(args.videos), args.workers)) as pool:
-        from tracker.pipeline.process import check_inputs, run_process
+    files = read_process_inputs(args)  # a run refused here starts no worker and leaves no output folder
+    # The workers start now and import the cameras' work while this process imports the pipeline.
+    with camera_pool(len(args.videos), args.workers) as pool:
+        from tracker.pipeline.process import run_process
         from tracker.trial import TrialFolder
 
-        options = load_options(args)
-        check_inputs(options)  # a run refused here leaves no output folder behind
+        options = load_options(args, files)
         result = run_process(options, TrialFolder(options.out), pool=pool)
     _say(args, summary(result, options.out))
     return 0
@@ -186,20 +152,14 @@ def process_command(args: argparse.Namespace) -> int:
 @stops_cleanly
 def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
-    from tracker.pipeline.track import run_track
+    files = read_user_files(args.structure, args.corrections)
+    check_videos((Path(args.video),), None, files.corrections, at_least=1)  # before the output folder is made
+    from tracker.pipeline.track import TrackOptions, run_track
     from tracker.trial import TrialFolder
-    from tracker.video import VideoReader
 
-    structure, corrections = _structure(args.structure), _corrections(args.corrections)
-    VideoReader(args.video).close()  # a video that cannot be opened leaves no output folder behind
-    result = run_track(
-        Path(args.video),
-        TrialFolder(args.out),
-        structure=structure,
-        corrections=corrections,
-        show_progress=show_progress(args),
-        structure_path=args.structure,
-    )
+    options = TrackOptions(video=Path(args.video), structure=files.structure, corrections=files.corrections,
+                           show_progress=show_progress(args), structure_path=files.structure_path)
+    result = run_track(options, TrialFolder(args.out))
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
                f"{len(set(result.tracks.target))} targets; control points "
                f"{result.identification.rms:.2f} px RMS. Wrote {args.out}/timestamps.csv and tracks2d.csv")

@@ -28,8 +28,9 @@ from tracker.errors import InputError
 from tracker.formats.atomic import atomic_write_text
 from tracker.formats.jca_toml import read_jca_toml
 from tracker.stages.validate import outside_volume
-from tracker.pipeline.process import ProcessOptions, run_process
-from tracker.parallel import spare_cores, worker_pool
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.pool import camera_pool
+from tracker.pipeline.process import run_process
 
 log = logging.getLogger(__name__)
 
@@ -197,7 +198,7 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene
     trial = TrialFolder(out)
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
-    with worker_pool(spare_cores(2)) as pool:  # the workers import while the trial renders
+    with camera_pool(2) as pool:  # the workers import while the trial renders
         truth = render_demo_trial(videos, size=size, scene=scene, seed=seed, show_progress=show_progress)
         corrections_path, jca_path = write_demo_inputs(out, truth)
         jca = read_jca_toml(jca_path)

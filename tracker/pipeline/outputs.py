@@ -7,10 +7,8 @@ all. Nothing here computes anything new.
 
 from __future__ import annotations
 
-import concurrent.futures
 import functools
-import sys
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -21,7 +19,7 @@ from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, 
 from tracker.report.plots import render_angles, render_trajectories
 from tracker.camera import CameraResult, control_point_rows
 
-__all__ = ["timestamps_table", "tracks2d_table", "write_2d", "write_all"]
+__all__ = ["timestamps_table", "tracks2d_table", "write_2d", "write_all", "plot_jobs"]
 
 
 def timestamps_table(results: Sequence[CameraResult]) -> TimestampsTable:
@@ -97,15 +95,13 @@ def _angles_table(angles) -> AnglesTable:
     return AnglesTable(time=angles.times, unfiltered=stack(angles.unfiltered), filtered=stack(angles.filtered))
 
 
-def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
+def write_all(trial, result, named_tracks, options, *, plots: Sequence[Callable[[], dict[str, bytes]]] = ()) -> None:
     """Every output file of ``cine3d process``.
 
-    With ``plotter`` (a :class:`tracker.parallel.WorkerPool`), its
-    worker draws the plots while this process writes the tables; the angles
-    plot is drawn here too if matplotlib is imported here already.
+    ``plots`` are called once the tables are written, each returning
+    ``{name: PNG}`` (:func:`plot_jobs`, or what a worker drew of them).
     """
     structure = options.structure
-    remote, here = _plan_plots(result, structure, plotter)
     write_2d(trial, result.camera_results, named_tracks, structure)
     trial.save_calibration(_calibration(result, structure))
     trial.save_points3d(_points_table(result.points, result.cameras), unit=structure.unit)
@@ -116,20 +112,13 @@ def write_all(trial, result, named_tracks, options, *, plotter=None) -> None:
         "videos": ", ".join(str(v) for v in options.videos),
         "structure": f"{len(structure.names)} control points",
     }))
-    drawn = [draw() for draw in here] + [future.result() for future in remote]
-    for plots in drawn:
-        for name, png in plots.items():
+    for draw in plots:
+        for name, png in draw().items():
             trial.save_plot(name, png)
 
 
-def _plan_plots(result, structure: Structure, plotter) -> tuple[list[concurrent.futures.Future], list]:
-    """The plots to draw: Futures of ``{name: PNG}`` handed to ``plotter``, and calls to make here.
-
-    Without ``plotter`` everything is drawn here. With it, the worker draws
-    the trajectories; the angles too, unless matplotlib is imported here
-    already (this process was idle at the end of the scan), when they are
-    drawn here alongside.
-    """
+def plot_jobs(result, structure: Structure) -> list[Callable[[], dict[str, bytes]]]:
+    """The plots of a run, as calls returning ``{name: PNG}``: the trajectories, then the angles (picklable)."""
     jobs = []
     points = result.points
     if len(points.times):
@@ -138,11 +127,7 @@ def _plan_plots(result, structure: Structure, plotter) -> tuple[list[concurrent.
     if result.angles is not None:
         angles = _angles_table(result.angles)
         jobs.append(functools.partial(_angle_plots, angles.time, angles.unfiltered, angles.filtered))
-    if plotter is None:
-        return [], jobs
-    n_remote = 1 if "matplotlib.backends.backend_agg" in sys.modules else len(jobs)
-    remote = [plotter.submit(job) for job in jobs[:n_remote]]
-    return remote, jobs[n_remote:]
+    return jobs
 
 
 def _trajectory_plots(times, names, points, structure_points) -> dict[str, bytes]:

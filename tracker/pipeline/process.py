@@ -2,29 +2,29 @@
 
 Stages, each writing its result into the output folder:
 
-1. scan every video once (lights + blobs; cached) — :mod:`tracker.pipeline.cameras`;
-2. per camera, in the same process right after its scan: calibration
-   frames, control-point identification, target tracking —
-   :mod:`tracker.camera` (this process and one worker process per
-   further core each take a camera at a time);
-3. DLT calibration and leave-out validation of the control points —
-   :mod:`solver.validation`;
-4. cross-camera naming — :mod:`tracker.stages.naming`;
-5. time matching, intersection, filtering — :mod:`tracker.stages.reconstruct`;
-6. ankle angles (with a JCA file) — :mod:`tracker.stages.angles`;
-7. report and plots (the plots in a worker process, while this one writes
-   the rest).
+1. per camera, one job on this process or a worker: scan the video once
+   (lights + blobs; cached, :mod:`tracker.scan`), then calibration frames,
+   control-point identification and target tracking (:mod:`tracker.camera`)
+   — :mod:`tracker.pipeline.cameras`;
+2. DLT calibration and leave-out validation of the control points —
+   :mod:`tracker.stages.validate`;
+3. cross-camera naming — :mod:`tracker.stages.naming`;
+4. time matching, intersection, filtering — :mod:`tracker.stages.reconstruct`;
+5. ankle angles (with a JCA file) — :mod:`tracker.stages.angles`;
+6. report (:mod:`tracker.report`) and outputs (:mod:`tracker.pipeline.outputs`),
+   the plots drawn in a worker process while this one writes the rest.
 
 Only stage 1 is slow; everything after it runs from the cached scans, so
-editing the corrections file and re-running never decodes again.
+editing the corrections file and re-running never decodes again. This
+module is where the run's worker pool is known: it decides what the
+workers do besides the cameras (the leave-out validation, the plots).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -32,89 +32,28 @@ import numpy as np
 from solver.distortion import LensFit, fit_lens
 from solver.dlt import DLTCamera
 from solver.errors import CalibrationError
-from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.corrections import Corrections
+from solver.structure import Structure
+from tracker.artefacts import Tracks2D
+from tracker.camera import CameraIdentification, CameraResult
 from tracker.errors import ConfigError, TimingError
+from tracker.parallel import NotedCall, WorkerPool, run_soon
+from tracker.pipeline import outputs
+from tracker.pipeline.cameras import CameraOutcome, run_cameras
+from tracker.pipeline.inputs import check_videos
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.pool import camera_pool
 from tracker.report import warnings
+from tracker.report.plots import import_matplotlib
+from tracker.report.report import Report, timed_stage
 from tracker.stages import damage, validate
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
 from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
-from tracker.report.plots import import_matplotlib
-from tracker.report.report import Report, timed_stage
-from tracker.stages.reconstruct import Points3D, ReconstructParams, reconstruct
-from tracker.pipeline.cameras import CameraOutcome, scan_and_track
-from tracker.parallel import WorkerPool, run_soon, spare_cores, worker_pool
-from tracker.camera import CameraIdentification, CameraResult, TrackParams
-from tracker.tracking import Tracks2D
-from tracker.video import VideoReader
+from tracker.stages.reconstruct import Points3D, reconstruct
 
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "ProcessOptions",
-    "ProcessResult",
-    "camera_names",
-    "run_cameras",
-    "finished",
-    "check_inputs",
-    "run_process",
-]
-
-
-@dataclass(frozen=True)
-class ProcessOptions:
-    """Everything ``cine3d process`` was asked to do.
-
-    Attributes
-    ----------
-    videos : tuple of Path
-        One video per camera, ≥ 2 (1 for ``track``).
-    out : Path
-        Output folder.
-    structure : Structure
-        Control points (default: the thesis's Table 3, cm).
-    calibration_videos : tuple of Path or None
-        A separate calibration video per camera.
-    corrections : Corrections or None
-    jca : JCAConfig or None
-    track : TrackParams
-    naming : NamingParams
-    reconstruct : ReconstructParams
-    show_progress : bool
-    workers : int or None
-        Worker processes to start (``--workers N``): 0 runs everything in
-        this process — what a batch worker, itself one of a pool, must do —
-        None one per usable core beyond this process's (see
-        :func:`tracker.parallel.spare_cores`).
-    structure_path : Path or None
-        The file ``structure`` was read from (None: the default), for the run manifest.
-    """
-
-    videos: tuple[Path, ...]
-    out: Path
-    structure: Structure = THESIS_STRUCTURE
-    calibration_videos: tuple[Path, ...] | None = None
-    corrections: Corrections | None = None
-    jca: object | None = None
-    track: TrackParams = field(default_factory=TrackParams)
-    naming: NamingParams = field(default_factory=NamingParams)
-    reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
-    show_progress: bool = True
-    workers: int | None = None
-    structure_path: Path | None = None
-
-    def manifest_record(self) -> dict:
-        """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
-        r = self.reconstruct
-        return {
-            "videos": self.videos,
-            "calibration_videos": self.calibration_videos,
-            "corrections": None if self.corrections is None else self.corrections.source,
-            "structure": self.structure_path,
-            "jca": None if self.jca is None else self.jca.source,
-            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
-        }
+__all__ = ["ProcessResult", "finished", "check_inputs", "run_process"]
 
 
 @dataclass(frozen=True)
@@ -134,85 +73,6 @@ class ProcessResult:
     @property
     def warnings(self) -> list[str]:
         return self.report.warnings
-
-
-def camera_names(videos: Sequence[Path]) -> tuple[str, ...]:
-    """Camera names: the videos' file stems (SPEC §2), which must differ."""
-    names = tuple(Path(v).stem for v in videos)
-    seen = {}
-    for i, name in enumerate(names):
-        if name in seen:
-            raise ConfigError(
-                f"videos {videos[seen[name]]} and {videos[i]} both give the camera name {name!r}; "
-                "rename one file so every camera has its own name"
-            )
-        seen[name] = i
-    return names
-
-
-def _manual_for(corrections: Corrections | None, camera: str, index: int):
-    if corrections is None:
-        return []
-    return corrections.for_camera(camera, index)
-
-
-def run_cameras(
-    options: ProcessOptions,
-    names: Sequence[str],
-    trial,
-    *,
-    pool: WorkerPool | None = None,
-    then: Callable[[], object] | None = None,
-) -> list[CameraOutcome]:
-    """Every camera's scan, identification and tracking, the cameras in parallel.
-
-    Parameters
-    ----------
-    options : ProcessOptions
-    names : sequence of str
-        The cameras' names (:func:`camera_names`).
-    trial : TrialFolder or MemoryTrial
-        Holds the scan caches.
-    pool : WorkerPool, optional
-        Worker processes that take cameras alongside this process
-        (:func:`tracker.pipeline.cameras.run_camera_jobs`); without it every
-        camera runs here.
-    then : callable, optional
-        Handed to the workers once no camera is left for them.
-
-    Returns
-    -------
-    list of CameraOutcome
-        Per camera; pass them to :func:`finished` to raise their errors.
-
-    Raises
-    ------
-    VideoError, TimingError
-        A video or its timing lights cannot be read.
-    CorrectionsError
-        A correction for a pixel outside the image (before any scan) or a
-        frame the video does not have (after the scans).
-    """
-    corrections = options.corrections
-    if corrections is not None:
-        corrections.check_pixels(names, [frame_size(v) for v in options.videos])
-    manual = [_manual_for(corrections, name, i + 1) for i, name in enumerate(names)]
-    outcomes = scan_and_track(
-        options.videos, options.calibration_videos, names, manual, options.structure, options.track, trial,
-        show_progress=options.show_progress, pool=pool, then=then,
-    )
-    if corrections is not None:
-        corrections.check_frames(names, [max(o.motion.n_frames, o.calibration.n_frames if o.calibration else 0)
-                                         for o in outcomes])
-    return outcomes
-
-
-def frame_size(video: Path) -> tuple[int, int]:
-    """(width, height) of a video's frames, px, as its container says."""
-    from tracker.video import VideoReader
-
-    with VideoReader(video) as reader:
-        return reader.info.width, reader.info.height
 
 
 def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
@@ -251,38 +111,12 @@ def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Str
 
 
 def check_inputs(options: ProcessOptions) -> tuple[str, ...]:
-    """The checks a run makes before any work: the cameras' names, or the user's mistake.
+    """The checks a run makes before any work (:func:`tracker.pipeline.inputs.check_videos`): the cameras' names.
 
     A caller runs them before it creates the output folder, so that a run
     refused here leaves nothing behind.
-
-    Returns
-    -------
-    tuple of str
-        The cameras' names (:func:`camera_names`).
-
-    Raises
-    ------
-    ConfigError
-        Fewer than two videos, calibration videos that do not pair with
-        them, corrections naming a camera not in the trial.
-    VideoError
-        A video is missing, empty or not one OpenCV can open (its
-        container is opened, no frame decoded).
     """
-    if len(options.videos) < 2:
-        raise ConfigError("cine3d process needs videos of at least two cameras; for one camera use cine3d track")
-    if options.calibration_videos is not None and len(options.calibration_videos) != len(options.videos):
-        raise ConfigError(
-            f"--calibration-videos got {len(options.calibration_videos)} files for {len(options.videos)} "
-            "cameras; give one calibration video per camera, in the same order"
-        )
-    names = camera_names(options.videos)
-    if options.corrections is not None:
-        options.corrections.check_cameras(names)
-    for video in options.videos + (options.calibration_videos or ()):
-        VideoReader(video).close()
-    return names
+    return check_videos(options.videos, options.calibration_videos, options.corrections)
 
 
 def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = None,
@@ -295,10 +129,9 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
     trial : TrialFolder or MemoryTrial
         The output folder (:mod:`tracker.trial`).
     pool : WorkerPool, optional
-        Worker processes to use (one per core beyond this process's, see
-        :func:`tracker.parallel.spare_cores`); without it the run
-        starts its own. A caller that opens the pool early lets the workers
-        import while it does.
+        Worker processes to use (:func:`tracker.pipeline.pool.camera_pool`);
+        without it the run starts its own. A caller that opens the pool
+        early lets the workers import while it does.
     command : str
         The command named in the run manifest (``"demo"`` from the demo).
 
@@ -312,26 +145,17 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
     with trial.open_run(command, cameras=names, **options.manifest_record()):
         if pool is not None:
             return _run_stages(options, names, trial, pool)
-        with worker_pool(spare_cores(len(names), options.workers)) as pool:
+        with camera_pool(len(names), options.workers) as pool:
             return _run_stages(options, names, trial, pool)
 
 
 def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: WorkerPool | None) -> ProcessResult:
     """The stages of :func:`run_process`, with ``pool``'s workers helping where they can."""
-    from tracker.pipeline import outputs
-
     report = Report()
-    with timed_stage("scan", report) as stage:  # identification and tracking too, in the same lanes
-        # The plots are drawn at the end: a lane imports matplotlib as soon as
-        # it has no camera left, while another finishes its own.
-        outcomes = run_cameras(options, names, trial, pool=pool, then=import_matplotlib)
-        calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
-        if calibration is not None:
-            check_calibration_order([o.motion for o in outcomes], calibration, names, options.calibration_videos)
-        warnings.scans(stage, [o.motion for o in outcomes], calibration)
-        every_scan = [o.motion for o in outcomes] + (calibration or [])
-        for text in damage.damaged_warnings(every_scan) + damage.untimed_warnings(every_scan):
-            stage.warn(text)
+    # The plots are drawn at the end: a lane imports matplotlib as soon as it
+    # has no camera left, while another finishes its own.
+    plots_here = NotedCall(import_matplotlib)
+    outcomes = _scan_stage(options, names, trial, pool, plots_here, report)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
         lenses = _calibrate(calibrated, names, options.structure)
@@ -344,20 +168,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
         warnings.tracking(stage, results)
-    with timed_stage("name", report) as stage:
-        # Rows without a time (untimed frames, see tracker.timeline) are written, and name their
-        # targets, but are never matched in time.
-        timed = [_timed(r.tracks) for r in results]
-        naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
-        named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
-        warnings.naming(stage, naming, names, named)
-    with timed_stage("reconstruct", report) as stage:
-        _check_shared_time(results, names, options.reconstruct.time_step_s)
-        points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
-                             options.reconstruct)
-        warnings.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
-        for text in damage.suspect_3d_warnings(points, results, named):
-            stage.warn(text)
+    naming, named, points = _cross_camera_stages(options, names, results, dlt, report)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:
@@ -377,8 +188,59 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         lenses=tuple(lenses),
     )
     with timed_stage("write", report):
-        outputs.write_all(trial, result, named, options, plotter=pool)
+        drawing = _draw_plots(outputs.plot_jobs(result, options.structure), pool, plots_here.ran_here)
+        outputs.write_all(trial, result, named, options, plots=drawing)
     return result
+
+
+def _scan_stage(options: ProcessOptions, names, trial, pool, then, report: Report) -> list[CameraOutcome]:
+    """Every camera's job (scan, identification, tracking, in the same lanes), timed as ``scan``."""
+    with timed_stage("scan", report) as stage:
+        outcomes = run_cameras(options, names, trial, pool=pool, then=then)
+        motion = [o.motion for o in outcomes]
+        calibration = [o.calibration for o in outcomes] if options.calibration_videos is not None else None
+        if calibration is not None:
+            check_calibration_order(motion, calibration, names, options.calibration_videos)
+        warnings.scans(stage, motion, calibration)
+        every_scan = motion + (calibration or [])
+        for text in damage.damaged_warnings(every_scan) + damage.untimed_warnings(every_scan):
+            stage.warn(text)
+    return outcomes
+
+
+def _cross_camera_stages(options: ProcessOptions, names, results, dlt, report: Report):
+    """Naming and reconstruction: (naming, each camera's named tracks, points)."""
+    with timed_stage("name", report) as stage:
+        # Rows without a time (untimed frames, see tracker.timeline) are written, and name their
+        # targets, but are never matched in time.
+        timed = [_timed(r.tracks) for r in results]
+        naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
+        named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
+        warnings.naming(stage, naming, names, named)
+    with timed_stage("reconstruct", report) as stage:
+        _check_shared_time(results, names, options.reconstruct.time_step_s)
+        points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
+                             options.reconstruct)
+        warnings.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
+        for text in damage.suspect_3d_warnings(points, results, named):
+            stage.warn(text)
+    return naming, named, points
+
+
+def _draw_plots(jobs: Sequence[Callable[[], dict]], pool: WorkerPool | None,
+                imported_here: bool) -> list[Callable[[], dict]]:
+    """The plots' drawing calls for :func:`tracker.pipeline.outputs.write_all`, the slow ones handed to ``pool``.
+
+    Without a pool everything is drawn here. With it, a worker draws the
+    trajectories (started now, while this process writes the tables); the
+    angles too, unless matplotlib is imported here already (this process
+    was idle at the end of the scan), when they are drawn here alongside.
+    """
+    if pool is None:
+        return list(jobs)
+    n_remote = 1 if imported_here else len(jobs)
+    remote = [pool.submit(job) for job in jobs[:n_remote]]
+    return list(jobs[n_remote:]) + [future.result for future in remote]
 
 
 def _naming_params(options: ProcessOptions, results: Sequence[CameraResult]) -> NamingParams:
@@ -395,7 +257,7 @@ def _naming_params(options: ProcessOptions, results: Sequence[CameraResult]) -> 
         if len(r.motion_frames) == 0:
             continue
         first = int(r.motion_frames[0])
-        rows = _manual_for(options.corrections, r.camera, i + 1)
+        rows = [] if options.corrections is None else options.corrections.for_camera(r.camera, i + 1)
         named = {m.target for m in rows if m.frame == first and m.target not in options.structure.names}
         stated = max(stated, len(named))
     return dataclasses.replace(options.naming, targets=stated) if stated else options.naming

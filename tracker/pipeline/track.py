@@ -8,37 +8,58 @@ names in the calibration frames).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.pipeline.process import ProcessOptions, camera_names, finished, run_cameras
-from tracker.camera import CameraResult
+from tracker.camera import CameraResult, TrackParams
+from tracker.corrections import Corrections
+from tracker.pipeline.inputs import check_videos
+from tracker.pipeline.cameras import run_cameras
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import finished
 
-__all__ = ["run_track"]
+__all__ = ["TrackOptions", "run_track"]
 
 
-def run_track(
-    video: Path,
-    trial,
-    *,
-    structure: Structure = THESIS_STRUCTURE,
-    corrections=None,
-    show_progress: bool = True,
-    structure_path: Path | None = None,
-) -> CameraResult:
+@dataclass(frozen=True)
+class TrackOptions:
+    """Everything ``cine3d track`` was asked to do.
+
+    Attributes
+    ----------
+    video : Path
+        The camera's video.
+    structure : Structure
+        Control points (default: the thesis's Table 3, cm).
+    corrections : Corrections or None
+    track : TrackParams
+    show_progress : bool
+    structure_path : Path or None
+        The file ``structure`` was read from (None: the default), for the run manifest.
+    """
+
+    video: Path
+    structure: Structure = THESIS_STRUCTURE
+    corrections: Corrections | None = None
+    track: TrackParams = field(default_factory=TrackParams)
+    show_progress: bool = True
+    structure_path: Path | None = None
+
+
+def run_track(options: TrackOptions, trial) -> CameraResult:
     """Track one video and write its timestamps.csv and tracks2d.csv into ``trial``."""
     from tracker.pipeline import outputs
 
-    options = ProcessOptions(videos=(video,), out=trial.path, structure=structure, corrections=corrections,
-                             show_progress=show_progress, structure_path=structure_path)
-    names = camera_names([video])
-    if corrections is not None:
-        corrections.check_cameras(names)
-    record = options.manifest_record()
+    process = ProcessOptions(videos=(options.video,), out=trial.path, structure=options.structure,
+                             corrections=options.corrections, track=options.track,
+                             show_progress=options.show_progress, structure_path=options.structure_path)
+    names = check_videos(process.videos, None, options.corrections, at_least=1)
+    record = process.manifest_record()
     record["options"] = {}
     with trial.open_run("track", cameras=names, **record):
-        outcomes = run_cameras(options, names, trial)
+        outcomes = run_cameras(process, names, trial)
         finished(outcomes, "identify")
         (result,) = finished(outcomes, "track")
-        outputs.write_2d(trial, [result], [result.tracks], structure)
+        outputs.write_2d(trial, [result], [result.tracks], options.structure)
     return result

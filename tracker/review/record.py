@@ -191,7 +191,7 @@ def process_options(record: RunRecord, corrections: Path | None):
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.formats.structure_csv import read_structure_csv
-    from tracker.pipeline.process import ProcessOptions
+    from tracker.pipeline.options import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
     structure = read_structure_csv(record.structure) if record.structure else THESIS_STRUCTURE

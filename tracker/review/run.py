@@ -73,11 +73,11 @@ class _Rerun:
 
     def __call__(self) -> dict:
         from tracker.pipeline.process import run_process
-        from tracker.parallel import spare_cores, worker_pool
+        from tracker.pipeline.pool import camera_pool
         from tracker.trial import TrialFolder
 
         if not self.started:
-            self.pool = self.stack.enter_context(worker_pool(spare_cores(len(self.record.cameras))))
+            self.pool = self.stack.enter_context(camera_pool(len(self.record.cameras)))
             self.started = True
         before = snapshot(self.trial)
         started = time.perf_counter()

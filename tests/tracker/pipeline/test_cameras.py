@@ -14,8 +14,10 @@ from hypothesis import strategies as st
 
 from tracker.formats import scan_npz
 from tracker.formats.scan_npz import CacheMiss, cache_matches, load_scan, save_scan
-from tracker.pipeline import cameras as scanning
-from tracker.camera import Scan, TrackParams
+from tracker.artefacts import Scan
+from tracker.camera import TrackParams
+from tracker.pipeline import cameras
+from tracker.pipeline.options import ProcessOptions
 from tracker.timeline import SegmentFit, Timeline
 from tracker.trial import MemoryTrial, file_fingerprint
 
@@ -117,10 +119,10 @@ def test_a_damaged_cache_is_scanned_again_with_one_info_line(tmp_path, monkeypat
     save_scan(path, _scan(), KEY)
     path.write_bytes(path.read_bytes()[:-40])
     scanned = []
-    monkeypatch.setattr(scanning, "scan_video", lambda *a, **k: scanned.append(a[0]) or _scan())
-    job = scanning.ScanJob(camera="cam1", path=Path("/videos/cam1.avi"), cache=path, key=KEY)
+    monkeypatch.setattr(cameras, "scan_video", lambda *a, **k: scanned.append(a[0]) or _scan())
+    job = cameras.ScanJob(camera="cam1", path=Path("/videos/cam1.avi"), cache=path, key=KEY)
     with caplog.at_level(logging.INFO):
-        scan = scanning._load_or_scan(job, True, TrackParams())
+        scan = cameras._load_or_scan(job, True, TrackParams())
     assert _same(scan, _scan()) and scanned == [Path("/videos/cam1.avi")]
     lines = [r for r in caplog.records if "again" in r.getMessage()]
     assert len(lines) == 1 and lines[0].levelno == logging.INFO and "unreadable" in lines[0].getMessage()
@@ -133,12 +135,12 @@ def test_a_swapped_video_with_its_time_stamp_restored_is_scanned_again(tmp_path,
     video.write_bytes(b"".join(frames))
     trial = MemoryTrial()
     cache = trial.stage_path("cam1.scan.npz")
-    save_scan(cache, _scan(), scanning.video_fingerprint(file_fingerprint(video), TrackParams()))
+    save_scan(cache, _scan(), cameras.video_fingerprint(file_fingerprint(video), TrackParams()))
     seen = []
-    monkeypatch.setattr(scanning, "run_camera_jobs", lambda jobs, *a, **k: seen.append(jobs[0].fresh) or [])
+    options = ProcessOptions(videos=(video,), out=tmp_path / "out")
 
     def run():
-        scanning.scan_and_track([video], None, ["cam1"], [[]], None, TrackParams(), trial, show_progress=False)
+        seen.append(cameras.camera_jobs(options, ["cam1"], trial)[0].fresh)
 
     run()
     stat = video.stat()

@@ -12,7 +12,9 @@ from tracker.cli import main
 from tracker.corrections import parse_corrections
 from tracker.errors import CorrectionsError, TimingError
 from tracker.corrections import read_corrections
-from tracker.pipeline.process import ProcessOptions, _check_shared_time, run_cameras
+from tracker.pipeline.cameras import run_cameras
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import _check_shared_time
 from tracker.trial import MemoryTrial
 from tracker.video import VideoWriter
 

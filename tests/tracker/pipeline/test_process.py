@@ -21,7 +21,8 @@ from tracker.cli import main
 from tracker.formats.tables import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
 from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
 from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
-from tracker.pipeline.process import ProcessOptions, run_process
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import run_process
 from tracker.corrections import read_corrections
 from tracker.formats.jca_toml import read_jca_toml
 from tracker.parallel import worker_pool

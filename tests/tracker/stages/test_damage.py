@@ -9,7 +9,7 @@ import pytest
 
 from tracker.render import render_trial, standard_trial
 from tracker.stages.damage import damaged_warnings, suspect_3d_warnings, suspect_samples, untimed_warnings
-from tracker.camera import scan_video
+from tracker.scan import scan_video
 from tracker.tracking import Tracks2D
 
 from tests.tracker.test_video import _jpeg_spans

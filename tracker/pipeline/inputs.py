@@ -1,0 +1,194 @@
+"""A run's user inputs, read and checked before any work starts.
+
+The user's files (structure CSV, corrections, JCA TOML), the numeric options
+and the videos (each container opened, no frame decoded) are read and
+checked here, so that a mistake is reported in one line within a fraction of
+a second of the command starting, before any worker process starts or any
+output folder is made. The module imports nothing heavy for that reason:
+numpy, the formats' readers and, for the videos, OpenCV.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from solver.structure import THESIS_STRUCTURE, Structure
+from tracker.corrections import Corrections, read_corrections
+from tracker.errors import ConfigError
+from tracker.formats.jca_toml import JCAConfig, read_jca_toml
+from tracker.formats.structure_csv import read_structure_csv
+
+__all__ = [
+    "MAX_TIME_BASE_SAMPLES",
+    "UserFiles",
+    "read_user_files",
+    "check_numbers",
+    "check_time_step",
+    "check_targets",
+    "camera_names",
+    "check_videos",
+]
+
+
+MAX_TIME_BASE_SAMPLES = 1_000_000
+"""Most samples of the common time base a ``--time-step`` may ask for.
+
+A sample costs about a kilobyte per target through time matching and
+intersection, so a million samples of a few targets already need
+gigabytes; at 1000 samples/s it is a trial of 17 minutes.
+"""
+
+
+@dataclass(frozen=True)
+class UserFiles:
+    """The user's files of a run, read and checked.
+
+    Attributes
+    ----------
+    structure : Structure
+        Control points (the thesis's Table 3, cm, without a file).
+    structure_path : Path or None
+        The file ``structure`` was read from, for the run manifest.
+    corrections : Corrections or None
+    jca : JCAConfig or None
+    """
+
+    structure: Structure = THESIS_STRUCTURE
+    structure_path: Path | None = None
+    corrections: Corrections | None = None
+    jca: JCAConfig | None = None
+
+
+def read_user_files(structure: Path | None, corrections: Path | None = None, jca: Path | None = None) -> UserFiles:
+    """Read the structure, corrections and JCA files given (None: not given), in that order.
+
+    Raises
+    ------
+    ConfigError, CorrectionsError
+        A file is missing or malformed (the file, line and what to do named).
+    """
+    shape = THESIS_STRUCTURE if structure is None else read_structure_csv(structure)
+    return UserFiles(
+        structure=shape,
+        structure_path=structure,
+        corrections=None if corrections is None else read_corrections(corrections),
+        jca=None if jca is None else read_jca_toml(jca, length_unit=shape.unit),
+    )
+
+
+def check_numbers(cutoff: float | None, time_step: float | None) -> None:
+    """Refuse a ``--cutoff`` that is not a finite frequency ≥ 0, or a ``--time-step`` that is not a finite step > 0."""
+    if cutoff is not None and not (math.isfinite(cutoff) and cutoff >= 0):
+        raise ConfigError(f"--cutoff {cutoff}: give a finite frequency in Hz, > 0, or 0 for no filtering")
+    if time_step is not None and not (math.isfinite(time_step) and time_step > 0):
+        raise ConfigError(f"--time-step {time_step}: give a finite step in seconds, > 0 (e.g. 0.01)")
+
+
+def _longest_video_s(videos: Sequence[Path]) -> float:
+    """The longest video's duration by its container, s (0 when no container says)."""
+    from tracker.video import VideoReader
+
+    longest = 0.0
+    for video in videos:
+        with VideoReader(video) as reader:
+            info = reader.info
+        if info.fps_hint > 0 and info.frame_count_hint > 0:
+            longest = max(longest, info.frame_count_hint / info.fps_hint)
+    return longest
+
+
+def check_time_step(step: float | None, videos: Sequence[Path]) -> None:
+    """Refuse a ``--time-step`` (finite, > 0: :func:`check_numbers`) not shorter than the trial, or needing too much memory."""
+    if step is None:
+        return
+    longest = _longest_video_s(videos)
+    if longest > 0 and step >= longest:
+        raise ConfigError(
+            f"--time-step {step:g} s is as long as the trial or longer (the longest video lasts {longest:.3g} s); "
+            "give a step shorter than the trial, such as the frame interval"
+        )
+    if longest / step > MAX_TIME_BASE_SAMPLES:
+        raise ConfigError(
+            f"--time-step {step:g} s would make a time base of {longest / step:,.0f} samples over "
+            f"{longest:.3g} s, needing gigabytes of memory; give a step of at least "
+            f"{longest / MAX_TIME_BASE_SAMPLES:.2g} s"
+        )
+
+
+def check_targets(targets: int | None) -> None:
+    """Refuse a ``--targets`` below 1."""
+    if targets is not None and targets < 1:
+        raise ConfigError(f"--targets is {targets}; give the number of markers filmed (1 or more)")
+
+
+def camera_names(videos: Sequence[Path]) -> tuple[str, ...]:
+    """Camera names: the videos' file stems (SPEC §2), which must differ."""
+    names = tuple(Path(v).stem for v in videos)
+    seen: dict[str, int] = {}
+    for i, name in enumerate(names):
+        if name in seen:
+            raise ConfigError(
+                f"videos {videos[seen[name]]} and {videos[i]} both give the camera name {name!r}; "
+                "rename one file so every camera has its own name"
+            )
+        seen[name] = i
+    return names
+
+
+def check_videos(
+    videos: Sequence[Path],
+    calibration_videos: Sequence[Path] | None,
+    corrections: Corrections | None,
+    *,
+    at_least: int = 2,
+) -> tuple[str, ...]:
+    """The checks of a run's videos before any work: the cameras' names, or the user's mistake.
+
+    A caller runs them before it creates the output folder, so that a run
+    refused here leaves nothing behind.
+
+    Parameters
+    ----------
+    videos : sequence of Path
+        One video per camera.
+    calibration_videos : sequence of Path or None
+        A separate calibration video per camera, in the same order.
+    corrections : Corrections or None
+        Its camera column is checked against the cameras' names.
+    at_least : int
+        Fewest videos (2 for ``process``, 1 for ``track``).
+
+    Returns
+    -------
+    tuple of str
+        The cameras' names (:func:`camera_names`).
+
+    Raises
+    ------
+    ConfigError
+        Too few videos, calibration videos that do not pair with them, two
+        videos with one name.
+    CorrectionsError
+        Corrections naming a camera not in the trial.
+    VideoError
+        A video is missing, empty or not one OpenCV can open (its
+        container is opened, no frame decoded).
+    """
+    from tracker.video import VideoReader
+
+    if len(videos) < at_least:
+        raise ConfigError("cine3d process needs videos of at least two cameras; for one camera use cine3d track")
+    if calibration_videos is not None and len(calibration_videos) != len(videos):
+        raise ConfigError(
+            f"--calibration-videos got {len(calibration_videos)} files for {len(videos)} "
+            "cameras; give one calibration video per camera, in the same order"
+        )
+    names = camera_names(videos)
+    if corrections is not None:
+        corrections.check_cameras(names)
+    for video in tuple(videos) + tuple(calibration_videos or ()):
+        VideoReader(video).close()
+    return names

@@ -1,0 +1,75 @@
+"""The options of a run: what ``cine3d process`` (and ``track``, ``demo``, ``review``) was asked to do.
+
+One frozen dataclass holds the inputs and each stage's own options object
+(:class:`~tracker.camera.TrackParams`, :class:`~tracker.stages.naming.NamingParams`,
+:class:`~tracker.stages.reconstruct.ReconstructParams`); the stages take
+their own part of it, never loose keyword arguments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from solver.structure import THESIS_STRUCTURE, Structure
+from tracker.camera import TrackParams
+from tracker.corrections import Corrections
+from tracker.stages.naming import NamingParams
+from tracker.stages.reconstruct import ReconstructParams
+
+__all__ = ["ProcessOptions"]
+
+
+@dataclass(frozen=True)
+class ProcessOptions:
+    """Everything ``cine3d process`` was asked to do.
+
+    Attributes
+    ----------
+    videos : tuple of Path
+        One video per camera, ≥ 2 (1 for ``track``).
+    out : Path
+        Output folder.
+    structure : Structure
+        Control points (default: the thesis's Table 3, cm).
+    calibration_videos : tuple of Path or None
+        A separate calibration video per camera.
+    corrections : Corrections or None
+    jca : JCAConfig or None
+    track : TrackParams
+    naming : NamingParams
+    reconstruct : ReconstructParams
+    show_progress : bool
+    workers : int or None
+        Worker processes to start (``--workers N``): 0 runs everything in
+        this process — what a batch worker, itself one of a pool, must do —
+        None one per usable core beyond this process's (see
+        :func:`tracker.parallel.spare_cores`).
+    structure_path : Path or None
+        The file ``structure`` was read from (None: the default), for the run manifest.
+    """
+
+    videos: tuple[Path, ...]
+    out: Path
+    structure: Structure = THESIS_STRUCTURE
+    calibration_videos: tuple[Path, ...] | None = None
+    corrections: Corrections | None = None
+    jca: object | None = None
+    track: TrackParams = field(default_factory=TrackParams)
+    naming: NamingParams = field(default_factory=NamingParams)
+    reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
+    show_progress: bool = True
+    workers: int | None = None
+    structure_path: Path | None = None
+
+    def manifest_record(self) -> dict:
+        """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
+        r = self.reconstruct
+        return {
+            "videos": self.videos,
+            "calibration_videos": self.calibration_videos,
+            "corrections": None if self.corrections is None else self.corrections.source,
+            "structure": self.structure_path,
+            "jca": None if self.jca is None else self.jca.source,
+            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
+        }
