@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 
 from solver.intersection import intersect
-from tracker.stages.naming import NamingParams, _compatible, _joined, _Target, target_uv, track_samples
+from tracker.stages.targets import NamingParams, _compatible, _joined, _Target, target_uv, track_samples
 
 log = logging.getLogger(__name__)
 

@@ -139,7 +139,7 @@ def test_progress_bars_only_on_a_terminal(monkeypatch):
     import argparse
     import io
 
-    from tracker.pipeline.commands import show_progress
+    from tracker.pipeline.inputs import show_progress
 
     class Terminal(io.StringIO):
         def isatty(self):

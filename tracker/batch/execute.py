@@ -90,7 +90,7 @@ def _statistics(result) -> dict:
 
 def _process(job: TrialJob):
     """``cine3d process`` of one trial, in this process."""
-    from tracker.pipeline.commands import load_options
+    from tracker.pipeline.options import load_options
     from tracker.pipeline.process import check_inputs, run_process
     from tracker.trial import TrialFolder
 

@@ -179,7 +179,7 @@ def trial_arguments(spec: TrialSpec, args: argparse.Namespace, out_dir: Path) ->
     Returns
     -------
     argparse.Namespace
-        What :func:`tracker.pipeline.commands.load_options` takes; it runs the
+        What :func:`tracker.pipeline.options.load_options` takes; it runs the
         trial wholly in its own process (``workers = 0``) without progress bars.
     """
     values = dict(vars(args))

@@ -12,11 +12,9 @@ from __future__ import annotations
 import argparse
 import functools
 import signal
-import sys
 import threading
 from pathlib import Path
 
-from tracker.errors import ConfigError
 from tracker.pipeline.inputs import (
     UserFiles,
     check_numbers,
@@ -24,6 +22,7 @@ from tracker.pipeline.inputs import (
     check_time_step,
     check_videos,
     read_user_files,
+    show_progress,
 )
 from tracker.pipeline.pool import camera_pool
 
@@ -33,8 +32,6 @@ __all__ = [
     "demo_command",
     "batch_command",
     "read_process_inputs",
-    "load_options",
-    "show_progress",
 ]
 
 
@@ -57,52 +54,6 @@ def read_process_inputs(args: argparse.Namespace) -> UserFiles:
     check_videos(tuple(args.videos), calibration, files.corrections)
     check_time_step(args.time_step, args.videos)
     return files
-
-
-def load_options(args: argparse.Namespace, files: UserFiles | None = None):
-    """``ProcessOptions`` from the ``process`` command's arguments.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-    files : UserFiles, optional
-        The user's files as :func:`read_process_inputs` read them; without
-        them the options and files are read and checked here (not the
-        videos: :func:`tracker.pipeline.process.check_inputs` does).
-    """
-    from tracker.pipeline.options import ProcessOptions
-    from tracker.stages.naming import NamingParams
-    from tracker.stages.reconstruct import ReconstructParams
-
-    if files is None:
-        check_numbers(args.cutoff, args.time_step)
-        check_time_step(args.time_step, args.videos)
-        files = read_user_files(args.structure, args.corrections, args.jca)
-        check_targets(getattr(args, "targets", None))
-    try:
-        reconstruct = ReconstructParams(
-            time_step_s=args.time_step, cutoff_hz=args.cutoff, method=args.time_matching
-        )
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
-    return ProcessOptions(
-        videos=tuple(args.videos),
-        out=args.out,
-        structure=files.structure,
-        calibration_videos=tuple(args.calibration_videos) if args.calibration_videos else None,
-        corrections=files.corrections,
-        jca=files.jca,
-        reconstruct=reconstruct,
-        naming=NamingParams(targets=getattr(args, "targets", None)),
-        show_progress=show_progress(args),
-        workers=getattr(args, "workers", None),
-        structure_path=files.structure_path,
-    )
-
-
-def show_progress(args: argparse.Namespace) -> bool:
-    """Progress bars only on a terminal and without ``--quiet``: a log file gets plain log lines."""
-    return not args.quiet and sys.stderr.isatty()
 
 
 def _terminated(number, frame) -> None:
@@ -140,6 +91,7 @@ def process_command(args: argparse.Namespace) -> int:
     files = read_process_inputs(args)  # a run refused here starts no worker and leaves no output folder
     # The workers start now and import the cameras' work while this process imports the pipeline.
     with camera_pool(len(args.videos), args.workers) as pool:
+        from tracker.pipeline.options import load_options
         from tracker.pipeline.process import run_process
         from tracker.trial import TrialFolder
 

@@ -10,7 +10,9 @@ numpy, the formats' readers and, for the videos, OpenCV.
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -30,6 +32,7 @@ __all__ = [
     "check_targets",
     "camera_names",
     "check_videos",
+    "show_progress",
 ]
 
 
@@ -192,3 +195,8 @@ def check_videos(
     for video in tuple(videos) + tuple(calibration_videos or ()):
         VideoReader(video).close()
     return names
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Progress bars only on a terminal and without ``--quiet``: a log file gets plain log lines."""
+    return not args.quiet and sys.stderr.isatty()

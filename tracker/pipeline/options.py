@@ -1,23 +1,34 @@
-"""The options of a run: what ``cine3d process`` (and ``track``, ``demo``, ``review``) was asked to do.
+"""The options of a run: what ``cine3d process`` (and ``track``, ``demo``, ``review``, ``batch``) was asked to do.
 
 One frozen dataclass holds the inputs and each stage's own options object
 (:class:`~tracker.camera.TrackParams`, :class:`~tracker.stages.naming.NamingParams`,
 :class:`~tracker.stages.reconstruct.ReconstructParams`); the stages take
-their own part of it, never loose keyword arguments.
+their own part of it, never loose keyword arguments. :func:`load_options`
+builds it from the ``process`` command's parsed arguments.
 """
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.camera import TrackParams
 from tracker.corrections import Corrections
-from tracker.stages.naming import NamingParams
+from tracker.errors import ConfigError
+from tracker.pipeline.inputs import (
+    UserFiles,
+    check_numbers,
+    check_targets,
+    check_time_step,
+    read_user_files,
+    show_progress,
+)
+from tracker.stages.targets import NamingParams
 from tracker.stages.reconstruct import ReconstructParams
 
-__all__ = ["ProcessOptions"]
+__all__ = ["ProcessOptions", "load_options"]
 
 
 @dataclass(frozen=True)
@@ -73,3 +84,40 @@ class ProcessOptions:
             "jca": None if self.jca is None else self.jca.source,
             "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
         }
+
+
+def load_options(args: argparse.Namespace, files: UserFiles | None = None):
+    """``ProcessOptions`` from the ``process`` command's arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+    files : UserFiles, optional
+        The user's files as :func:`tracker.pipeline.commands.read_process_inputs` read them; without
+        them the options and files are read and checked here (not the
+        videos: :func:`tracker.pipeline.process.check_inputs` does).
+    """
+    if files is None:
+        check_numbers(args.cutoff, args.time_step)
+        check_time_step(args.time_step, args.videos)
+        files = read_user_files(args.structure, args.corrections, args.jca)
+        check_targets(getattr(args, "targets", None))
+    try:
+        reconstruct = ReconstructParams(
+            time_step_s=args.time_step, cutoff_hz=args.cutoff, method=args.time_matching
+        )
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    return ProcessOptions(
+        videos=tuple(args.videos),
+        out=args.out,
+        structure=files.structure,
+        calibration_videos=tuple(args.calibration_videos) if args.calibration_videos else None,
+        corrections=files.corrections,
+        jca=files.jca,
+        reconstruct=reconstruct,
+        naming=NamingParams(targets=getattr(args, "targets", None)),
+        show_progress=show_progress(args),
+        workers=getattr(args, "workers", None),
+        structure_path=files.structure_path,
+    )

@@ -48,7 +48,8 @@ from tracker.report.report import Report, timed_stage
 from tracker.stages import damage, validate
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
-from tracker.stages.naming import NamingParams, TargetNaming, name_targets, rename_tracks
+from tracker.stages.naming import TargetNaming, name_targets, rename_tracks
+from tracker.stages.targets import NamingParams
 from tracker.stages.reconstruct import Points3D, reconstruct
 
 log = logging.getLogger(__name__)

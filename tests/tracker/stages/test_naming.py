@@ -5,7 +5,8 @@ import pytest
 
 from tests.tracker.marker_scene import lab_cameras, marker_scene
 from tracker.stages import validate
-from tracker.stages.naming import NamingParams, name_targets, rename_tracks
+from tracker.stages.naming import name_targets, rename_tracks
+from tracker.stages.targets import NamingParams
 from tracker.camera import TrackParams, track_detections
 
 
@@ -115,7 +116,7 @@ def test_a_stated_number_of_targets_keeps_the_best_supported_and_counts_the_rest
 def test_targets_option_reaches_naming_and_a_bad_count_is_one_line(tmp_path):
     from tracker.cli import build_parser
     from tracker.errors import ConfigError
-    from tracker.pipeline.commands import load_options
+    from tracker.pipeline.options import load_options
 
     videos = [str(tmp_path / "cam1.mkv"), str(tmp_path / "cam2.mkv")]
     args = build_parser().parse_args(["process", *videos, "--out", str(tmp_path / "out"), "--targets", "6"])
