@@ -1,0 +1,22 @@
+"""The cross-camera stages of a run: each a function from the cameras' results to its own result.
+
+- :mod:`tracker.stages.naming` — :func:`~tracker.stages.naming.name_targets`:
+  the same target gets the same name in every camera (options:
+  :class:`~tracker.stages.targets.NamingParams`, with what naming and
+  :mod:`tracker.reidentify` share in :mod:`tracker.stages.targets`);
+- :mod:`tracker.stages.reconstruct` — :func:`~tracker.stages.reconstruct.reconstruct`:
+  time matching, intersection, filtering → ``Points3D``;
+- :mod:`tracker.stages.angles` — :func:`~tracker.stages.angles.compute_angles`:
+  ankle angles (JCA) → ``AnglesResult``;
+- :mod:`tracker.stages.validate` — leave-out validation of the calibration
+  and the checks behind the report's warnings;
+- :mod:`tracker.stages.evidence` — separate calibration videos paired with
+  the right motion videos;
+- :mod:`tracker.stages.damage` — damaged frames and the 3D samples built on them.
+
+The package imports none of them: import the module of the stage you use
+(re-identification imports :mod:`tracker.stages.targets` alone, and naming
+imports re-identification).
+"""
+
+__all__: list[str] = []

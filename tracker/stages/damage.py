@@ -1,7 +1,7 @@
 """Damaged frames and the 3D samples built from them, for the report's WARNING lines.
 
 A frame that did not decode, or had another size than its video, is a
-missing frame (timeline flag ``damaged``, :func:`tracker.camera.scan_video`):
+missing frame (timeline flag ``damaged``, :func:`tracker.scan.scan_video`):
 it has no blobs, so nothing from it reaches 3D. A frame that decodes but
 whose pixels were damaged (a bit flip inside a JPEG decodes to wrong
 pixels without an error) shows it where cine3d can check the image against

@@ -107,3 +107,52 @@ def test_a_time_step_longer_than_the_shared_time_is_refused():
     _check_shared_time([a, b], ["cam1", "cam2"], 0.2)
     with pytest.raises(Exception, match=r"--time-step 0.3 s leaves fewer than 3 samples in the 0.49 s"):
         _check_shared_time([a, b], ["cam1", "cam2"], 0.3)
+
+
+class _Started(Exception):
+    """Raised where the command would start its workers: every check before it passed."""
+
+
+@pytest.fixture
+def no_workers(monkeypatch):
+    """The command's worker pool replaced by a spy that stops the run where the workers would start."""
+    import multiprocessing
+
+    from tracker.pipeline import commands
+
+    started = []
+
+    def camera_pool(n_cameras, workers=None):
+        started.append(n_cameras)
+        raise _Started
+
+    monkeypatch.setattr(commands, "camera_pool", camera_pool)
+    yield started
+    assert multiprocessing.active_children() == []
+
+
+@pytest.mark.parametrize("option, name, text, says", [
+    ("--structure", "s.csv", "name,x,y,z\nCP1,0,0,0\nCP2,1,zero,0\n", "s.csv:3: y of CP2 is 'zero'"),
+    ("--corrections", "c.csv", "camera,frame,target,u,v\ncam1,1,A,1,2\ncam1,x,A,1,2\n", "c.csv:3"),
+    ("--corrections", "c.csv", "camera,frame,target,u,v\ncam9,1,A,1,2\n", "cam9"),
+    ("--jca", "j.toml", 'side = "left"\nbogus = 1\n', "bogus"),
+])
+def test_a_malformed_file_is_reported_before_any_worker_starts(videos, tmp_path, capsys, no_workers, option, name,
+                                                                text, says):
+    (tmp_path / name).write_text(text)
+    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), option, str(tmp_path / name)], capsys)
+    assert code == 2 and says in err and err.count("\n") == 1
+    assert no_workers == [] and not (tmp_path / "o").exists()
+
+
+def test_a_missing_video_is_reported_before_any_worker_starts(videos, tmp_path, capsys, no_workers):
+    code, err = _run(["process", videos[0], str(tmp_path / "cam3.avi"), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "cam3.avi" in err and no_workers == [] and not (tmp_path / "o").exists()
+
+
+def test_good_inputs_reach_the_workers_start(videos, tmp_path, no_workers):
+    structure = tmp_path / "s.csv"
+    structure.write_text("name,x,y,z\n" + "".join(f"CP{i},{i},{i * i % 7},{i % 3}\n" for i in range(1, 9)))
+    with pytest.raises(_Started):
+        main(["process", *videos, "--out", str(tmp_path / "o"), "--structure", str(structure), "--quiet"])
+    assert no_workers == [2]
