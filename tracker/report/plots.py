@@ -54,8 +54,7 @@ _DPI = 100
 def import_matplotlib() -> None:
     """Import the parts of matplotlib the plots use (about 0.5 s), and nothing else.
 
-    Lets a caller with an idle core pay for the import early, e.g. while the
-    last camera is still being scanned; the plots work without it.
+    Lets a caller pay for the import ahead of the plots; they work without it.
     """
     import matplotlib.backends.backend_agg  # noqa: F401
     import matplotlib.figure  # noqa: F401
