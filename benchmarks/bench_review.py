@@ -182,9 +182,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="cine3d-bench-review-") as scratch:
         trial = Path(scratch) / "trial"
         if args.trial is None:
-            from tracker.pipeline.demo import run_demo
+            from tracker.pipeline.demo import DemoOptions, run_demo
 
-            run_demo(trial, size="full", show_progress=True)
+            run_demo(DemoOptions(out=trial, size="full", show_progress=True))
         else:
             shutil.copytree(args.trial, trial, ignore=shutil.ignore_patterns("videos"))
         # the copy's own corrections file, so that nothing of the run's is ever touched

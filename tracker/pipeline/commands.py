@@ -121,10 +121,10 @@ def track_command(args: argparse.Namespace) -> int:
 @stops_cleanly
 def demo_command(args: argparse.Namespace) -> int:
     """``cine3d demo``: render the standard (or the realistic) trial and process it."""
-    from tracker.pipeline.demo import run_demo
+    from tracker.pipeline.demo import DemoOptions, run_demo
 
-    report = run_demo(Path(args.out), size=args.size, show_progress=show_progress(args), scene=args.scene,
-                      seed=args.seed)
+    report = run_demo(DemoOptions(out=Path(args.out), size=args.size, scene=args.scene, seed=args.seed,
+                                  show_progress=show_progress(args)))
     _say(args, report)
     return 0
 

@@ -34,7 +34,7 @@ from tracker.pipeline.process import run_process
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DemoComparison", "compare_with_truth", "write_demo_inputs", "render_demo_trial", "run_demo"]
+__all__ = ["DemoOptions", "DemoComparison", "compare_with_truth", "write_demo_inputs", "render_demo_trial", "run_demo"]
 
 
 @dataclass(frozen=True)
@@ -153,40 +153,47 @@ def write_demo_inputs(folder: Path, truth) -> tuple[Path, Path]:
     return corrections, jca_path
 
 
-def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed: int = 0, show_progress: bool = False):
-    """Render the demo's trial into ``videos``; return its :class:`~tracker.render.TrialTruth`.
+@dataclass(frozen=True)
+class DemoOptions:
+    """What ``cine3d demo`` was asked to do.
 
-    Parameters
-    ----------
-    videos : Path
-    size : {"full", "small"}
-    scene : {"standard", "realistic"}
-    seed : int
-    show_progress : bool
-    """
-    from tracker.render import realistic_trial, render_realistic_trial, render_trial, standard_trial
-
-    log.info("rendering the %s trial (%s, seed %d) into %s", scene, size, seed, videos)
-    if scene == "realistic":
-        return render_realistic_trial(realistic_trial(seed, size), videos, show_progress=show_progress)
-    if scene != "standard":
-        raise InputError(f"demo: unknown scene {scene!r}; use 'standard' or 'realistic'")
-    # MJPG: what lab cameras write; decodes ~8x faster than FFV1.
-    return render_trial(standard_trial(size, seed=seed, codec="MJPG"), videos, show_progress=show_progress)
-
-
-def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene: str = "standard", seed: int = 0) -> str:
-    """Render the demo's trial into ``out/videos``, process it into ``out``.
-
-    Parameters
+    Attributes
     ----------
     out : Path
+        Output folder; the render goes into ``out/videos``.
     size : {"full", "small"}
-    show_progress : bool
+        1280×1024 cameras, or a quick 320×256 run.
     scene : {"standard", "realistic"}
-        Which trial (:func:`render_demo_trial`).
+        The idealized render, or the same trial filmed in a lab room.
     seed : int
         Seed of the render.
+    show_progress : bool
+    """
+
+    out: Path
+    size: str = "full"
+    scene: str = "standard"
+    seed: int = 0
+    show_progress: bool = True
+
+
+def render_demo_trial(videos: Path, options: DemoOptions):
+    """Render the demo's trial into ``videos``; return its :class:`~tracker.render.TrialTruth`."""
+    from tracker.render import realistic_trial, render_realistic_trial, render_trial, standard_trial
+
+    log.info("rendering the %s trial (%s, seed %d) into %s", options.scene, options.size, options.seed, videos)
+    if options.scene == "realistic":
+        return render_realistic_trial(realistic_trial(options.seed, options.size), videos,
+                                      show_progress=options.show_progress)
+    if options.scene != "standard":
+        raise InputError(f"demo: unknown scene {options.scene!r}; use 'standard' or 'realistic'")
+    # MJPG: what lab cameras write; decodes ~8x faster than FFV1.
+    return render_trial(standard_trial(options.size, seed=options.seed, codec="MJPG"), videos,
+                        show_progress=options.show_progress)
+
+
+def run_demo(options: DemoOptions) -> str:
+    """Render the demo's trial into ``options.out / "videos"``, process it into ``options.out``.
 
     Returns
     -------
@@ -195,22 +202,23 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene
     """
     from tracker.trial import TrialFolder
 
+    out = options.out
     trial = TrialFolder(out)
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
     with camera_pool(2) as pool:  # the workers import while the trial renders
-        truth = render_demo_trial(videos, size=size, scene=scene, seed=seed, show_progress=show_progress)
+        truth = render_demo_trial(videos, options)
         corrections_path, jca_path = write_demo_inputs(out, truth)
         jca = read_jca_toml(jca_path)
-        options = ProcessOptions(
+        process = ProcessOptions(
             videos=tuple(truth.video_paths),
             out=out,
             corrections=read_corrections(corrections_path),
             jca=jca,
-            show_progress=show_progress,
+            show_progress=options.show_progress,
         )
-        result = run_process(options, trial, pool=pool, command="demo")
-    comparison = compare_with_truth(result, truth, options.structure, jca)
+        result = run_process(process, trial, pool=pool, command="demo")
+    comparison = compare_with_truth(result, truth, process.structure, jca)
     return _demo_text(out, result, comparison, truth)
 
 
