@@ -1,4 +1,4 @@
-"""The ``cine3d`` command: parses arguments and calls a stage, nothing else.
+"""The ``cine3d`` command: parses arguments and calls the pipeline (:mod:`tracker.pipeline.commands`), nothing else.
 
     cine3d process VIDEO1 VIDEO2 [VIDEO ...] --out DIR [options]
     cine3d track VIDEO --out DIR [--structure S.csv] [--corrections C.csv]
@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 from solver.errors import Cine3dError
-from tracker.provenance import cine3d_version
 
 __all__ = ["main", "build_parser"]
 
@@ -30,6 +29,19 @@ log = logging.getLogger("cine3d")
 # Options of ``process`` that make no sense for a whole batch: each trial
 # has its own videos and output folder, and the batch decides the workers.
 _NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "quiet", "verbose", "debug"}
+
+
+class _Version(argparse.Action):
+    """``--version``: the installed version, looked up only when asked (the lookup costs a command's start)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from tracker.provenance import cine3d_version
+
+        print(f"cine3d {cine3d_version()}")
+        parser.exit()
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -55,8 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cine3d",
         description="Automated 3D motion analysis from ordinary, unsynchronized video.",
     )
-    parser.add_argument("--version", action="version", version=f"cine3d {cine3d_version()}",
-                        help="print cine3d's version and exit")
+    parser.add_argument("--version", action=_Version, help="print cine3d's version and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     process = commands.add_parser("process", help="videos of two or more cameras → 3D trajectories")
