@@ -1,58 +1,25 @@
-"""cine3d's pixel side: videos, timing lights, blobs, tracking, the pipeline.
+"""cine3d's pixel side: from videos to the output folder, layer by layer.
 
-The command line is ``cine3d`` (:mod:`tracker.cli`); the pipeline's stages
-are in :mod:`tracker.stages`; the pure math is the :mod:`solver` package.
+Each package's ``__init__`` lists its own API; this one re-exports nothing,
+so that importing one module (a camera's worker, the command line's first
+checks) pays for that module alone.
+
+- :mod:`tracker.errors`, :mod:`tracker.video`, :mod:`tracker.corrections`,
+  :mod:`tracker.artefacts` — errors, reading videos, a person's
+  corrections, the typed values the stages hand each other;
+- :mod:`tracker.lights`, :mod:`tracker.blobs`, :mod:`tracker.identify`,
+  :mod:`tracker.tracking` — one camera's pixels: timing lights, blobs,
+  control points, 2D tracks; :mod:`tracker.render` draws synthetic trials;
+- :mod:`tracker.formats`, :mod:`tracker.trial` — the files and the output folder;
+- :mod:`tracker.scan`, :mod:`tracker.camera` — one camera's GO2: scan a
+  video, then identify and track on the scan; :mod:`tracker.parallel` —
+  the worker pool, which knows nothing of cameras;
+- :mod:`tracker.stages` — the cross-camera stages (naming, reconstruction,
+  angles, validation);
+- :mod:`tracker.report` — ``report.txt`` and the plots;
+- :mod:`tracker.pipeline` — the commands' pipelines; :mod:`tracker.review`,
+  :mod:`tracker.batch` — the review page and batches;
+- :mod:`tracker.cli` — the ``cine3d`` command.
+
+The pure math is the :mod:`solver` package.
 """
-
-import importlib
-
-#: Public name → the module that defines it. Imported on first use (PEP 562), so
-#: a process that needs one module (a camera's worker) does not pay for all.
-_EXPORTS = {
-    "BlobParams": "tracker.blobs",
-    "Blobs": "tracker.blobs",
-    "detect_blobs": "tracker.blobs",
-    "detect_blobs_batch": "tracker.blobs",
-    "Identification": "tracker.identify",
-    "identify_control_points": "tracker.identify",
-    "static_constellation": "tracker.identify",
-    "Corrections": "tracker.corrections",
-    "read_corrections": "tracker.corrections",
-    "CalibrationError": "tracker.errors",
-    "Cine3dError": "tracker.errors",
-    "ConfigError": "tracker.errors",
-    "CorrectionsError": "tracker.errors",
-    "OutputError": "tracker.errors",
-    "TimingError": "tracker.errors",
-    "VideoError": "tracker.errors",
-    "LightReader": "tracker.lights",
-    "PanelLocation": "tracker.lights",
-    "find_panel": "tracker.lights",
-    "panel_mask": "tracker.lights",
-    "read_frame_time": "tracker.lights",
-    "Timeline": "tracker.timeline",
-    "build_timeline": "tracker.timeline",
-    "FrameDetections": "tracker.tracking",
-    "ManualPoint": "tracker.tracking",
-    "Tracks2D": "tracker.tracking",
-    "TrackingParams": "tracker.tracking",
-    "link": "tracker.tracking",
-    "link_iter": "tracker.tracking",
-    "MemoryTrial": "tracker.trial",
-    "TrialFolder": "tracker.trial",
-    "VideoReader": "tracker.video",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
