@@ -36,6 +36,7 @@ from tracker.camera import CameraIdentification, CameraResult, TrackParams, iden
 from tracker.corrections import Corrections
 from tracker.errors import VideoError
 from tracker.parallel import WorkerPool, map_jobs, report_progress
+from tracker.pipeline.inputs import frame_size
 from tracker.pipeline.options import ProcessOptions
 from tracker.scan import scan_video
 from tracker.tracking import ManualPoint
@@ -51,7 +52,6 @@ __all__ = [
     "run_camera",
     "camera_jobs",
     "run_cameras",
-    "frame_size",
 ]
 
 
@@ -83,6 +83,8 @@ class CameraJob:
         Detection and tracking options.
     manual : tuple of ManualPoint
         The corrections file's rows for this camera.
+    lens : BoardLens or None
+        The camera's lens file (``process --lens``).
     """
 
     motion: ScanJob
@@ -91,6 +93,7 @@ class CameraJob:
     structure: Structure
     params: TrackParams
     manual: tuple[ManualPoint, ...] = ()
+    lens: object | None = None
 
     @property
     def scan_jobs(self) -> tuple[ScanJob, ...]:
@@ -162,7 +165,7 @@ def run_camera(job: CameraJob) -> CameraOutcome:
     scans = [_load_or_scan(j, ok, params) for j, ok in zip(job.scan_jobs, job.fresh)]
     motion, calibration = scans[0], (scans[1] if len(scans) > 1 else None)
     try:
-        calibrated = identify_camera(motion, calibration, job.structure, job.manual, params)
+        calibrated = identify_camera(motion, calibration, job.structure, job.manual, params, job.lens)
     except Cine3dError as error:
         return CameraOutcome(motion, calibration, error=error, phase="identify")
     try:
@@ -189,12 +192,6 @@ def _manual_for(corrections: Corrections | None, camera: str, index: int) -> lis
     if corrections is None:
         return []
     return corrections.for_camera(camera, index)
-
-
-def frame_size(video: Path) -> tuple[int, int]:
-    """(width, height) of a video's frames, px, as its container says."""
-    with VideoReader(video) as reader:
-        return reader.info.width, reader.info.height
 
 
 def _scan_job(trial, video: Path, camera: str, kind: str, params: TrackParams) -> tuple[ScanJob, bool]:
@@ -235,6 +232,7 @@ def camera_jobs(options: ProcessOptions, names: Sequence[str], trial) -> list[Ca
             structure=options.structure,
             params=params,
             manual=tuple(_manual_for(options.corrections, name, i + 1)),
+            lens=options.lenses[i].lens if options.lenses and options.lenses[i] is not None else None,
         )
         for i, name in enumerate(names)
     ]

@@ -10,6 +10,7 @@ summary unless ``--quiet``, and returns the exit status.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import signal
 import threading
@@ -21,6 +22,7 @@ from tracker.pipeline.inputs import (
     check_targets,
     check_time_step,
     check_videos,
+    read_lens_files,
     read_user_files,
     show_progress,
 )
@@ -31,6 +33,7 @@ __all__ = [
     "track_command",
     "demo_command",
     "batch_command",
+    "lens_command",
     "read_process_inputs",
 ]
 
@@ -53,7 +56,7 @@ def read_process_inputs(args: argparse.Namespace) -> UserFiles:
     calibration = tuple(args.calibration_videos) if args.calibration_videos else None
     check_videos(tuple(args.videos), calibration, files.corrections)
     check_time_step(args.time_step, args.videos)
-    return files
+    return dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos))
 
 
 def _terminated(number, frame) -> None:
@@ -151,3 +154,15 @@ def summary(result, out: Path) -> str:
         lines.append(f"  {len(result.warnings)} warning(s): see {out / 'report.txt'}")
     lines.append(f"  outputs in {out}")
     return "\n".join(lines)
+
+
+def lens_command(args: argparse.Namespace) -> int:
+    """``cine3d lens``: one camera's LENS.json from a board video (:func:`tracker.stages.lenses.run_lens`)."""
+    from tracker.stages.lenses import run_lens
+
+    found = run_lens(args.video, args.board, args.model, args.out)
+    terms = ", ".join(f"{k} {v:.4g}" for k, v in found.lens.named_terms.items())
+    _say(args, f"{args.video}: {found.lens.model} lens, f {found.lens.fx:.1f} × {found.lens.fy:.1f} px, {terms}; "
+               f"{found.rms_px:.3f} px RMS over {len(found.frames_used)} views (board found in {found.frames_found} "
+               f"of {found.frames_searched} frames looked at). Wrote {args.out}")
+    return 0

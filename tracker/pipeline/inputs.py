@@ -32,6 +32,8 @@ __all__ = [
     "check_targets",
     "camera_names",
     "check_videos",
+    "frame_size",
+    "read_lens_files",
     "show_progress",
 ]
 
@@ -57,12 +59,15 @@ class UserFiles:
         The file ``structure`` was read from, for the run manifest.
     corrections : Corrections or None
     jca : JCAConfig or None
+    lenses : tuple of LensFile or None
+        Per camera, its ``--lens`` file (:func:`read_lens_files`; empty: none).
     """
 
     structure: Structure = THESIS_STRUCTURE
     structure_path: Path | None = None
     corrections: Corrections | None = None
     jca: JCAConfig | None = None
+    lenses: tuple = ()
 
 
 def read_user_files(structure: Path | None, corrections: Path | None = None, jca: Path | None = None) -> UserFiles:
@@ -195,6 +200,29 @@ def check_videos(
     for video in tuple(videos) + tuple(calibration_videos or ()):
         VideoReader(video).close()
     return names
+
+
+def frame_size(video: Path) -> tuple[int, int]:
+    """(width, height) of a video's frames, px, as its container says."""
+    from tracker.video import VideoReader
+
+    with VideoReader(video) as reader:
+        return reader.info.width, reader.info.height
+
+
+def read_lens_files(values: Sequence[str] | None, videos: Sequence[Path]) -> tuple:
+    """``--lens CAMERA=LENS.json`` values read and checked against the run (:func:`tracker.stages.lenses.read_lenses`).
+
+    Returns
+    -------
+    tuple of LensFile or None
+        Per camera (empty without ``--lens``).
+    """
+    if not values:
+        return ()
+    from tracker.stages.lenses import read_lenses
+
+    return read_lenses(values, camera_names(videos), [frame_size(v) for v in videos])
 
 
 def show_progress(args: argparse.Namespace) -> bool:

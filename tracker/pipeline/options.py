@@ -10,6 +10,7 @@ builds it from the ``process`` command's parsed arguments.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,10 +23,12 @@ from tracker.pipeline.inputs import (
     check_numbers,
     check_targets,
     check_time_step,
+    read_lens_files,
     read_user_files,
     show_progress,
 )
 from tracker.stages.targets import NamingParams
+from tracker.stages.lenses import lens_manifest
 from tracker.stages.reconstruct import ReconstructParams
 
 __all__ = ["ProcessOptions", "load_options"]
@@ -72,6 +75,7 @@ class ProcessOptions:
     show_progress: bool = True
     workers: int | None = None
     structure_path: Path | None = None
+    lenses: tuple = ()  # per camera, a LensFile or None (process --lens: tracker.stages.lenses)
 
     def manifest_record(self) -> dict:
         """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
@@ -82,7 +86,8 @@ class ProcessOptions:
             "corrections": None if self.corrections is None else self.corrections.source,
             "structure": self.structure_path,
             "jca": None if self.jca is None else self.jca.source,
-            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method},
+            "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method,
+                        **lens_manifest(self.lenses)},
         }
 
 
@@ -102,6 +107,7 @@ def load_options(args: argparse.Namespace, files: UserFiles | None = None):
         check_time_step(args.time_step, args.videos)
         files = read_user_files(args.structure, args.corrections, args.jca)
         check_targets(getattr(args, "targets", None))
+        files = dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos))
     try:
         reconstruct = ReconstructParams(
             time_step_s=args.time_step, cutoff_hz=args.cutoff, method=args.time_matching
@@ -120,4 +126,5 @@ def load_options(args: argparse.Namespace, files: UserFiles | None = None):
         show_progress=show_progress(args),
         workers=getattr(args, "workers", None),
         structure_path=files.structure_path,
+        lenses=files.lenses,
     )

@@ -48,6 +48,7 @@ from tracker.report.report import Report, timed_stage
 from tracker.stages import damage, validate
 from tracker.stages.angles import AnglesResult, compute_angles
 from tracker.stages.evidence import check_calibration_order
+from tracker.stages.lenses import calibrate_with_lens, ideal_identifications
 from tracker.stages.naming import TargetNaming, name_targets, rename_tracks
 from tracker.stages.targets import NamingParams
 from tracker.stages.reconstruct import Points3D, reconstruct
@@ -100,10 +101,16 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
     return [o.calibrated if phase == "identify" else o.result for o in outcomes]
 
 
-def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure) -> list[LensFit]:
-    """Every camera's DLT, with the lens distortion terms its control points support (:func:`fit_lens`)."""
+def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure, lenses=()) -> list:
+    """Every camera's DLT, with the lens distortion terms its control points support (:func:`fit_lens`).
+
+    A camera with a lens file (``lenses``) is calibrated through it instead (:mod:`tracker.stages.lenses`).
+    """
     fits = []
-    for name, cal in zip(names, calibrated):
+    for index, (name, cal) in enumerate(zip(names, calibrated)):
+        if lenses and lenses[index] is not None:
+            fits.append(calibrate_with_lens(name, structure.points, cal.identification.uv, lenses[index]))
+            continue
         try:
             fits.append(fit_lens(structure.points, cal.identification.uv))
         except CalibrationError as error:
@@ -159,12 +166,12 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     outcomes = _scan_stage(options, names, trial, pool, plots_here, report)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
-        lenses = _calibrate(calibrated, names, options.structure)
+        lenses = _calibrate(calibrated, names, options.structure, options.lenses)
         dlt = [fit.camera for fit in lenses]
         warnings.calibration(calibrate_stage, names, calibrated, dlt, lenses)
         # The leave-out validation feeds only the report and calibration.json:
         # an idle worker works it out while this process names and reconstructs.
-        validating = run_soon(pool, validate.validate_calibration, [c.identification for c in calibrated],
+        validating = run_soon(pool, validate.validate_calibration, ideal_identifications(calibrated, options.lenses),
                               options.structure, when_idle=True)
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
