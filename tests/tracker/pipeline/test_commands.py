@@ -136,11 +136,13 @@ def no_workers(monkeypatch):
     ("--corrections", "c.csv", "camera,frame,target,u,v\ncam1,1,A,1,2\ncam1,x,A,1,2\n", "c.csv:3"),
     ("--corrections", "c.csv", "camera,frame,target,u,v\ncam9,1,A,1,2\n", "cam9"),
     ("--jca", "j.toml", 'side = "left"\nbogus = 1\n', "bogus"),
+    ("--lens", "l.json", "{}", "l.json"),
 ])
 def test_a_malformed_file_is_reported_before_any_worker_starts(videos, tmp_path, capsys, no_workers, option, name,
                                                                 text, says):
     (tmp_path / name).write_text(text)
-    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), option, str(tmp_path / name)], capsys)
+    value = f"cam1={tmp_path / name}" if option == "--lens" else str(tmp_path / name)
+    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), option, value], capsys)
     assert code == 2 and says in err and err.count("\n") == 1
     assert no_workers == [] and not (tmp_path / "o").exists()
 
