@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from solver.structure import Structure
-from tracker.background import StaticParams, at_static_spots, static_spots
+from tracker.tracking import StaticParams, at_static_spots, static_spots
 from tracker.blobs import BlobParams
 from tracker.identify import (
     Identification,
@@ -33,7 +33,7 @@ from tracker.identify import (
 )
 from tracker.artefacts import Scan, Tracks2D
 from tracker.errors import CalibrationError
-from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
+from tracker.tracking import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
 
 log = logging.getLogger(__name__)
@@ -63,7 +63,7 @@ class TrackParams:
     tracking : TrackingParams
         Kalman tracking options.
     markers : MarkerTestParams
-        What a marker's track must look like (:mod:`tracker.trackfilter`).
+        What a marker's track must look like (:mod:`tracker.tracking.markers`).
     static_tolerance_px : float
         How far (px) a bead may move between calibration frames and still
         count as standing still.
@@ -71,7 +71,7 @@ class TrackParams:
         Fewest still frames accepted as a calibration sequence (SPEC: 5).
     background : StaticParams or None
         How the spots of the room that stay put through the motion frames
-        are told (:mod:`tracker.background`); their detections are not
+        are told (:mod:`tracker.tracking.static_spots`); their detections are not
         tracked. None tracks every detection.
     """
 
@@ -344,7 +344,7 @@ def track_targets(
     """Kalman-track the blobs of ``frames`` (:func:`track_detections`).
 
     Detections on the room's static spots, learned over ``frames``
-    (``params.background``, :mod:`tracker.background`), are not tracked;
+    (``params.background``, :mod:`tracker.tracking.static_spots`), are not tracked;
     the spots are listed with the tracker's own in ``static_spots``.
     ``exclude`` (n, 2) px are positions of still things known not to be
     targets (e.g. the control points when a calibration frame is tracked).
@@ -382,11 +382,11 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
     """Kalman-track one camera's detections and keep the tracks that behave like markers.
 
     A track that passed from one object to another is cut there first
-    (:func:`tracker.trackfilter.split_tracks`); naming joins a marker's
+    (:func:`tracker.tracking.markers.split_tracks`); naming joins a marker's
     pieces again.
 
     The tracks left out are counted in the result's ``dropped``
-    (:func:`tracker.trackfilter.filter_tracks`, with the blobs' brightness).
+    (:func:`tracker.tracking.markers.filter_tracks`, with the blobs' brightness).
     When some of them were spots of the room that came and went (not the
     tracker's always-there static spots), their recurring detections are
     taken out and the frames tracked again, so that no marker's track is
@@ -464,7 +464,7 @@ def _static_background(
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """The static spots (K, 2) px of these frames and, per frame, which detections lie on one.
 
-    Spots where a person placed a target are not static (:func:`tracker.background.static_spots`).
+    Spots where a person placed a target are not static (:func:`tracker.tracking.static_spots.static_spots`).
     """
     if params is None:
         return np.zeros((0, 2)), [np.zeros(len(uv), bool) for uv in frames_uv]

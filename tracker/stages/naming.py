@@ -23,7 +23,7 @@ or more cameras, every track of the smaller side must meet the other side's
 cameras (the 3D point they give, reprojected) by the same test.
 
 Targets hidden from every camera at once come back as new targets; they are
-joined to the target they continue by :mod:`tracker.reidentify` (predicted
+joined to the target they continue by :mod:`tracker.stages.reidentify` (predicted
 path and rigid neighbours). Which targets are reported — the number of real
 markers — is decided there too.
 
@@ -43,9 +43,9 @@ import numpy as np
 
 from solver.dlt import DLTCamera
 from solver.intersection import intersect
-from tracker.reidentify import choose_targets, rejoin_hidden
+from tracker.artefacts import Tracks2D
+from tracker.stages.reidentify import choose_targets, rejoin_hidden
 from tracker.stages.targets import NamingParams, _compatible, _joined, _Target, _time_span, target_uv, track_samples
-from tracker.tracking import Tracks2D
 
 log = logging.getLogger(__name__)
 
@@ -183,7 +183,7 @@ def name_targets(
         Names taken from the corrections file where a person gave them
         (tracks with ``manual`` rows), otherwise ``T1``, ``T2``, … in order of
         first appearance; only the targets reported (see
-        :func:`tracker.reidentify.choose_targets`) are in ``mapping``.
+        :func:`tracker.stages.reidentify.choose_targets`) are in ``mapping``.
     """
     targets, costs = _group(cameras, tracks, params)
     targets = rejoin_hidden(cameras, tracks, targets, params)

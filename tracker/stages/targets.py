@@ -1,7 +1,7 @@
 """A target across cameras: the tracks that are one target, their samples, and the naming options.
 
 What cross-camera naming (:mod:`tracker.stages.naming`) and re-identification
-(:mod:`tracker.reidentify`) share: a target is a set of tracks per camera
+(:mod:`tracker.stages.reidentify`) share: a target is a set of tracks per camera
 (:class:`_Target`); :func:`track_samples` and :func:`target_uv` give a
 track's and a target's image positions at given times; two targets can
 join when no camera sees both at once (:func:`_compatible`).
@@ -43,7 +43,7 @@ class NamingParams:
         corrections file); None decides it from the evidence.
     max_rejoin_gap_s : float
         Longest time (s) a target may be hidden from every camera and still
-        be recognised when it returns (:mod:`tracker.reidentify`).
+        be recognised when it returns (:mod:`tracker.stages.reidentify`).
     """
 
     max_residual_px: float = 4.0
