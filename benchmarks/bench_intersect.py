@@ -30,7 +30,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from solver import DLTCamera, intersect, project  # noqa: E402
-from solver.intersection import _feature_weights, _features, _solve_symmetric  # noqa: E402
+from solver.normal_equations import feature_weights, ray_features, solve_symmetric  # noqa: E402
 
 
 def rig(n_cameras: int, rng: np.random.Generator) -> list[DLTCamera]:
@@ -101,9 +101,9 @@ def main() -> None:
         t_solve = best_time(lambda: np.linalg.solve(normal, rhs[..., None]), args.repeats)
         bare = np.linalg.solve(normal, rhs[..., None])[..., 0]
 
-        stacked = _feature_weights(np.stack([c.coefficients for c in cameras])) @ _features(
+        stacked = feature_weights(np.stack([c.coefficients for c in cameras])) @ ray_features(
             observed, np.ones(observed.shape[:2]))
-        t_adjugate = best_time(lambda: _solve_symmetric(stacked), args.repeats)
+        t_adjugate = best_time(lambda: solve_symmetric(stacked), args.repeats)
         t_reweighted = best_time(lambda: intersect(cameras, observed, weighting="reprojection"),
                                  args.repeats)
 

@@ -18,10 +18,10 @@ from solver.epipolar import distance_to_line, epipolar_line, fundamental_matrix
 # errors
 from solver.errors import CalibrationError, Cine3dError, GeometryError, InputError
 # intersection, eq. (5), and its uncertainty
-from solver.intersection import Intersection, intersect
+from solver.intersection import Intersection, intersect, outlier_rays
 from solver.uncertainty import propagate_pixel_noise
 # rays: outliers and pixel noise
-from solver.rays import calibration_noise, detection_noise, outlier_rays
+from solver.rays import calibration_noise, detection_noise
 # calibration structure, Tables 1-3
 from solver.structure import THESIS_STRUCTURE, Structure, structure_axes, structure_frame
 # validation, section VI

@@ -14,7 +14,7 @@ squares solution solves the 3 x 3 normal equations ``N X = r`` with
 All points are solved at once, with no Python loop over points:
 
 * ``N`` and ``r`` are linear in the per-camera features ``(1, U, V, U^2 +
-  V^2)`` (see :func:`_feature_weights`), so the six distinct entries of the
+  V^2)`` (see :func:`feature_weights`), so the six distinct entries of the
   symmetric ``N`` and the three of ``r`` for every point are one product of a
   (9, 4C) matrix with the (4C, N) features; a camera that did not see a point
   contributes zero features.
@@ -47,8 +47,11 @@ import numpy as np
 
 from solver.dlt import DLTCamera
 from solver.errors import InputError
+from solver.normal_equations import (check_inputs, combine, feature_weights,
+                                      homogeneous_projection, ray_features, solve_symmetric)
+from solver.rays import DEFAULT_MIN_OUTLIER_PX, DEFAULT_SIGNIFICANCE, drop_outliers, noise_array
 
-__all__ = ["Intersection", "intersect"]
+__all__ = ["Intersection", "intersect", "outlier_rays"]
 
 logger = logging.getLogger(__name__)
 
@@ -61,14 +64,6 @@ _WEIGHTINGS = ("equal", "reprojection")
 
 #: Points per vectorised block in :func:`intersect` (temporaries stay in cache).
 DEFAULT_BLOCK_SIZE = 8192
-
-#: Probability that the outlier test drops a right ray (chi-square, 2 dof;
-#: :func:`solver.rays.outlier_rays`).
-DEFAULT_SIGNIFICANCE = 1e-4
-
-#: A ray closer than this to the other cameras' point (pixels) is never dropped.
-DEFAULT_MIN_OUTLIER_PX = 1.0
-
 
 def _readonly(array: np.ndarray) -> np.ndarray:
     """A read-only view of ``array`` (the caller's array keeps its flags)."""
@@ -102,7 +97,7 @@ class Intersection:
         isotropic rays). NaN where ``n_cameras < 2``.
     dropped : ndarray of shape (C, N), bool
         True for a camera that saw the point but whose ray was dropped as an
-        outlier (:func:`solver.rays.outlier_rays`); such a camera is not
+        outlier (:func:`outlier_rays`); such a camera is not
         counted in ``n_cameras`` nor in ``residual``. Shape (0, N) when built
         without it.
     """
@@ -127,195 +122,6 @@ class Intersection:
             object.__setattr__(self, name, _readonly(getattr(self, name)))
 
 
-def _check_inputs(cameras: Sequence[DLTCamera], image_points) -> tuple[np.ndarray, np.ndarray]:
-    """Validate and return coefficients (C, 11) and image points (C, N, 2)."""
-    cameras = list(cameras)
-    for index, camera in enumerate(cameras):
-        if not isinstance(camera, DLTCamera):
-            raise InputError(
-                f"intersect: camera {index + 1} is a {type(camera).__name__}, not a "
-                "DLTCamera; build it with DLTCamera.from_coefficients."
-            )
-    uv = np.asarray(image_points, dtype=np.float64)
-    if uv.ndim != 3 or uv.shape[2] != 2:
-        raise InputError(
-            f"intersect: image_points must have shape (C, N, 2), got {uv.shape}."
-        )
-    if uv.shape[0] != len(cameras):
-        raise InputError(
-            f"intersect: image_points has {uv.shape[0]} cameras along axis 0 but "
-            f"{len(cameras)} cameras were given; pass one (N, 2) block per camera."
-        )
-    if len(cameras) < 2:
-        raise InputError(
-            f"intersect: need at least 2 cameras, got {len(cameras)}."
-        )
-    if np.isinf(uv).any():
-        raise InputError(
-            "intersect: image_points contain inf; mark unseen points with NaN."
-        )
-    if any(camera.distortion is not None for camera in cameras):
-        # Equation (5) holds for the DLT's ideal pixels: the lens comes off first.
-        uv = np.stack([camera.ideal(points) for camera, points in zip(cameras, uv)])
-    coefficients = np.stack([camera.coefficients for camera in cameras])
-    return coefficients, uv
-
-
-def _feature_weights(coefficients: np.ndarray) -> np.ndarray:
-    """Matrix taking per-camera features to the normal equations of eq. (5).
-
-    With ``p = (A, B, C)``, ``q = (H, J, K)``, ``e = (E, F, G)`` the rows of
-    eq. (3) are ``a1 = p - U e``, ``b1 = U - D``, ``a2 = q - V e``,
-    ``b2 = V - L``, so one camera contributes
-
-        a1 a1^T + a2 a2^T = (p p^T + q q^T) - U (p e^T + e p^T)
-                            - V (q e^T + e q^T) + (U^2 + V^2) e e^T
-        a1 b1 + a2 b2     = -(D p + L q) + U (p + D e) + V (q + L e)
-                            - (U^2 + V^2) e,
-
-    linear in the features ``(1, U, V, U^2 + V^2)``. Summing over cameras is
-    then one matrix product of this (9, 4C) matrix with the (4C, N) features.
-
-    Parameters
-    ----------
-    coefficients : ndarray of shape (C, 11)
-
-    Returns
-    -------
-    ndarray of shape (9, 4 C)
-        Rows ``N00, N01, N02, N11, N12, N22, r0, r1, r2``; column ``4 c + f``
-        for camera ``c`` and feature ``f`` in ``(1, U, V, U^2 + V^2)``.
-    """
-    upper = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-    blocks = []
-    for a, b, c, d, e, f, g, h, j, k, l in coefficients:
-        p = np.array([a, b, c])
-        q = np.array([h, j, k])
-        den = np.array([e, f, g])
-        matrices = [
-            np.outer(p, p) + np.outer(q, q),
-            -(np.outer(p, den) + np.outer(den, p)),
-            -(np.outer(q, den) + np.outer(den, q)),
-            np.outer(den, den),
-        ]
-        vectors = [-(d * p + l * q), p + d * den, q + l * den, -den]
-        block = np.empty((9, 4))
-        for feature in range(4):
-            block[:6, feature] = [matrices[feature][i, m] for i, m in upper]
-            block[6:, feature] = vectors[feature]
-        blocks.append(block)
-    return np.stack(blocks, axis=1).reshape(9, -1)
-
-
-def _features(uv: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Features ``w (1, U, V, U^2 + V^2)`` per camera, shape (4 C, n).
-
-    Parameters
-    ----------
-    uv : ndarray of shape (C, n, 2)
-        Pixels; may hold NaN where ``weight`` is 0.
-    weight : ndarray of shape (C, n)
-        Squared row scale, 0 where the camera did not see the point.
-    """
-    cameras, count = weight.shape
-    seen = weight != 0.0
-    u = np.where(seen, uv[:, :, 0], 0.0)
-    v = np.where(seen, uv[:, :, 1], 0.0)
-    features = np.empty((cameras, 4, count))
-    features[:, 0] = weight
-    np.multiply(u, weight, out=features[:, 1])
-    np.multiply(v, weight, out=features[:, 2])
-    features[:, 3] = u * features[:, 1]
-    features[:, 3] += v * features[:, 2]
-    return features.reshape(4 * cameras, count)
-
-
-def _combine(weights_matrix: np.ndarray, features: np.ndarray) -> np.ndarray:
-    """``weights_matrix @ features`` without BLAS threads, shape (9, n).
-
-    :func:`numpy.einsum` without ``optimize`` runs numpy's own loop; a BLAS
-    product of these skinny matrices was slower on a shared machine, where
-    BLAS threads compete for cores (docs/solver.md).
-    """
-    return np.einsum("kf,fn->kn", weights_matrix, features)
-
-
-def _cofactors(normal: np.ndarray):
-    """Cofactors and determinant of the symmetric 3 x 3 matrices in ``normal``.
-
-    Parameters
-    ----------
-    normal : ndarray of shape (>= 6, n)
-        ``N00, N01, N02, N11, N12, N22`` per point first.
-
-    Returns
-    -------
-    cofactors : tuple of 6 ndarray of shape (n,)
-        ``C00, C01, C02, C11, C12, C22``: ``N^-1 = C / det``.
-    det : ndarray of shape (n,)
-    """
-    n00, n01, n02, n11, n12, n22 = normal[:6]
-    c00 = n11 * n22 - n12 * n12
-    c01 = n02 * n12 - n01 * n22
-    c02 = n01 * n12 - n02 * n11
-    c11 = n00 * n22 - n02 * n02
-    c12 = n01 * n02 - n00 * n12
-    c22 = n00 * n11 - n01 * n01
-    det = n00 * c00 + n01 * c01 + n02 * c02
-    return (c00, c01, c02, c11, c12, c22), det
-
-
-def _solve_symmetric(normal: np.ndarray):
-    """Solve the symmetric 3 x 3 systems ``N X = r`` by the adjugate.
-
-    Parameters
-    ----------
-    normal : ndarray of shape (9, n)
-        ``N00, N01, N02, N11, N12, N22, r0, r1, r2`` per point.
-
-    Returns
-    -------
-    points : ndarray of shape (n, 3)
-    conditioning : ndarray of shape (n,)
-        ``27 det / trace^3``.
-    """
-    n00, n01, n02, n11, n12, n22, r0, r1, r2 = normal
-    (c00, c01, c02, c11, c12, c22), det = _cofactors(normal)
-    trace = n00 + n11 + n22
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_det = 1.0 / det
-        points = np.empty((det.shape[0], 3))
-        points[:, 0] = (c00 * r0 + c01 * r1 + c02 * r2) * inv_det
-        points[:, 1] = (c01 * r0 + c11 * r1 + c12 * r2) * inv_det
-        points[:, 2] = (c02 * r0 + c12 * r1 + c22 * r2) * inv_det
-        conditioning = 27.0 * det / (trace * trace * trace)
-    return points, conditioning
-
-
-def _denominators(coefficients: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Denominator ``E x + F y + G z + 1`` of eq. (1), shape (C, N)."""
-    return coefficients[:, 4:7] @ points.T + 1.0
-
-
-def _homogeneous_projection(matrices: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``P [x, y, z, 1]`` for every camera, shape (C, 3, n).
-
-    Parameters
-    ----------
-    matrices : ndarray of shape (3 C, 4)
-        The cameras' projection matrices stacked.
-    points : ndarray of shape (n, 3)
-    """
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    projected = np.empty((matrices.shape[0], points.shape[0]))
-    for row, (a, b, c, d) in zip(projected, matrices):
-        np.multiply(x, a, out=row)
-        row += b * y
-        row += c * z
-        row += d
-    return projected.reshape(matrices.shape[0] // 3, 3, -1)
-
-
 def _intersect_block(weights_matrix, matrices, uv, seen, reweight, inverse_variance=None):
     """Solve one block of points; see :func:`intersect`.
 
@@ -335,15 +141,15 @@ def _intersect_block(weights_matrix, matrices, uv, seen, reweight, inverse_varia
         ``sum_c |e_c|^2 / sigma_c^2`` over the seen cameras.
     """
     weight = seen.astype(np.float64)
-    points, conditioning = _solve_symmetric(_combine(weights_matrix, _features(uv, weight)))
+    points, conditioning = solve_symmetric(combine(weights_matrix, ray_features(uv, weight)))
     with np.errstate(divide="ignore", invalid="ignore"):
-        projected = _homogeneous_projection(matrices, points)
+        projected = homogeneous_projection(matrices, points)
         if reweight:
             scale = 1.0 / projected[:, 2]
             scale[~np.isfinite(scale)] = 0.0
             weight *= scale * scale
-            points, _ = _solve_symmetric(_combine(weights_matrix, _features(uv, weight)))
-            projected = _homogeneous_projection(matrices, points)
+            points, _ = solve_symmetric(combine(weights_matrix, ray_features(uv, weight)))
+            projected = homogeneous_projection(matrices, points)
         inverse = 1.0 / projected[:, 2]
         du = projected[:, 0] * inverse - uv[:, :, 0]
         dv = projected[:, 1] * inverse - uv[:, :, 1]
@@ -400,7 +206,7 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
         Pixel noise per camera (standard deviation of one coordinate, px).
         Given, and with three or more cameras, the rays of every point seen
         by at least three are tested against the others and the outliers
-        dropped before the intersection (:func:`solver.rays.outlier_rays`);
+        dropped before the intersection (:func:`outlier_rays`);
         without it every ray is used.
     significance : float, optional
         Probability that the test drops a right ray.
@@ -435,13 +241,12 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
         raise InputError(
             f"intersect: block_size must be a positive integer, got {block_size!r}."
         )
-    coefficients, uv = _check_inputs(cameras, image_points)
+    coefficients, uv = check_inputs(cameras, image_points)
     test = noise_px is not None and len(cameras) >= 3
     if test:
-        from solver.rays import drop_outliers, noise_array  # solver.rays builds on this module
 
         variance = noise_array(noise_px, len(cameras), "intersect") ** 2
-    weights_matrix = _feature_weights(coefficients)
+    weights_matrix = feature_weights(coefficients)
     matrices = np.concatenate([camera.matrix for camera in cameras])   # (3C, 4)
     seen = np.isfinite(uv[:, :, 0]) & np.isfinite(uv[:, :, 1])
     reweight = weighting == "reprojection"
@@ -475,3 +280,33 @@ def intersect(cameras: Sequence[DLTCamera], image_points, *,
     return Intersection(points=points, residual=residual,
                         n_cameras=n_cameras.astype(np.int64), ill_conditioned=ill,
                         conditioning=conditioning, dropped=dropped)
+
+
+def outlier_rays(cameras: Sequence[DLTCamera], image_points, noise_px, *,
+                 significance: float = DEFAULT_SIGNIFICANCE,
+                 min_px: float = DEFAULT_MIN_OUTLIER_PX) -> np.ndarray:
+    """Which rays disagree with the other cameras' (the test is in :mod:`solver.rays`).
+
+    Parameters
+    ----------
+    cameras : sequence of C DLTCamera
+    image_points : array_like of shape (C, N, 2)
+        Measured pixels, NaN where a camera did not see the point.
+    noise_px : float or array_like of shape (C,)
+        Standard deviation of each measured pixel coordinate per camera, px.
+    significance : float, optional
+        Probability, per test, of dropping a ray that is right (0 < s < 1).
+    min_px : float, optional
+        Rays whose reprojection error against the others' point is below this
+        many pixels are kept whatever the statistic says.
+
+    Returns
+    -------
+    ndarray of shape (C, N), bool
+        True for a ray to drop. Points seen by fewer than three cameras never
+        have one; at least two rays of every point are kept. The same as
+        ``intersect(cameras, image_points, noise_px=noise_px).dropped``,
+        which also intersects without them.
+    """
+    return intersect(cameras, image_points, noise_px=noise_px, significance=significance,
+                     min_outlier_px=min_px).dropped

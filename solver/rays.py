@@ -1,7 +1,7 @@
 """Rays that disagree, and the pixel noise of each camera's rays.
 
 Three or more cameras over-determine a point, so each ray can be checked
-against the others. :func:`outlier_rays` computes, for every camera ``c`` that
+against the others. :func:`solver.intersection.outlier_rays` computes, for every camera ``c`` that
 saw a point, the point ``X_-c`` intersected from the *other* cameras (rows
 weighted by ``1 / sigma_k^2``) and camera ``c``'s reprojection error
 ``e_c = project(c, X_-c) - (U, V)_c``. If camera ``c``'s ray is right, ``e_c`` is
@@ -29,7 +29,7 @@ exceeds ``min_px`` pixels; the test is repeated on the remaining rays while
 at least three remain. All of it is vectorised over points: ``N_-c`` is the
 full normal matrix minus camera ``c``'s contribution, ``RSS_-c = sum b^2 -
 r . X_-c`` with ``sum b^2`` one more row linear in the features of
-:func:`solver.intersection._feature_weights`, the 3 x 3 inverses by cofactors.
+:func:`solver.normal_equations.feature_weights`, the 3 x 3 inverses by cofactors.
 
 The noise ``sigma_c`` of a camera combines what its calibration leaves in the
 projection (:func:`calibration_noise`, from its control-point residuals) and
@@ -45,11 +45,17 @@ import numpy as np
 
 from solver.dlt import DLTCamera, project
 from solver.errors import InputError
-from solver.intersection import (DEFAULT_MIN_OUTLIER_PX, DEFAULT_SIGNIFICANCE, _check_inputs,
-                                 _cofactors, _feature_weights, _features)
+from solver.normal_equations import check_inputs, cofactors, feature_weights, ray_features
 
-__all__ = ["calibration_noise", "detection_noise", "drop_outliers", "noise_array",
-           "outlier_rays"]
+__all__ = ["calibration_noise", "detection_noise", "drop_outliers", "noise_array"]
+
+#: Probability that the outlier test drops a right ray (chi-square, 2 dof;
+#: :func:`solver.intersection.outlier_rays`).
+DEFAULT_SIGNIFICANCE = 1e-4
+
+#: A ray closer than this to the other cameras' point (pixels) is never dropped.
+DEFAULT_MIN_OUTLIER_PX = 1.0
+
 
 #: Points whose rays miss by more than this many times the median (squared,
 #: per degree of freedom) are left out of :func:`detection_noise`.
@@ -62,38 +68,6 @@ _SCREEN_FRACTION = 0.8
 
 #: Unknowns of the 11-parameter DLT (:func:`calibration_noise`).
 _DLT_UNKNOWNS = 11
-
-
-def outlier_rays(cameras: Sequence[DLTCamera], image_points, noise_px, *,
-                 significance: float = DEFAULT_SIGNIFICANCE,
-                 min_px: float = DEFAULT_MIN_OUTLIER_PX) -> np.ndarray:
-    """Which rays disagree with the other cameras' (module notes).
-
-    Parameters
-    ----------
-    cameras : sequence of C DLTCamera
-    image_points : array_like of shape (C, N, 2)
-        Measured pixels, NaN where a camera did not see the point.
-    noise_px : float or array_like of shape (C,)
-        Standard deviation of each measured pixel coordinate per camera, px.
-    significance : float, optional
-        Probability, per test, of dropping a ray that is right (0 < s < 1).
-    min_px : float, optional
-        Rays whose reprojection error against the others' point is below this
-        many pixels are kept whatever the statistic says.
-
-    Returns
-    -------
-    ndarray of shape (C, N), bool
-        True for a ray to drop. Points seen by fewer than three cameras never
-        have one; at least two rays of every point are kept. The same as
-        ``intersect(cameras, image_points, noise_px=noise_px).dropped``,
-        which also intersects without them.
-    """
-    from solver.intersection import intersect
-
-    return intersect(cameras, image_points, noise_px=noise_px, significance=significance,
-                     min_outlier_px=min_px).dropped
 
 
 def noise_array(noise_px, count: int, where: str) -> np.ndarray:
@@ -135,7 +109,7 @@ def drop_outliers(coefficients, uv, seen, chi2, variance, *, significance: float
     variance : ndarray of shape (C,)
         Pixel variance per camera, px^2.
     significance, min_px, block_size
-        As :func:`outlier_rays` and :func:`solver.intersection.intersect`.
+        As :func:`solver.intersection.outlier_rays` and :func:`solver.intersection.intersect`.
 
     Returns
     -------
@@ -164,12 +138,12 @@ def _matrix(coefficients: np.ndarray) -> np.ndarray:
 def _per_camera_weights(coefficients: np.ndarray) -> np.ndarray:
     """Per camera, the (10, 4) map from its features to its share of eq. (5).
 
-    Rows 0-8 are :func:`solver.intersection._feature_weights`'; row 9 is
+    Rows 0-8 are :func:`solver.normal_equations.feature_weights`'; row 9 is
     ``b1^2 + b2^2 = (U - D)^2 + (V - L)^2 = (D^2 + L^2) - 2 D U - 2 L V + (U^2 + V^2)``.
     """
     count = coefficients.shape[0]
     weights = np.empty((count, 10, 4))
-    weights[:, :9] = _feature_weights(coefficients).reshape(9, count, 4).transpose(1, 0, 2)
+    weights[:, :9] = feature_weights(coefficients).reshape(9, count, 4).transpose(1, 0, 2)
     d, l = coefficients[:, 3], coefficients[:, 10]
     weights[:, 9] = np.column_stack([d * d + l * l, -2.0 * d, -2.0 * l, np.ones(count)])
     return weights
@@ -199,7 +173,7 @@ def _leave_one_out(per_camera, matrices, uv, active, variance):
     """
     count, points = active.shape
     weight = active / variance[:, None]
-    features = _features(uv, weight).reshape(count, 4, points)
+    features = ray_features(uv, weight).reshape(count, 4, points)
     contributions = np.einsum("ckf,cfn->ckn", per_camera, features)      # (C, 10, n)
     total = contributions[0].copy()
     for contribution in contributions[1:]:
@@ -232,7 +206,7 @@ def _ray_statistic(normal, matrix, uv, variance):
     variance : float
         This camera's pixel variance, px^2.
     """
-    (c00, c01, c02, c11, c12, c22), det = _cofactors(normal)
+    (c00, c01, c02, c11, c12, c22), det = cofactors(normal)
     r0, r1, r2 = normal[6:9]
     inverse_det = 1.0 / det
     x = (c00 * r0 + c01 * r1 + c02 * r2) * inverse_det
@@ -296,7 +270,7 @@ def detection_noise(cameras: Sequence[DLTCamera], image_points, points) -> float
     is one figure for the trial; it covers time-matching and calibration
     errors as far as they make the rays miss.
     """
-    _check_inputs(cameras, image_points)
+    check_inputs(cameras, image_points)
     uv = np.asarray(image_points, dtype=np.float64)        # observed pixels, as project gives
     xyz = np.asarray(points, dtype=np.float64)
     if xyz.shape != (uv.shape[1], 3):

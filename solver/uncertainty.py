@@ -15,7 +15,8 @@ import numpy as np
 
 from solver.dlt import DLTCamera
 from solver.errors import InputError
-from solver.intersection import _WEIGHTINGS, _check_inputs, _denominators
+from solver.intersection import _WEIGHTINGS
+from solver.normal_equations import check_inputs, denominators
 
 __all__ = ["propagate_pixel_noise"]
 
@@ -76,7 +77,7 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
             f"propagate_pixel_noise: weighting must be one of {_WEIGHTINGS}, "
             f"got {weighting!r}."
         )
-    coefficients, uv = _check_inputs(cameras, image_points)
+    coefficients, uv = check_inputs(cameras, image_points)
     if sigma.ndim == 1 and sigma.shape != (uv.shape[0],):
         raise InputError(
             f"propagate_pixel_noise: sigma_px has {sigma.shape[0]} values for {uv.shape[0]} "
@@ -89,7 +90,7 @@ def propagate_pixel_noise(cameras: Sequence[DLTCamera], image_points, points,
             f"got {xyz.shape}."
         )
     seen = np.isfinite(uv).all(axis=2)
-    depth = _denominators(coefficients, xyz)                           # (C, N)
+    depth = denominators(coefficients, xyz)                           # (C, N)
     uv0 = np.where(seen[..., None], uv, 0.0)
     e_f_g = coefficients[:, None, 4:7]                                 # (C, 1, 3)
     rows_u = coefficients[:, None, 0:3] - e_f_g * uv0[..., :1]         # (C, N, 3)

@@ -22,7 +22,7 @@ Decisions (see ``docs/decisions.md``):
   (:func:`solver.rays.detection_noise`) less the calibrations' mean share,
   which the miss already holds. With three or more cameras a ray
   that disagrees with the others beyond that noise is dropped for that
-  sample (:func:`solver.rays.outlier_rays`); two cameras are intersected as
+  sample (:func:`solver.intersection.outlier_rays`); two cameras are intersected as
   they are. Each sample's standard error is that noise propagated through
   the intersection of the rays used (:func:`solver.uncertainty.propagate_pixel_noise`).
 """
