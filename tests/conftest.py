@@ -136,8 +136,9 @@ def standard_processed(tmp_path_factory):
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.render import render_trial, standard_trial
-    from tracker.stages.demo import write_demo_inputs
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.demo import write_demo_inputs
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     videos = tmp_path_factory.mktemp("standard-videos")
