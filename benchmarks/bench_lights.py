@@ -31,7 +31,7 @@ import numpy as np
 
 from tracker.lights import LightReader, find_panel, read_frame_time
 from tracker.render.panel import draw_panel, panel_frames
-from tracker.timeline import build_timeline
+from tracker.lights.timeline import build_timeline
 
 SHAPE = (1024, 1280)
 CORNERS = np.array([[70.0, 330.0], [218.0, 346.0], [212.0, 690.0], [64.0, 676.0]])

@@ -16,7 +16,7 @@ from tracker.formats import scan_npz
 from tracker.formats.scan_npz import CacheMiss, cache_matches, load_scan, save_scan
 from tracker.stages import scanning
 from tracker.stages.track import Scan, TrackParams
-from tracker.timeline import SegmentFit, Timeline
+from tracker.artefacts import SegmentFit, Timeline
 from tracker.trial import MemoryTrial, file_fingerprint
 
 KEY = "k" * 64

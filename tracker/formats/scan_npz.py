@@ -25,7 +25,7 @@ import numpy as np
 
 from tracker.formats.atomic import atomic_write_bytes
 from tracker.artefacts import Scan
-from tracker.timeline import SegmentFit, Timeline
+from tracker.artefacts import SegmentFit, Timeline
 
 __all__ = ["CacheMiss", "save_scan", "load_scan", "cache_matches", "SCAN_FORMAT"]
 

@@ -39,7 +39,7 @@ from tracker.controlpoints import (
 from tracker.errors import CalibrationError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.artefacts import Scan, Timeline, Tracks2D
-from tracker.timeline import build_timeline
+from tracker.lights.timeline import build_timeline
 from tracker.trackfilter import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
 from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
 from tracker.video import VideoReader

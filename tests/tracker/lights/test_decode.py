@@ -233,7 +233,7 @@ def test_h264_video_reads_every_frame(tmp_path):
     # grey levels of their neighbouring frames' light. Before the reader
     # allowed for them, ~40 % of these frames were low-confidence or unreadable.
     pytest.importorskip("imageio_ffmpeg")
-    from tracker.timeline import build_timeline
+    from tracker.lights.timeline import build_timeline
     from tracker.video import VideoReader, VideoWriter
 
     rate, exposure = 120.0, 2.5e-3

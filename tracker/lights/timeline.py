@@ -50,7 +50,7 @@ import numpy as np
 from solver.robust import MAD_TO_SIGMA
 from tracker.artefacts import SegmentFit, Timeline
 from tracker.errors import TimingError
-from tracker.lights import (
+from tracker.lights.decode import (
     LightReading,
     decode_level_stack,
     learn_lamp_calibration,

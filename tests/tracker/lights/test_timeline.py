@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from tracker.errors import TimingError
 from tracker.lights import LightReader, decode_level_stack, find_panel
 from tracker.render.panel import draw_panel, lamp_fractions, lamp_levels, panel_frames
-from tracker.timeline import build_timeline
+from tracker.lights.timeline import build_timeline
 
 SHAPE = (256, 320)
 CORNERS = np.array([[120.0, 30.0], [185.0, 42.0], [182.0, 228.0], [117.0, 215.0]])
