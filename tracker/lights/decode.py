@@ -59,7 +59,7 @@ from scipy.spatial import cKDTree
 
 from solver.robust import MAD_TO_SIGMA
 from tracker.errors import InputError, TimingError
-from tracker.render.panel import (
+from tracker.lights.layout import (
     BOARD_HEIGHT,
     BOARD_WIDTH,
     LAMP_PITCH,

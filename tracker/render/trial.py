@@ -40,7 +40,8 @@ import numpy as np
 from scipy.special import ndtri
 from tqdm import tqdm
 
-from tracker.render.panel import board_to_image, draw_panel, BOARD_HEIGHT, BOARD_WIDTH
+from tracker.lights.layout import BOARD_HEIGHT, BOARD_WIDTH, board_to_image
+from tracker.render.panel import draw_panel
 from tracker.render.scene import VIDEO_CODECS, CameraSetup, Scene
 from tracker.render.spots import draw_spots
 from tracker.render.motion import target_positions

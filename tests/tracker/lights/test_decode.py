@@ -17,14 +17,8 @@ from tracker.lights import (
     redecode,
     sample_lamp_levels,
 )
-from tracker.render.panel import (
-    board_to_image,
-    draw_panel,
-    lamp_centres_board,
-    lamp_fractions,
-    lamp_levels,
-    panel_frames,
-)
+from tracker.lights.layout import board_to_image, lamp_centres_board, lamp_fractions
+from tracker.render.panel import draw_panel, lamp_levels, panel_frames
 
 SHAPE = (256, 320)
 # The board in perspective: a trapezoid, tilted a little.

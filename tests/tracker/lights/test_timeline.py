@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 from tracker.errors import TimingError
 from tracker.lights import LightReader, decode_level_stack, find_panel
-from tracker.render.panel import draw_panel, lamp_fractions, lamp_levels, panel_frames
+from tracker.lights.layout import lamp_fractions
+from tracker.render.panel import draw_panel, lamp_levels, panel_frames
 from tracker.lights.timeline import build_timeline
 
 SHAPE = (256, 320)
