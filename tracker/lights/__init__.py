@@ -1,19 +1,16 @@
-"""The timing lights: find the panel, read each frame's time, fit a camera's frame grid."""
+"""The timing lights: find the panel, read each frame's time, fit a camera's frame grid.
 
-from .decode import (
-    LampCalibration,
-    LightReader,
-    LightReading,
-    PanelLocation,
-    decode_level_stack,
-    decode_levels,
-    find_panel,
-    learn_lamp_calibration,
-    panel_mask,
-    read_frame_time,
-    redecode,
-    sample_lamp_levels,
-)
+One camera's pixels in, its :class:`~tracker.artefacts.Timeline` out:
+:func:`find_panel` once per video, a :class:`LightReader` sampling every
+frame, :func:`build_timeline` fitting the frame grid (it learns the camera's
+lamps with :func:`learn_lamp_calibration` and decodes again). The layout the
+renderer shares is :mod:`tracker.lights.layout`.
+"""
+
+from .calibrate import learn_lamp_calibration
+from .decode import LampCalibration, LightReading, decode_level_stack, decode_levels, redecode
+from .panel import PanelLocation, find_panel, panel_mask
+from .reader import LightReader, read_frame_time, sample_lamp_levels
 from .timeline import build_timeline
 
 __all__ = [

@@ -33,6 +33,7 @@ __all__ = [
     "board_corners",
     "lamp_centres_board",
     "board_to_image",
+    "apply_homography",
     "lamp_fractions",
 ]
 
@@ -116,6 +117,26 @@ def board_to_image(corners: np.ndarray) -> np.ndarray:
             "pass the board's four image corners in the order TL, TR, BR, BL"
         )
     return homography
+
+
+def apply_homography(homography: np.ndarray, points) -> np.ndarray:
+    """Map points through a homography.
+
+    Parameters
+    ----------
+    homography : ndarray of shape (3, 3)
+        ``[u, v, 1] ~ H @ [x, y, 1]``.
+    points : array_like of shape (..., 2)
+        Points ``(x, y)``.
+
+    Returns
+    -------
+    ndarray of shape (..., 2)
+        The mapped points ``(u, v)``.
+    """
+    points = np.asarray(points, dtype=float)
+    h = points @ homography[:, :2].T + homography[:, 2]
+    return h[..., :2] / h[..., 2:3]
 
 
 def lamp_fractions(t_start, t_end) -> np.ndarray:

@@ -50,12 +50,8 @@ import numpy as np
 from solver.robust import MAD_TO_SIGMA
 from tracker.artefacts import SegmentFit, Timeline
 from tracker.errors import TimingError
-from tracker.lights.decode import (
-    LightReading,
-    decode_level_stack,
-    learn_lamp_calibration,
-    redecode,
-)
+from tracker.lights.calibrate import learn_lamp_calibration
+from tracker.lights.decode import LightReading, decode_level_stack, redecode
 
 __all__ = ["SegmentFit", "Timeline", "build_timeline"]
 
