@@ -11,13 +11,14 @@ from .calibrate import learn_lamp_calibration
 from .decode import LampCalibration, LightReading, decode_level_stack, decode_levels, redecode
 from .panel import PanelLocation, find_panel, panel_mask
 from .reader import LightReader, read_frame_time, sample_lamp_levels
-from .timeline import build_timeline
+from .timeline import TimelineOptions, build_timeline
 
 __all__ = [
     "LampCalibration",
     "LightReader",
     "LightReading",
     "PanelLocation",
+    "TimelineOptions",
     "build_timeline",
     "decode_level_stack",
     "decode_levels",

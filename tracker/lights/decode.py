@@ -113,9 +113,10 @@ class LampCalibration:
     floor : ndarray of shape (4,)
         Per column, how far above its unlit level an unlit lamp reads at most
         in this video (1.25 x the 99th percentile over frames of the
-        largest), grey levels: lamps no brighter than this read as off. Zero for noise alone (the per-frame threshold
-        covers it); larger in compressed video, where unlit lamps keep part
-        of a neighbouring frame's light.
+        largest), grey levels: lamps no brighter than this read as off. A
+        few σ for noise alone, under the per-frame threshold; larger in
+        compressed video, where unlit lamps keep part of a neighbouring
+        frame's light. Zero where fewer than 100 frames show it.
     """
 
     unlit: np.ndarray

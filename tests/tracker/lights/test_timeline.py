@@ -1,49 +1,18 @@
 """Per-camera timelines: line fit, segments, wrap, drops, duplicates, misreadings."""
 
+import dataclasses
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracker.errors import TimingError
-from tracker.lights import LightReader, decode_level_stack, find_panel
+from tests.tracker.lights.scenes import CORNERS, SHAPE, SPOTS, assert_times, camera_times, synthetic_readings
+from tracker.errors import ConfigError, TimingError
+from tracker.lights import LightReader, TimelineOptions, build_timeline, decode_level_stack, find_panel
 from tracker.lights.layout import lamp_fractions
 from tracker.render.panel import draw_panel, lamp_levels, panel_frames
-from tracker.lights.timeline import build_timeline
-
-SHAPE = (256, 320)
-CORNERS = np.array([[120.0, 30.0], [185.0, 42.0], [182.0, 228.0], [117.0, 215.0]])
-SPOTS = [(40, 40), (60, 200), (250, 100), (270, 220), (205, 130), (100, 120)]
-
-
-def camera_times(start, rate, n_slots, *, drop=(), duplicate=()):
-    """Mid-exposure times of the frames a camera delivers: slots, minus drops, plus repeats."""
-    mids = []
-    for k in range(n_slots):
-        if k in drop:
-            continue
-        mids.append(start + k / rate)
-        if k in duplicate:
-            mids.append(start + k / rate)
-    return np.array(mids)
-
-
-def synthetic_readings(mids, exposure, *, noise=0.0, seed=0):
-    """Readings decoded from lamp levels of the model (no image), clipped like 8-bit video."""
-    rng = np.random.default_rng(seed)
-    fractions = lamp_fractions(mids - exposure / 2, mids + exposure / 2)
-    levels = lamp_levels(fractions) + rng.normal(0.0, noise, fractions.shape)
-    # a duplicated frame repeats its twin's image, noise and all
-    twin = np.r_[False, np.diff(mids) == 0]
-    for index in np.nonzero(twin)[0]:
-        levels[index] = levels[index - 1]
-    return decode_level_stack(np.clip(levels, 0.0, 255.0))
-
-
-def assert_times(time, mids, atol=0.05e-3):
-    """Times equal to the truth up to the clock's 10 s ambiguity of the first reading."""
-    offset = np.round((time[0] - mids[0]) / 10.0) * 10.0
-    np.testing.assert_allclose(time - offset, mids, atol=atol)
 
 
 @settings(max_examples=25, deadline=None)
@@ -274,3 +243,57 @@ def test_unreadable_frames_at_a_clock_jump_get_no_time(covered):
     assert np.isnan(timeline.time[untimed]).all() and np.all(timeline.confidence[untimed] == 0)
     assert all(flag == "unreadable" for flag in timeline.flag[untimed])
     np.testing.assert_allclose(timeline.time[~untimed], mids[~untimed], atol=0.05e-3)
+
+
+def test_default_options_are_valid_and_frozen():
+    options = TimelineOptions()
+    assert (options.tolerance_s, options.confirm, options.max_dropped) == (0.3e-3, 3, 25)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.confirm = 5
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("nominal_fps", 0.0),
+        ("nominal_fps", float("nan")),
+        ("tolerance_s", -1e-3),
+        ("tolerance_s", float("inf")),
+        ("min_confidence", 1.5),
+        ("min_confidence", "high"),
+        ("confirm", 0),
+        ("confirm", 2.5),
+        ("confirm", True),
+        ("max_dropped", -1),
+        ("duplicate_ratio", -0.1),
+        ("recalibrate", 1),
+    ],
+)
+def test_out_of_range_options_are_refused_naming_the_field(field, value):
+    with pytest.raises(ConfigError, match=rf"TimelineOptions\.{field} is {re.escape(repr(value))}; give "):
+        TimelineOptions(**{field: value})
+
+
+def test_nominal_rate_times_a_camera_whose_every_other_frame_is_unreadable():
+    # No two consecutive frames read their lights: the rate cannot be
+    # measured, and the nominal rate, if given, stands in.
+    mids = camera_times(4.2, 100.0, 40)
+    readings = synthetic_readings(mids, 0.004, noise=0.5)
+    dark = decode_level_stack(np.full((1, 10, 4), 40.0))[0]
+    for f in range(1, 40, 2):
+        readings[f] = dark
+    with pytest.raises(TimingError, match="cannot tell the frame rate"):
+        build_timeline(readings)
+    timeline = build_timeline(readings, TimelineOptions(nominal_fps=100.0))
+    assert_times(timeline.time, mids)
+    assert np.all(timeline.flag[1::2] == "unreadable") and np.all(timeline.flag[::2] == "")
+
+
+def test_a_looser_tolerance_accepts_a_reading_the_default_flags():
+    mids = camera_times(6.1, 100.0, 40)
+    readings = synthetic_readings(mids, 0.004, noise=0.5)
+    shifted = synthetic_readings(mids[[17]] + 0.5e-3, 0.004, noise=0.5)[0]  # read 0.5 ms late
+    readings[17] = shifted
+    assert build_timeline(readings).flag[17] == "misread"
+    loose = build_timeline(readings, TimelineOptions(tolerance_s=1e-3))
+    assert loose.flag[17] == "" and loose.residual_ms[17] == pytest.approx(0.5, abs=0.05)
