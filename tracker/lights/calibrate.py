@@ -80,43 +80,20 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     off = lamp_fractions(times - half - 0.5e-3, times + half + 0.5e-3) <= 0.0
     unlit = _learn_unlit(levels, off)
     floor = _unlit_floor(levels, unlit, off)
-    never_off = off.sum(axis=0) < 3
     unsaturated = levels < SATURATION_LEVEL
-    full = np.full(unlit.shape, np.nan)
     if np.isfinite(exposure) and exposure > 0:
-        interior = np.isclose(model, 1e-3 / exposure, rtol=1e-6) & unsaturated
-        interior[..., :3] = False
-        counts = interior.sum(axis=0)
-        samples = np.where(interior, levels, np.nan)
-        interior_level = np.nanmedian(np.where(counts[None] > 0, samples, 0.0), axis=0)
-        interior_level = np.where(counts >= 3, interior_level, np.nan)
-        interior_excess = interior_level - unlit
-        # A lamp lit all video long has no unlit frames: split its interior
-        # level in the unlit : excess ratio of the lamps that show both.
-        both = np.isfinite(interior_excess) & ~never_off
-        if both.any():
-            a = float(np.median(unlit[both] / interior_excess[both]))
-            guess = never_off & np.isfinite(interior_level)
-            unlit = np.where(guess, interior_level * a / (1.0 + a), unlit)
-            interior_excess = interior_level - unlit
-        brightness = _fill_proportional(interior_excess, unlit)
-        near = lamp_fractions(times - half - 0.3e-3, times + half + 0.3e-3) > 0.0
-        exposure = _exposure_from_brightness(levels, unlit, brightness, model, near, exposure)
-        full = interior_excess * (1000.0 * exposure)
+        unlit, full, exposure = _learn_from_interior_lamps(
+            levels, unlit, model, off, unsaturated, times, half, exposure
+        )
     else:
+        full = np.full(unlit.shape, np.nan)
         lit = (model > 0.2) & unsaturated
         if lit.any():
             ratio = np.median(((levels - unlit[None]) / np.where(lit, model, 1.0))[lit])
             full = np.full(unlit.shape, float(ratio))
     full = _fill_proportional(full, unlit)
     if not np.isfinite(exposure) and np.all(np.isfinite(full)):
-        # Short exposures saturate the interior thousandths lamps; with the
-        # full levels known they read by complement and give the exposure.
-        every = np.stack([r.levels for r in readings])
-        again = decode_level_stack(every, calibration=LampCalibration(unlit, full, float("nan"), floor))
-        estimates = np.array([r.exposure_estimate_s for r in again if r.confidence >= min_confidence])
-        estimates = estimates[np.isfinite(estimates)]
-        exposure = float(np.median(estimates)) if estimates.size else float("nan")
+        exposure = _exposure_by_complement(readings, LampCalibration(unlit, full, float("nan"), floor), min_confidence)
     logger.debug(
         "lamp calibration from %d frames: exposure %.4f ms, mean full level %.1f",
         len(good),
@@ -124,6 +101,70 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
         float(np.mean(full)),
     )
     return LampCalibration(unlit=unlit, full=full, exposure_s=exposure, floor=floor)
+
+
+def _learn_from_interior_lamps(levels, unlit, model, off, unsaturated, times, half, exposure):
+    """Steps 2–4 of :func:`learn_lamp_calibration`, where a first exposure is known.
+
+    Parameters
+    ----------
+    levels : ndarray of shape (G, 10, 4)
+        The good frames' lamp levels.
+    unlit : ndarray of shape (10, 4)
+        Unlit level per lamp (step 1).
+    model : ndarray of shape (G, 10, 4)
+        Exact fractions of the first decoding's times and exposure.
+    off : ndarray of shape (G, 10, 4), bool
+        Lamps surely unlit in each frame.
+    unsaturated : ndarray of shape (G, 10, 4), bool
+        Lamps under ``SATURATION_LEVEL``.
+    times, half : ndarray of shape (G,)
+        Decoded mid-exposure times and half exposures, s.
+    exposure : float
+        The first decoding's exposure, s.
+
+    Returns
+    -------
+    unlit : ndarray of shape (10, 4)
+        Unlit levels, those of lamps never unlit now split from their lit level.
+    full : ndarray of shape (10, 4)
+        Full level per lamp, grey levels; NaN for lamps never interior.
+    exposure : float
+        Exposure from the brightness-corrected fractions, s.
+    """
+    never_off = off.sum(axis=0) < 3
+    interior = np.isclose(model, 1e-3 / exposure, rtol=1e-6) & unsaturated
+    interior[..., :3] = False
+    counts = interior.sum(axis=0)
+    samples = np.where(interior, levels, np.nan)
+    interior_level = np.nanmedian(np.where(counts[None] > 0, samples, 0.0), axis=0)
+    interior_level = np.where(counts >= 3, interior_level, np.nan)
+    interior_excess = interior_level - unlit
+    # A lamp lit all video long has no unlit frames: split its interior
+    # level in the unlit : excess ratio of the lamps that show both.
+    both = np.isfinite(interior_excess) & ~never_off
+    if both.any():
+        a = float(np.median(unlit[both] / interior_excess[both]))
+        guess = never_off & np.isfinite(interior_level)
+        unlit = np.where(guess, interior_level * a / (1.0 + a), unlit)
+        interior_excess = interior_level - unlit
+    brightness = _fill_proportional(interior_excess, unlit)
+    near = lamp_fractions(times - half - 0.3e-3, times + half + 0.3e-3) > 0.0
+    exposure = _exposure_from_brightness(levels, unlit, brightness, model, near, exposure)
+    return unlit, interior_excess * (1000.0 * exposure), exposure
+
+
+def _exposure_by_complement(readings, calibration: LampCalibration, min_confidence: float) -> float:
+    """Exposure (s) of every frame decoded again with the full levels known; NaN if none tells it.
+
+    Short exposures saturate the interior thousandths lamps; with the full
+    levels known they read by complement and give the exposure.
+    """
+    every = np.stack([r.levels for r in readings])
+    again = decode_level_stack(every, calibration=calibration)
+    estimates = np.array([r.exposure_estimate_s for r in again if r.confidence >= min_confidence])
+    estimates = estimates[np.isfinite(estimates)]
+    return float(np.median(estimates)) if estimates.size else float("nan")
 
 
 def _unlit_floor(levels: np.ndarray, unlit: np.ndarray, off: np.ndarray) -> np.ndarray:

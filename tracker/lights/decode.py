@@ -2,8 +2,8 @@
 
 Owns :class:`LightReading` (what one frame's panel says), :class:`LampCalibration`
 (a camera's learned lamp levels and exposure, :mod:`tracker.lights.calibrate`)
-and the decoders :func:`decode_level_stack` (many frames at once, a few µs per
-frame), :func:`decode_levels` (one frame) and :func:`redecode`. Levels in,
+and the decoders :func:`decode_level_stack` (many frames at once, vectorised),
+:func:`decode_levels` (one frame) and :func:`redecode`. Levels in,
 readings out; no pixels (:mod:`tracker.lights.reader` samples them).
 
 Contract: each lamp's excess over its unlit level, divided by the column's
@@ -132,12 +132,12 @@ def decode_level_stack(
     exposure_s: float | None = None,
     calibration: LampCalibration | None = None,
 ) -> list[LightReading]:
-    """Decode many frames' lamp levels at once (a few µs per frame).
+    """Decode many frames' lamp levels at once, vectorised over the frames.
 
     Parameters
     ----------
     levels : ndarray of shape (F, 10, 4)
-        Mean grey level per lamp and frame (:func:`sample_lamp_levels`).
+        Mean grey level per lamp and frame (:func:`tracker.lights.reader.sample_lamp_levels`).
     exposure_s : float, optional
         Exposure duration, seconds; overrides the calibration's.
     calibration : LampCalibration, optional
@@ -184,7 +184,7 @@ def decode_levels(
     Parameters
     ----------
     levels : ndarray of shape (10, 4)
-        Mean grey level per lamp (:func:`sample_lamp_levels`).
+        Mean grey level per lamp (:func:`tracker.lights.reader.sample_lamp_levels`).
     exposure_s, calibration
         As for :func:`decode_level_stack`.
 

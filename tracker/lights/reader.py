@@ -1,7 +1,7 @@
 """Reading a video's timing lights frame by frame: sample each frame's lamps, decode.
 
 Owns :func:`sample_lamp_levels` (the mean level of each lamp's inner disc
-through the panel's precomputed pixel indices, tens of microseconds),
+through the panel's precomputed pixel indices),
 :func:`read_frame_time` (sample and decode one frame) and
 :class:`LightReader` (sample every frame of a video, decode them all at once
 at the end: the per-frame cost of one-frame decoding goes away).
@@ -55,10 +55,10 @@ def read_frame_time(
     grey : ndarray of shape (H, W)
         Grey frame, 0–255 scale.
     panel : PanelLocation
-        The panel in this camera (:func:`find_panel`, once per video).
+        The panel in this camera (:func:`tracker.lights.panel.find_panel`, once per video).
     exposure_s : float, optional
         The camera's exposure duration, seconds (estimate it over many frames
-        with :func:`learn_lamp_calibration` and pass it back in). Needed when
+        with :func:`tracker.lights.calibrate.learn_lamp_calibration` and pass it back in). Needed when
         fewer than three thousandths lamps are lit.
     calibration : LampCalibration, optional
         The camera's learned lamp levels; its exposure is used unless
@@ -71,11 +71,11 @@ def read_frame_time(
 
     Notes
     -----
-    Sampling the lamps costs ~20 µs; decoding a single frame ~0.5–1 ms of
-    numpy call overhead. Over a video, :class:`LightReader` samples each frame
-    and decodes all of them at once (~15–30 µs per frame), and
-    :func:`tracker.lights.timeline.build_timeline` decodes them again with the
-    camera's learned calibration anyway.
+    Decoding one frame is dominated by numpy's per-call overhead; over a
+    video, :class:`LightReader` samples each frame and decodes all of them at
+    once, and :func:`tracker.lights.timeline.build_timeline` decodes them
+    again with the camera's learned calibration anyway (costs:
+    docs/timing-lights.md).
     """
     if grey.ndim != 2:
         raise InputError(
@@ -88,10 +88,9 @@ def read_frame_time(
 class LightReader:
     """Streaming reader of one video's timing lights: sample every frame, decode once.
 
-    Sampling a frame's 40 lamps costs tens of microseconds; decoding is
-    vectorised over all frames at the end (a few microseconds per frame), which
-    is where the per-frame cost of :func:`read_frame_time` (a few hundred
-    microseconds of numpy call overhead for one frame) goes away.
+    Sampling a frame's 40 lamps is a gather and a ``bincount``; decoding is
+    vectorised over all frames at the end, so the per-call overhead of
+    decoding one frame at a time (:func:`read_frame_time`) is paid once.
 
     Parameters
     ----------
@@ -122,7 +121,7 @@ class LightReader:
     def readings(
         self, *, exposure_s: float | None = None, calibration: LampCalibration | None = None
     ) -> list[LightReading]:
-        """Decode every frame added so far (see :func:`decode_level_stack`)."""
+        """Decode every frame added so far (see :func:`tracker.lights.decode.decode_level_stack`)."""
         if not self._levels:
             return []
         return decode_level_stack(
