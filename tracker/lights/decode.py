@@ -56,6 +56,8 @@ quantised residual may fall short of white: the whole disc reads 244-250, not
 such a lamp would seem lit ~65 % of the exposure. An unclipped lamp read by
 complement gets its own fraction (a column's fractions sum to 1), so nothing
 is lost but that one lamp's check."""
+
+
 @dataclass(frozen=True)
 class LightReading:
     """What one frame's panel says.
@@ -123,7 +125,6 @@ class LampCalibration:
     full: np.ndarray
     exposure_s: float
     floor: np.ndarray = field(default_factory=lambda: np.zeros(N_COLUMNS))
-
 
 
 def decode_level_stack(

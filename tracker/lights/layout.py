@@ -55,6 +55,7 @@ BOARD_WIDTH = 2 * LAMP_MARGIN + (N_COLUMNS - 1) * LAMP_PITCH
 BOARD_HEIGHT = 2 * LAMP_MARGIN + (N_ROWS - 1) * LAMP_PITCH
 """Board height (along the rows' direction), board units: 330."""
 
+
 def board_corners() -> np.ndarray:
     """The board's corners in board units.
 

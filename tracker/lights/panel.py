@@ -151,7 +151,6 @@ class PanelLocation:
         return self._samplers[key]
 
 
-
 def _build_sampler(panel: PanelLocation, shape: tuple[int, int]):
     """Pixel indices inside each lamp's inner disc (see :meth:`PanelLocation.sampler`)."""
     height, width = shape
@@ -188,7 +187,6 @@ def _build_sampler(panel: PanelLocation, shape: tuple[int, int]):
     flat_index = (v * width + u)[inside]
     count = np.bincount(lamp, minlength=len(own)).astype(float)
     return flat_index, lamp, count
-
 
 
 def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation:
@@ -238,24 +236,8 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
         n_spots = max(n_spots, len(uv))
         if len(uv) < N_ROWS * N_COLUMNS:
             continue
-        tree = cKDTree(uv)
-        used: set[int] = set()
-        panels = []
-        for seed in range(len(uv)):
-            if seed in used:
-                continue
-            members = grow_lattice(seed, uv, tree)
-            if members is None:
-                continue
-            best_partial = max(best_partial, len(members))
-            grid = full_grid(members)
-            if grid is None:
-                continue
-            if used & set(grid.ravel().tolist()):
-                continue  # the same panel again, grown from another seed
-            grid = orient_grid(grid, uv)
-            used |= set(members.values())
-            panels.append(_fit_panel(grid, uv, image))
+        panels, largest = _panels_among(uv, image)
+        best_partial = max(best_partial, largest)
         if len(panels) > 1:
             raise TimingError(
                 f"found {len(panels)} timing-light panels at "
@@ -275,6 +257,45 @@ def find_panel(grey: np.ndarray, *, min_contrast: float = 15.0) -> PanelLocation
         f"lattice {best_partial} lamps); check the panel is in view, or give its corners "
         "(PanelLocation.from_corners)"
     )
+
+
+def _panels_among(uv: np.ndarray, image: np.ndarray) -> tuple[list[PanelLocation], int]:
+    """Every panel whose lattice grows from the candidates of one pyramid level.
+
+    Parameters
+    ----------
+    uv : ndarray of shape (N, 2)
+        Disc candidates, full-resolution pixels.
+    image : ndarray of shape (H, W), float32
+        The grey frame (for refining the lamp centres).
+
+    Returns
+    -------
+    panels : list of PanelLocation
+        One per distinct full 4 x 10 lattice.
+    largest : int
+        Lamps in the largest lattice grown (for the message when none is full).
+    """
+    tree = cKDTree(uv)
+    used: set[int] = set()
+    panels = []
+    largest = 0
+    for seed in range(len(uv)):
+        if seed in used:
+            continue
+        members = grow_lattice(seed, uv, tree)
+        if members is None:
+            continue
+        largest = max(largest, len(members))
+        grid = full_grid(members)
+        if grid is None:
+            continue
+        if used & set(grid.ravel().tolist()):
+            continue  # the same panel again, grown from another seed
+        grid = orient_grid(grid, uv)
+        used |= set(members.values())
+        panels.append(_fit_panel(grid, uv, image))
+    return panels, largest
 
 
 def _refine_centres(grey: np.ndarray, centres: np.ndarray, pitch: np.ndarray) -> np.ndarray:

@@ -118,7 +118,6 @@ def _confirm(
     return sorted(agree)
 
 
-
 @dataclass(frozen=True)
 class Readable:
     """The readings that take part in the fit, keyed by frame.

@@ -26,7 +26,6 @@ _FULL_END_MS = 0.05
 as lit the whole millisecond, so a faint lamp beyond it may be light."""
 
 
-
 @dataclass(frozen=True)
 class Thousandths:
     """What a stack of frames' thousandths columns say (see :func:`read_thousandths`).
@@ -53,7 +52,6 @@ class Thousandths:
     n_lit: np.ndarray
     n_starts: np.ndarray
     guessed: np.ndarray
-
 
 
 def read_thousandths(fractions: np.ndarray, given_ms: np.ndarray) -> Thousandths:
