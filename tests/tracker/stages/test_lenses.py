@@ -12,8 +12,9 @@ from tracker.formats.calibration_json import read_calibration_json
 from tracker.formats.lens_json import LensFile, read_lens_json, write_lens_json
 from tracker.render import render_trial, standard_trial
 from tracker.render.board import board_lens_of
-from tracker.stages.demo import compare_with_truth, write_demo_inputs
-from tracker.stages.process import ProcessOptions, run_process
+from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import run_process
 from tracker.trial import TrialFolder
 from tracker.video import VideoWriter
 
