@@ -1,6 +1,7 @@
 """Synthetic renderer: a scene of cameras, structure, panel and targets → videos + ground truth.
 
-``standard_trial(size)`` builds the demo scene, ``render_trial(scene, folder)``
+``standard_trial(size)`` builds the demo scene (``multi_camera_trial(n, size)`` the same
+filmed by 2–6 cameras), ``render_trial(scene, folder)``
 writes ``cam1.mkv``, ``cam2.mkv`` … and ``truth.npz`` / ``truth.json``, and
 ``load_truth(folder)`` reads the truth back. ``realistic_trial(seed, size)``
 builds the same trial filmed in a lab room (photographs on the walls,
@@ -11,6 +12,7 @@ spots at sub-pixel positions (also used by tests of the detectors).
 
 from tracker.render.cameras import CoefficientCamera, PinholeCamera, look_at
 from tracker.render.realistic import RealisticScene, realistic_trial, render_realistic_trial
+from tracker.render.multi import MAX_CAMERAS, MIN_CAMERAS, multi_camera_trial
 from tracker.render.motion import RigidBody, Target, Trajectory, target_positions
 from tracker.render.scene import CameraSetup, Occlusion, Scene
 from tracker.render.spots import draw_spots
@@ -22,6 +24,8 @@ __all__ = [
     "CameraSetup",
     "CameraTruth",
     "CoefficientCamera",
+    "MAX_CAMERAS",
+    "MIN_CAMERAS",
     "Occlusion",
     "PinholeCamera",
     "RealisticScene",
@@ -33,6 +37,7 @@ __all__ = [
     "draw_spots",
     "load_truth",
     "look_at",
+    "multi_camera_trial",
     "realistic_trial",
     "render_realistic_trial",
     "render_camera",
