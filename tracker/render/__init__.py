@@ -14,7 +14,7 @@ from tracker.render.cameras import CoefficientCamera, PinholeCamera, look_at
 from tracker.render.realistic import RealisticScene, realistic_trial, render_realistic_trial
 from tracker.render.multi import MAX_CAMERAS, MIN_CAMERAS, multi_camera_trial
 from tracker.render.motion import RigidBody, Target, Trajectory, target_positions
-from tracker.render.scene import CameraSetup, Occlusion, Scene
+from tracker.render.scene import CameraSetup, Decoy, Occlusion, Scene
 from tracker.render.spots import draw_spots
 from tracker.render.standard import standard_trial
 from tracker.render.trial import render_camera, render_trial
@@ -24,6 +24,7 @@ __all__ = [
     "CameraSetup",
     "CameraTruth",
     "CoefficientCamera",
+    "Decoy",
     "MAX_CAMERAS",
     "MIN_CAMERAS",
     "Occlusion",

@@ -25,7 +25,7 @@ from tracker.errors import InputError
 from tracker.render.cameras import CoefficientCamera, PinholeCamera
 from tracker.render.motion import RigidBody, Target
 
-__all__ = ["Occlusion", "CameraSetup", "Scene", "VIDEO_CODECS"]
+__all__ = ["Occlusion", "Decoy", "CameraSetup", "Scene", "VIDEO_CODECS"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +40,22 @@ class Occlusion:
     target: str
     start_s: float
     end_s: float
+
+
+@dataclass(frozen=True)
+class Decoy:
+    """A wrong blob in one camera: ``target``'s spot drawn ``offset_px`` (u, v) away from where it is.
+
+    While a frame's mid-exposure time is in ``[start_s, end_s]`` the camera
+    shows no spot at the target, and one at the wrong place (a reflection or
+    a neighbour taken for the target); the truth has the target not visible
+    to this camera there.
+    """
+
+    target: str
+    start_s: float
+    end_s: float
+    offset_px: tuple[float, float]
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +96,7 @@ class CameraSetup:
     distractors : array_like of shape (K, 4), optional
         Static bright spots that are not targets: ``u, v`` px, diameter px, peak.
     occlusions : tuple of Occlusion, optional
+    decoys : tuple of Decoy, optional
     dropped_frames, duplicated_frames : tuple of int, optional
         Nominal frame indices (counting the calibration frames first) that
         are missing from, or written twice into, the video.
@@ -103,6 +120,7 @@ class CameraSetup:
     background_ramp: float = 4.0
     distractors: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
     occlusions: tuple[Occlusion, ...] = ()
+    decoys: tuple[Decoy, ...] = ()
     dropped_frames: tuple[int, ...] = ()
     duplicated_frames: tuple[int, ...] = ()
 
@@ -210,7 +228,7 @@ class Scene:
         if len(set(target_names)) != len(target_names):
             raise InputError(f"Scene: target names {target_names} must be unique")
         for camera in self.cameras:
-            for occlusion in camera.occlusions:
+            for occlusion in (*camera.occlusions, *camera.decoys):
                 if occlusion.target not in target_names:
                     raise InputError(f"Scene: camera {camera.name} occludes unknown target {occlusion.target!r}")
         if self.codec not in VIDEO_CODECS:

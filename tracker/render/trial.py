@@ -221,6 +221,12 @@ def _draw_targets(scene, camera, image, t_mid, exposure, diameters_cm, peaks):
     positions = target_positions(scene.bodies, scene.targets, instants)  # (S, n, 3)
     path = camera.model.project(positions).transpose(1, 0, 2)  # (n, S, 2)
     uv = path.mean(axis=1)
+    decoyed = np.zeros(len(scene.targets), dtype=bool)
+    for decoy in camera.decoys:  # the spot drawn elsewhere; the truth keeps where the target is
+        if decoy.start_s <= t_mid <= decoy.end_s:
+            index = scene.target_names.index(decoy.target)
+            path[index] = path[index] + np.asarray(decoy.offset_px, dtype=float)
+            decoyed[index] = True
     diameter = _spot_diameters(camera, target_positions(scene.bodies, scene.targets, [t_mid])[0], diameters_cm)
     radius = diameter / 2.0 + 1.0
     with np.errstate(invalid="ignore"):
@@ -234,7 +240,7 @@ def _draw_targets(scene, camera, image, t_mid, exposure, diameters_cm, peaks):
     drawn = in_front & ~_occluded(scene, camera, t_mid)
     if drawn.any():
         draw_spots(image, path[drawn], diameter[drawn], peaks[drawn])
-    visible = drawn & inside & ~_on_board(camera, np.nan_to_num(uv, nan=-1e9))
+    visible = drawn & inside & ~decoyed & ~_on_board(camera, np.nan_to_num(uv, nan=-1e9))
     return uv, visible
 
 

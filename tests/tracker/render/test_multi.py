@@ -58,3 +58,29 @@ def test_camera_counts_outside_two_to_six_are_refused_in_one_line(count):
     with pytest.raises(InputError, match="from 2 to 6") as error:
         multi_camera_trial(count)
     assert "\n" not in str(error.value)
+
+
+def test_a_decoy_draws_the_target_elsewhere_and_the_truth_says_unseen():
+    from dataclasses import replace
+
+    from tracker.render import Decoy, render_camera
+
+    scene = multi_camera_trial(2, "small", motion_seconds=0.05, noise_sigma=0.0)
+    camera = scene.cameras[1]
+    start = camera.motion_start_s + 1.5 / camera.rate_hz
+    decoy = Decoy("B", start, start + 2.0 / camera.rate_hz, (7.0, -4.0))  # motion frames 2 and 3
+    plain = list(render_camera(scene, 1))
+    moved = list(render_camera(replace(scene, cameras=(scene.cameras[0], replace(camera, decoys=(decoy,)))), 1))
+    b = scene.target_names.index("B")
+    shown = [i for i, f in enumerate(plain) if not f.calibration and decoy.start_s <= f.time <= decoy.end_s]
+    assert len(shown) == 2
+    for i, (a, m) in enumerate(zip(plain, moved)):
+        np.testing.assert_array_equal(a.target_uv, m.target_uv)  # the truth keeps the target's place
+        assert m.visible[b] == (a.visible[b] and i not in shown)
+        if i not in shown:
+            np.testing.assert_array_equal(a.image, m.image)
+            continue
+        u, v = np.rint(a.target_uv[b]).astype(int)
+        du, dv = np.rint(a.target_uv[b] + (7.0, -4.0)).astype(int)
+        assert int(a.image[v, u]) > int(m.image[v, u]) + 40  # the spot left the target ...
+        assert int(m.image[dv, du]) > int(a.image[dv, du]) + 40  # ... for the wrong place
