@@ -12,6 +12,7 @@ from solver.dlt_batch import DLTBatch, fit_dlt_batch, project_batch, right_hande
 # lens distortion
 from solver.lens import LensDistortion
 from solver.distortion import LensFit, calibrate_distorted, fit_lens
+from solver.board_lens import BoardLens, BoardLensFit, calibrate_through_lens
 # epipolar geometry of two DLT cameras
 from solver.epipolar import distance_to_line, epipolar_line, fundamental_matrix
 # errors
@@ -42,6 +43,8 @@ from solver.jca import AnkleAngles, JCAParams, ankle_angles
 
 __all__ = [
     "AnkleAngles",
+    "BoardLens",
+    "BoardLensFit",
     "CalibrationError",
     "Cine3dError",
     "DLTBatch",
@@ -61,6 +64,7 @@ __all__ = [
     "butterworth_filter",
     "calibrate_distorted",
     "calibrate_dlt",
+    "calibrate_through_lens",
     "calibration_noise",
     "common_time_base",
     "detection_noise",
