@@ -72,15 +72,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     args = parser.parse_args()
 
-    from solver.intersection import intersect
     from tracker.corrections import read_corrections
     from tracker.render import render_trial
-    from tracker.stages import describe
     from tracker.stages.demo import write_demo_inputs
     from tracker.stages.naming import rename_tracks
     from tracker.stages.process import ProcessOptions, run_process
     from tracker.stages.reconstruct import reconstruct
-    from tracker.stages.report import StageReport
     from tracker.trial import TrialFolder
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -95,49 +92,80 @@ def main() -> None:
     named[cam3], (t0, t1) = with_wrong_blob(named[cam3], "B", "C", args.frames)
     points = reconstruct(result.dlt, named, options.reconstruct)
 
+    score_wrong_blob(points, truth, result, named, options, cam3, "B", (t0, t1),
+                     f"{len(result.cameras)} cameras, {args.size}; cam3 shown C for B in {args.frames} frames")
+
+
+def score_wrong_blob(points, truth, result, named, options, camera: int, target: str, span_s, title: str) -> dict:
+    """Print and return how the outlier test did on ``target``'s wrong rays of camera ``camera`` in ``span_s``.
+
+    ``points`` is the reconstruction of ``named`` (named tracks per camera) with
+    ``result``'s calibration; ``span_s`` the (first, last) mid-exposure time of
+    the wrong frames. Returns the fractions and RMS errors it prints.
+    """
+    from solver.intersection import intersect
+    from tracker.stages import describe
+    from tracker.stages.report import StageReport
+
+    t0, t1 = span_s
+    name = result.cameras[camera]
     order = [truth.target_names.index(n) for n in points.names]
     true = truth.target_positions(points.times)[:, order, :]
     error = np.linalg.norm(points.points - true, axis=-1)
-    b = points.names.index("B")
-    span = (points.times >= t0) & (points.times <= t1)
+    b = points.names.index(target)
+    within = (points.times >= t0) & (points.times <= t1)
     bad = np.zeros(error.shape, dtype=bool)
-    bad[span, b] = True
-    # Time matching interpolates cam3's samples from its frames on both sides,
-    # so B's samples within two cam3 frames of the span carry part of the
-    # wrong blob: neither wrong nor clean.
-    reach = 2.0 / truth.cameras[cam3].rate_hz
+    bad[within, b] = True
+    # Time matching interpolates the camera's samples from its frames on both
+    # sides, so the target's samples within two of its frames of the span
+    # carry part of the wrong blob: neither wrong nor clean.
+    reach = 2.0 / truth.cameras[camera].rate_hz
     near = np.zeros(error.shape, dtype=bool)
     near[(points.times >= t0 - reach) & (points.times <= t1 + reach), b] = True
     near &= ~bad
     clean = ~bad & ~near & np.isfinite(error)
     rms = lambda e: float(np.sqrt(np.nanmean(e ** 2)))  # noqa: E731
-    print(f"{len(result.cameras)} cameras, {args.size}; cam3 shown C for B in {args.frames} frames "
-          f"({t0:.3f}-{t1:.3f} s, {int(bad.sum())} samples of B, "
+    figures = dict(dropped_there=float(points.dropped[bad, camera].mean()),
+                   clean_dropped=float(points.dropped[clean].any(axis=-1).mean()),
+                   rms_there=rms(error[bad]), rms_clean=rms(error[clean]))
+    figures["ratio"] = figures["rms_there"] / figures["rms_clean"]
+    # The tracker may also refuse the wrong blob (a predicted sample): then the camera has no ray to drop.
+    present = np.isfinite(_time_matched(named, points, options.reconstruct)[camera, :, :, 0]).T  # (T, P)
+    figures["unused_there"] = float((points.dropped[..., camera] | ~present)[bad].mean())
+    print(f"{title} ({t0:.3f}-{t1:.3f} s, {int(bad.sum())} samples of {target}, "
           f"{int((points.n_cameras + points.dropped.sum(axis=-1))[bad].min())}+ cameras each)")
-    print(f"cam3 ray of B dropped in {100 * points.dropped[bad, cam3].mean():.1f} % of those samples; "
-          f"clean samples with a ray dropped {100 * points.dropped[clean].any(axis=-1).mean():.2f} % "
-          f"of {int(clean.sum())}; B's {int(near.sum())} samples within two cam3 frames of the span: "
-          f"{int(points.dropped[near, cam3].sum())} dropped")
-    print(f"3D RMS there {rms(error[bad]):.4f} cm, clean samples {rms(error[clean]):.4f} cm "
-          f"(ratio {rms(error[bad]) / rms(error[clean]):.2f})")
+    print(f"{name} ray of {target} dropped in {100 * figures['dropped_there']:.1f} % of those samples; "
+          f"clean samples with a ray dropped {100 * figures['clean_dropped']:.2f} % "
+          f"of {int(clean.sum())}; {target}'s {int(near.sum())} samples within two {name} frames of the span: "
+          f"{int(points.dropped[near, camera].sum())} dropped")
+    print(f"{name} ray of {target} not used there (dropped, or no ray: the tracker refused the blob): "
+          f"{100 * figures['unused_there']:.1f} %")
+    print(f"3D RMS there {figures['rms_there']:.4f} cm, clean samples {figures['rms_clean']:.4f} cm "
+          f"(ratio {figures['ratio']:.2f})")
     plain = _all_rays_error(intersect, result.dlt, named, points, true, options.reconstruct)
     print(f"every ray used: 3D RMS there {rms(plain[bad]):.4f} cm "
-          f"(ratio {rms(plain[bad]) / rms(error[clean]):.2f})")
+          f"(ratio {rms(plain[bad]) / figures['rms_clean']:.2f})")
     stage = StageReport("reconstruct")
     describe.points(stage, points, options.structure, cameras=result.cameras)
     print("report dropped_rays:", stage.figures.get("dropped_rays"))
     for line in stage.warnings:
         if "dropped" in line:
             print("WARNING reconstruct:", line)
+    return figures
+
+
+def _time_matched(named, points, params) -> np.ndarray:
+    """(C, P, T, 2) each camera's named tracks time-matched onto the 3D samples' times, px (NaN: no ray)."""
+    from tracker.stages import reconstruct as stage
+
+    intervals = [stage._frame_interval(t) for t in named]
+    return np.stack([stage._camera_samples(t, points.names, points.times, params, dt)
+                     for t, dt in zip(named, intervals)])
 
 
 def _all_rays_error(intersect, cameras, named, points, true, params):
     """3D error (T, P) of the same time-matched rays intersected without the outlier test."""
-    from tracker.stages import reconstruct as stage
-
-    intervals = [stage._frame_interval(t) for t in named]
-    image = np.stack([stage._camera_samples(t, points.names, points.times, params, dt)
-                      for t, dt in zip(named, intervals)])          # (C, P, T, 2)
+    image = _time_matched(named, points, params)
     flat = image.transpose(0, 2, 1, 3).reshape(len(cameras), -1, 2)
     xyz = intersect(list(cameras), flat).points.reshape(len(points.times), len(points.names), 3)
     return np.linalg.norm(xyz - true, axis=-1)
