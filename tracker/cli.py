@@ -2,7 +2,7 @@
 
     cine3d process VIDEO1 VIDEO2 [VIDEO ...] --out DIR [options]
     cine3d track VIDEO --out DIR [--structure S.csv] [--corrections C.csv]
-    cine3d demo [--out DIR] [--size full|small] [--scene standard|realistic] [--seed N]
+    cine3d demo [--out DIR] [--size full|small] [--scene standard|realistic] [--seed N] [--cameras N]
     cine3d review DIR [--port N] [--no-browser] [--corrections FILE]
     cine3d batch TRIALS_DIR --out OUT_DIR [--scheduler local|ADDRESS] [--workers N] [process options]
     cine3d lens VIDEO --board SPEC --out LENS.json [--model pinhole|fisheye]
@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "(posters, clutter, limbs, flicker, noise, MJPEG quality 65)")
     demo.add_argument("--seed", type=int, default=0, metavar="N",
                       help="seed of the render (views, room, clutter, noise; default 0)")
+    demo.add_argument("--cameras", type=int, default=2, metavar="N",
+                      help="cameras filming the standard scene, 2 to 6, each at its own rate and phase (default 2)")
     _common(demo)
 
     review = commands.add_parser("review", help="a local page to look at a processed trial and fix it")

@@ -12,7 +12,7 @@ spots at sub-pixel positions (also used by tests of the detectors).
 
 from tracker.render.cameras import CoefficientCamera, PinholeCamera, look_at
 from tracker.render.realistic import RealisticScene, realistic_trial, render_realistic_trial
-from tracker.render.multi import MAX_CAMERAS, MIN_CAMERAS, multi_camera_trial
+from tracker.render.multi import MAX_CAMERAS, MIN_CAMERAS, check_camera_count, multi_camera_trial
 from tracker.render.motion import RigidBody, Target, Trajectory, target_positions
 from tracker.render.scene import CameraSetup, Decoy, Occlusion, Scene
 from tracker.render.spots import draw_spots
@@ -35,6 +35,7 @@ __all__ = [
     "Target",
     "Trajectory",
     "TrialTruth",
+    "check_camera_count",
     "draw_spots",
     "load_truth",
     "look_at",

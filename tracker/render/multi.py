@@ -52,16 +52,16 @@ _EXTRA = (
 )
 
 
-def check_camera_count(cameras, caller: str = "demo") -> int:
+def check_camera_count(cameras, caller: str = "demo", name: str = "--cameras") -> int:
     """``cameras`` as an int in ``[MIN_CAMERAS, MAX_CAMERAS]``.
 
     Raises
     ------
     InputError
-        One line naming ``caller`` and the range, for any other value.
+        One line naming ``caller``, the option ``name`` and the range, for any other value.
     """
     if isinstance(cameras, bool) or not isinstance(cameras, (int, np.integer)) or not MIN_CAMERAS <= cameras <= MAX_CAMERAS:
-        raise InputError(f"{caller}: --cameras must be a whole number from {MIN_CAMERAS} to {MAX_CAMERAS} "
+        raise InputError(f"{caller}: {name} must be a whole number from {MIN_CAMERAS} to {MAX_CAMERAS} "
                          f"(3D needs two cameras; the renderer places at most {MAX_CAMERAS}), got {cameras!r}")
     return int(cameras)
 
@@ -92,7 +92,7 @@ def multi_camera_trial(cameras: int = 2, size: str = "small", *, distortion=None
     InputError
         For a camera count outside 2–6 or a bad standard option.
     """
-    count = check_camera_count(cameras, "multi_camera_trial")
+    count = check_camera_count(cameras, "multi_camera_trial", "cameras")
     scene = standard_trial(size, distortion=distortion, **standard)
     if len(scene.cameras) != MIN_CAMERAS:
         raise InputError(f"multi_camera_trial: rates_hz must give cameras 1 and 2 their rates, got {len(scene.cameras)}")

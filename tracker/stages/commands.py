@@ -224,7 +224,7 @@ def demo_command(args: argparse.Namespace) -> int:
     from tracker.stages.demo import run_demo
 
     report = run_demo(Path(args.out), size=args.size, show_progress=show_progress(args), scene=args.scene,
-                      seed=args.seed)
+                      seed=args.seed, cameras=args.cameras)
     _say(args, report)
     return 0
 

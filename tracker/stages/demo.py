@@ -7,7 +7,8 @@ a dark shoe, a second leg passing in front of one camera, mains flicker,
 noise, MJPEG at quality 65).
 
 The standard trial (:func:`tracker.render.standard_trial`): two
-unsynchronized cameras at different rates, the calibration sequence then the
+unsynchronized cameras at different rates (``--cameras N``: 2 to 6, by
+:func:`tracker.render.multi_camera_trial`), the calibration sequence then the
 motion, six targets on foot and shank, timing lights. The demo writes, as a
 person would once, a corrections file that names the six targets in the
 first motion frame of camera 1 and a JCA file that gives their roles, then
@@ -152,7 +153,8 @@ def write_demo_inputs(folder: Path, truth) -> tuple[Path, Path]:
     return corrections, jca_path
 
 
-def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed: int = 0, show_progress: bool = False):
+def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed: int = 0, show_progress: bool = False,
+                      cameras: int = 2):
     """Render the demo's trial into ``videos``; return its :class:`~tracker.render.TrialTruth`.
 
     Parameters
@@ -162,8 +164,10 @@ def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed:
     scene : {"standard", "realistic"}
     seed : int
     show_progress : bool
+    cameras : int
+        Cameras of the standard scene, 2–6 (:func:`tracker.render.multi_camera_trial`).
     """
-    from tracker.render import realistic_trial, render_realistic_trial, render_trial, standard_trial
+    from tracker.render import multi_camera_trial, realistic_trial, render_realistic_trial, render_trial
 
     log.info("rendering the %s trial (%s, seed %d) into %s", scene, size, seed, videos)
     if scene == "realistic":
@@ -171,10 +175,11 @@ def render_demo_trial(videos: Path, *, size: str, scene: str = "standard", seed:
     if scene != "standard":
         raise InputError(f"demo: unknown scene {scene!r}; use 'standard' or 'realistic'")
     # MJPG: what lab cameras write; decodes ~8x faster than FFV1.
-    return render_trial(standard_trial(size, seed=seed, codec="MJPG"), videos, show_progress=show_progress)
+    return render_trial(multi_camera_trial(cameras, size, seed=seed, codec="MJPG"), videos, show_progress=show_progress)
 
 
-def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene: str = "standard", seed: int = 0) -> str:
+def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene: str = "standard", seed: int = 0,
+             cameras: int = 2) -> str:
     """Render the demo's trial into ``out/videos``, process it into ``out``.
 
     Parameters
@@ -186,19 +191,26 @@ def run_demo(out: Path, *, size: str = "full", show_progress: bool = True, scene
         Which trial (:func:`render_demo_trial`).
     seed : int
         Seed of the render.
+    cameras : int
+        Cameras of the standard scene, 2–6 (checked before anything is written).
 
     Returns
     -------
     str
         What to tell the user: where everything is and how close it came.
     """
+    from tracker.render import check_camera_count
     from tracker.trial import TrialFolder
 
+    cameras = check_camera_count(cameras)
+    if scene != "standard" and cameras != 2:
+        raise InputError(f"demo: --cameras applies to --scene standard; the {scene} scene has 2 cameras")
     trial = TrialFolder(out)
     videos = out / "videos"
     videos.mkdir(parents=True, exist_ok=True)
     with worker_pool(spare_cores(2)) as pool:  # the workers import while the trial renders
-        truth = render_demo_trial(videos, size=size, scene=scene, seed=seed, show_progress=show_progress)
+        truth = render_demo_trial(videos, size=size, scene=scene, seed=seed, show_progress=show_progress,
+                                  cameras=cameras)
         corrections_path, jca_path = write_demo_inputs(out, truth)
         jca = read_jca_toml(jca_path)
         options = ProcessOptions(
