@@ -38,7 +38,8 @@ from benchmarks.bench_outliers import score_wrong_blob
 def processed(truth, videos, folder: Path, corrections: Path):
     """(result, options, wall seconds) of ``run_process`` on ``videos`` into a fresh ``folder``."""
     from tracker.corrections import read_corrections
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     shutil.rmtree(folder, ignore_errors=True)  # no cached scans: the whole run
@@ -52,7 +53,7 @@ def processed(truth, videos, folder: Path, corrections: Path):
 def speed(args, folder: Path) -> None:
     """Part (a): frames/s per camera, N cameras against the first two, alternately in one run."""
     from tracker.render import multi_camera_trial, render_trial
-    from tracker.stages.demo import compare_with_truth, write_demo_inputs
+    from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
 
     scene = multi_camera_trial(args.cameras, args.size, motion_seconds=args.seconds, codec="MJPG")
     truth = render_trial(scene, folder / "videos")
@@ -75,7 +76,7 @@ def speed(args, folder: Path) -> None:
 def wrong_blob(args, folder: Path) -> dict:
     """Part (b): camera 3 shown a decoy for B in ``args.frames`` frames, rendered and processed end to end."""
     from tracker.render import Decoy, multi_camera_trial, render_trial
-    from tracker.stages.demo import write_demo_inputs
+    from tracker.pipeline.demo import write_demo_inputs
     from tracker.stages.naming import rename_tracks
 
     scene = multi_camera_trial(args.cameras, args.size, motion_seconds=args.seconds, codec="MJPG", seed=6)

@@ -74,9 +74,10 @@ def main() -> None:
 
     from tracker.corrections import read_corrections
     from tracker.render import render_trial
-    from tracker.stages.demo import write_demo_inputs
+    from tracker.pipeline.demo import write_demo_inputs
     from tracker.stages.naming import rename_tracks
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.stages.reconstruct import reconstruct
     from tracker.trial import TrialFolder
 
@@ -104,8 +105,8 @@ def score_wrong_blob(points, truth, result, named, options, camera: int, target:
     the wrong frames. Returns the fractions and RMS errors it prints.
     """
     from solver.intersection import intersect
-    from tracker.stages import describe
-    from tracker.stages.report import StageReport
+    from tracker.report import warnings
+    from tracker.report.report import StageReport
 
     t0, t1 = span_s
     name = result.cameras[camera]
@@ -146,7 +147,7 @@ def score_wrong_blob(points, truth, result, named, options, camera: int, target:
     print(f"every ray used: 3D RMS there {rms(plain[bad]):.4f} cm "
           f"(ratio {rms(plain[bad]) / figures['rms_clean']:.2f})")
     stage = StageReport("reconstruct")
-    describe.points(stage, points, options.structure, cameras=result.cameras)
+    warnings.points(stage, points, options.structure, cameras=result.cameras)
     print("report dropped_rays:", stage.figures.get("dropped_rays"))
     for line in stage.warnings:
         if "dropped" in line:

@@ -16,9 +16,10 @@ import pytest
 from tracker.cli import main
 from tracker.corrections import read_corrections
 from tracker.render import Occlusion, multi_camera_trial, render_trial
-from tracker.stages.demo import compare_with_truth, write_demo_inputs
+from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
 from tracker.stages.naming import rename_tracks
-from tracker.stages.process import ProcessOptions, run_process
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import run_process
 from tracker.stages.reconstruct import reconstruct
 from tracker.trial import TrialFolder
 
