@@ -7,7 +7,8 @@ a dark shoe, a second leg passing in front of one camera, mains flicker,
 noise, MJPEG at quality 65).
 
 The standard trial (:func:`tracker.render.standard_trial`): two
-unsynchronized cameras at different rates, the calibration sequence then the
+unsynchronized cameras at different rates (``--cameras N``: 2 to 6, by
+:func:`tracker.render.multi_camera_trial`), the calibration sequence then the
 motion, six targets on foot and shank, timing lights. The demo writes, as a
 person would once, a corrections file that names the six targets in the
 first motion frame of camera 1 and a JCA file that gives their roles, then
@@ -168,6 +169,9 @@ class DemoOptions:
     seed : int
         Seed of the render.
     show_progress : bool
+    cameras : int
+        Cameras filming the standard scene, 2–6 (checked here, before
+        anything is written).
     """
 
     out: Path
@@ -175,11 +179,19 @@ class DemoOptions:
     scene: str = "standard"
     seed: int = 0
     show_progress: bool = True
+    cameras: int = 2
+
+    def __post_init__(self) -> None:
+        from tracker.render.multi import check_camera_count
+
+        check_camera_count(self.cameras)
+        if self.scene != "standard" and self.cameras != 2:
+            raise InputError(f"demo: --cameras applies to --scene standard; the {self.scene} scene has 2 cameras")
 
 
 def render_demo_trial(videos: Path, options: DemoOptions):
     """Render the demo's trial into ``videos``; return its :class:`~tracker.render.TrialTruth`."""
-    from tracker.render import realistic_trial, render_realistic_trial, render_trial, standard_trial
+    from tracker.render import multi_camera_trial, realistic_trial, render_realistic_trial, render_trial
 
     log.info("rendering the %s trial (%s, seed %d) into %s", options.scene, options.size, options.seed, videos)
     if options.scene == "realistic":
@@ -188,7 +200,7 @@ def render_demo_trial(videos: Path, options: DemoOptions):
     if options.scene != "standard":
         raise InputError(f"demo: unknown scene {options.scene!r}; use 'standard' or 'realistic'")
     # MJPG: what lab cameras write; decodes ~8x faster than FFV1.
-    return render_trial(standard_trial(options.size, seed=options.seed, codec="MJPG"), videos,
+    return render_trial(multi_camera_trial(options.cameras, options.size, seed=options.seed, codec="MJPG"), videos,
                         show_progress=options.show_progress)
 
 

@@ -18,7 +18,7 @@ from tracker.artefacts import Scan
 from tracker.camera import TrackParams
 from tracker.pipeline import cameras
 from tracker.pipeline.options import ProcessOptions
-from tracker.timeline import SegmentFit, Timeline
+from tracker.artefacts import SegmentFit, Timeline
 from tracker.trial import MemoryTrial, file_fingerprint
 
 KEY = "k" * 64
