@@ -92,14 +92,16 @@ def _say(args, text: str) -> None:
 def process_command(args: argparse.Namespace) -> int:
     """``cine3d process``."""
     files = read_process_inputs(args)  # a run refused here starts no worker and leaves no output folder
+    from tracker.trial import TrialFolder
+
+    trial = TrialFolder(args.out)  # an --out that cannot be written is refused before any worker starts
     # The workers start now and import the cameras' work while this process imports the pipeline.
     with camera_pool(len(args.videos), args.workers) as pool:
         from tracker.pipeline.options import load_options
         from tracker.pipeline.process import run_process
-        from tracker.trial import TrialFolder
 
         options = load_options(args, files)
-        result = run_process(options, TrialFolder(options.out), pool=pool)
+        result = run_process(options, trial, pool=pool)
     _say(args, summary(result, options.out))
     return 0
 
