@@ -126,8 +126,16 @@ DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.cs
 
 
 @pytest.fixture(scope="session")
-def standard_processed(tmp_path_factory):
-    """The small standard render (seed 3, MJPG) processed once per test session, with its workers.
+def standard_render(tmp_path_factory):
+    """The small standard render (seed 3, MJPG), made once per test session: its ``TrialTruth`` (read-only)."""
+    from tracker.render import render_trial, standard_trial
+
+    return render_trial(standard_trial("small", seed=3, codec="MJPG"), tmp_path_factory.mktemp("standard-videos"))
+
+
+@pytest.fixture(scope="session")
+def standard_processed(standard_render, tmp_path_factory):
+    """:func:`standard_render` processed once per test session, with its workers.
 
     Read-only: a test that edits or re-runs copies the folder first
     (:func:`review_copy`, ``shutil.copytree``); the session's end checks the
@@ -135,14 +143,12 @@ def standard_processed(tmp_path_factory):
     """
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
-    from tracker.render import render_trial, standard_trial
     from tracker.pipeline.demo import write_demo_inputs
     from tracker.pipeline.options import ProcessOptions
     from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
-    videos = tmp_path_factory.mktemp("standard-videos")
-    truth = render_trial(standard_trial("small", seed=3, codec="MJPG"), videos)
+    truth = standard_render
     out = tmp_path_factory.mktemp("standard-out")
     corrections, jca = write_demo_inputs(out, truth)
     options = ProcessOptions(videos=tuple(truth.video_paths), out=out, corrections=read_corrections(corrections),

@@ -45,6 +45,18 @@ def _copy(trial, folder: Path) -> Path:
     return folder
 
 
+def test_track_command_writes_one_camera(standard_render, tmp_path):
+    """First in the file: it needs the session's render only, not its run (the next test pays for that)."""
+    truth = standard_render
+    code = main(["track", str(truth.video_paths[0]), "--out", str(tmp_path), "--quiet"])
+    assert code == 0
+    stamps = read_timestamps_csv(tmp_path / "timestamps.csv")
+    assert len(stamps) == truth.cameras[0].n_frames
+    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")
+    assert {f"CP{i}" for i in range(1, 13)} <= set(tracks.target)
+    assert set(tracks.source) <= {"detected", "predicted", "manual"}
+
+
 def test_every_output_is_written(processed):
     out = processed.out
     for name in OUTPUTS:
@@ -133,17 +145,6 @@ def test_rerun_with_new_corrections_reuses_the_scans(processed, tmp_path):
     assert set(before_edit.source[was]) == {"detected"}  # the correction changed it
 
 
-def test_track_command_writes_one_camera(processed, tmp_path, capsys):
-    truth = processed.truth
-    code = main(["track", str(truth.video_paths[0]), "--out", str(tmp_path), "--quiet"])
-    assert code == 0
-    stamps = read_timestamps_csv(tmp_path / "timestamps.csv")
-    assert len(stamps) == truth.cameras[0].n_frames
-    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")
-    assert {f"CP{i}" for i in range(1, 13)} <= set(tracks.target)
-    assert set(tracks.source) <= {"detected", "predicted", "manual"}
-
-
 def _copy_frames(source: Path, target: Path, keep=lambda i: True, paint=None):
     """Re-encode a video (FFV1), keeping some frames and painting over others."""
     capture = cv2.VideoCapture(str(source))
@@ -188,7 +189,7 @@ def test_unreadable_lights_name_the_video(separate_render, tmp_path, capsys):
         return frame
 
     _copy_frames(truth.video_paths[1], dark, paint=black)
-    code, err = _process_cli([truth.video_paths[0], dark], tmp_path / "out", capsys)
+    code, err = _process_cli([truth.video_paths[0], dark], tmp_path / "out", capsys, "--workers", "0")  # lanes are not the point
     assert code == 2 and err.count("\n") == 1
     assert f"{dark}: frame 0: no 4 x 10 timing-light lamp grid" in err and "check the panel is in view" in err
 
@@ -196,7 +197,7 @@ def test_unreadable_lights_name_the_video(separate_render, tmp_path, capsys):
 def test_missing_structure_is_a_calibration_error(separate_render, tmp_path, capsys):
     """Motion videos without the calibration sequence (it went to the separate videos), given alone."""
     truth = separate_render[0]
-    code, err = _process_cli(truth.video_paths, tmp_path / "out", capsys)
+    code, err = _process_cli(truth.video_paths, tmp_path / "out", capsys, "--workers", "0")  # refused after the scans
     assert code == 2 and err.count("\n") == 1
     assert "calibration structure was not seen standing still" in err and "--calibration-videos" in err
     assert str(truth.video_paths[0]) in err or str(truth.video_paths[1]) in err
@@ -269,7 +270,7 @@ def separate_calibration(separate_render, tmp_path_factory):
     options = ProcessOptions(videos=tuple(truth.video_paths), out=out,
                              calibration_videos=tuple(truth.calibration_video_paths),
                              corrections=read_corrections(corrections), jca=read_jca_toml(jca),
-                             show_progress=False)
+                             show_progress=False, workers=0)  # in one process: the lanes are not the point here
     return truth, options, run_process(options, TrialFolder(out))
 
 

@@ -47,15 +47,8 @@ def undistorted(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("undistorted"), None, False)
 
 
-def test_lens_files_give_the_undistorted_trials_accuracy(distorted, undistorted):
-    result, _, comparison = distorted
-    assert [fit.model for fit in result.lenses] == ["board", "board"]
-    assert comparison.coverage >= 0.99 and comparison.invented == 0
-    # the same trial without distortion: 0.024 cm; with the lens files 0.025 cm
-    assert comparison.rms_error <= 1.25 * undistorted[2].rms_error
-
-
 def test_calibration_json_records_the_lens_and_reprojects_onto_observed_pixels(distorted):
+    """Before the accuracy test: this one sets up the distorted trial only, that one adds the undistorted."""
     _, truth, _ = distorted
     out = truth.video_paths[0].parent.parent / "out"  # beside the videos' folder (see _run)
     lens = json.loads((out / "calibration.json").read_text())["cameras"]["cam1"]["lens"]
@@ -67,6 +60,14 @@ def test_calibration_json_records_the_lens_and_reprojects_onto_observed_pixels(d
         # the review page's and the report's reprojections: onto the raw (distorted) pixels
         landed = project(section.camera, calibration.structure.points)
         assert np.max(np.linalg.norm(landed - camera.control_points_uv, axis=1)) < 0.25
+
+
+def test_lens_files_give_the_undistorted_trials_accuracy(distorted, undistorted):
+    result, _, comparison = distorted
+    assert [fit.model for fit in result.lenses] == ["board", "board"]
+    assert comparison.coverage >= 0.99 and comparison.invented == 0
+    # the same trial without distortion: 0.024 cm; with the lens files 0.025 cm
+    assert comparison.rms_error <= 1.25 * undistorted[2].rms_error
 
 
 def _tiny_videos(folder, size=(64, 48)):
