@@ -70,6 +70,8 @@ _SIZES = {
     # width, height, principal distance px, target/bead diameter cm, motion s, panel enlargement
     "small": dict(width=320, height=256, f=840.0, target_cm=1.6, bead_cm=1.9, motion_s=0.4, panel=1.44),
     "full": dict(width=1280, height=1024, f=2300.0, target_cm=0.6, bead_cm=0.95, motion_s=2.0, panel=1.0),
+    # The "full" views on a 960 × 720 sensor: the vertical field of "full", targets ≈ 5 px, beads ≈ 8 px.
+    "960x720": dict(width=960, height=720, f=1617.0, target_cm=0.8, bead_cm=1.3, motion_s=2.0, panel=1.0),
 }
 
 # Per camera: azimuth of the camera seen from the volume centre (deg, from +x
@@ -87,6 +89,7 @@ _CAMERAS = {
         dict(azimuth=-15.0, elevation=8.0, distance=285.0, roll=-2.0, pp=(-0.004, 0.005), aspect=0.998),
     ),
 }
+_CAMERAS["960x720"] = _CAMERAS["full"]
 # Panel corners TL, TR, BR, BL for a 1280 x 1024 image (scaled for other sizes).
 _PANELS = (
     np.array([[70.0, 330.0], [218.0, 346.0], [212.0, 690.0], [64.0, 676.0]]),
@@ -161,7 +164,7 @@ def _camera_model(spec: dict, size: dict, distortion) -> PinholeCamera:
 def _checked_options(caller: str, size: str, rates_hz, duration) -> tuple[dict, tuple, float]:
     """The size's parameters, the frame rates and the motion length, checked (one-line errors naming ``caller``)."""
     if size not in _SIZES:
-        raise InputError(f"{caller}: size must be 'small' or 'full', got {size!r}")
+        raise InputError(f"{caller}: size must be one of {', '.join(map(repr, _SIZES))}, got {size!r}")
     rates = tuple(float(r) for r in rates_hz)
     if not 1 <= len(rates) <= 2:
         raise InputError(f"{caller}: give 1 or 2 frame rates, got {len(rates)}")
@@ -187,11 +190,12 @@ def standard_trial(
 
     Parameters
     ----------
-    size : {"small", "full"}
+    size : {"small", "full", "960x720"}
         "small" (CI): 320 × 256 px, 0.4 s of motion, targets and beads
         enlarged to 1.9 cm (≈ 5 px). "full": 1280 × 1024 px, 2 s of motion
         (crossing the clock's 10 s wrap), 0.6 cm targets (≈ 5 px) and
-        0.95 cm beads (≈ 8 px).
+        0.95 cm beads (≈ 8 px). "960x720": the views of "full" on a
+        960 × 720 image, 0.8 cm targets (≈ 5 px), 1.3 cm beads.
     seed : int, optional
         Seed of every random draw.
     motion_seconds : float, optional
