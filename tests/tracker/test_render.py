@@ -175,7 +175,7 @@ def test_standard_targets_give_the_designed_ankle_angles():
     np.testing.assert_allclose(angles.medial_lateral, 6 * np.sin(phase + 2), atol=1e-6)
 
 
-@pytest.mark.parametrize("size", ["small", "full"])
+@pytest.mark.parametrize("size", ["small", "full", "960x720"])
 def test_standard_geometry(size):
     """Targets in view, cameras 60-90 degrees apart, two targets pass within 10 px in camera 1."""
     scene = standard_trial(size)

@@ -70,9 +70,9 @@ _SIZES = {
     # width, height, principal distance px, target/bead diameter cm, motion s, panel enlargement
     "small": dict(width=320, height=256, f=840.0, target_cm=1.6, bead_cm=1.9, motion_s=0.4, panel=1.44),
     "full": dict(width=1280, height=1024, f=2300.0, target_cm=0.6, bead_cm=0.95, motion_s=2.0, panel=1.0),
-    # The "full" views on a 960 × 720 sensor: the vertical field of "full", targets ≈ 5 px, beads ≈ 8 px.
-    "960x720": dict(width=960, height=720, f=1617.0, target_cm=0.8, bead_cm=1.3, motion_s=2.0, panel=1.0),
 }
+# "full" on a 960 × 720 px sensor: the same views, principal distance and spots; the panel scaled to the image.
+_SIZES["960x720"] = dict(_SIZES["full"], width=960, height=720)
 
 # Per camera: azimuth of the camera seen from the volume centre (deg, from +x
 # toward +y), elevation (deg), distance (cm), roll (deg), principal-point
@@ -194,8 +194,8 @@ def standard_trial(
         "small" (CI): 320 × 256 px, 0.4 s of motion, targets and beads
         enlarged to 1.9 cm (≈ 5 px). "full": 1280 × 1024 px, 2 s of motion
         (crossing the clock's 10 s wrap), 0.6 cm targets (≈ 5 px) and
-        0.95 cm beads (≈ 8 px). "960x720": the views of "full" on a
-        960 × 720 image, 0.8 cm targets (≈ 5 px), 1.3 cm beads.
+        0.95 cm beads (≈ 8 px). "960x720": "full" on a
+        960 × 720 px sensor (the same views and spots).
     seed : int, optional
         Seed of every random draw.
     motion_seconds : float, optional
