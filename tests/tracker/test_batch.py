@@ -1,7 +1,7 @@
-"""``cine3d batch``: three tiny trials, one broken, on the local pool and on a Dask LocalCluster.
+"""``cine3d batch``: tiny trials, one broken, on the local pool and on a Dask LocalCluster.
 
-Truths: the broken trial is reported with its error and the others still
-run; their outputs are byte for byte those of single ``cine3d process`` runs
+Truths: the broken trial is reported with its error and the other still
+runs (walk2 on the local pool, walk1 on Dask); their outputs are byte for byte those of single ``cine3d process`` runs
 with the same files (so the trial folder's own corrections and JCA files were
 used); a second run skips every trial; a trial whose record is gone runs
 again (resume); nothing of the cluster is left running.
@@ -31,12 +31,16 @@ PROCESS_OPTIONS = ("structure", "corrections", "jca", "time_step", "cutoff", "ti
 
 @pytest.fixture(scope="module")
 def trials(tmp_path_factory):
-    """TRIALS_DIR with walk1 and walk2 (0.1 s of motion each, their own corrections and JCA) and a broken one."""
+    """TRIALS_DIR with walk1 and walk2 (0.1 s of motion each, their own corrections; walk1 a JCA file) and a broken one.
+
+    walk2 has no JCA file, so no angles (and no angle plot, a third of a
+    small run's drawing): a batch must give it none either.
+    """
     root = tmp_path_factory.mktemp("trials")
     for seed, name in ((3, "walk1"), (4, "walk2")):
         truth = render_trial(standard_trial("small", seed=seed, motion_seconds=0.1), root / name, show_progress=False)
         write_demo_inputs(root / name, truth)
-        for extra in ("truth.json", "truth.npz"):
+        for extra in ("truth.json", "truth.npz") + ("jca.toml",) * (name == "walk2"):
             (root / name / extra).unlink(missing_ok=True)
     (root / "broken").mkdir()
     shutil.copy(root / "walk1" / "cam1.mkv", root / "broken" / "cam1.mkv")
@@ -46,21 +50,39 @@ def trials(tmp_path_factory):
     return root
 
 
-@pytest.fixture(scope="module")
-def singles(trials, tmp_path_factory):
-    """Each good trial through a single ``cine3d process`` with its folder's files.
+def _single(trials, out, name):
+    """``cine3d process`` of one trial with its folder's files, all in one process (as a batch worker runs it).
 
-    walk1 with the default worker processes, walk2 all in one process (as a
-    batch worker runs a trial): the batch must match either.
+    That a run's worker processes do not change its bytes is
+    test_process's ``test_one_lane_or_two_give_the_same_bytes``.
     """
-    out = tmp_path_factory.mktemp("singles")
-    for name, workers in (("walk1", []), ("walk2", ["--workers", "0"])):
-        folder = trials / name
-        code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
-                     "--corrections", str(folder / "corrections.csv"), "--jca", str(folder / "jca.toml"),
-                     "-q", *workers])
-        assert code == 0
+    folder = trials / name
+    jca = ["--jca", str(folder / "jca.toml")] if (folder / "jca.toml").exists() else []
+    code = main(["process", str(folder / "cam1.mkv"), str(folder / "cam2.mkv"), "-o", str(out / name),
+                 "--corrections", str(folder / "corrections.csv"), *jca, "-q", "--workers", "0"])
+    assert code == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def singles_folder(tmp_path_factory):
+    return tmp_path_factory.mktemp("singles")
+
+
+@pytest.fixture(scope="module")
+def single_walk1(trials, singles_folder):
+    return _single(trials, singles_folder, "walk1")
+
+
+@pytest.fixture(scope="module")
+def single_walk2(trials, singles_folder):
+    return _single(trials, singles_folder, "walk2")
+
+
+@pytest.fixture(scope="module")
+def singles(single_walk1, single_walk2):
+    """The folder of each good trial's single ``cine3d process`` output folder."""
+    return single_walk1
 
 
 def _summary(out):
@@ -68,24 +90,29 @@ def _summary(out):
         return {row["trial"]: row for row in csv.DictReader(handle)}
 
 
-def _check_batch(out, singles):
+def _check_batch(out, singles, good=("walk1", "walk2")):
     rows = _summary(out)
-    assert list(rows) == ["broken", "walk1", "walk2"]
+    assert list(rows) == ["broken", *good]
     assert rows["broken"]["status"] == "failed" and "cam2.mkv" in rows["broken"]["error"]
     assert not (out / "broken").exists()  # refused before any work: nothing written
-    for name in ("walk1", "walk2"):
+    for name in good:
         assert rows[name]["status"] == "ok" and rows[name]["error"] == "" and rows[name]["cameras"] == "2"
         assert int(rows[name]["samples"]) > 0 and 0 < float(rows[name]["completeness"]) <= 1
-        for file in DATA_FILES + ("angles.csv",) * (singles / name / "angles.csv").exists():
+        for file in DATA_FILES:
             assert (out / name / file).read_bytes() == (singles / name / file).read_bytes(), (name, file)
+        # the trial's own JCA file was used: angles for walk1, none for walk2 which has none
+        has_jca = name == "walk1"
+        assert (out / name / "angles.csv").exists() == (singles / name / "angles.csv").exists() == has_jca
+        if has_jca:
+            assert (out / name / "angles.csv").read_bytes() == (singles / name / "angles.csv").read_bytes()
     text = (out / "summary.txt").read_text()
     assert "FAILED (1):\n  broken: " in text and "cam2.mkv" in text
     return rows
 
 
-def test_a_processed_trials_trc_holds_its_points3d_in_opensim_axes(singles):
-    points = read_points3d_csv(singles / "walk1" / "points3d.csv")
-    _, meta, names, times, trc = read_trc_strictly((singles / "walk1" / "points3d.trc").read_text())
+def test_a_processed_trials_trc_holds_its_points3d_in_opensim_axes(single_walk1):
+    points = read_points3d_csv(single_walk1 / "walk1" / "points3d.csv")
+    _, meta, names, times, trc = read_trc_strictly((single_walk1 / "walk1" / "points3d.trc").read_text())
     assert names == list(points.names) and meta["Units"] == "mm"
     np.testing.assert_allclose(times, points.time, atol=1e-6)
     x, y, z = np.moveaxis(points.points, -1, 0)
@@ -103,29 +130,60 @@ def _rerun_skips_everything(trials, out, extra=()):
     assert {p: t for p, t in _mtimes(out).items() if p in before} == before
 
 
-def test_local_pool_batch_reports_the_broken_trial_matches_single_runs_and_skips_on_rerun(trials, singles,
-                                                                                           tmp_path):
-    out = tmp_path / "out"
-    assert main(["batch", str(trials), "-o", str(out), "-q", "--workers", "2"]) == 1
-    rows = _check_batch(out, singles)
+def test_a_trial_without_a_jca_file_has_no_angles(single_walk2):
+    out = single_walk2 / "walk2"
+    assert (out / "points3d.csv").is_file() and not (out / "angles.csv").exists()
+    assert not (out / "angles.png").exists() and (out / "trajectories_3d.png").is_file()
+
+
+def _some_trials(trials, folder, names):
+    """A TRIALS_DIR holding copies of the trials ``names``."""
+    for name in names:
+        shutil.copytree(trials / name, folder / name)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def pool_batch(trials, singles, tmp_path_factory):
+    """walk2 and the broken trial batched on a local pool of two workers: ``(TRIALS_DIR, output folder)``.
+
+    One good trial each here and on Dask (walk1, with its JCA file): a
+    small trial's run costs about as much as starting the workers.
+    """
+    root = _some_trials(trials, tmp_path_factory.mktemp("pool-trials"), ("broken", "walk2"))
+    out = tmp_path_factory.mktemp("pool") / "out"
+    assert main(["batch", str(root), "-o", str(out), "-q", "--workers", "2"]) == 1
+    return root, out
+
+
+def test_local_pool_batch_reports_the_broken_trial_and_matches_single_runs(pool_batch, singles):
+    rows = _check_batch(pool_batch[1], singles, good=("walk2",))
     assert {row["run"] for row in rows.values()} == {"processed"}
-    _rerun_skips_everything(trials, out)
+
+
+def test_a_second_batch_skips_what_is_done_and_runs_what_has_no_record(pool_batch, tmp_path):
+    root, done = pool_batch
+    out = shutil.copytree(done, tmp_path / "out")
+    _rerun_skips_everything(root, out)
     # An interrupted batch lacks the records of the trials it did not finish: those run, the rest not.
     state = json.loads((out / "batch.json").read_text())
     del state["trials"]["broken"]
     (out / "batch.json").write_text(json.dumps(state))
-    assert main(["batch", str(trials), "-o", str(out), "-q", "--workers", "0"]) == 1
-    assert {name: row["run"] for name, row in _summary(out).items()} == {
-        "broken": "processed", "walk1": "skipped", "walk2": "skipped"}
+    assert main(["batch", str(root), "-o", str(out), "-q", "--workers", "0"]) == 1
+    assert {name: row["run"] for name, row in _summary(out).items()} == {"broken": "processed", "walk2": "skipped"}
 
 
 def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(trials, singles, tmp_path):
-    pytest.importorskip("distributed")
+    """walk1 (its own JCA file) and the broken trial on a LocalCluster of one worker.
+
+    dask[distributed] is in the ``test`` extra: without it this fails rather than skips.
+    """
+    root = _some_trials(trials, tmp_path / "trials", ("broken", "walk1"))
     children = {p.pid for p in psutil.Process().children(recursive=True)}
     out = tmp_path / "out"
-    assert main(["batch", str(trials), "-o", str(out), "-q", "--scheduler", "local", "--workers", "2"]) == 1
-    _check_batch(out, singles)
-    _rerun_skips_everything(trials, out, ["--scheduler", "local"])
+    assert main(["batch", str(root), "-o", str(out), "-q", "--scheduler", "local", "--workers", "1"]) == 1
+    _check_batch(out, singles, good=("walk1",))
+    _rerun_skips_everything(root, out, ["--scheduler", "local"])
     left = [p for p in psutil.Process().children(recursive=True) if p.pid not in children]
     psutil.wait_procs(left, timeout=5)
     assert not [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
@@ -155,9 +213,10 @@ def test_changed_inputs_run_again(trials, tmp_path):
 def test_discovery_by_convention(trials, tmp_path):
     specs = find_trials(trials, trials / "walk1", PROCESS_OPTIONS)  # an output folder inside is not a trial
     assert [s.name for s in specs] == ["broken", "walk2"]
-    walk2 = find_trials(trials, tmp_path, PROCESS_OPTIONS)[2]
-    assert [v.name for v in walk2.videos] == ["cam1.mkv", "cam2.mkv"]
-    assert set(walk2.settings) == {"corrections", "jca"}
+    broken, walk1, walk2 = find_trials(trials, tmp_path, PROCESS_OPTIONS)
+    assert [v.name for v in walk1.videos] == ["cam1.mkv", "cam2.mkv"]
+    assert walk1.settings == {"corrections": trials / "walk1" / "corrections.csv", "jca": trials / "walk1" / "jca.toml"}
+    assert walk2.settings == {"corrections": trials / "walk2" / "corrections.csv"} and broken.settings == {}
 
 
 def test_manifest_lists_trials_with_their_files_and_options(tmp_path):

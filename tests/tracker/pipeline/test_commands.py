@@ -10,26 +10,12 @@ import pytest
 
 from tracker.cli import main
 from tracker.corrections import parse_corrections
-from tracker.errors import CorrectionsError, TimingError
+from tracker.errors import ConfigError, CorrectionsError, TimingError
 from tracker.corrections import read_corrections
 from tracker.pipeline.cameras import run_cameras
 from tracker.pipeline.options import ProcessOptions
 from tracker.pipeline.process import _check_shared_time
 from tracker.trial import MemoryTrial
-from tracker.video import VideoWriter
-
-
-@pytest.fixture
-def videos(tmp_path):
-    """Two 64×48 videos of 20 frames at 100 frames/s (0.2 s): enough for the checks before any scan."""
-    paths = []
-    for name in ("cam1", "cam2"):
-        path = tmp_path / f"{name}.avi"
-        with VideoWriter(path, 64, 48, 100.0, codec="MJPG") as writer:
-            for i in range(20):
-                writer.write(np.full((48, 64), 10 * i, np.uint8))
-        paths.append(str(path))
-    return paths
 
 
 def _run(args, capsys) -> tuple[int, str]:
@@ -38,8 +24,8 @@ def _run(args, capsys) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1"])
-def test_cutoff_must_be_finite_and_not_negative(videos, tmp_path, capsys, value):
-    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), f"--cutoff={value}"], capsys)
+def test_cutoff_must_be_finite_and_not_negative(short_videos, tmp_path, capsys, value):
+    code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), f"--cutoff={value}"], capsys)
     assert code == 2 and err.startswith(f"cine3d: error: --cutoff {float(value)}") and err.count("\n") == 1
     assert not (tmp_path / "o" / "manifest.json").exists()
 
@@ -52,16 +38,16 @@ def test_cutoff_must_be_finite_and_not_negative(videos, tmp_path, capsys, value)
     ("5", "as long as the trial or longer (the longest video lasts 0.2 s)"),
     ("1e-7", "time base of 2,000,000 samples over 0.2 s, needing gigabytes of memory; give a step of at least 2e-07 s"),
 ])
-def test_time_step_is_refused_before_any_work(videos, tmp_path, capsys, value, says):
-    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), f"--time-step={value}"], capsys)
+def test_time_step_is_refused_before_any_work(short_videos, tmp_path, capsys, value, says):
+    code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), f"--time-step={value}"], capsys)
     assert code == 2 and "--time-step" in err and says in err and err.count("\n") == 1
-    assert not (tmp_path / "o" / "stages").exists() or not any((tmp_path / "o" / "stages").iterdir())
+    assert not (tmp_path / "o").exists()  # refused before the output folder is made
 
 
-def test_a_correction_outside_the_image_names_file_and_line(videos, tmp_path):
+def test_a_correction_outside_the_image_names_file_and_line(short_videos, tmp_path):
     corrections = tmp_path / "c.csv"
     corrections.write_text("camera,frame,target,u,v\ncam1,3,A,10,10\ncam2,3,A,1e9,5\n")
-    options = ProcessOptions(videos=tuple(map(Path, videos)), out=tmp_path / "o",
+    options = ProcessOptions(videos=tuple(map(Path, short_videos)), out=tmp_path / "o",
                              corrections=read_corrections(corrections), show_progress=False)
     with pytest.raises(CorrectionsError) as error:
         run_cameras(options, ["cam1", "cam2"], MemoryTrial())  # before any scan
@@ -105,7 +91,7 @@ def test_a_camera_without_motion_frames_is_named_with_its_own_span():
 def test_a_time_step_longer_than_the_shared_time_is_refused():
     a, b = _result(np.arange(0, 1, 0.01), range(100)), _result(np.arange(0.5, 1.5, 0.01), range(100))
     _check_shared_time([a, b], ["cam1", "cam2"], 0.2)
-    with pytest.raises(Exception, match=r"--time-step 0.3 s leaves fewer than 3 samples in the 0.49 s"):
+    with pytest.raises(ConfigError, match=r"--time-step 0.3 s leaves fewer than 3 samples in the 0.49 s"):
         _check_shared_time([a, b], ["cam1", "cam2"], 0.3)
 
 
@@ -138,23 +124,23 @@ def no_workers(monkeypatch):
     ("--jca", "j.toml", 'side = "left"\nbogus = 1\n', "bogus"),
     ("--lens", "l.json", "{}", "l.json"),
 ])
-def test_a_malformed_file_is_reported_before_any_worker_starts(videos, tmp_path, capsys, no_workers, option, name,
-                                                                text, says):
+def test_a_malformed_file_is_reported_before_any_worker_starts(short_videos, tmp_path, capsys, no_workers, option,
+                                                                name, text, says):
     (tmp_path / name).write_text(text)
     value = f"cam1={tmp_path / name}" if option == "--lens" else str(tmp_path / name)
-    code, err = _run(["process", *videos, "--out", str(tmp_path / "o"), option, value], capsys)
+    code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), option, value], capsys)
     assert code == 2 and says in err and err.count("\n") == 1
     assert no_workers == [] and not (tmp_path / "o").exists()
 
 
-def test_a_missing_video_is_reported_before_any_worker_starts(videos, tmp_path, capsys, no_workers):
-    code, err = _run(["process", videos[0], str(tmp_path / "cam3.avi"), "--out", str(tmp_path / "o")], capsys)
+def test_a_missing_video_is_reported_before_any_worker_starts(short_videos, tmp_path, capsys, no_workers):
+    code, err = _run(["process", short_videos[0], str(tmp_path / "cam3.avi"), "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "cam3.avi" in err and no_workers == [] and not (tmp_path / "o").exists()
 
 
-def test_good_inputs_reach_the_workers_start(videos, tmp_path, no_workers):
+def test_good_inputs_reach_the_workers_start(short_videos, tmp_path, no_workers):
     structure = tmp_path / "s.csv"
     structure.write_text("name,x,y,z\n" + "".join(f"CP{i},{i},{i * i % 7},{i % 3}\n" for i in range(1, 9)))
     with pytest.raises(_Started):
-        main(["process", *videos, "--out", str(tmp_path / "o"), "--structure", str(structure), "--quiet"])
+        main(["process", *short_videos, "--out", str(tmp_path / "o"), "--structure", str(structure), "--quiet"])
     assert no_workers == [2]
