@@ -3,11 +3,11 @@
     python -m benchmarks.bench_process [--size full|960x720|small] [--codec MJPG] [--seconds 2]
                                        [--distortion 0] [--repeats 3] [--keep DIR]
 
-Renders the standard trial (camera 1 at 100 frames/s, camera 2 at 120
-frames/s) at the given size and codec. Each of the following runs as a
-command from the shell (Python's start and imports included), the whole set
-``--repeats`` times over, alternating, so that the machine's load falls on
-all alike:
+Run from the repository's root. Renders the standard trial (camera 1 at
+100 frames/s, camera 2 at 120 frames/s) at the given size and codec. Each of
+the following runs as a command from the shell (Python's start and imports
+included), the whole set ``--repeats`` times over, alternating, so that the
+machine's load falls on all alike:
 
 - bare decoding: ``benchmarks/bare_decode.py``, one process per video in
   parallel, the reader and grey conversion cine3d uses (the floor), and the
@@ -44,7 +44,10 @@ _CLI = [sys.executable, "-m", "tracker.cli"]
 
 
 def _seconds(*commands: list[str], expect: int = 0) -> float:
-    """Wall-clock seconds of ``commands`` run in parallel from the shell, each ending with exit code ``expect``."""
+    """Wall-clock seconds of ``commands``, each a process of its own as from the shell, run in parallel.
+
+    Each must end with exit code ``expect``.
+    """
     start = time.perf_counter()
     running = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for c in commands]
     codes = [p.wait() for p in running]
@@ -72,7 +75,7 @@ def timed_commands(videos, folder: Path, corrections: Path, jca: Path) -> dict:
         "process, cached": lambda: _seconds(process),
         "bare decode cam1": lambda: _seconds([sys.executable, "-m", "benchmarks.bare_decode", str(videos[0])]),
         "track cam1": lambda: fresh(tracked, [*_CLI, "track", str(videos[0]), "--out", str(tracked), "--quiet"]),
-        "user's mistake": lambda: _seconds([*process[:-1], "--structure", str(bad)], expect=2),
+        "user's mistake": lambda: _seconds([*process, "--structure", str(bad)], expect=2),
     }
 
 
