@@ -23,7 +23,7 @@ from tracker.formats.tables import read_points3d_csv
 from tracker.render import render_trial, standard_trial
 from tracker.stages.demo import write_demo_inputs
 
-from tests.tracker.test_trc import read_trc_strictly
+from tests.tracker.formats.test_trc import read_trc_strictly
 
 DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "points3d.trc")
 PROCESS_OPTIONS = ("structure", "corrections", "jca", "time_step", "cutoff", "time_matching")

@@ -27,7 +27,7 @@ from tracker.formats.jca_toml import read_jca_toml
 from tracker.stages.workers import worker_pool
 from tracker.trial import TrialFolder
 
-from tests.tracker.test_output_set import alive, children
+from tests.tracker.trial.test_output_set import alive, children
 
 DATA_FILES = ("timestamps.csv", "tracks2d.csv", "calibration.json", "points3d.csv", "points3d.c3d", "angles.csv")
 FIRST_RUN: dict[str, bytes] = {}  # the data files of the ``processed`` run, as it wrote them

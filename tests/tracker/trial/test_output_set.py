@@ -19,7 +19,7 @@ from tracker.errors import OutputError
 from tracker.formats import atomic, output_set
 from tracker.trial import MemoryTrial, TrialFolder
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _run(trial, texts: dict[str, str], videos=(), **kwargs) -> None:
