@@ -54,7 +54,7 @@ from tracker.formats.trc import write_points_trc
 from tracker.formats.output_set import JOURNAL, NEW, OLD, FolderLock, read_json, recover, remove_tree, sibling, switch_in
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
 from tracker.provenance import file_fingerprint, file_sha256, fingerprint, run_manifest
-from tracker.formats.tables import (
+from tracker.formats.csv_rows import (
     AnglesTable,
     Points3DTable,
     TimestampsTable,

@@ -19,7 +19,7 @@ from tracker.batch.execute import DASK_MISSING
 from tracker.batch.trials import find_trials
 from tracker.cli import main
 from tracker.errors import ConfigError
-from tracker.formats.tables import read_points3d_csv
+from tracker.formats.csv_rows import read_points3d_csv
 from tracker.render import render_trial, standard_trial
 from tracker.stages.demo import write_demo_inputs
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tracker.cli import main
-from tracker.formats.tables import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
+from tracker.formats.csv_rows import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
 from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
 from tracker.stages.demo import compare_with_truth, write_demo_inputs
 from tracker.stages.process import ProcessOptions, run_process

@@ -15,7 +15,7 @@ import pytest
 
 from solver.dlt import project
 from tracker.formats.calibration_json import read_calibration_json
-from tracker.formats.tables import read_points3d_csv, read_tracks2d_csv
+from tracker.formats.csv_rows import read_points3d_csv, read_tracks2d_csv
 from tracker.review.run import open_review
 
 sync_api = pytest.importorskip("playwright.sync_api")

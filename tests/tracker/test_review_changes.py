@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from tracker.formats.tables import Points3DTable, Tracks2DTable
+from tracker.formats.csv_rows import Points3DTable, Tracks2DTable
 from tracker.review.changes import Snapshot, compare, moved_samples, renamed
 
 

@@ -8,7 +8,7 @@ import urllib.request
 import numpy as np
 import pytest
 
-from tracker.formats.tables import read_timestamps_csv, read_tracks2d_csv
+from tracker.formats.csv_rows import read_timestamps_csv, read_tracks2d_csv
 from tracker.review.model import parse_warning
 from tracker.review.run import open_review
 from tracker.video import read_all_frames

@@ -1,7 +1,7 @@
 """File formats of cine3d, one module per format family.
 
 * :mod:`~tracker.formats.atomic` — write whole or not at all.
-* :mod:`~tracker.formats.tables` — ``timestamps.csv``, ``tracks2d.csv``,
+* :mod:`~tracker.formats.csv_rows` — ``timestamps.csv``, ``tracks2d.csv``,
   ``points3d.csv``, ``angles.csv``.
 * :mod:`~tracker.formats.calibration_json` — ``calibration.json``.
 * :mod:`~tracker.formats.c3d` — ``points3d.c3d`` (through ezc3d).
@@ -25,7 +25,7 @@ from tracker.formats.calibration_json import (
 )
 from tracker.formats.jca_toml import JCAConfig, parse_jca_toml, read_jca_toml
 from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
-from tracker.formats.tables import (
+from tracker.formats.csv_rows import (
     ANGLE_NAMES,
     AnglesTable,
     Points3DTable,

@@ -17,7 +17,7 @@ import numpy as np
 from solver.structure import Structure
 from tracker.formats.calibration_json import Calibration, CameraCalibration
 from tracker.stages.checks import lens_figures
-from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
+from tracker.formats.csv_rows import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
 from tracker.stages.plots import render_angles, render_trajectories
 from tracker.stages.track import CameraResult, control_point_rows
 

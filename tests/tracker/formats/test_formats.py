@@ -26,7 +26,7 @@ from tracker.formats.calibration_json import (
 )
 from tracker.formats.jca_toml import parse_jca_toml, read_jca_toml
 from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
-from tracker.formats.tables import (
+from tracker.formats.csv_rows import (
     AnglesTable,
     Points3DTable,
     TimestampsTable,

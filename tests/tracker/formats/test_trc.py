@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tracker.errors import InputError
-from tracker.formats.tables import Points3DTable
+from tracker.formats.csv_rows import Points3DTable
 from tracker.formats.trc import trc_text, write_points_trc
 from tracker.trial import TrialFolder
 

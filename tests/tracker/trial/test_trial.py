@@ -12,7 +12,7 @@ from solver.dlt import DLTCamera
 from solver.structure import THESIS_STRUCTURE
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.calibration_json import Calibration, CameraCalibration
-from tracker.formats.tables import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
+from tracker.formats.csv_rows import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
 from tracker.trial import MemoryTrial, TrialFolder, file_fingerprint
 
 
