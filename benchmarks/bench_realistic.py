@@ -154,7 +154,7 @@ def time_errors_ms(out: Path, truth) -> tuple[float, float, list[str]]:
     from tracker.trial import TrialFolder
 
     try:
-        table = TrialFolder(out).load_timestamps()
+        timelines = TrialFolder(out).load_timestamps()
     except (Cine3dError, OSError):
         from benchmarks.bench_lights import time_camera
 
@@ -162,11 +162,10 @@ def time_errors_ms(out: Path, truth) -> tuple[float, float, list[str]]:
         return float(np.sqrt(np.mean([f["rms_ms"] ** 2 for f in found]))), max(f["max_ms"] for f in found), []
     errors, off = [], []
     for camera in truth.cameras:
-        rows = table.camera == Path(camera.video).stem
-        order = np.argsort(table.frame[rows])
-        error = (table.time[rows][order] - camera.frame_times) * 1000.0
+        timeline = timelines[Path(camera.video).stem]
+        error = (timeline.time - camera.frame_times) * 1000.0
         error -= np.round(error / 10000.0) * 10000.0  # the clock's 10 s wrap
-        flags = table.flag[rows][order]
+        flags = timeline.flag
         off += [f"{camera.name} frame {k} {error[k]:+.1f} ms ({flags[k] or 'not flagged'})" for k in np.flatnonzero(np.abs(error) > 1.0)]
         errors.append(error)
     error = np.concatenate(errors)

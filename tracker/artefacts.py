@@ -83,26 +83,32 @@ class Timeline:
         frame's slot), ``dropped-before`` (slots missing before it),
         ``misread`` (the reading disagrees with the fit), ``low-confidence``
         (the reading was doubtful), ``unreadable`` (no reading).
-    slot : ndarray of shape (F,) int
+    slot : ndarray of shape (F,) int, or None
         Frame slot ``k`` within its segment.
-    reading : ndarray of shape (F,)
+    reading : ndarray of shape (F,), or None
         The reading itself, unwrapped onto the fitted time, s (NaN where there
         is none).
-    residual_ms : ndarray of shape (F,)
+    residual_ms : ndarray of shape (F,), or None
         Reading minus fitted time, ms (NaN where there is no reading).
-    segments : tuple of SegmentFit
+    segments : tuple of SegmentFit, or None
     exposure_s : float
         The camera's exposure duration, s (NaN if unknown).
+
+    ``timestamps.csv`` holds ``time``, ``confidence``, ``segment`` and
+    ``flag`` only: a timeline read from it
+    (:func:`tracker.formats.timestamps_csv.read_timestamps_csv`) has None for
+    the fields the file does not hold (and for ``segment`` and ``flag`` when
+    the file lacks those columns) and NaN ``exposure_s``.
     """
 
     time: np.ndarray
     confidence: np.ndarray
-    segment: np.ndarray
-    flag: np.ndarray
-    slot: np.ndarray
-    reading: np.ndarray
-    residual_ms: np.ndarray
-    segments: tuple
+    segment: np.ndarray | None
+    flag: np.ndarray | None
+    slot: np.ndarray | None
+    reading: np.ndarray | None
+    residual_ms: np.ndarray | None
+    segments: tuple | None
     exposure_s: float
 
 
@@ -153,28 +159,37 @@ class Scan:
 
 @dataclass(frozen=True)
 class Tracks2D:
-    """One camera's tracks as columns, rows sorted by frame then target.
+    """One camera's tracks as columns, one row per target and frame.
+
+    Rows come as their producer orders them (:func:`tracker.tracking.link`:
+    by frame, then target).
 
     Attributes
     ----------
     frame : ndarray of shape (R,), int
     time : ndarray of shape (R,), float
-        s.
+        s; NaN where the frame has no time.
     target : ndarray of shape (R,), str
+        Target name, or a structure point's name (``CP1``…) in the
+        calibration frames of the rows written to ``tracks2d.csv``.
     u, v : ndarray of shape (R,), float
-        px (SPEC §2 convention).
+        px (SPEC §2 convention); NaN where not visible.
     source : ndarray of shape (R,), str
-        ``detected``, ``predicted`` or ``manual``.
-    static_spots : ndarray of shape (K, 2)
+        One of :data:`SOURCES`.
+    static_spots : ndarray of shape (K, 2), or None
         Median positions of tracks dropped as static spots, px.
-    merged : ndarray of shape (R,), bool
+    merged : ndarray of shape (R,), bool, or None
         True on the ``predicted`` rows where the target coasted because its
         detection was withheld as a merged blob (two images in one); None
         when constructing gives all False.
-    dropped : mapping of str to int
+    dropped : mapping of str to int, or None
         Tracks left out because they do not behave like markers, counted
         by reason (:func:`tracker.trackfilter.filter_tracks`); empty from
         :func:`link`.
+
+    Tracks known only by their rows (:meth:`from_rows`, e.g. read from
+    ``tracks2d.csv``, which holds none of them) have None for
+    ``static_spots``, ``merged`` and ``dropped``.
     """
 
     frame: np.ndarray
@@ -183,19 +198,29 @@ class Tracks2D:
     u: np.ndarray
     v: np.ndarray
     source: np.ndarray
-    static_spots: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    static_spots: np.ndarray | None = field(default_factory=lambda: np.zeros((0, 2)))
     merged: np.ndarray | None = None
-    dropped: Mapping[str, int] = field(default_factory=dict)
+    dropped: Mapping[str, int] | None = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.merged is None:
             object.__setattr__(self, "merged", np.zeros(len(self.frame), bool))
+
+    @classmethod
+    def from_rows(cls, frame, time, target, u, v, source) -> Tracks2D:
+        """Tracks known only by their rows: ``static_spots``, ``merged`` and ``dropped`` None (not known)."""
+        tracks = cls(frame, time, target, u, v, source)
+        for name in ("static_spots", "merged", "dropped"):
+            object.__setattr__(tracks, name, None)
+        return tracks
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
 
     def merged_frames(self) -> dict[str, np.ndarray]:
         """Frames (int, sorted) withheld as merged blobs, per target that has any."""
+        if self.merged is None:
+            raise ValueError("these tracks do not say which rows were merged (read from tracks2d.csv)")
         return {str(name): np.sort(self.frame[self.merged & (self.target == name)])
                 for name in np.unique(self.target[self.merged])}
 
@@ -205,13 +230,23 @@ class Tracks2D:
         names, first = np.unique(self.target, return_index=True)
         return tuple(str(n) for n in names[np.argsort(first, kind="stable")])
 
+    def rows(self, selection: np.ndarray) -> Tracks2D:
+        """The rows ``selection`` (bool mask or indices) as new tracks; this value is unchanged.
+
+        ``static_spots`` and ``dropped`` are kept whole, ``merged`` is selected
+        with the rows (None stays None).
+        """
+        tracks = Tracks2D(self.frame[selection], self.time[selection], self.target[selection],
+                          self.u[selection], self.v[selection], self.source[selection],
+                          self.static_spots, None if self.merged is None else self.merged[selection],
+                          self.dropped)
+        if self.merged is None:
+            object.__setattr__(tracks, "merged", None)
+        return tracks
+
     def for_target(self, name: str) -> Tracks2D:
-        """The rows of one target (a new table; this one is unchanged)."""
-        sel = self.target == name
-        return Tracks2D(
-            self.frame[sel], self.time[sel], self.target[sel], self.u[sel], self.v[sel],
-            self.source[sel], self.static_spots, self.merged[sel], self.dropped,
-        )
+        """The rows of one target (a new value; this one is unchanged)."""
+        return self.rows(self.target == name)
 
     @property
     def uv(self) -> np.ndarray:
@@ -238,16 +273,23 @@ class Points3D:
         Cameras whose rays were intersected (saw the target, ray not dropped).
     filtered : ndarray of shape (T, P, 3)
         Low-pass filtered positions (NaN where ``points`` is).
-    cutoff_hz : ndarray of shape (P,)
-        The cutoff used per target (NaN: not filtered).
-    dropped : ndarray of shape (T, P, C), bool
-        Rays dropped as outliers, per camera in the order of the cameras.
+    cutoff_hz : ndarray of shape (P,), or None
+        The cutoff used per target (NaN: not filtered; None: not known).
+    dropped : ndarray of shape (T, P, C), bool, or None
+        Rays dropped as outliers, per camera in the order of ``cameras``.
     sigma : ndarray of shape (T, P, 3)
         Standard error of ``points`` along x, y, z (structure unit),
         propagated from ``noise_px``; NaN where ``points`` is.
-    noise_px : ndarray of shape (C,)
+    noise_px : ndarray of shape (C,), or None
         Each camera's pixel noise used (px, one coordinate), NaN when no
         point was intersected.
+    cameras : tuple of str, or None
+        The cameras' names, C of them, in the order of ``dropped`` and
+        ``noise_px``.
+
+    ``points3d.csv`` holds every field but ``cutoff_hz`` and ``noise_px``
+    (None when read back, :func:`tracker.formats.points3d_csv.read_points3d_csv`);
+    its ``dropped`` column names only the cameras whose rays were dropped.
     """
 
     times: np.ndarray
@@ -256,10 +298,11 @@ class Points3D:
     residual: np.ndarray
     n_cameras: np.ndarray
     filtered: np.ndarray
-    cutoff_hz: np.ndarray
+    cutoff_hz: np.ndarray | None
     dropped: np.ndarray | None = None
     sigma: np.ndarray | None = None
     noise_px: np.ndarray | None = None
+    cameras: tuple[str, ...] | None = None
 
     @property
     def rate_hz(self) -> float:

@@ -19,7 +19,7 @@ from tracker.batch.execute import DASK_MISSING
 from tracker.batch.trials import find_trials
 from tracker.cli import main
 from tracker.errors import ConfigError
-from tracker.formats.csv_rows import read_points3d_csv
+from tracker.formats.points3d_csv import read_points3d_csv
 from tracker.render import render_trial, standard_trial
 from tracker.stages.demo import write_demo_inputs
 
@@ -87,7 +87,7 @@ def test_a_processed_trials_trc_holds_its_points3d_in_opensim_axes(singles):
     points = read_points3d_csv(singles / "walk1" / "points3d.csv")
     _, meta, names, times, trc = read_trc_strictly((singles / "walk1" / "points3d.trc").read_text())
     assert names == list(points.names) and meta["Units"] == "mm"
-    np.testing.assert_allclose(times, points.time, atol=1e-6)
+    np.testing.assert_allclose(times, points.times, atol=1e-6)
     x, y, z = np.moveaxis(points.points, -1, 0)
     np.testing.assert_allclose(trc, 10.0 * np.stack([x, z, -y], axis=-1), atol=1e-3)  # the CSV's 4 decimals, in cm
 

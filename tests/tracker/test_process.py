@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from tracker.cli import main
-from tracker.formats.csv_rows import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
+from tracker.formats.points3d_csv import read_points3d_csv
+from tracker.formats.timestamps_csv import read_timestamps_csv
+from tracker.formats.tracks2d_csv import read_tracks2d_csv
 from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
 from tracker.stages.demo import compare_with_truth, write_demo_inputs
 from tracker.stages.process import ProcessOptions, run_process
@@ -73,21 +75,21 @@ def test_3d_error_against_truth(processed):
 
 def test_every_frame_is_timed_close_to_truth(processed):
     out, result, truth, _, _ = processed
-    table = read_timestamps_csv(out / "timestamps.csv")
+    timelines = read_timestamps_csv(out / "timestamps.csv")
     for camera in truth.cameras:
-        rows = table.camera == camera.name
-        assert rows.sum() == camera.n_frames
-        error_ms = 1e3 * (table.time[rows] - camera.frame_times)
+        time = timelines[camera.name].time
+        assert len(time) == camera.n_frames
+        error_ms = 1e3 * (time - camera.frame_times)
         assert np.all(np.isfinite(error_ms))
         assert np.sqrt(np.mean(error_ms**2)) < 0.2 and np.abs(error_ms).max() < 0.5
 
 
 def test_control_points_are_named_in_calibration_frames(processed):
     out, _, truth, _, _ = processed
-    tracks = read_tracks2d_csv(out / "tracks2d.csv")
     camera = truth.cameras[0]
+    tracks = read_tracks2d_csv(out / "tracks2d.csv")[camera.name]
     for m, name in enumerate(truth.structure.names):
-        rows = (tracks.camera == camera.name) & (tracks.target == name)
+        rows = tracks.target == name
         assert rows.sum() == camera.calibration.sum()
         uv = np.column_stack([tracks.u[rows], tracks.v[rows]])
         assert np.abs(uv - camera.control_points_uv[m]).max() < 0.5
@@ -122,8 +124,8 @@ def test_rerun_with_new_corrections_reuses_the_scans(rendered, processed):
     options = dataclasses.replace(processed[4], corrections=read_corrections(edited))
     run_process(options, TrialFolder(out))
     assert {p: p.stat().st_mtime_ns for p in scans} == before
-    tracks = read_tracks2d_csv(out / "tracks2d.csv")
-    hidden = (tracks.camera == camera.name) & (tracks.frame == frame) & (tracks.target == "A")
+    tracks = read_tracks2d_csv(out / "tracks2d.csv")[camera.name]
+    hidden = (tracks.frame == frame) & (tracks.target == "A")
     assert set(tracks.source[hidden]) <= {"predicted"}  # not seen there: at most the tracker's estimate
 
 
@@ -131,9 +133,10 @@ def test_track_command_writes_one_camera(rendered, tmp_path, capsys):
     _, truth, _, _ = rendered
     code = main(["track", str(truth.video_paths[0]), "--out", str(tmp_path), "--quiet"])
     assert code == 0
+    name = truth.cameras[0].name
     stamps = read_timestamps_csv(tmp_path / "timestamps.csv")
-    assert len(stamps) == truth.cameras[0].n_frames
-    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")
+    assert list(stamps) == [name] and len(stamps[name].time) == truth.cameras[0].n_frames
+    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")[name]
     assert {f"CP{i}" for i in range(1, 13)} <= set(tracks.target)
     assert set(tracks.source) <= {"detected", "predicted", "manual"}
 

@@ -6,7 +6,7 @@ from tests.conftest import look_at_rotation
 from solver import DLTCamera, calibrate_dlt, project
 from solver.structure import THESIS_STRUCTURE
 from tracker.stages import describe
-from tracker.stages.outputs import _points_table
+from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
 from tracker.stages.reconstruct import ReconstructParams, reconstruct
 from tracker.stages.report import StageReport
 from tracker.tracking import Tracks2D
@@ -43,7 +43,7 @@ def _tracks(rng, camera, paths, times, wrong=None):
                     source=np.full(frames * targets, "detected"))
 
 
-def test_wrong_blob_in_one_camera_is_dropped_reported_and_written():
+def test_wrong_blob_in_one_camera_is_dropped_reported_and_written(tmp_path):
     rng = np.random.default_rng(4)
     rig = _rig(rng)
     times = np.arange(120) / 100.0
@@ -53,7 +53,7 @@ def test_wrong_blob_in_one_camera_is_dropped_reported_and_written():
     wrong = (slice(40, 60), 1, 2)                        # cam3 sees T2 where T1 is, 20 frames
     tracks = [_tracks(rng, truth, paths, times, wrong if c == 2 else None)
               for c, (truth, _) in enumerate(rig)]
-    points = reconstruct([cal for _, cal in rig], tracks, ReconstructParams(cutoff_hz=0))
+    points = reconstruct([cal for _, cal in rig], tracks, ReconstructParams(cutoff_hz=0), camera_names=CAMERAS)
     sample = np.searchsorted(times, points.times)        # base is on the frames' times
     bad = np.zeros(points.dropped.shape[:2], dtype=bool)
     bad[(sample >= 40) & (sample < 60), 1] = True
@@ -68,6 +68,9 @@ def test_wrong_blob_in_one_camera_is_dropped_reported_and_written():
     assert stage.figures["dropped_rays"]["cam3"]["T1"] >= 19
     assert set(stage.figures["pixel_noise_px"]) == set(CAMERAS)
     assert any(w.startswith("cam3: ray dropped as an outlier in") for w in stage.warnings)
-    table = _points_table(points, CAMERAS)
-    assert set(table.dropped[bad & points.dropped[..., 2]]) == {"cam3"}
-    assert set(table.dropped[~points.dropped.any(axis=-1)]) == {""}
+    write_points3d_csv(tmp_path / "points3d.csv", points)
+    cells = [line.rsplit(",", 1)[1] for line in (tmp_path / "points3d.csv").read_text().splitlines()[1:]]
+    cells = np.array(cells, dtype=object).reshape(points.residual.shape)
+    assert set(cells[bad & points.dropped[..., 2]]) == {"cam3"}
+    assert set(cells[~points.dropped.any(axis=-1)]) == {""}
+    assert np.array_equal(read_points3d_csv(tmp_path / "points3d.csv", CAMERAS).dropped, points.dropped)

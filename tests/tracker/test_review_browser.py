@@ -15,7 +15,8 @@ import pytest
 
 from solver.dlt import project
 from tracker.formats.calibration_json import read_calibration_json
-from tracker.formats.csv_rows import read_points3d_csv, read_tracks2d_csv
+from tracker.formats.points3d_csv import read_points3d_csv
+from tracker.formats.tracks2d_csv import read_tracks2d_csv
 from tracker.review.run import open_review
 
 sync_api = pytest.importorskip("playwright.sync_api")
@@ -126,8 +127,8 @@ def test_rerun_puts_the_corrected_target_into_3d(page, tmp_path):
     page.wait_for_function("document.getElementById('status').textContent.startsWith('re-run in')", timeout=60_000)
     status = page.locator("#status").text_content()
     assert "3D samples changed: E" in status
-    tracks = read_tracks2d_csv(folder / "tracks2d.csv")
-    row = (tracks.camera == "cam2") & (tracks.frame == frame) & (tracks.target == "E")
+    tracks = read_tracks2d_csv(folder / "tracks2d.csv")["cam2"]
+    row = (tracks.frame == frame) & (tracks.target == "E")
     assert tracks.source[row].tolist() == ["manual"]
     after = read_points3d_csv(folder / "points3d.csv")
     e = after.names.index("E")
@@ -137,7 +138,7 @@ def test_rerun_puts_the_corrected_target_into_3d(page, tmp_path):
     frame_time = tracks.time[row][0]
     cam2 = read_calibration_json(folder / "calibration.json").camera("cam2").camera
     for i in np.flatnonzero(has & ~had):
-        assert abs(after.time[i] - frame_time) < 0.01
+        assert abs(after.times[i] - frame_time) < 0.01
         assert np.hypot(*(project(cam2, after.points[i, e]) - np.array([tracks.u[row][0], tracks.v[row][0]]))) < 1.5
     page.wait_for_function(LOADED)
     shot = tmp_path / "review.png"

@@ -2,21 +2,24 @@
 
 import numpy as np
 
-from tracker.formats.csv_rows import Points3DTable, Tracks2DTable
+from tracker.artefacts import Points3D, Tracks2D
 from tracker.review.changes import Snapshot, compare, moved_samples, renamed
 
 
 def tracks(rows):
-    columns = list(zip(*rows))
-    return Tracks2DTable(camera=columns[0], frame=columns[1], time=[0.0] * len(rows), target=columns[2],
-                         u=columns[3], v=columns[4], source=columns[5])
+    """Camera -> its rows, of ``(camera, frame, target, u, v, source)`` tuples."""
+    out = {}
+    for camera in dict.fromkeys(r[0] for r in rows):
+        frame, target, u, v, source = (np.array(c) for c in zip(*(r[1:] for r in rows if r[0] == camera)))
+        out[camera] = Tracks2D.from_rows(frame, np.zeros(len(frame)), target, u, v, source)
+    return out
 
 
 def points(names, xyz):
     xyz = np.asarray(xyz, float)
     t = np.arange(xyz.shape[0]) * 0.01
-    return Points3DTable(time=t, names=tuple(names), points=xyz, residual=np.zeros(xyz.shape[:2]),
-                         n_cameras=np.full(xyz.shape[:2], 2), filtered=xyz)
+    return Points3D(times=t, names=tuple(names), points=xyz, residual=np.zeros(xyz.shape[:2]),
+                    n_cameras=np.full(xyz.shape[:2], 2), filtered=xyz, cutoff_hz=None)
 
 
 def test_swapped_names_are_reported_as_renames():

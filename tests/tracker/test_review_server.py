@@ -8,7 +8,8 @@ import urllib.request
 import numpy as np
 import pytest
 
-from tracker.formats.csv_rows import read_timestamps_csv, read_tracks2d_csv
+from tracker.formats.timestamps_csv import read_timestamps_csv
+from tracker.formats.tracks2d_csv import read_tracks2d_csv
 from tracker.review.model import parse_warning
 from tracker.review.run import open_review
 from tracker.video import read_all_frames
@@ -88,11 +89,10 @@ def test_the_trial_summary_matches_the_output_files(served):
     tracks = read_tracks2d_csv(folder / "tracks2d.csv")
     for camera, cam_truth in zip(trial["cameras"], truth.cameras):
         assert camera["n_frames"] == len(cam_truth.calibration)
-        rows = stamps.camera == camera["name"]
-        assert np.allclose([t for t in camera["times"]], stamps.time[rows], atol=1e-6)
-        mine = (tracks.camera == camera["name"]) & (tracks.target == "E")
-        assert camera["tracks"]["E"]["frame"] == tracks.frame[mine].tolist()
-        assert camera["tracks"]["E"]["source"] == tracks.source[mine].tolist()
+        assert np.allclose([t for t in camera["times"]], stamps[camera["name"]].time, atol=1e-6)
+        mine = tracks[camera["name"]].for_target("E")
+        assert camera["tracks"]["E"]["frame"] == mine.frame.tolist()
+        assert camera["tracks"]["E"]["source"] == mine.source.tolist()
     assert trial["targets"] == sorted(truth.target_names)
     assert trial["corrections_file"] == str(folder / "corrections.csv")
 

@@ -1,8 +1,15 @@
 """File formats of cine3d, one module per format family.
 
 * :mod:`~tracker.formats.atomic` — write whole or not at all.
-* :mod:`~tracker.formats.csv_rows` — ``timestamps.csv``, ``tracks2d.csv``,
-  ``points3d.csv``, ``angles.csv``.
+* :mod:`~tracker.formats.csv_rows` — the rows, decimals and checks the CSV
+  outputs share; :mod:`~tracker.formats.timestamps_csv`,
+  :mod:`~tracker.formats.tracks2d_csv`, :mod:`~tracker.formats.points3d_csv`,
+  :mod:`~tracker.formats.angles_csv` — ``timestamps.csv``, ``tracks2d.csv``,
+  ``points3d.csv``, ``angles.csv``, read and written as the
+  :mod:`tracker.artefacts` types.
+* :mod:`~tracker.formats.trc` — ``points3d.trc`` (OpenSim).
+* :mod:`~tracker.formats.scan_npz` — the scan cache ``stages/<camera>.scan.npz``.
+* :mod:`~tracker.formats.output_set` — a run's outputs switched in as one set.
 * :mod:`~tracker.formats.calibration_json` — ``calibration.json``.
 * :mod:`~tracker.formats.c3d` — ``points3d.c3d`` (through ezc3d).
 * :mod:`~tracker.formats.structure_csv` — a structure's ``name,x,y,z``.
@@ -25,21 +32,10 @@ from tracker.formats.calibration_json import (
 )
 from tracker.formats.jca_toml import JCAConfig, parse_jca_toml, read_jca_toml
 from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
-from tracker.formats.csv_rows import (
-    ANGLE_NAMES,
-    AnglesTable,
-    Points3DTable,
-    TimestampsTable,
-    Tracks2DTable,
-    read_angles_csv,
-    read_points3d_csv,
-    read_timestamps_csv,
-    read_tracks2d_csv,
-    write_angles_csv,
-    write_points3d_csv,
-    write_timestamps_csv,
-    write_tracks2d_csv,
-)
+from tracker.formats.angles_csv import ANGLE_NAMES, read_angles_csv, write_angles_csv
+from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
+from tracker.formats.timestamps_csv import read_timestamps_csv, write_timestamps_csv
+from tracker.formats.tracks2d_csv import read_tracks2d_csv, write_tracks2d_csv
 
 __all__ = [
     "atomic_open",
@@ -59,10 +55,6 @@ __all__ = [
     "read_structure_csv",
     "write_structure_csv",
     "ANGLE_NAMES",
-    "AnglesTable",
-    "Points3DTable",
-    "TimestampsTable",
-    "Tracks2DTable",
     "read_angles_csv",
     "read_points3d_csv",
     "read_timestamps_csv",

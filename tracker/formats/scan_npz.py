@@ -4,10 +4,10 @@ A scan is what one decoding pass found: every frame's time and every blob.
 Saving it lets a re-run (new corrections, other filter options) skip decoding.
 
 The cache is addressed by content: each file carries the key it was made
-for (the video's content fingerprint and the scan options, see
-:func:`tracker.stages.scanning.video_fingerprint`), its camera and the
-cine3d version that wrote it. :func:`load_scan` accepts it only when all
-three match and every array reads back whole (the zip members' CRC-32 is
+for (the video's content fingerprint and the scan options, made by
+:meth:`tracker.trial.TrialFolder.scan_cache`), its camera and the cine3d
+version that wrote it. :func:`load_scan` accepts it only when all three
+match and every array reads back whole (the zip members' CRC-32 is
 checked); anything else — a truncated, garbage or bit-flipped file, another
 camera's scan, another version's — raises :class:`CacheMiss`, and the
 video is scanned again. Nothing is unpickled (``allow_pickle=False``): the
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.artefacts import Scan, SegmentFit, Timeline
 from tracker.formats.atomic import atomic_write_bytes
-from tracker.artefacts import Scan
-from tracker.timeline import SegmentFit, Timeline
+from tracker.provenance import cine3d_version
 
-__all__ = ["CacheMiss", "save_scan", "load_scan", "cache_matches", "SCAN_FORMAT"]
+__all__ = ["CacheMiss", "ScanCache", "save_scan", "load_scan", "cache_matches", "SCAN_FORMAT"]
 
 SCAN_FORMAT = 2
 _SCAN_ARRAYS = ("panel_corners", "offsets", "uv", "diameter", "peak")
@@ -38,8 +38,6 @@ class CacheMiss(Exception):
 
 
 def _version() -> str:
-    from tracker.provenance import cine3d_version
-
     return cine3d_version()
 
 
@@ -129,3 +127,35 @@ def _scan(header: dict, arrays: dict[str, np.ndarray]) -> Scan:
         timeline=Timeline(**fields),
         **{name: arrays[name] for name in _SCAN_ARRAYS},
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class ScanCache:
+    """One camera's scan cache file and the key a scan in it must carry (picklable: a worker uses it).
+
+    Made by :meth:`tracker.trial.TrialFolder.scan_cache`.
+
+    Attributes
+    ----------
+    path : Path
+        The ``.npz`` file.
+    camera : str
+    key : str
+        The fingerprint of the video's content and the scan options.
+    """
+
+    path: Path
+    camera: str
+    key: str
+
+    def matches(self) -> bool:
+        """Whether the file says it is this camera's scan for this key (reads only its header)."""
+        return cache_matches(self.path, camera=self.camera, key=self.key)
+
+    def load(self) -> Scan:
+        """The cached scan; :class:`CacheMiss` (saying why) when it cannot be used."""
+        return load_scan(self.path, camera=self.camera, key=self.key)
+
+    def save(self, scan: Scan) -> None:
+        """Cache ``scan`` under this key, whole or not at all."""
+        save_scan(self.path, scan, self.key)

@@ -1,15 +1,18 @@
 """What a re-run changed: warnings gone and new, targets renamed, 3D samples moved.
 
-Pure comparisons of two snapshots of a trial's outputs (tables in memory),
+Pure comparisons of two snapshots of a trial's outputs (in memory),
 so the page can say in a line what the person's corrections did.
 """
 
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+
+from tracker.artefacts import Points3D, Tracks2D
 
 __all__ = ["Snapshot", "snapshot", "compare"]
 
@@ -21,13 +24,14 @@ class Snapshot:
     Attributes
     ----------
     warnings : tuple of str
-    tracks : Tracks2DTable
-    points : Points3DTable or None
+    tracks : dict of str to Tracks2D
+        Each camera's ``tracks2d.csv`` rows.
+    points : Points3D or None
     """
 
     warnings: tuple[str, ...]
-    tracks: object
-    points: object
+    tracks: Mapping[str, Tracks2D]
+    points: Points3D | None
 
 
 def snapshot(trial) -> Snapshot:
@@ -47,10 +51,11 @@ def renamed(before, after, *, min_share: float = 0.5) -> list[dict]:
     list of dict
         ``{"camera", "from", "to"}``.
     """
-    def rows(table):
-        keep = table.source == "detected"
-        return zip(table.camera[keep], table.frame[keep], np.round(table.u[keep], 3),
-                   np.round(table.v[keep], 3), table.target[keep])
+    def rows(tracks: Mapping[str, Tracks2D]):
+        for camera, t in tracks.items():
+            keep = t.source == "detected"
+            yield from zip([camera] * int(keep.sum()), t.frame[keep], np.round(t.u[keep], 3),
+                           np.round(t.v[keep], 3), t.target[keep])
 
     owner = {(c, int(f), float(u), float(v)): t for c, f, u, v, t in rows(before)}
     votes: dict[tuple[str, str], Counter] = defaultdict(Counter)
@@ -78,7 +83,7 @@ def moved_samples(before, after, tolerance: float = 1e-6) -> dict[str, dict]:
             if name not in points.names:
                 return {}
             p = points.names.index(name)
-            return {round(float(t), 6): points.points[i, p] for i, t in enumerate(points.time)
+            return {round(float(t), 6): points.points[i, p] for i, t in enumerate(points.times)
                     if np.isfinite(points.points[i, p]).all()}
         old, new = series(before), series(after)
         changed = sum(1 for t in set(old) | set(new)

@@ -101,7 +101,7 @@ class ReviewTrial:
         self.timestamps = trial.load_timestamps()
         self.tracks = trial.load_tracks2d()
         self.calibration = trial.load_calibration()
-        self.points = trial.load_points3d() if trial.points3d_exists() else None
+        self.points = trial.load_points3d(self.names) if trial.exists("points3d") else None
         self.report = trial.load_report()
         self.dlt = dict(zip(self.calibration.names, self.calibration.dlt))
         self.warnings = [parse_warning(line, self.names) for line in self.report.splitlines()
@@ -109,23 +109,24 @@ class ReviewTrial:
 
     # --- the whole trial -------------------------------------------------
     def _times(self, camera: str) -> list:
-        rows = self.timestamps.camera == camera
         times = np.full(self.frame_counts[camera], np.nan)
-        frames = self.timestamps.frame[rows]
-        inside = frames < len(times)
-        times[frames[inside]] = self.timestamps.time[rows][inside]
+        if camera in self.timestamps:
+            known = self.timestamps[camera].time[:len(times)]
+            times[:len(known)] = known
         return _nulls(times, 6)
 
     def _tracks(self, camera: str) -> dict:
-        rows = self.tracks.camera == camera
         out = {}
-        for target in dict.fromkeys(self.tracks.target[rows].tolist()):
-            mine = rows & (self.tracks.target == target)
+        if camera not in self.tracks:
+            return out
+        tracks = self.tracks[camera]
+        for target in tracks.targets:
+            mine = tracks.target == target
             out[target] = {
-                "frame": self.tracks.frame[mine].tolist(),
-                "u": _nulls(self.tracks.u[mine], 3),
-                "v": _nulls(self.tracks.v[mine], 3),
-                "source": self.tracks.source[mine].tolist(),
+                "frame": tracks.frame[mine].tolist(),
+                "u": _nulls(tracks.u[mine], 3),
+                "v": _nulls(tracks.v[mine], 3),
+                "source": tracks.source[mine].tolist(),
             }
         return out
 
@@ -144,7 +145,7 @@ class ReviewTrial:
         if self.points is None:
             return None
         p = self.points
-        return {"time": _nulls(p.time, 6), "targets": {
+        return {"time": _nulls(p.times, 6), "targets": {
             name: {"residual": _nulls(p.residual[:, i], 4), "n_cameras": p.n_cameras[:, i].tolist()}
             for i, name in enumerate(p.names)}}
 
@@ -159,7 +160,7 @@ class ReviewTrial:
                             "tracks": self._tracks(name), "control_points": self._control_points(name),
                             "calibration_in_video": separate[name] is None})
         control = set(self.calibration.structure.names)
-        targets = sorted({t for t in self.tracks.target.tolist() if t not in control})
+        targets = sorted({t for tracks in self.tracks.values() for t in tracks.target.tolist() if t not in control})
         return {"folder": str(self.record.folder), "cameras": cameras, "targets": targets,
                 "control_point_names": list(self.calibration.structure.names),
                 "points3d": self._points(), "warnings": [w.as_dict() for w in self.warnings],
@@ -167,8 +168,10 @@ class ReviewTrial:
 
     # --- one frame -------------------------------------------------------
     def frame_time(self, camera: str, frame: int) -> float:
-        rows = (self.timestamps.camera == camera) & (self.timestamps.frame == frame)
-        return float(self.timestamps.time[rows][0]) if rows.any() else float("nan")
+        timeline = self.timestamps.get(camera)
+        if timeline is None or not 0 <= frame < len(timeline.time):
+            return float("nan")
+        return float(timeline.time[frame])
 
     def blobs(self, camera: str, frame: int) -> np.ndarray:
         """Detected blob centroids (B, 2) px of one frame (the scan cache)."""
@@ -179,9 +182,9 @@ class ReviewTrial:
 
     def reprojections(self, camera: str, time: float) -> dict:
         """Each target's 3D point at ``time`` (linear between samples) projected into ``camera``."""
-        if self.points is None or not np.isfinite(time) or camera not in self.dlt or len(self.points.time) < 2:
+        if self.points is None or not np.isfinite(time) or camera not in self.dlt or len(self.points.times) < 2:
             return {}
-        t = self.points.time
+        t = self.points.times
         if not t[0] <= time <= t[-1]:
             return {}
         i = int(np.clip(np.searchsorted(t, time) - 1, 0, len(t) - 2))

@@ -36,8 +36,6 @@ class RunCamera:
         The motion video (with the calibration sequence unless ``calibration_video``).
     fingerprint : str
         Its content fingerprint when the run read it (:func:`tracker.provenance.file_fingerprint`).
-    scan : Path
-        Its scan cache.
     calibration_video : Path or None
     calibration_fingerprint : str or None
     """
@@ -45,7 +43,6 @@ class RunCamera:
     name: str
     video: Path
     fingerprint: str
-    scan: Path
     calibration_video: Path | None = None
     calibration_fingerprint: str | None = None
 
@@ -81,7 +78,7 @@ class RunRecord:
         return tuple(c.name for c in self.cameras)
 
 
-_REQUIRED = ("manifest.json", "tracks2d.csv", "timestamps.csv", "calibration.json", "report.txt")
+_REQUIRED = ("manifest", "tracks2d", "timestamps", "calibration", "report")  # keys of tracker.trial.FILE_NAMES
 
 
 def _path(value) -> Path | None:
@@ -98,12 +95,13 @@ def read_run_record(folder: str | Path) -> RunRecord:
         SPEC §5 or the manifest is missing or unreadable, the run was not
         ``process`` or had fewer than two cameras), naming what is wrong.
     """
-    from tracker.trial import TrialFolder
+    from tracker.trial import FILE_NAMES, TrialFolder
 
     folder = Path(folder)
     if not folder.is_dir():
         raise ReviewError(f"{folder}: no such folder; give the --out folder of a cine3d process run")
-    missing = [name for name in _REQUIRED if not (folder / name).is_file()]
+    # Checked before TrialFolder(folder), which would make stages/ in any folder.
+    missing = [FILE_NAMES[name] for name in _REQUIRED if not (folder / FILE_NAMES[name]).is_file()]
     if missing:
         raise ReviewError(f"{folder}: not a cine3d process output folder (no {', '.join(missing)}); "
                           "give the --out folder of a cine3d process run, or run it again with this cine3d")
@@ -111,7 +109,6 @@ def read_run_record(folder: str | Path) -> RunRecord:
     try:
         cameras = tuple(
             RunCamera(name=c["name"], video=Path(c["video"]), fingerprint=c["fingerprint"],
-                      scan=folder / "stages" / f"{c['name']}.scan.npz",
                       calibration_video=_path(c.get("calibration_video")),
                       calibration_fingerprint=c.get("calibration_fingerprint"))
             for c in manifest["cameras"])
@@ -160,17 +157,18 @@ def load_scans(record: RunRecord) -> dict:
     ReviewError
         A cache is missing or was not made from the run's video.
     """
-    from tracker.formats.scan_npz import CacheMiss, load_scan
-    from tracker.stages.scanning import video_fingerprint
+    from tracker.formats.scan_npz import CacheMiss
     from tracker.stages.track import TrackParams
+    from tracker.trial import TrialFolder
 
+    trial = TrialFolder(record.folder)
     scans = {}
     for camera in record.cameras:
+        cache = trial.scan_cache(camera.name, camera.video, repr(TrackParams()), content=camera.fingerprint)
         try:
-            scans[camera.name] = load_scan(camera.scan, camera=camera.name,
-                                           key=video_fingerprint(camera.fingerprint, TrackParams()))
+            scans[camera.name] = cache.load()
         except CacheMiss as miss:
-            raise ReviewError(f"{camera.scan}: {miss}; run cine3d process on the folder again") from None
+            raise ReviewError(f"{cache.path}: {miss}; run cine3d process on the folder again") from None
     return scans
 
 

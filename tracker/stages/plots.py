@@ -29,7 +29,7 @@ import numpy as np
 
 from tracker.errors import InputError
 from tracker.formats.atomic import atomic_write_bytes
-from tracker.formats.csv_rows import ANGLE_NAMES
+from tracker.formats.angles_csv import ANGLE_NAMES
 
 __all__ = [
     "render_trajectories",

@@ -353,7 +353,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names, options.reconstruct.time_step_s)
         points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
-                             options.reconstruct)
+                             options.reconstruct, camera_names=names)
         describe.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
         for text in damage.suspect_3d_warnings(points, results, named):
             stage.warn(text)
@@ -403,10 +403,7 @@ def _naming_params(options: ProcessOptions, results: Sequence[CameraResult]) -> 
 def _timed(tracks: Tracks2D) -> Tracks2D:
     """The rows of ``tracks`` that have a time."""
     keep = np.isfinite(tracks.time)
-    if keep.all():
-        return tracks
-    return Tracks2D(tracks.frame[keep], tracks.time[keep], tracks.target[keep], tracks.u[keep], tracks.v[keep],
-                    tracks.source[keep], tracks.static_spots, tracks.merged[keep])
+    return tracks if keep.all() else tracks.rows(keep)
 
 
 def _check_shared_time(results: Sequence[CameraResult], names: Sequence[str], step: float | None = None) -> None:

@@ -175,6 +175,8 @@ def reconstruct(
     cameras: Sequence[DLTCamera],
     tracks: Sequence[Tracks2D],
     params: ReconstructParams = ReconstructParams(),
+    *,
+    camera_names: Sequence[str] | None = None,
 ) -> Points3D:
     """3D trajectories of every commonly named target.
 
@@ -185,6 +187,9 @@ def reconstruct(
     tracks : sequence of Tracks2D
         Each camera's motion tracks, already named across cameras.
     params : ReconstructParams
+    camera_names : sequence of str, optional
+        The cameras' names (``Points3D.cameras``, which ``points3d.csv``'s
+        ``dropped`` column needs).
 
     Returns
     -------
@@ -211,7 +216,7 @@ def reconstruct(
     rate = 1.0 / np.median(np.diff(base)) if n_times > 1 else float("nan")
     filtered, cutoffs = _filter(points, rate, params.cutoff_hz)
     return Points3D(base, names, points, residual, n_seen, filtered, cutoffs, dropped,
-                    sigma.reshape(*shape, 3), noise)
+                    sigma.reshape(*shape, 3), noise, None if camera_names is None else tuple(camera_names))
 
 
 def _camera_noise(miss_px: float, calibration_px: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ are the others, the longest videos first; progress goes through a queue to
 one progress bar.
 
 A scan is cached in the trial folder under a key made of the video's content
-fingerprint and the detection options (:mod:`tracker.formats.scan_npz`), so
+fingerprint and the detection options (:meth:`tracker.trial.TrialFolder.scan_cache`), so
 a re-run whose videos did not change reads the cache instead of decoding
 again, and a cache that does not match or does not load is scanned again; the cameras whose scans are all cached are
 identified and tracked on the lanes too once the workers have started, and
@@ -51,6 +51,7 @@ from tracker.stages.track import (
     track_camera,
 )
 from tracker.errors import VideoError
+from tracker.formats.scan_npz import CacheMiss, ScanCache
 from tracker.stages.workers import WorkerPool, progress_to, report_progress
 from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
@@ -61,7 +62,6 @@ __all__ = [
     "ScanJob",
     "CameraJob",
     "CameraOutcome",
-    "video_fingerprint",
     "run_camera_jobs",
     "scan_and_track",
 ]
@@ -69,12 +69,11 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class ScanJob:
-    """One video to scan: its camera name, path, cache file and cache key."""
+    """One video to scan: its camera name, path and scan cache."""
 
     camera: str
     path: Path
-    cache: Path
-    key: str = ""
+    cache: ScanCache
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,26 +136,17 @@ class CameraOutcome:
     phase: str = ""
 
 
-def video_fingerprint(content: str, params: TrackParams) -> str:
-    """The scan cache's key: a video's content fingerprint (:func:`tracker.trial.file_fingerprint`) and the scan options."""
-    from tracker.trial import fingerprint
-
-    return fingerprint(content, repr(params))
-
-
 def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
-    from tracker.formats.scan_npz import CacheMiss, load_scan, save_scan
-
     if fresh:
         try:
-            scan = load_scan(job.cache, camera=job.camera, key=job.key)
+            scan = job.cache.load()
         except CacheMiss as miss:
             log.info("%s: scanning %s again: %s", job.camera, job.path, miss)
         else:
             log.info("%s: reusing the scan of %s", job.camera, job.path)
             return scan
     scan = scan_video(job.path, job.camera, params, progress=report_progress)
-    save_scan(job.cache, scan, job.key)
+    job.cache.save(scan)
     return scan
 
 
@@ -360,8 +350,8 @@ def scan_and_track(
     structure : Structure
     params : TrackParams
     trial : TrialFolder or MemoryTrial
-        Holds the scan caches; each video's content fingerprint is noted
-        in it for the run manifest.
+        Holds the scan caches (:meth:`~tracker.trial.TrialFolder.scan_cache`,
+        which notes each video's content fingerprint for the run manifest).
     show_progress : bool
     pool : WorkerPool, optional
     then : callable, optional
@@ -378,23 +368,16 @@ def scan_and_track(
     VideoError, TimingError
         A video cannot be read, or its timing lights cannot.
     """
-    from tracker.formats.scan_npz import cache_matches
-    from tracker.trial import file_fingerprint
-
     scan_jobs, fresh = [], []
     everything = list(videos) + list(calibration_videos or [])
     for i, video in enumerate(everything):
         camera = names[i % len(names)]
-        kind = "scan" if i < len(videos) else "calscan"
         if not Path(video).is_file():
             raise VideoError(f"{video}: no such video file; check the path")
-        content = file_fingerprint(video)
-        trial.note_video(video, content)
-        job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"),
-                      key=video_fingerprint(content, params))
-        scan_jobs.append(job)
-        fresh.append(cache_matches(job.cache, camera=camera, key=job.key))
-        if not fresh[-1] and job.cache.exists():
+        cache = trial.scan_cache(camera, video, repr(params), calibration=i >= len(videos))
+        scan_jobs.append(ScanJob(camera=camera, path=Path(video), cache=cache))
+        fresh.append(cache.matches())
+        if not fresh[-1] and cache.path.exists():
             log.info("%s: the cached scan of %s does not match it; scanning again", camera, video)
     n = len(videos)
     jobs = [

@@ -1,5 +1,5 @@
-"""The file formats: atomic writes, CSV tables, calibration JSON, C3D,
-structure CSV and JCA TOML — round trips and every rejection."""
+"""The file formats other than the CSV outputs: atomic writes, calibration
+JSON, C3D, structure CSV and JCA TOML — round trips and every rejection."""
 
 from __future__ import annotations
 
@@ -7,10 +7,6 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
-
 from solver.dlt import DLTCamera, project
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.errors import ConfigError, InputError, OutputError
@@ -26,22 +22,8 @@ from tracker.formats.calibration_json import (
 )
 from tracker.formats.jca_toml import parse_jca_toml, read_jca_toml
 from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
-from tracker.formats.csv_rows import (
-    AnglesTable,
-    Points3DTable,
-    TimestampsTable,
-    Tracks2DTable,
-    read_angles_csv,
-    read_points3d_csv,
-    read_timestamps_csv,
-    read_tracks2d_csv,
-    write_angles_csv,
-    write_points3d_csv,
-    write_timestamps_csv,
-    write_tracks2d_csv,
-)
 
-SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+from .arrays import assert_close
 
 
 # ------------------------------------------------------------------ atomic
@@ -91,153 +73,6 @@ def test_atomic_unwritable_folder_is_output_error(tmp_path, folder):
     (tmp_path / "a_file").write_text("I am a file, not a folder")
     with pytest.raises(OutputError, match="cannot write x.csv in folder .*choose an output folder"):
         atomic_write_text(tmp_path / folder / "x.csv", "data")
-
-
-# ------------------------------------------------------------------ tables
-
-finite_or_nan = st.one_of(st.just(np.nan), st.floats(-1e4, 1e4, allow_nan=False))
-names_strategy = st.lists(
-    st.text("ABCDEFGHxyz_019", min_size=1, max_size=6), min_size=1, max_size=4, unique=True
-)
-
-
-def _close(a, b, tol):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    assert a.shape == b.shape
-    assert np.array_equal(np.isnan(a), np.isnan(b))
-    assert np.all(np.abs(np.nan_to_num(a) - np.nan_to_num(b)) <= tol)
-
-
-@SETTINGS
-@given(
-    time=hnp.arrays(float, st.integers(0, 30), elements=finite_or_nan),
-    seed=st.integers(0, 2**31),
-)
-def test_timestamps_round_trip(tmp_path, time, seed):
-    rng = np.random.default_rng(seed)
-    n = time.shape[0]
-    table = TimestampsTable.concatenate([
-        TimestampsTable.for_camera("cam1", time, rng.uniform(0, 1, n), rng.integers(0, 3, n),
-                                   rng.choice(["", "unread", "jump"], n)),
-        TimestampsTable.for_camera("cam 2", time[::-1]),
-    ])
-    write_timestamps_csv(tmp_path / "timestamps.csv", table)
-    back = read_timestamps_csv(tmp_path / "timestamps.csv")
-    assert back.camera.tolist() == table.camera.tolist()
-    assert back.frame.tolist() == table.frame.tolist()
-    assert back.segment.tolist() == table.segment.tolist()
-    assert back.flag.tolist() == table.flag.tolist()
-    _close(back.time, table.time, 5e-7)
-    _close(back.confidence, table.confidence, 5e-5)
-    assert back.select("cam 2").frame.tolist() == list(range(n))
-
-
-def test_timestamps_columns_and_empty_cells(tmp_path):
-    table = TimestampsTable.for_camera("cam1", [1.0, np.nan, 1.02], flag=["", "unread", ""])
-    write_timestamps_csv(tmp_path / "t.csv", table)
-    lines = (tmp_path / "t.csv").read_text().splitlines()
-    assert lines[0] == "camera,frame,time,confidence,segment,flag"
-    assert lines[1] == "cam1,0,1.000000,,0,"
-    assert lines[2] == "cam1,1,,,0,unread"
-
-
-@SETTINGS
-@given(
-    uv=hnp.arrays(float, st.tuples(st.integers(0, 25), st.just(2)), elements=finite_or_nan),
-    seed=st.integers(0, 2**31),
-)
-def test_tracks2d_round_trip(tmp_path, uv, seed):
-    rng = np.random.default_rng(seed)
-    n = uv.shape[0]
-    table = Tracks2DTable(
-        camera=rng.choice(["cam1", "cam2"], n), frame=rng.integers(0, 1000, n),
-        time=rng.uniform(0, 10, n), target=rng.choice(["A", "B", "CP1"], n),
-        u=uv[:, 0], v=uv[:, 1], source=rng.choice(["detected", "predicted", "manual"], n),
-    )
-    write_tracks2d_csv(tmp_path / "tracks2d.csv", table)
-    back = read_tracks2d_csv(tmp_path / "tracks2d.csv")
-    for name in ("camera", "frame", "target", "source"):
-        assert getattr(back, name).tolist() == getattr(table, name).tolist()
-    _close(back.uv, table.uv, 5e-5)
-    _close(back.time, table.time, 5e-7)
-
-
-def test_tracks2d_rejects_unknown_source(tmp_path):
-    with pytest.raises(InputError, match="source 'guessed'"):
-        Tracks2DTable(["c"], [0], [0.0], ["A"], [1.0], [2.0], ["guessed"])
-    (tmp_path / "t.csv").write_text("camera,frame,time,target,u,v,source\nc,0,0.1,A,1,2,guessed\n")
-    with pytest.raises(ConfigError, match=r"t.csv:2: source 'guessed'"):
-        read_tracks2d_csv(tmp_path / "t.csv")
-
-
-@SETTINGS
-@given(names=names_strategy, t=st.integers(1, 12), seed=st.integers(0, 2**31))
-def test_points3d_round_trip(tmp_path, names, t, seed):
-    rng = np.random.default_rng(seed)
-    p = len(names)
-    points = rng.uniform(-100, 100, (t, p, 3))
-    points[rng.uniform(size=(t, p)) < 0.3] = np.nan
-    seen = np.isfinite(points).all(axis=2)
-    residual = np.where(seen, rng.uniform(0, 2, (t, p)), np.nan)
-    n_cameras = np.where(seen, rng.integers(2, 5, (t, p)), 0)
-    filtered = np.where(seen[..., None], points + 0.01, np.nan)
-    sigma = np.where(seen[..., None], rng.uniform(0, 0.1, (t, p, 3)), np.nan)
-    dropped = np.where(seen & (rng.uniform(size=(t, p)) < 0.3), "cam2;cam 3", "").astype(object)
-    table = Points3DTable(10.0 + np.arange(t) / 100.0, names, points, residual, n_cameras, filtered,
-                          sigma, dropped)
-    write_points3d_csv(tmp_path / "points3d.csv", table)
-    back = read_points3d_csv(tmp_path / "points3d.csv")
-    assert back.names == tuple(names)
-    _close(back.time, table.time, 5e-7)
-    _close(back.points, points, 5e-5)
-    _close(back.filtered, filtered, 5e-5)
-    _close(back.residual, residual, 5e-5)
-    _close(back.sigma, sigma, 5e-5)
-    assert np.array_equal(back.n_cameras, n_cameras)
-    assert back.dropped.tolist() == dropped.tolist()
-
-
-def test_points3d_layout(tmp_path):
-    table = Points3DTable([0.5], ["A", "B"], [[[1, 2, 3], [np.nan] * 3]], [[0.25, np.nan]], [[2, 0]],
-                          sigma=[[[0.01, 0.02, 0.125], [np.nan] * 3]], dropped=[["cam3", ""]])
-    write_points3d_csv(tmp_path / "p.csv", table)
-    assert (tmp_path / "p.csv").read_text().splitlines() == [
-        "time,target,x,y,z,residual,n_cameras,x_filtered,y_filtered,z_filtered,"
-        "sigma_x,sigma_y,sigma_z,dropped",
-        "0.500000,A,1.0000,2.0000,3.0000,0.2500,2,,,,0.0100,0.0200,0.1250,cam3",
-        "0.500000,B,,,,,0,,,,,,,",
-    ]
-
-
-def test_points3d_rejects_repeated_row(tmp_path):
-    (tmp_path / "p.csv").write_text(
-        "time,target,x,y,z,residual,n_cameras\n0.1,A,1,2,3,0.1,2\n0.1,A,1,2,3,0.1,2\n"
-    )
-    with pytest.raises(ConfigError, match=r"p.csv:3: time 0.1 and target A appear twice"):
-        read_points3d_csv(tmp_path / "p.csv")
-
-
-@SETTINGS
-@given(angles=hnp.arrays(float, st.tuples(st.integers(0, 20), st.just(6)), elements=finite_or_nan))
-def test_angles_round_trip(tmp_path, angles):
-    t = angles.shape[0]
-    table = AnglesTable(np.arange(t) * 0.01, angles[:, :3], angles[:, 3:])
-    write_angles_csv(tmp_path / "angles.csv", table)
-    back = read_angles_csv(tmp_path / "angles.csv")
-    _close(back.unfiltered, table.unfiltered, 5e-5)
-    _close(back.filtered, table.filtered, 5e-5)
-    header = (tmp_path / "angles.csv").read_text().splitlines()[0]
-    assert header == ("time,dorsi_plantar,inversion_eversion,medial_lateral,"
-                      "dorsi_plantar_filtered,inversion_eversion_filtered,medial_lateral_filtered")
-
-
-def test_table_reader_names_bad_cell(tmp_path):
-    (tmp_path / "a.csv").write_text("time,dorsi_plantar,inversion_eversion,medial_lateral\n0.1,1,2,3\n0.2,x,2,3\n")
-    with pytest.raises(ConfigError, match=r"a.csv:3: column dorsi_plantar holds 'x', not a number"):
-        read_angles_csv(tmp_path / "a.csv")
-    (tmp_path / "b.csv").write_text("time,dorsi_plantar\n0.1,1\n")
-    with pytest.raises(ConfigError, match=r"b.csv:1: header lacks column\(s\) inversion_eversion, medial_lateral"):
-        read_angles_csv(tmp_path / "b.csv")
 
 
 # ------------------------------------------------------------------ calibration.json
@@ -333,7 +168,7 @@ def test_c3d_readable_by_ezc3d_and_c3d(tmp_path):
     assert ez["parameters"]["POINT"]["RATE"]["value"][0] == pytest.approx(120.0)
     assert ez["parameters"]["CINE3D"]["TIME_START"]["value"][0] == pytest.approx(12.5)
     xyz = ez["data"]["points"][:3].transpose(2, 1, 0)
-    _close(xyz, points * 10.0, 1e-3)  # cm -> mm, float32
+    assert_close(xyz, points * 10.0, 1e-3)  # cm -> mm, float32
     assert np.all(ez["data"]["meta_points"]["residuals"][0, 1, 5:9] == -1)
 
     reader, frames = _read_with_c3d_package(path)
@@ -461,15 +296,3 @@ def test_jca_toml_reads_schema(tmp_path):
 def test_jca_toml_rejections(edit, message):
     with pytest.raises(ConfigError, match=message):
         parse_jca_toml(edit(JCA), source="jca.toml")
-
-
-def test_empty_tables_round_trip(tmp_path):
-    write_points3d_csv(tmp_path / "p.csv", Points3DTable([], (), np.empty((0, 0, 3)), np.empty((0, 0)),
-                                                         np.empty((0, 0), int)))
-    assert read_points3d_csv(tmp_path / "p.csv").points.shape == (0, 0, 3)
-    write_tracks2d_csv(tmp_path / "t.csv", Tracks2DTable.concatenate([]))
-    assert len(read_tracks2d_csv(tmp_path / "t.csv")) == 0
-    write_timestamps_csv(tmp_path / "s.csv", TimestampsTable.concatenate([]))
-    assert len(read_timestamps_csv(tmp_path / "s.csv")) == 0
-    write_angles_csv(tmp_path / "a.csv", AnglesTable([], np.empty((0, 3))))
-    assert read_angles_csv(tmp_path / "a.csv").filtered.shape == (0, 3)

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tracker.errors import InputError
-from tracker.formats.csv_rows import Points3DTable
+from tracker.artefacts import Points3D
 from tracker.formats.trc import trc_text, write_points_trc
 from tracker.trial import TrialFolder
 
@@ -129,11 +129,11 @@ def test_names_opensim_could_not_read_are_refused(tmp_path):
 def test_trial_folder_writes_the_trc_beside_the_c3d(tmp_path):
     times = np.arange(5) / 100.0
     points = np.random.default_rng(1).uniform(0, 30, (5, 2, 3))
-    table = Points3DTable(time=times, names=["A", "B"], points=points, residual=np.full((5, 2), 0.1),
-                          n_cameras=np.full((5, 2), 2), filtered=points)
+    trajectories = Points3D(times=times, names=("A", "B"), points=points, residual=np.full((5, 2), 0.1),
+                            n_cameras=np.full((5, 2), 2), filtered=points, cutoff_hz=None)
     trial = TrialFolder(tmp_path)
-    trial.save_points3d(table, unit="cm")
-    assert trial.points3d_c3d_exists() and trial.points3d_trc_exists()
+    trial.save_points3d(trajectories, unit="cm")
+    assert trial.exists("points3d_c3d") and trial.exists("points3d_trc")
     _, _, names, read_times, read_points = read_trc_strictly((tmp_path / "points3d.trc").read_text())
     assert names == ["A", "B"]
     np.testing.assert_allclose(read_points, _opensim(points), atol=5e-5)

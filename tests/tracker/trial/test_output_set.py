@@ -76,9 +76,10 @@ def test_a_run_replaces_the_whole_set_and_keeps_the_cache_and_a_persons_files(tm
 def test_memory_trial_keeps_only_the_runs_set():
     trial = MemoryTrial()
     _run(trial, {"report.txt": "first\n", "angles": "a"})
-    trial.files["stages/x.npz"] = b"cache"
+    cache = trial.scan_cache("cam1", "cam1.avi", "options", content="blake2b:0").path
+    cache.write_bytes(b"cache")
     _run(trial, {"report.txt": "second\n"})
-    assert sorted(trial.files) == ["manifest.json", "report.txt", "stages/x.npz"]
+    assert sorted(trial.files) == ["manifest.json", "report.txt"] and cache.read_bytes() == b"cache"
     assert trial.load_manifest()["files"] == {"report.txt": hashlib.sha256(b"second\n").hexdigest()}
     with pytest.raises(RuntimeError), trial.open_run("process", [], cameras=[]):
         trial.save_report("never\n")

@@ -13,11 +13,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tracker.formats import scan_npz
-from tracker.formats.scan_npz import CacheMiss, cache_matches, load_scan, save_scan
+from tracker.artefacts import Scan, SegmentFit, Timeline
+from tracker.formats.scan_npz import CacheMiss, ScanCache, cache_matches, load_scan, save_scan
 from tracker.stages import scanning
-from tracker.stages.track import Scan, TrackParams
-from tracker.timeline import SegmentFit, Timeline
-from tracker.trial import MemoryTrial, file_fingerprint
+from tracker.stages.track import TrackParams
+from tracker.trial import MemoryTrial
 
 KEY = "k" * 64
 
@@ -118,7 +118,7 @@ def test_a_damaged_cache_is_scanned_again_with_one_info_line(tmp_path, monkeypat
     path.write_bytes(path.read_bytes()[:-40])
     scanned = []
     monkeypatch.setattr(scanning, "scan_video", lambda *a, **k: scanned.append(a[0]) or _scan())
-    job = scanning.ScanJob(camera="cam1", path=Path("/videos/cam1.avi"), cache=path, key=KEY)
+    job = scanning.ScanJob(camera="cam1", path=Path("/videos/cam1.avi"), cache=ScanCache(path, "cam1", KEY))
     with caplog.at_level(logging.INFO):
         scan = scanning._load_or_scan(job, True, TrackParams())
     assert _same(scan, _scan()) and scanned == [Path("/videos/cam1.avi")]
@@ -132,8 +132,7 @@ def test_a_swapped_video_with_its_time_stamp_restored_is_scanned_again(tmp_path,
     frames = [bytes([i]) * 5000 for i in range(8)]
     video.write_bytes(b"".join(frames))
     trial = MemoryTrial()
-    cache = trial.stage_path("cam1.scan.npz")
-    save_scan(cache, _scan(), scanning.video_fingerprint(file_fingerprint(video), TrackParams()))
+    trial.scan_cache("cam1", video, repr(TrackParams())).save(_scan())
     seen = []
     monkeypatch.setattr(scanning, "run_camera_jobs", lambda jobs, *a, **k: seen.append(jobs[0].fresh) or [])
 

@@ -1,19 +1,20 @@
-"""TrialFolder and its in-memory twin: same behaviour, whole files, manifest."""
+"""TrialFolder and its in-memory twin: every artefact, whole files, the scan cache's address."""
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
 import pytest
 
 from solver.dlt import DLTCamera
+from solver.jca import AnkleAngles
 from solver.structure import THESIS_STRUCTURE
+from tracker.artefacts import AnglesResult, Points3D, Timeline, Tracks2D
 from tracker.errors import ConfigError, OutputError
 from tracker.formats.calibration_json import Calibration, CameraCalibration
-from tracker.formats.csv_rows import AnglesTable, Points3DTable, TimestampsTable, Tracks2DTable
-from tracker.trial import MemoryTrial, TrialFolder, file_fingerprint
+from tracker.provenance import file_fingerprint, fingerprint
+from tracker.trial import FILE_NAMES, MemoryTrial, TrialFolder
 
 
 @pytest.fixture(params=["folder", "memory"])
@@ -21,79 +22,88 @@ def trial(request, tmp_path):
     return TrialFolder(tmp_path / "out") if request.param == "folder" else MemoryTrial()
 
 
-def _points() -> Points3DTable:
+def _points() -> Points3D:
     rng = np.random.default_rng(7)
     points = rng.uniform(0, 30, (5, 2, 3))
     points[2, 1] = np.nan
     residual = np.where(np.isfinite(points[..., 0]), 0.2, np.nan)
-    return Points3DTable(np.arange(5) / 100.0, ("A", "B"), points, residual, np.where(np.isnan(residual), 0, 2))
+    return Points3D(np.arange(5) / 100.0, ("A", "B"), points, residual, np.where(np.isnan(residual), 0, 2),
+                    filtered=points, cutoff_hz=np.full(2, 6.0))
+
+
+def _timeline(time) -> Timeline:
+    n = len(time)
+    return Timeline(np.asarray(time, float), np.full(n, 0.9), np.zeros(n, int), np.full(n, "", object),
+                    np.arange(n), np.asarray(time, float), np.zeros(n), (), 0.002)
+
+
+def _tracks() -> Tracks2D:
+    return Tracks2D(np.array([0]), np.array([1.0]), np.array(["A"]), np.array([10.5]), np.array([20.25]),
+                    np.array(["manual"]))
 
 
 def test_every_artefact_round_trips(trial):
-    stamps = TimestampsTable.for_camera("cam1", [1.0, 1.01, np.nan])
-    tracks = Tracks2DTable(["cam1"], [0], [1.0], ["A"], [10.5], [20.25], ["manual"])
     camera = DLTCamera.from_coefficients(np.arange(1.0, 12.0) / 10.0, np.full(12, 0.1))
     calibration = Calibration(THESIS_STRUCTURE, (CameraCalibration("cam1", camera, np.zeros((12, 2)), 5),))
-    angles = AnglesTable([0.0, 0.01], [[1, 2, 3], [4, 5, np.nan]])
+    angles = AnglesResult(np.array([0.0, 0.01]), AnkleAngles(*np.array([[1.0, 4], [2, 5], [3, np.nan]])),
+                          AnkleAngles(*np.zeros((3, 2))))
 
-    assert not trial.timestamps_exists() and not trial.points3d_exists() and not trial.plot_exists("angles")
-    trial.save_timestamps(stamps)
-    trial.save_timestamps(stamps, camera="cam1")
-    trial.save_tracks2d(tracks)
-    trial.save_tracks2d(tracks, camera="cam1")
+    assert not any(trial.exists(name) for name in FILE_NAMES) and not trial.exists("angles.png")
+    trial.save_timestamps({"cam1": _timeline([1.0, 1.01, np.nan]), "cam2": _timeline([2.0])})
+    trial.save_tracks2d({"cam1": _tracks()})
     trial.save_calibration(calibration)
     trial.save_points3d(_points())
     trial.save_angles(angles)
     trial.save_report("cine3d report\nWARNING x\n")
     trial.save_plot("angles", b"\x89PNG fake")
-    trial.save_stage_arrays("cam1.detections", {"uv": np.ones((3, 2)), "frame": np.arange(3)})
 
-    assert trial.timestamps_exists() and trial.timestamps_exists("cam1") and not trial.timestamps_exists("cam2")
-    assert np.array_equal(trial.load_timestamps().time, stamps.time, equal_nan=True)
-    assert trial.load_tracks2d("cam1").source.tolist() == ["manual"]
+    assert all(trial.exists(name) for name in FILE_NAMES if name != "manifest") and trial.exists("angles")
+    stamps = trial.load_timestamps()
+    assert list(stamps) == ["cam1", "cam2"] and np.array_equal(stamps["cam1"].time, [1.0, 1.01, np.nan], equal_nan=True)
+    assert trial.load_tracks2d()["cam1"].source.tolist() == ["manual"]
     assert np.array_equal(trial.load_calibration().dlt[0].coefficients, camera.coefficients)
     back = trial.load_points3d()
     assert back.names == ("A", "B") and np.allclose(back.points, _points().points, equal_nan=True, atol=1e-4)
-    assert trial.points3d_c3d_exists()
-    assert np.array_equal(trial.load_angles().unfiltered, angles.unfiltered, equal_nan=True)
+    assert np.array_equal(trial.load_angles().unfiltered.medial_lateral, [3, np.nan], equal_nan=True)
     assert trial.load_report().splitlines()[1] == "WARNING x"
-    assert trial.load_plot("angles.png") == b"\x89PNG fake"
-    arrays = trial.load_stage_arrays("cam1.detections")
-    assert np.array_equal(arrays["frame"], [0, 1, 2]) and arrays["uv"].shape == (3, 2)
-    assert trial.stage_arrays_exists("cam1.detections")
 
 
 def test_folder_layout(tmp_path):
     trial = TrialFolder(tmp_path / "out")
     trial.save_points3d(_points())
-    trial.save_tracks2d(Tracks2DTable(["cam1"], [0], [1.0], ["A"], [1.0], [2.0], ["detected"]), camera="cam1")
-    trial.record("scan.cam1", "abc")
+    trial.save_tracks2d({"cam1": _tracks()})
+    trial.save_plot("trajectories_xy.png", b"png")
     names = sorted(str(p.relative_to(trial.path)) for p in trial.path.rglob("*") if p.is_file())
-    assert names == ["points3d.c3d", "points3d.csv", "points3d.trc", "stages/cam1.tracks2d.csv",
-                     "stages/manifest.json"]
-    assert trial.file_path("tracks2d", "cam1") == trial.path / "stages" / "cam1.tracks2d.csv"
-    assert trial.stage_path("cam1.scan.npz") == trial.path / "stages" / "cam1.scan.npz"
-    assert json.loads((trial.stages / "manifest.json").read_text())["scan.cam1"]["fingerprint"] == "abc"
+    assert names == ["points3d.c3d", "points3d.csv", "points3d.trc", "tracks2d.csv", "trajectories_xy.png"]
+    assert (trial.path / "stages").is_dir()
 
 
-def test_manifest_freshness(trial):
-    inputs = {"video": {"size": 10, "mtime_ns": 5}, "options": {"threshold": 3}}
-    assert not trial.is_fresh("scan.cam1", inputs)
-    trial.record("scan.cam1", inputs)
-    assert trial.is_fresh("scan.cam1", {"options": {"threshold": 3}, "video": {"mtime_ns": 5, "size": 10}})
-    assert not trial.is_fresh("scan.cam1", {**inputs, "options": {"threshold": 4}})
-    assert not trial.is_fresh("scan.cam2", inputs)
-    trial.record("scan.cam1", "other")
-    assert trial.is_fresh("scan.cam1", "other") and not trial.is_fresh("scan.cam1", inputs)
-    trial.forget("scan.cam1")
-    assert not trial.is_fresh("scan.cam1", "other")
+def test_one_sample_writes_no_c3d(trial):
+    one = _points()
+    trial.save_points3d(Points3D(**{**one.__dict__, "times": one.times[:1], "points": one.points[:1],
+                                    "residual": one.residual[:1], "n_cameras": one.n_cameras[:1],
+                                    "filtered": one.filtered[:1]}))
+    assert trial.exists("points3d") and not trial.exists("points3d_c3d") and not trial.exists("points3d_trc")
 
 
-def test_manifest_survives_reopening_and_corruption(tmp_path):
-    TrialFolder(tmp_path / "out").record("calibrate", "f1")
-    assert TrialFolder(tmp_path / "out").is_fresh("calibrate", "f1")
-    (tmp_path / "out" / "stages" / "manifest.json").write_text("{ not json")
-    assert not TrialFolder(tmp_path / "out").is_fresh("calibrate", "f1")
+def test_the_scan_cache_is_addressed_by_content_and_options(tmp_path):
+    trial = TrialFolder(tmp_path / "out")
+    video = tmp_path / "cam1.avi"
+    video.write_bytes(b"frames")
+    copy = tmp_path / "renamed.avi"
+    copy.write_bytes(b"frames")
+    cache = trial.scan_cache("cam1", video, "options")
+    assert cache.path == trial.path / "stages" / "cam1.scan.npz" and cache.camera == "cam1"
+    assert cache.key == fingerprint(file_fingerprint(video), "options")
+    assert trial.scan_cache("cam1", copy, "options").key == cache.key  # the content, not the name
+    assert trial.scan_cache("cam1", video, "other options").key != cache.key
+    calibration = trial.scan_cache("cam1", video, "options", calibration=True)
+    assert calibration.path.name == "cam1.calscan.npz" and calibration.key == cache.key
+    known = trial.scan_cache("cam1", tmp_path / "gone.avi", "options", content=file_fingerprint(video))
+    assert known.key == cache.key  # a fingerprint known already: the video is not read
+    assert not cache.matches()
+    with pytest.raises(ConfigError, match="cannot read .*gone.avi"):
+        trial.scan_cache("cam1", tmp_path / "gone.avi", "options")
 
 
 def test_file_fingerprint_is_the_content(tmp_path):
@@ -115,7 +125,7 @@ def test_file_fingerprint_is_the_content(tmp_path):
 
 
 def test_loading_what_was_never_saved(trial):
-    with pytest.raises(ConfigError, match="run the stage that makes it first"):
+    with pytest.raises(ConfigError, match="angles.csv.*to make it first"):
         trial.load_angles()
 
 
@@ -125,8 +135,9 @@ def test_unwritable_output_folder(tmp_path):
         TrialFolder(tmp_path / "file" / "out")
 
 
-def test_memory_trial_keeps_no_files(tmp_path):
+def test_memory_trial_keeps_its_files_in_memory_and_its_scan_cache_on_disk():
     trial = MemoryTrial()
     trial.save_report("hello\n")
-    assert trial.files["report.txt"] == b"hello\n"
-    assert trial.stage_path("cam1.scan.npz").parent.is_dir()
+    assert trial.files == {"report.txt": b"hello\n"}
+    cache = trial.scan_cache("cam1", "unused.avi", "options", content="blake2b:0")
+    assert cache.path.parent.is_dir() and not cache.path.exists()
