@@ -34,8 +34,10 @@ from tracker.formats.jca_toml import JCAConfig, parse_jca_toml, read_jca_toml
 from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
 from tracker.formats.angles_csv import ANGLE_NAMES, read_angles_csv, write_angles_csv
 from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
+from tracker.formats.scan_npz import CacheMiss, ScanCache
 from tracker.formats.timestamps_csv import read_timestamps_csv, write_timestamps_csv
 from tracker.formats.tracks2d_csv import read_tracks2d_csv, write_tracks2d_csv
+from tracker.formats.trc import write_points_trc
 
 __all__ = [
     "atomic_open",
@@ -43,6 +45,9 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "write_points_c3d",
+    "write_points_trc",
+    "CacheMiss",
+    "ScanCache",
     "Calibration",
     "CameraCalibration",
     "calibration_from_json",
