@@ -25,6 +25,7 @@ from typing import Any
 
 from tracker.formats.atomic import atomic_write_text
 from tracker.provenance import file_fingerprint, fingerprint
+from tracker.trial import FILE_NAMES
 
 __all__ = [
     "COLUMNS",
@@ -145,7 +146,7 @@ class BatchState:
             outcome = TrialOutcome(**{**entry["outcome"], "warnings": tuple(entry["outcome"]["warnings"])})
         except (KeyError, TypeError):
             return None
-        if outcome.ok and not (out_dir / name / "points3d.csv").is_file():
+        if outcome.ok and not (out_dir / name / FILE_NAMES["points3d"]).is_file():
             return None  # its outputs were removed since
         return replace(outcome, run="skipped")
 
