@@ -117,9 +117,18 @@ class _Artefacts(abc.ABC):
     def _staged(self):
         """Context manager of one run's staging; yields ``commit(build)``, ``build(files) -> manifest``."""
 
-    def exists(self, artefact: str) -> bool:
-        """Whether the folder holds ``artefact`` (a key of :data:`FILE_NAMES`, or a plot's name)."""
-        return self._exists(FILE_NAMES.get(artefact) or self._plot_key(artefact))
+    def exists(self, name: str) -> bool:
+        """Whether the folder holds artefact ``name`` (a key of :data:`FILE_NAMES`) or plot ``name`` (``angles.png``).
+
+        Raises
+        ------
+        KeyError
+            ``name`` is neither.
+        """
+        key = FILE_NAMES.get(name, name)
+        if key not in FILE_NAMES.values() and not key.endswith(".png"):
+            raise KeyError(f"{name!r} is neither an artefact of FILE_NAMES nor a plot's .png file")
+        return self._exists(key)
 
     # --- timestamps and 2D tracks ------------------------------------------
     def save_timestamps(self, timelines: Mapping[str, Timeline]) -> None:

@@ -57,7 +57,9 @@ def test_every_artefact_round_trips(trial):
     trial.save_report("cine3d report\nWARNING x\n")
     trial.save_plot("angles", b"\x89PNG fake")
 
-    assert all(trial.exists(name) for name in FILE_NAMES if name != "manifest") and trial.exists("angles")
+    assert all(trial.exists(name) for name in FILE_NAMES if name != "manifest") and trial.exists("angles.png")
+    with pytest.raises(KeyError, match="neither"):
+        trial.exists("angles.pdf")
     stamps = trial.load_timestamps()
     assert list(stamps) == ["cam1", "cam2"] and np.array_equal(stamps["cam1"].time, [1.0, 1.01, np.nan], equal_nan=True)
     assert trial.load_tracks2d()["cam1"].source.tolist() == ["manual"]
