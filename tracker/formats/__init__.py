@@ -14,6 +14,7 @@
 * :mod:`~tracker.formats.c3d` — ``points3d.c3d`` (through ezc3d).
 * :mod:`~tracker.formats.structure_csv` — a structure's ``name,x,y,z``.
 * :mod:`~tracker.formats.jca_toml` — the JCA file.
+* :mod:`~tracker.formats.lens_json` — a lens file ``LENS.json`` (``cine3d lens``).
 
 The user-facing description of every file is ``docs/files.md``. Importing
 this package imports only the light modules; the C3D writer loads ezc3d
@@ -31,6 +32,7 @@ from tracker.formats.calibration_json import (
     write_calibration_json,
 )
 from tracker.formats.jca_toml import JCAConfig, parse_jca_toml, read_jca_toml
+from tracker.formats.lens_json import LensFile, read_lens_json, write_lens_json
 from tracker.formats.structure_csv import read_structure_csv, write_structure_csv
 from tracker.formats.angles_csv import ANGLE_NAMES, read_angles_csv, write_angles_csv
 from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
@@ -57,6 +59,9 @@ __all__ = [
     "JCAConfig",
     "parse_jca_toml",
     "read_jca_toml",
+    "LensFile",
+    "read_lens_json",
+    "write_lens_json",
     "read_structure_csv",
     "write_structure_csv",
     "ANGLE_NAMES",
