@@ -184,7 +184,7 @@ class Tracks2D:
         when constructing gives all False.
     dropped : mapping of str to int, or None
         Tracks left out because they do not behave like markers, counted
-        by reason (:func:`tracker.trackfilter.filter_tracks`); empty from
+        by reason (:func:`tracker.tracking.markers.filter_tracks`); empty from
         :func:`link`.
 
     Tracks known only by their rows (:meth:`from_rows`, e.g. read from
