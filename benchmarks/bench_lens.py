@@ -20,7 +20,7 @@ same seed, for the reference error):
    from its own board video, and from the structure alone.
 
 Each figure is the 3D RMS error inside the control volume against the
-render's truth (:func:`tracker.stages.demo.compare_with_truth`), cm.
+render's truth (:func:`tracker.pipeline.demo.compare_with_truth`), cm.
 """
 
 from __future__ import annotations
@@ -63,8 +63,9 @@ def _process(truth, folder: Path, lens_files=(), placed=()):
     """3D RMS (cm) of ``process`` on the rendered trial, with ``--lens`` files and placed control points."""
     from tracker.corrections import read_corrections
     from tracker.formats.lens_json import read_lens_json
-    from tracker.stages.demo import compare_with_truth, write_demo_inputs
-    from tracker.stages.process import ProcessOptions, run_process
+    from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
+    from tracker.pipeline.options import ProcessOptions
+    from tracker.pipeline.process import run_process
     from tracker.trial import TrialFolder
 
     folder.mkdir(parents=True, exist_ok=True)

@@ -157,8 +157,8 @@ def load_scans(record: RunRecord) -> dict:
     ReviewError
         A cache is missing or was not made from the run's video.
     """
+    from tracker.camera import TrackParams
     from tracker.formats.scan_npz import CacheMiss
-    from tracker.stages.track import TrackParams
     from tracker.trial import TrialFolder
 
     trial = TrialFolder(record.folder)
@@ -176,7 +176,7 @@ def process_options(record: RunRecord, corrections: Path | None):
     """The ``ProcessOptions`` that run the record's ``process`` again, with ``corrections``.
 
     The scans are cached in the folder, so the run decodes nothing
-    (:mod:`tracker.stages.scanning`).
+    (:mod:`tracker.pipeline.cameras`).
 
     Parameters
     ----------
@@ -189,7 +189,7 @@ def process_options(record: RunRecord, corrections: Path | None):
     from tracker.corrections import read_corrections
     from tracker.formats.jca_toml import read_jca_toml
     from tracker.formats.structure_csv import read_structure_csv
-    from tracker.stages.process import ProcessOptions
+    from tracker.pipeline.options import ProcessOptions
     from tracker.stages.reconstruct import ReconstructParams
 
     structure = read_structure_csv(record.structure) if record.structure else THESIS_STRUCTURE

@@ -5,10 +5,10 @@ import numpy as np
 from tests.conftest import look_at_rotation
 from solver import DLTCamera, calibrate_dlt, project
 from solver.structure import THESIS_STRUCTURE
-from tracker.stages import describe
+from tracker.report import warnings
 from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
 from tracker.stages.reconstruct import ReconstructParams, reconstruct
-from tracker.stages.report import StageReport
+from tracker.report.report import StageReport
 from tracker.artefacts import Tracks2D
 
 CAMERAS = ("cam1", "cam2", "cam3", "cam4")
@@ -64,7 +64,7 @@ def test_wrong_blob_in_one_camera_is_dropped_reported_and_written(tmp_path):
     assert (points.n_cameras[bad & points.dropped[..., 2]] == 3).all()
 
     stage = StageReport("reconstruct")
-    describe.points(stage, points, THESIS_STRUCTURE, cutoff_hz=0, cameras=CAMERAS)
+    warnings.points(stage, points, THESIS_STRUCTURE, cutoff_hz=0, cameras=CAMERAS)
     assert stage.figures["dropped_rays"]["cam3"]["T1"] >= 19
     assert set(stage.figures["pixel_noise_px"]) == set(CAMERAS)
     assert any(w.startswith("cam3: ray dropped as an outlier in") for w in stage.warnings)

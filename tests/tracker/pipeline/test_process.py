@@ -22,11 +22,12 @@ from tracker.formats.points3d_csv import read_points3d_csv
 from tracker.formats.timestamps_csv import read_timestamps_csv
 from tracker.formats.tracks2d_csv import read_tracks2d_csv
 from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
-from tracker.stages.demo import compare_with_truth, write_demo_inputs
-from tracker.stages.process import ProcessOptions, run_process
+from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
+from tracker.pipeline.options import ProcessOptions
+from tracker.pipeline.process import run_process
 from tracker.corrections import read_corrections
 from tracker.formats.jca_toml import read_jca_toml
-from tracker.stages.workers import worker_pool
+from tracker.parallel import worker_pool
 from tracker.trial import TrialFolder
 
 from tests.tracker.trial.test_output_set import alive, children
@@ -307,7 +308,7 @@ def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(rendered
     shutil.copytree(processed[0], out)
     shutil.rmtree(out / "stages")  # so that the run decodes
     before = {name: (out / name).read_bytes() for name in DATA_FILES}  # whatever set is there
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     child = subprocess.Popen(
         [sys.executable, "-m", "tracker.cli", "process", *map(str, truth.video_paths), "--out", str(out),
          "--corrections", str(corrections)],
