@@ -20,7 +20,7 @@ from tracker.artefacts import Scan, Timeline
 from tracker.blobs import BlobParams, detect_blobs_batch
 from tracker.errors import TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
-from tracker.timeline import build_timeline
+from tracker.lights.timeline import build_timeline
 from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)

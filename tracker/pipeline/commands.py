@@ -127,7 +127,7 @@ def demo_command(args: argparse.Namespace) -> int:
     from tracker.pipeline.demo import DemoOptions, run_demo
 
     report = run_demo(DemoOptions(out=Path(args.out), size=args.size, scene=args.scene, seed=args.seed,
-                                  show_progress=show_progress(args)))
+                                  show_progress=show_progress(args), cameras=args.cameras))
     _say(args, report)
     return 0
 
