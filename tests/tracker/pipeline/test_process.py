@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from tracker.cli import main
-from tracker.formats.tables import read_points3d_csv, read_timestamps_csv, read_tracks2d_csv
+from tracker.formats.points3d_csv import read_points3d_csv
+from tracker.formats.timestamps_csv import read_timestamps_csv
+from tracker.formats.tracks2d_csv import read_tracks2d_csv
 from tracker.render import PinholeCamera, look_at, render_trial, standard_trial
 from tracker.pipeline.demo import compare_with_truth, write_demo_inputs
 from tracker.pipeline.options import ProcessOptions
@@ -28,7 +30,7 @@ from tracker.formats.jca_toml import read_jca_toml
 from tracker.trial import TrialFolder
 
 from tests.conftest import DATA_FILES
-from tests.tracker.test_output_set import alive, children
+from tests.tracker.trial.test_output_set import alive, children
 
 OUTPUTS = DATA_FILES + ("report.txt", "trajectories_3d.png", "trajectories_views.png", "angles.png")
 
@@ -61,21 +63,21 @@ def test_3d_error_against_truth(processed):
 
 
 def test_every_frame_is_timed_close_to_truth(processed):
-    table = read_timestamps_csv(processed.out / "timestamps.csv")
+    timelines = read_timestamps_csv(processed.out / "timestamps.csv")
     for camera in processed.truth.cameras:
-        rows = table.camera == camera.name
-        assert rows.sum() == camera.n_frames
-        error_ms = 1e3 * (table.time[rows] - camera.frame_times)
+        time = timelines[camera.name].time
+        assert len(time) == camera.n_frames
+        error_ms = 1e3 * (time - camera.frame_times)
         assert np.all(np.isfinite(error_ms))
         assert np.sqrt(np.mean(error_ms**2)) < 0.2 and np.abs(error_ms).max() < 0.5
 
 
 def test_control_points_are_named_in_calibration_frames(processed):
     truth = processed.truth
-    tracks = read_tracks2d_csv(processed.out / "tracks2d.csv")
     camera = truth.cameras[0]
+    tracks = read_tracks2d_csv(processed.out / "tracks2d.csv")[camera.name]
     for m, name in enumerate(truth.structure.names):
-        rows = (tracks.camera == camera.name) & (tracks.target == name)
+        rows = tracks.target == name
         assert rows.sum() == camera.calibration.sum()
         uv = np.column_stack([tracks.u[rows], tracks.v[rows]])
         assert np.abs(uv - camera.control_points_uv[m]).max() < 0.5
@@ -93,7 +95,7 @@ def test_targets_seen_by_one_camera_stay_missing_and_are_reported(processed):
     hidden = cam2.frame_times[~cam2.visible[:, truth.target_names.index("E")]]
     assert hidden.size
     interval = 1.0 / min(c.rate_hz for c in truth.cameras)  # the slowest camera's frame interval, s
-    gone = points.time[missing]  # within the hidden span, give or take a frame either side
+    gone = points.times[missing]  # within the hidden span, give or take a frame either side
     assert gone.min() >= hidden.min() - interval and gone.max() <= hidden.max() + interval
     warnings = [line for line in (processed.out / "report.txt").read_text().splitlines()
                 if line.startswith("WARNING") and "target E" in line]
@@ -107,7 +109,7 @@ def test_c3d_reads_back(processed):
     points = read_points3d_csv(processed.out / "points3d.csv")
     assert labels == list(points.names) and sorted(labels) == sorted(processed.result.points.names)
     assert c3d["parameters"]["POINT"]["UNITS"]["value"] == ["mm"]
-    assert c3d["parameters"]["POINT"]["RATE"]["value"][0] == pytest.approx(1 / np.diff(points.time).mean())
+    assert c3d["parameters"]["POINT"]["RATE"]["value"][0] == pytest.approx(1 / np.diff(points.times).mean())
     xyz = np.moveaxis(c3d["data"]["points"][:3], (0, 1, 2), (2, 1, 0))  # (T, P, 3), mm
     np.testing.assert_array_equal(np.isnan(xyz), np.isnan(points.points))
     np.testing.assert_allclose(xyz, 10.0 * points.points, atol=1e-3, equal_nan=True)  # the CSV's 4 decimals, cm
@@ -125,11 +127,11 @@ def test_rerun_with_new_corrections_reuses_the_scans(processed, tmp_path):
     options = dataclasses.replace(processed.options, out=out, corrections=read_corrections(edited), workers=0)
     run_process(options, TrialFolder(out))
     assert {p: p.stat().st_mtime_ns for p in scans} == before
-    tracks = read_tracks2d_csv(out / "tracks2d.csv")
-    hidden = (tracks.camera == camera.name) & (tracks.frame == frame) & (tracks.target == "A")
+    tracks = read_tracks2d_csv(out / "tracks2d.csv")[camera.name]
+    hidden = (tracks.frame == frame) & (tracks.target == "A")
     assert set(tracks.source[hidden]) <= {"predicted"}  # not seen there: at most the tracker's estimate
-    before_edit = read_tracks2d_csv(processed.out / "tracks2d.csv")
-    was = (before_edit.camera == camera.name) & (before_edit.frame == frame) & (before_edit.target == "A")
+    before_edit = read_tracks2d_csv(processed.out / "tracks2d.csv")[camera.name]
+    was = (before_edit.frame == frame) & (before_edit.target == "A")
     assert set(before_edit.source[was]) == {"detected"}  # the correction changed it
 
 
@@ -137,9 +139,10 @@ def test_track_command_writes_one_camera(processed, tmp_path, capsys):
     truth = processed.truth
     code = main(["track", str(truth.video_paths[0]), "--out", str(tmp_path), "--quiet"])
     assert code == 0
+    name = truth.cameras[0].name
     stamps = read_timestamps_csv(tmp_path / "timestamps.csv")
-    assert len(stamps) == truth.cameras[0].n_frames
-    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")
+    assert list(stamps) == [name] and len(stamps[name].time) == truth.cameras[0].n_frames
+    tracks = read_tracks2d_csv(tmp_path / "tracks2d.csv")[name]
     assert {f"CP{i}" for i in range(1, 13)} <= set(tracks.target)
     assert set(tracks.source) <= {"detected", "predicted", "manual"}
 
