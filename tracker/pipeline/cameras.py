@@ -10,7 +10,7 @@ overlap the other cameras' decoding. :func:`tracker.parallel.map_jobs` runs
 the jobs on this process and the pool's workers, the longest videos first.
 
 A scan is cached in the trial folder under a key made of the video's content
-fingerprint and the detection options (:mod:`tracker.formats.scan_npz`), so
+fingerprint and the detection options (:meth:`tracker.trial.TrialFolder.scan_cache`), so
 a re-run whose videos did not change reads the cache instead of decoding
 again, and a cache that does not match or does not load is scanned again. A
 camera whose scans are all cached is a light job.
@@ -35,6 +35,7 @@ from tracker.artefacts import Scan
 from tracker.camera import CameraIdentification, CameraResult, TrackParams, identify_camera, track_camera
 from tracker.corrections import Corrections
 from tracker.errors import VideoError
+from tracker.formats.scan_npz import CacheMiss, ScanCache
 from tracker.parallel import WorkerPool, map_jobs, report_progress
 from tracker.pipeline.inputs import frame_size
 from tracker.pipeline.options import ProcessOptions
@@ -48,7 +49,6 @@ __all__ = [
     "ScanJob",
     "CameraJob",
     "CameraOutcome",
-    "video_fingerprint",
     "run_camera",
     "camera_jobs",
     "run_cameras",
@@ -57,12 +57,11 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class ScanJob:
-    """One video to scan: its camera name, path, cache file and cache key."""
+    """One video to scan: its camera name, path and scan cache."""
 
     camera: str
     path: Path
-    cache: Path
-    key: str = ""
+    cache: ScanCache
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,27 +130,18 @@ class CameraOutcome:
     phase: str = ""
 
 
-def video_fingerprint(content: str, params: TrackParams) -> str:
-    """The scan cache's key: a video's content fingerprint (:func:`tracker.trial.file_fingerprint`) and the scan options."""
-    from tracker.trial import fingerprint
-
-    return fingerprint(content, repr(params))
-
-
 def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
     """``job``'s scan: its cache when ``fresh`` and it loads, else the video scanned (and the cache written)."""
-    from tracker.formats.scan_npz import CacheMiss, load_scan, save_scan
-
     if fresh:
         try:
-            scan = load_scan(job.cache, camera=job.camera, key=job.key)
+            scan = job.cache.load()
         except CacheMiss as miss:
             log.info("%s: scanning %s again: %s", job.camera, job.path, miss)
         else:
             log.info("%s: reusing the scan of %s", job.camera, job.path)
             return scan
     scan = scan_video(job.path, job.camera, params.blobs, progress=report_progress)
-    save_scan(job.cache, scan, job.key)
+    job.cache.save(scan)
     return scan
 
 
@@ -195,18 +185,13 @@ def _manual_for(corrections: Corrections | None, camera: str, index: int) -> lis
 
 
 def _scan_job(trial, video: Path, camera: str, kind: str, params: TrackParams) -> tuple[ScanJob, bool]:
-    """One video's scan job, its content fingerprint noted in ``trial``, and whether its cache is fresh."""
-    from tracker.formats.scan_npz import cache_matches
-    from tracker.trial import file_fingerprint
-
+    """One video's scan job (its cache from ``trial``, which notes the video's fingerprint) and whether the cache is fresh."""
     if not Path(video).is_file():
         raise VideoError(f"{video}: no such video file; check the path")
-    content = file_fingerprint(video)
-    trial.note_video(video, content)
-    job = ScanJob(camera=camera, path=Path(video), cache=trial.stage_path(f"{camera}.{kind}.npz"),
-                  key=video_fingerprint(content, params))
-    fresh = cache_matches(job.cache, camera=camera, key=job.key)
-    if not fresh and job.cache.exists():
+    cache = trial.scan_cache(camera, video, repr(params), calibration=kind == "calscan")
+    job = ScanJob(camera=camera, path=Path(video), cache=cache)
+    fresh = cache.matches()
+    if not fresh and cache.path.exists():
         log.info("%s: the cached scan of %s does not match it; scanning again", camera, video)
     return job, fresh
 

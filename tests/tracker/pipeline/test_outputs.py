@@ -71,7 +71,7 @@ def test_the_plots_are_drawn_after_the_tables_and_saved_as_they_return(result, m
     trial, order = MemoryTrial(), []
     run = SimpleNamespace(camera_results=(result,), cameras=("cam1",), points="points", angles=None,
                           report=SimpleNamespace(render=lambda header: "report\n"))
-    for name in ("write_2d", "_calibration", "_points_table"):
+    for name in ("write_2d", "_calibration"):
         monkeypatch.setattr(outputs, name, lambda *a, name=name: order.append(name))
     monkeypatch.setattr(trial, "save_calibration", lambda value: None)
     monkeypatch.setattr(trial, "save_points3d", lambda value, unit: order.append("save_points3d"))
@@ -82,6 +82,6 @@ def test_the_plots_are_drawn_after_the_tables_and_saved_as_they_return(result, m
 
     options = SimpleNamespace(structure=THESIS_STRUCTURE, videos=("cam1.avi",))
     outputs.write_all(trial, run, [result.tracks], options, plots=[lambda: draw("a"), lambda: draw("b")])
-    assert order == ["write_2d", "_calibration", "_points_table", "save_points3d", "a", "b"]
+    assert order == ["write_2d", "_calibration", "save_points3d", "a", "b"]
     assert trial.files["a.png"] == b"\x89PNG a" and trial.files["b.png"] == b"\x89PNG b"
     assert trial.files["report.txt"] == b"report\n"
