@@ -22,34 +22,19 @@ from typing import Sequence
 import numpy as np
 
 from solver.structure import Structure
-from tracker.tracking import StaticParams, at_static_spots, static_spots
-from tracker.blobs import BlobParams
-from tracker.identify import (
-    Identification,
-    bead_likeness,
-    count_static_frames,
-    identify_control_points,
-    static_constellation,
-)
 from tracker.artefacts import Scan, Tracks2D
+from tracker.blobs import BlobParams
 from tracker.errors import CalibrationError
-from tracker.tracking import MarkerTestParams, background_rows, filter_tracks, split_tracks, verdicts
-from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
+from tracker.identify import (Identification, bead_likeness, count_static_frames, identify_control_points,
+                              static_constellation)
+from tracker.tracking import (FrameDetections, ManualPoint, MarkerTestParams, StaticParams, TrackingParams,
+                              at_static_spots, background_rows, filter_tracks, link, split_tracks, static_spots,
+                              verdicts)
 
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "TrackParams",
-    "CameraResult",
-    "CameraIdentification",
-    "calibration_split",
-    "identify_structure",
-    "identify_camera",
-    "track_targets",
-    "track_detections",
-    "track_camera",
-    "control_point_rows",
-]
+__all__ = ["TrackParams", "CameraResult", "CameraIdentification", "calibration_split", "identify_structure",
+           "identify_camera", "track_targets", "track_detections", "track_camera", "control_point_rows"]
 
 
 @dataclass(frozen=True)
