@@ -8,7 +8,7 @@ diameter), two static distractor spots, Gaussian noise σ. Each configuration
 runs on the same frames with the plain aperture centroid and with the Gaussian
 refinement.
 
-    python benchmarks/bench_blobs.py [--frames 40] [--targets 12] [--render-frames 60]
+    python -m benchmarks.bench_blobs [--frames 40] [--targets 12] [--render-frames 60]
 
 A second part runs the project's own standard render
 (``tracker.render.standard_trial("full")``: 1280 × 1024, six ≈ 5 px targets,
@@ -18,7 +18,7 @@ texture std 8, two distractors, the timing-light panel masked) at noise
 Timing is CPU time of this process (``time.process_time``) with OpenCV held to
 one thread, so it reads as "ms on one core" even on a shared machine.
 
-    python benchmarks/bench_blobs.py --batch-frames VIDEO_OR_FRAMES.npz [--repeats 3]
+    python -m benchmarks.bench_blobs --batch-frames VIDEO_OR_FRAMES.npz [--repeats 3]
 
 times :func:`detect_blobs` frame by frame against :func:`detect_blobs_batch`
 in batches of 4, 8 and 16 on the same frames, in one run, repeated, and checks
@@ -27,19 +27,19 @@ frames of a video (e.g. ``cam2.mkv`` of a ``bench_process --keep DIR`` render,
 the panel masked) or an ``.npz`` with ``frames`` (B, H, W) uint8 and
 optionally ``mask`` (H, W) bool.
 
-    python benchmarks/bench_blobs.py --busy 40
+    python -m benchmarks.bench_blobs --busy 40
 
 measures markers on busy backgrounds (:mod:`tracker.render.busy`): a 7 px
 marker 4–8 px from a bright step (on its dark side and on its bright side),
 on a brick photograph, fuzzy pom-poms (fibres; evenly lit or from one side)
 on a flat background and 7 px from a step.
 
-    python benchmarks/bench_blobs.py --realistic small [--seeds 0,1,2] [--motion 2.5] [--render-frames 250]
+    python -m benchmarks.bench_blobs --realistic small [--seeds 0,1,2] [--motion 2.5] [--render-frames 250]
 
 measures centroids against the truth of realistic scenes
 (:mod:`tracker.render.realistic`, frames through JPEG at quality 65 as its
 MJPEG writer), and how many detections per frame the static spots of the
-frames (:mod:`tracker.background`) take away.
+frames (:mod:`tracker.tracking.static_spots`) take away.
 """
 
 from __future__ import annotations

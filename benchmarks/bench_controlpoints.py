@@ -19,12 +19,12 @@ is classed as
 
 Run (about 10 minutes on one busy core for the defaults)::
 
-    python benchmarks/bench_controlpoints.py --cameras 200
+    python -m benchmarks.bench_controlpoints --cameras 200
 
 and the real chain (render, detect blobs, average, identify) on the standard
 renders, checked against the renderer's true bead positions::
 
-    python benchmarks/bench_controlpoints.py --render small --render full
+    python -m benchmarks.bench_controlpoints --render small --render full
 
 The figures are quoted in ``docs/control-points.md``.
 """

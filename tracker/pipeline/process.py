@@ -219,7 +219,7 @@ def _scan_stage(options: ProcessOptions, names, trial, pool, then, report: Repor
 def _cross_camera_stages(options: ProcessOptions, names, results, dlt, report: Report):
     """Naming and reconstruction: (naming, each camera's named tracks, points)."""
     with timed_stage("name", report) as stage:
-        # Rows without a time (untimed frames, see tracker.timeline) are written, and name their
+        # Rows without a time (untimed frames, see tracker.lights.assemble) are written, and name their
         # targets, but are never matched in time.
         timed = [_timed(r.tracks) for r in results]
         naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
