@@ -116,7 +116,7 @@ def test_a_corrections_file_that_does_not_parse(capsys, review_copy):
 
 def test_prints_its_address_and_stops_cleanly_on_ctrl_c(review_copy):
     folder, _ = review_copy
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[3])}
     process = subprocess.Popen([sys.executable, "-m", "tracker.cli", "review", str(folder), "--no-browser"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
