@@ -173,20 +173,37 @@ def test_a_second_batch_skips_what_is_done_and_runs_what_has_no_record(pool_batc
     assert {name: row["run"] for name, row in _summary(out).items()} == {"broken": "processed", "walk2": "skipped"}
 
 
-def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(trials, singles, tmp_path):
-    """walk1 (its own JCA file) and the broken trial on a LocalCluster of one worker.
+def _started_since(children) -> list:
+    """Processes started since ``children`` (pids) that are still running after 5 s of grace."""
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in children]
+    psutil.wait_procs(left, timeout=5)
+    return [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+@pytest.fixture(scope="module")
+def dask_batch(trials, tmp_path_factory):
+    """walk1 (its own JCA file) and the broken trial on a LocalCluster of one worker: (TRIALS_DIR, out, pids before).
 
     dask[distributed] is in the ``test`` extra: without it this fails rather than skips.
     """
-    root = _some_trials(trials, tmp_path / "trials", ("broken", "walk1"))
+    root = _some_trials(trials, tmp_path_factory.mktemp("dask-trials"), ("broken", "walk1"))
     children = {p.pid for p in psutil.Process().children(recursive=True)}
-    out = tmp_path / "out"
+    out = tmp_path_factory.mktemp("dask") / "out"
     assert main(["batch", str(root), "-o", str(out), "-q", "--scheduler", "local", "--workers", "1"]) == 1
+    return root, out, children
+
+
+def test_dask_local_cluster_batch_matches_and_leaves_nothing_running(dask_batch, singles):
+    root, out, children = dask_batch
     _check_batch(out, singles, good=("walk1",))
+    assert not _started_since(children)
+
+
+def test_a_second_dask_batch_skips_what_is_done_and_leaves_nothing_running(dask_batch, tmp_path):
+    root, done, children = dask_batch
+    out = shutil.copytree(done, tmp_path / "out")
     _rerun_skips_everything(root, out, ["--scheduler", "local"])
-    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in children]
-    psutil.wait_procs(left, timeout=5)
-    assert not [p for p in left if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert not _started_since(children)
 
 
 def test_force_runs_a_done_trial_again(trials, tmp_path):
