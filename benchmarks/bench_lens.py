@@ -44,7 +44,7 @@ def _render(scene, folder: Path):
 def _measure_lens(camera, folder: Path, frames: int):
     """``cine3d lens`` on a board video of ``camera``: (LensFile path, LensCalibration, true lens)."""
     from tracker.render.board import BoardFilm, render_board_video
-    from tracker.stages.lenses import run_lens
+    from tracker.pipeline.lens import run_lens
 
     film = BoardFilm(camera.model, camera.width, camera.height, frames=frames, seed=7)
     video = folder / f"{camera.name}_board.mkv"

@@ -159,8 +159,8 @@ def summary(result, out: Path) -> str:
 
 
 def lens_command(args: argparse.Namespace) -> int:
-    """``cine3d lens``: one camera's LENS.json from a board video (:func:`tracker.stages.lenses.run_lens`)."""
-    from tracker.stages.lenses import run_lens
+    """``cine3d lens``: one camera's LENS.json from a board video (:func:`tracker.pipeline.lens.run_lens`)."""
+    from tracker.pipeline.lens import run_lens
 
     found = run_lens(args.video, args.board, args.model, args.out)
     terms = ", ".join(f"{k} {v:.4g}" for k, v in found.lens.named_terms.items())

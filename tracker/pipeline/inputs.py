@@ -211,7 +211,7 @@ def frame_size(video: Path) -> tuple[int, int]:
 
 
 def read_lens_files(values: Sequence[str] | None, videos: Sequence[Path]) -> tuple:
-    """``--lens CAMERA=LENS.json`` values read and checked against the run (:func:`tracker.stages.lenses.read_lenses`).
+    """``--lens CAMERA=LENS.json`` values read and checked against the run (:func:`tracker.pipeline.lens.read_lenses`).
 
     Returns
     -------
@@ -220,7 +220,7 @@ def read_lens_files(values: Sequence[str] | None, videos: Sequence[Path]) -> tup
     """
     if not values:
         return ()
-    from tracker.stages.lenses import read_lenses
+    from tracker.pipeline.lens import read_lenses
 
     return read_lenses(values, camera_names(videos), [frame_size(v) for v in videos])
 

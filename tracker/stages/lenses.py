@@ -1,13 +1,7 @@
-"""Lenses measured on a board: ``cine3d lens`` and ``process --lens CAMERA=LENS.json``.
+"""Cameras with a lens measured on a board (``process --lens CAMERA=LENS.json``): the stage's part.
 
-``cine3d lens VIDEO --board … --out LENS.json`` (:func:`run_lens`): fit the
-lens (:func:`tracker.lens.calibrate_lens`) and write LENS.json
-(:mod:`tracker.formats.lens_json`), whole or not at all.
-
-``process --lens CAMERA=LENS.json`` (repeatable): :func:`read_lenses`
-reads every file before any work and refuses, in one line each, a camera
-that is not in the run, a camera given twice and a lens measured on frames
-of another size than the camera's video. Such a camera's control points are
+The lens files are read and checked before any work by
+:mod:`tracker.pipeline.lens`. Such a camera's control points are
 identified on ideal pixels (:func:`tracker.lens.identify.identify_through_lens`,
 in the camera's job), it is calibrated through its lens
 (:func:`solver.board_lens.calibrate_through_lens`: its control points
@@ -23,93 +17,13 @@ pixels (:func:`ideal_identifications`).
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Sequence
 
 from solver.board_lens import BoardLensFit, calibrate_through_lens
-from tracker.errors import CalibrationError, ConfigError
-from tracker.formats.lens_json import LensFile, lens_record, read_lens_json, write_lens_json
-from tracker.lens import LensCalibration, LensOptions, calibrate_lens, parse_board
+from tracker.errors import CalibrationError
+from tracker.formats.lens_json import LensFile, lens_record
 
-__all__ = ["run_lens", "read_lenses", "calibrate_with_lens", "board_lens_figures", "lens_manifest",
-           "ideal_identifications"]
-
-
-def run_lens(video: Path, board: str, model: str, out: Path) -> LensCalibration:
-    """Fit one camera's lens from a board video and write ``out`` (LENS.json).
-
-    Raises
-    ------
-    ConfigError
-        A ``--board`` or ``--model`` that is not understood.
-    VideoError, CalibrationError
-        As :func:`tracker.lens.calibrate_lens`; nothing is written.
-    """
-    options = LensOptions(board=parse_board(board), model=model)
-    found = calibrate_lens(video, options)
-    write_lens_json(out, LensFile(lens=found.lens, rms_px=found.rms_px, board=found.board.spec,
-                                  video=Path(video).name, frames_used=found.frames_used,
-                                  frames_searched=found.frames_searched, frames_found=found.frames_found,
-                                  source=str(out)))
-    return found
-
-
-def _split(value: str) -> tuple[str, Path]:
-    camera, sep, path = value.partition("=")
-    if not sep or not camera or not path:
-        raise ConfigError(f"--lens {value}: give CAMERA=LENS.json (a camera's name or position, then its lens file)")
-    return camera, Path(path)
-
-
-def _camera_index(camera: str, names: Sequence[str], value: str) -> int:
-    if camera in names:
-        return names.index(camera)
-    if camera.isdigit() and 1 <= int(camera) <= len(names):
-        return int(camera) - 1
-    raise ConfigError(f"--lens {value}: no camera {camera!r} in this run (cameras: {', '.join(names)}); "
-                      "name a camera by its video's file stem or its position")
-
-
-def read_lenses(values: Sequence[str] | None, names: Sequence[str],
-                frame_sizes: Sequence[tuple[int, int]]) -> tuple[LensFile | None, ...]:
-    """Every ``--lens CAMERA=LENS.json``, read and checked against the run (module notes).
-
-    Parameters
-    ----------
-    values : sequence of str or None
-        The ``--lens`` values.
-    names : sequence of str
-        The cameras' names.
-    frame_sizes : sequence of (width, height)
-        Each camera's video frame size, px.
-
-    Returns
-    -------
-    tuple of LensFile or None
-        Per camera, in ``names`` order (empty when no ``--lens`` was given).
-
-    Raises
-    ------
-    ConfigError
-        A value not ``CAMERA=FILE``, a camera not in the run or given twice, an
-        unreadable or malformed lens file, a lens of another image size.
-    """
-    if not values:
-        return ()
-    lenses: list[LensFile | None] = [None] * len(names)
-    for value in values:
-        camera, path = _split(value)
-        index = _camera_index(camera, list(names), value)
-        if lenses[index] is not None:
-            raise ConfigError(f"--lens {value}: camera {names[index]} has a lens already; give one per camera")
-        found = read_lens_json(path)
-        width, height = found.lens.image_size
-        if (width, height) != tuple(frame_sizes[index]):
-            raise ConfigError(
-                f"--lens {value}: the lens was measured on {width}×{height} frames, {names[index]}'s video is "
-                f"{frame_sizes[index][0]}×{frame_sizes[index][1]}; measure the lens at the camera's recording size")
-        lenses[index] = found
-    return tuple(lenses)
+__all__ = ["calibrate_with_lens", "board_lens_figures", "lens_manifest", "ideal_identifications"]
 
 
 def calibrate_with_lens(name: str, object_points, image_points, found: LensFile) -> BoardLensFit:
