@@ -306,6 +306,15 @@ def test_standard_render_no_swaps(camera):
     assert len(tracks.targets) == len(scene.targets)
 
 
+def _detected_frame(i, samples, shape, diameter, rng) -> FrameDetections:
+    """Frame ``i``: spots at ``samples`` (the exposure's sub-positions) on grey 45, noise σ 3, through detect_blobs."""
+    img = np.full(shape, 45.0, np.float32)
+    draw_spots(img, samples, diameter, 140.0)
+    img += rng.normal(0, 3.0, shape).astype(np.float32)
+    blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    return FrameDetections(i, i / FPS, blobs.uv, diameter=blobs.diameter, peak=blobs.peak)
+
+
 def _crossing_render(n=40, speed=150.0, gap=1.5, diameter=6.0, seed=5):
     """Two rendered targets crossing head-on (their blobs merge for a few frames) through detect_blobs."""
     rng = np.random.default_rng(seed)
@@ -318,11 +327,7 @@ def _crossing_render(n=40, speed=150.0, gap=1.5, diameter=6.0, seed=5):
             np.stack([90 + speed * ts, np.full_like(ts, 80.0)], axis=1),
             np.stack([150 - speed * ts, np.full_like(ts, 80.0 + gap)], axis=1),
         ])
-        img = np.full(shape, 45.0, np.float32)
-        draw_spots(img, samples, diameter, 140.0)
-        img += rng.normal(0, 3.0, shape).astype(np.float32)
-        blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
-        fd.append(FrameDetections(i, i / FPS, blobs.uv, diameter=blobs.diameter, peak=blobs.peak))
+        fd.append(_detected_frame(i, samples, shape, diameter, rng))
         truth.append(samples.mean(axis=1))
     return fd, np.array(truth)
 
@@ -387,13 +392,9 @@ def test_a_lone_target_whose_blob_grows_with_motion_blur_is_not_withheld():
         ts = i / FPS + exposure
         x = 20 + 2500 * ts**2  # accelerating: streak 0.5 px at frame 0, ~20 px (4 diameters) at frame 39
         samples = np.stack([x, 80 + 10 * np.sin(8 * ts)], axis=1)[None]
-        img = np.full(shape, 45.0, np.float32)
-        draw_spots(img, samples, diameter, 140.0)
-        img += rng.normal(0, 3.0, shape).astype(np.float32)
-        blobs = detect_blobs(np.clip(np.rint(img), 0, 255).astype(np.uint8))
-        fd.append(FrameDetections(i, i / FPS, blobs.uv, diameter=blobs.diameter, peak=blobs.peak))
+        fd.append(_detected_frame(i, samples, shape, diameter, rng))
         truth.append(samples.mean(axis=1))
-        sizes.append(blobs.diameter.max())
+        sizes.append(fd[-1].diameter.max())
     assert sizes[-1] > 1.8 * sizes[0]
     tracks = link(fd)
     assert len(tracks.targets) == 1 and len(tracks) == n
