@@ -2,7 +2,7 @@
 
 Every artefact a run writes or reads has its ``save_…`` / ``load_…`` on
 :class:`TrialFolder` (and :meth:`~TrialFolder.exists`), in the types of
-:mod:`tracker.artefacts`; the scan cache too (:meth:`~TrialFolder.scan_cache`).
+:mod:`tracker.artefacts`; the caches too (:meth:`~TrialFolder.scan_cache`, :meth:`~TrialFolder.tracks_cache`).
 :class:`MemoryTrial` is the in-memory twin with the same methods, for
 tests. Layout of a trial folder::
 
@@ -15,17 +15,20 @@ tests. Layout of a trial folder::
     DIR/angles.csv           ankle angles (with --jca)
     DIR/report.txt           what was done, figures, WARNING lines
     DIR/<name>.png           plots
-    DIR/stages/              the scan cache a re-run reuses:
-        <camera>.scan.npz, <camera>.calscan.npz
+    DIR/stages/              the caches a re-run reuses: the scans and each camera's tracks
+        <camera>.scan.npz, <camera>.calscan.npz, <camera>.tracks.npz
     DIR/manifest.json        the run that made the set: inputs, options, files
 
 A run (:meth:`TrialFolder.open_run`) writes its outputs into a staging
 folder and switches them in as one set at its end
-(:mod:`tracker.formats.output_set`), under a lock on the folder. The scan
-cache is addressed by content: its key is the fingerprint
+(:mod:`tracker.formats.output_set`), under a lock on the folder. The
+caches are addressed by content: a scan's key is the fingerprint
 (:func:`tracker.provenance.fingerprint`) of the video's
-:func:`~tracker.provenance.file_fingerprint` and the scan options. Every
-file is written whole or not at all (:mod:`tracker.formats.atomic`).
+:func:`~tracker.provenance.file_fingerprint` and the scan options; a
+camera's tracks' key that of everything its identification and tracking
+read (its scans' keys, its corrections rows, the structure, its lens, the
+options, the code). Every file is written whole or not at all
+(:mod:`tracker.formats.atomic`).
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from tracker.errors import ConfigError, OutputError
 from tracker.formats.angles_csv import read_angles_csv, write_angles_csv
 from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
 from tracker.formats.c3d import write_points_c3d
+from tracker.formats.camera_npz import TracksCache
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
 from tracker.formats.output_set import JOURNAL, NEW, OLD, FolderLock, read_json, recover, remove_tree, sibling, switch_in
 from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
@@ -53,7 +57,7 @@ from tracker.formats.scan_npz import ScanCache
 from tracker.formats.timestamps_csv import read_timestamps_csv, write_timestamps_csv
 from tracker.formats.tracks2d_csv import read_tracks2d_csv, write_tracks2d_csv
 from tracker.formats.trc import write_points_trc
-from tracker.provenance import file_fingerprint, file_sha256, fingerprint, run_manifest
+from tracker.provenance import FileFingerprints, canonical, code_version, file_sha256, fingerprint, run_manifest
 
 __all__ = ["TrialFolder", "MemoryTrial", "FILE_NAMES"]
 
@@ -232,10 +236,30 @@ class _Artefacts(abc.ABC):
         ConfigError
             ``content`` not given and the video cannot be read.
         """
-        content = content or file_fingerprint(video)
-        self.__dict__.setdefault("_fingerprints", {})[str(Path(video).resolve())] = content
+        where = str(Path(video).resolve())
+        content = content or self.__dict__.setdefault("_files", FileFingerprints()).of(where)
+        self.__dict__.setdefault("_fingerprints", {})[where] = content
         name = f"{camera}.{'calscan' if calibration else 'scan'}.npz"
         return ScanCache(self._stage_file(name), camera, fingerprint(content, options))
+
+    def tracks_cache(self, camera: str, scans: Sequence[ScanCache], *, manual: Sequence, structure, params,
+                     lens=None) -> TracksCache:
+        """The cache of ``camera``'s identification and tracks (:mod:`tracker.formats.camera_npz`).
+
+        Its key is the fingerprint of all they are made from, each in full
+        (:func:`~tracker.provenance.canonical`): ``scans`` (the camera's
+        motion scan's cache, then its calibration scan's) by their keys,
+        ``manual`` (its rows of the corrections file), the ``structure``,
+        its ``lens`` (``process --lens``), the options ``params``
+        (TrackParams), and the code (:func:`~tracker.provenance.code_version`).
+        """
+        key = fingerprint("tracks", [scan.key for scan in scans], canonical(list(manual)), canonical(structure),
+                          canonical(lens), canonical(params), code_version())
+        return TracksCache(self._stage_file(f"{camera}.tracks.npz"), camera, key)
+
+    def has_tracks_cache(self, camera: str) -> bool:
+        """Whether ``camera`` has a tracks cache file at all (whatever its key; nothing is read)."""
+        return self._stage_file(f"{camera}.tracks.npz").is_file()
 
     # --- the run and its manifest --------------------------------------------
     @contextlib.contextmanager

@@ -13,7 +13,12 @@ A scan is cached in the trial folder under a key made of the video's content
 fingerprint and the detection options (:meth:`tracker.trial.TrialFolder.scan_cache`), so
 a re-run whose videos did not change reads the cache instead of decoding
 again, and a cache that does not match or does not load is scanned again. A
-camera whose scans are all cached is a light job.
+camera's identification and tracks are cached beside its scans
+(:meth:`tracker.trial.TrialFolder.tracks_cache`), keyed by everything they
+are made from: a re-run after editing one camera's corrections identifies
+and tracks that camera only, and a camera whose scans and tracks are all
+cached is a light job that only loads them. When every camera is such a
+job the run needs no worker (:func:`cameras_need_work`).
 
 A user's error in identification or tracking is not raised in the job but
 returned in the camera's :class:`CameraOutcome`, so that the caller raises
@@ -35,11 +40,11 @@ from tracker.artefacts import Scan
 from tracker.camera import CameraIdentification, CameraResult, TrackParams, identify_camera, track_camera
 from tracker.corrections import Corrections
 from tracker.errors import VideoError
+from tracker.formats.camera_npz import CameraTracks, TracksCache
 from tracker.formats.scan_npz import CacheMiss, ScanCache
 from tracker.parallel import WorkerPool, map_jobs, report_progress
 from tracker.pipeline.inputs import frame_size
 from tracker.pipeline.options import ProcessOptions
-from tracker.scan import scan_video
 from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
 
@@ -51,6 +56,7 @@ __all__ = [
     "CameraOutcome",
     "run_camera",
     "camera_jobs",
+    "cameras_need_work",
     "run_cameras",
 ]
 
@@ -84,6 +90,11 @@ class CameraJob:
         The corrections file's rows for this camera.
     lens : BoardLens or None
         The camera's lens file (``process --lens``).
+    tracks : TracksCache or None
+        The cache of the camera's identification and tracks (None: none kept).
+    tracked : bool
+        True when ``tracks`` is up to date and is loaded instead of
+        identifying and tracking.
     """
 
     motion: ScanJob
@@ -93,6 +104,8 @@ class CameraJob:
     params: TrackParams
     manual: tuple[ManualPoint, ...] = ()
     lens: object | None = None
+    tracks: TracksCache | None = None
+    tracked: bool = False
 
     @property
     def scan_jobs(self) -> tuple[ScanJob, ...]:
@@ -102,6 +115,11 @@ class CameraJob:
     def cached(self) -> bool:
         """True when every video of the camera is loaded from its cache."""
         return all(self.fresh)
+
+    @property
+    def done(self) -> bool:
+        """True when the job only loads: every scan and the tracks are cached."""
+        return self.cached and self.tracked
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,9 +158,35 @@ def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
         else:
             log.info("%s: reusing the scan of %s", job.camera, job.path)
             return scan
+    from tracker.scan import scan_video  # only a job that decodes needs the pixel work
+
     scan = scan_video(job.path, job.camera, params.blobs, progress=report_progress)
     job.cache.save(scan)
     return scan
+
+
+def _cached_outcome(job: CameraJob, motion: Scan, calibration: Scan | None) -> CameraOutcome | None:
+    """The camera's outcome from its tracks cache, None when the cache is not up to date or does not load."""
+    if not job.tracked:
+        return None
+    try:
+        cached = job.tracks.load(job.lens)
+    except CacheMiss as miss:
+        log.info("%s: identifying and tracking again: %s", job.motion.camera, miss)
+        return None
+    log.info("%s: reusing the identification and tracks", job.motion.camera)
+    cal_scan = motion if calibration is None else calibration
+    calibrated = CameraIdentification(cal_scan, cached.calibration_frames, cached.identification, cached.fixed)
+    result = CameraResult(job.motion.camera, cal_scan, motion, cached.calibration_frames, cached.motion_frames,
+                          cached.identification, cached.tracks, cached.fixed)
+    return CameraOutcome(motion, calibration, calibrated, result)
+
+
+def _save_tracks(job: CameraJob, result: CameraResult) -> None:
+    """Cache ``result``'s identification and tracks under the job's key."""
+    if job.tracks is not None:
+        job.tracks.save(CameraTracks(result.calibration_frames, result.identification, result.fixed,
+                                     result.motion_frames, result.tracks), job.lens)
 
 
 def run_camera(job: CameraJob) -> CameraOutcome:
@@ -154,6 +198,9 @@ def run_camera(job: CameraJob) -> CameraOutcome:
     params = job.params
     scans = [_load_or_scan(j, ok, params) for j, ok in zip(job.scan_jobs, job.fresh)]
     motion, calibration = scans[0], (scans[1] if len(scans) > 1 else None)
+    cached = _cached_outcome(job, motion, calibration)
+    if cached is not None:
+        return cached
     try:
         calibrated = identify_camera(motion, calibration, job.structure, job.manual, params, job.lens)
     except Cine3dError as error:
@@ -162,6 +209,7 @@ def run_camera(job: CameraJob) -> CameraOutcome:
         result = track_camera(motion, calibrated, job.structure, job.manual, params)
     except Cine3dError as error:
         return CameraOutcome(motion, calibration, calibrated, error=error, phase="track")
+    _save_tracks(job, result)
     return CameraOutcome(motion, calibration, calibrated, result)
 
 
@@ -197,7 +245,7 @@ def _scan_job(trial, video: Path, camera: str, kind: str, params: TrackParams) -
 
 
 def camera_jobs(options: ProcessOptions, names: Sequence[str], trial) -> list[CameraJob]:
-    """One job per camera: its videos' scan jobs (``trial`` holds the caches) and its corrections rows.
+    """One job per camera: its videos' scan jobs and its tracks cache (``trial`` holds the caches), its corrections rows.
 
     Raises
     ------
@@ -209,18 +257,28 @@ def camera_jobs(options: ProcessOptions, names: Sequence[str], trial) -> list[Ca
     separate = options.calibration_videos is not None
     calibration = [_scan_job(trial, video, name, "calscan", params)
                    for video, name in zip(options.calibration_videos, names)] if separate else []
-    return [
-        CameraJob(
-            motion=motion[i][0],
-            calibration=calibration[i][0] if separate else None,
-            fresh=(motion[i][1], calibration[i][1]) if separate else (motion[i][1],),
-            structure=options.structure,
-            params=params,
-            manual=tuple(_manual_for(options.corrections, name, i + 1)),
-            lens=options.lenses[i].lens if options.lenses and options.lenses[i] is not None else None,
-        )
-        for i, name in enumerate(names)
-    ]
+    jobs = []
+    for i, name in enumerate(names):
+        scans = (motion[i], calibration[i]) if separate else (motion[i],)
+        manual = tuple(_manual_for(options.corrections, name, i + 1))
+        lens = options.lenses[i].lens if options.lenses and options.lenses[i] is not None else None
+        tracks = trial.tracks_cache(name, [job.cache for job, _ in scans], manual=manual,
+                                    structure=options.structure, params=params, lens=lens)
+        jobs.append(CameraJob(motion=motion[i][0], calibration=calibration[i][0] if separate else None,
+                              fresh=tuple(fresh for _, fresh in scans), structure=options.structure,
+                              params=params, manual=manual, lens=lens, tracks=tracks, tracked=tracks.matches()))
+    return jobs
+
+
+def cameras_need_work(options: ProcessOptions, names: Sequence[str], trial) -> bool:
+    """Whether any camera has more to do than load its cached scans and tracks (what a worker is for).
+
+    Cheap when the answer is yes on a first run: a camera without a tracks
+    cache file is found before any video is read for its fingerprint.
+    """
+    if not all(trial.has_tracks_cache(name) for name in names):
+        return True
+    return not all(job.done for job in camera_jobs(options, names, trial))
 
 
 def run_cameras(

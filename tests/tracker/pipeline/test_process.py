@@ -128,24 +128,35 @@ def test_c3d_reads_back(processed):
     np.testing.assert_allclose(xyz, 10.0 * points.points, atol=1e-3, equal_nan=True)  # the CSV's 4 decimals, cm
 
 
-def test_rerun_with_new_corrections_reuses_the_scans(processed, tmp_path):
+def test_rerun_with_new_corrections_reuses_the_scans_and_the_other_cameras_tracks(processed, tmp_path):
+    """One camera's corrections edited: no scan is made again, that camera is tracked again, the other's
+    tracks are loaded; the bytes are those of a run that identifies and tracks every camera."""
     out = _copy(processed, tmp_path / "out")
     scans = sorted((out / "stages").glob("*.scan.npz"))
     assert len(scans) == 2
-    before = {p: p.stat().st_mtime_ns for p in scans}
-    camera = processed.truth.cameras[0]
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "stages").glob("*.npz")}
+    camera, other = processed.truth.cameras[0], processed.truth.cameras[1]
     frame = int(np.flatnonzero(~camera.calibration)[5])
     edited = tmp_path / "corrections2.csv"
     edited.write_text(processed.corrections.read_text() + f"{camera.name},{frame},A,,\n")
     options = dataclasses.replace(processed.options, out=out, corrections=read_corrections(edited), workers=0)
     run_process(options, TrialFolder(out))
-    assert {p: p.stat().st_mtime_ns for p in scans} == before
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "stages").glob("*.npz")}
+    assert {p.name: after[p.name] for p in scans} == {p.name: before[p.name] for p in scans}
+    assert after[f"{other.name}.tracks.npz"] == before[f"{other.name}.tracks.npz"]  # loaded
+    assert after[f"{camera.name}.tracks.npz"] != before[f"{camera.name}.tracks.npz"]  # tracked again
     tracks = read_tracks2d_csv(out / "tracks2d.csv")[camera.name]
     hidden = (tracks.frame == frame) & (tracks.target == "A")
     assert set(tracks.source[hidden]) <= {"predicted"}  # not seen there: at most the tracker's estimate
     before_edit = read_tracks2d_csv(processed.out / "tracks2d.csv")[camera.name]
     was = (before_edit.frame == frame) & (before_edit.target == "A")
     assert set(before_edit.source[was]) == {"detected"}  # the correction changed it
+    fresh = _copy(processed, tmp_path / "fresh")
+    for path in (fresh / "stages").glob("*.tracks.npz"):
+        path.unlink()  # every camera identified and tracked (from the same cached scans)
+    run_process(dataclasses.replace(options, out=fresh), TrialFolder(fresh))
+    for name in DATA_FILES:
+        assert (out / name).read_bytes() == (fresh / name).read_bytes(), name
 
 
 def _copy_frames(source: Path, target: Path, keep=lambda i: True, paint=None):
@@ -318,8 +329,11 @@ def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
     In one process: that the lanes do not change the bytes is
     :func:`test_one_lane_or_two_give_the_same_bytes`.
     """
-    again = _copy(processed, tmp_path / "again")  # with the cached scans
+    again = _copy(processed, tmp_path / "again")  # with the cached scans and tracks
+    cached = {p: p.stat().st_mtime_ns for p in (again / "stages").glob("*.npz")}
+    assert len(cached) == 4  # each camera's scan and tracks
     run_process(dataclasses.replace(processed.options, out=again, workers=0), TrialFolder(again))
+    assert {p: p.stat().st_mtime_ns for p in (again / "stages").glob("*.npz")} == cached  # loaded, not made again
     assert {name: (again / name).read_bytes() for name in DATA_FILES} == processed.data
     assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(processed.out).load_manifest()["run_id"]
 

@@ -16,6 +16,7 @@ from tracker.formats import scan_npz
 from tracker.artefacts import Scan, SegmentFit, Timeline
 from tracker.camera import TrackParams
 from tracker.formats.scan_npz import CacheMiss, ScanCache, cache_matches, load_scan, save_scan
+from tracker import scan as scan_module
 from tracker.pipeline import cameras
 from tracker.pipeline.options import ProcessOptions
 from tracker.trial import MemoryTrial
@@ -118,7 +119,7 @@ def test_a_damaged_cache_is_scanned_again_with_one_info_line(tmp_path, monkeypat
     save_scan(path, _scan(), KEY)
     path.write_bytes(path.read_bytes()[:-40])
     scanned = []
-    monkeypatch.setattr(cameras, "scan_video", lambda *a, **k: scanned.append(a[0]) or _scan())
+    monkeypatch.setattr(scan_module, "scan_video", lambda *a, **k: scanned.append(a[0]) or _scan())
     job = cameras.ScanJob(camera="cam1", path=Path("/videos/cam1.avi"), cache=ScanCache(path, "cam1", KEY))
     with caplog.at_level(logging.INFO):
         scan = cameras._load_or_scan(job, True, TrackParams())

@@ -108,6 +108,45 @@ def test_the_scan_cache_is_addressed_by_content_and_options(tmp_path):
         trial.scan_cache("cam1", tmp_path / "gone.avi", "options")
 
 
+def test_the_tracks_cache_is_keyed_by_everything_a_camera_tracks_from(tmp_path):
+    """Any change to a camera's scans, corrections rows, structure, lens or options gives another key."""
+    import dataclasses
+
+    from solver.board_lens import BoardLens
+    from solver.structure import Structure
+    from tracker.camera import TrackParams
+    from tracker.formats.scan_npz import ScanCache
+    from tracker.tracking import ManualPoint
+
+    trial = TrialFolder(tmp_path / "out")
+    scan = ScanCache(tmp_path / "cam1.scan.npz", "cam1", "s" * 64)
+    rows = (ManualPoint(40, "A", np.array([100.25, 50.5])),)
+    lens = BoardLens(model="pinhole", image_size=(640, 480), fx=500.0, fy=500.0, cx=320.0, cy=240.0,
+                     terms=(-0.1, 0.01, 0.0, 0.0, 0.0))
+
+    def key(scans=(scan,), manual=rows, structure=THESIS_STRUCTURE, params=TrackParams(), lens=None):
+        return trial.tracks_cache("cam1", scans, manual=manual, structure=structure, params=params, lens=lens).key
+
+    first = key()
+    assert trial.tracks_cache("cam1", (scan,), manual=rows, structure=THESIS_STRUCTURE,
+                              params=TrackParams()).path == trial.stages / "cam1.tracks.npz"
+    assert key(manual=(ManualPoint(40, "A", np.array([100.25, 50.5])),)) == first  # equal values, one key
+    nudged = THESIS_STRUCTURE.points.copy()
+    nudged[3, 2] = np.nextafter(nudged[3, 2], np.inf)  # one bit: repr would not show it
+    others = [
+        key(scans=(dataclasses.replace(scan, key="t" * 64),)),
+        key(scans=(scan, scan)),
+        key(manual=()),
+        key(manual=(ManualPoint(40, "A", np.array([100.25, np.nextafter(50.5, 51)])),)),
+        key(manual=(ManualPoint(41, "A", np.array([100.25, 50.5])),)),
+        key(structure=Structure(THESIS_STRUCTURE.names, nudged)),
+        key(params=TrackParams(static_tolerance_px=1.5)),
+        key(lens=lens),
+        key(lens=dataclasses.replace(lens, terms=(-0.1, 0.02, 0.0, 0.0, 0.0))),
+    ]
+    assert len({first, *others}) == len(others) + 1
+
+
 def test_file_fingerprint_is_the_content(tmp_path):
     video = tmp_path / "cam1.avi"
     data = bytearray(bytes(range(256)) * 40_000)  # 10 MB: more than one read of the hash
