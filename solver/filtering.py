@@ -139,8 +139,6 @@ def butterworth_filter(
         If `data` is not 1-D or 2-D or contains inf, or `rate_hz`, `cutoff_hz`
         or `order` is out of range (the message gives the allowed range).
     """
-    from scipy.signal import sosfiltfilt  # imported when filtering: import solver stays cheap
-
     values = np.asarray(data, dtype=float)
     if values.ndim not in (1, 2):
         raise InputError(f"butterworth_filter: data must have shape (T,) or (T, K), got {values.shape}")
@@ -149,34 +147,111 @@ def butterworth_filter(
     sos = _design(rate_hz, cutoff_hz, order, double_pass_correction, "butterworth_filter")
     squeeze = values.ndim == 1
     values_2d = values[:, None] if squeeze else values
-    filtered = values_2d.copy()
-    unfiltered = np.zeros(values_2d.shape, dtype=bool)
-    finite = np.isfinite(values_2d)
-    if values_2d.size:
-        # Columns with the same missing samples are filtered in one call. Grouped
-        # by the bytes of their finite masks: np.unique(finite.T, axis=0) did the
-        # same but sorts (T,)-field records, milliseconds per call, and residual
-        # analysis calls this 45 times per coordinate.
-        groups: dict[bytes, list[int]] = {}
-        for k in range(finite.shape[1]):
-            groups.setdefault(finite[:, k].tobytes(), []).append(k)
-        default_padlen = _default_padlen(sos)
-        for members in groups.values():
-            columns = np.asarray(members)
-            pattern = finite[:, members[0]]
-            for start, stop in contiguous_runs(pattern):
-                length = stop - start
-                if length < MIN_FILTER_RUN:
-                    unfiltered[start:stop, columns] = True
-                    continue
-                padlen = default_padlen if length > default_padlen else length - 1
-                filtered[start:stop, columns] = sosfiltfilt(sos, values_2d[start:stop, columns], axis=0, padlen=padlen)
+    filtered, unfiltered = _filter_runs(values_2d, sos, _finite_runs(np.isfinite(values_2d)))
     if unfiltered.any():
         logger.info("butterworth_filter: %d samples in runs shorter than %d left unfiltered",
                     int(unfiltered.sum()), MIN_FILTER_RUN)
     if squeeze:
         filtered, unfiltered = filtered[:, 0], unfiltered[:, 0]
     return (filtered, unfiltered) if return_unfiltered else filtered
+
+
+def _finite_runs(finite: np.ndarray) -> np.ndarray:
+    """Every column's runs of finite samples, (R, 3) int rows ``column, start, stop`` (by column, then time).
+
+    Parameters
+    ----------
+    finite : ndarray of bool, shape (T, K)
+    """
+    edges = np.diff(np.pad(finite, ((1, 1), (0, 0))).astype(np.int8), axis=0).T  # (K, T + 1)
+    column, start = np.nonzero(edges == 1)
+    _, stop = np.nonzero(edges == -1)
+    return np.column_stack([column, start, stop]).astype(np.intp).reshape(-1, 3)
+
+
+def _filter_runs(values: np.ndarray, sos: np.ndarray, runs: np.ndarray,
+                 batches: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Each run of :func:`_finite_runs` of ``values`` (T, K) filtered forward and backward: (filtered, unfiltered).
+
+    Runs shorter than :data:`MIN_FILTER_RUN` are copied and marked
+    ``unfiltered``; the others are padded as scipy pads them (``padlen``
+    its default, or ``length - 1`` for a run not longer than that).
+    ``batches`` keeps the padded runs (:class:`_RunBatch`) by padding for
+    the next call on the same ``values`` and ``runs`` (residual analysis).
+    """
+    filtered = values.copy()
+    unfiltered = np.zeros(values.shape, dtype=bool)
+    length = runs[:, 2] - runs[:, 1]
+    short = length < MIN_FILTER_RUN
+    for column, start, stop in runs[short]:
+        unfiltered[start:stop, column] = True
+    if not short.all():
+        default = _default_padlen(sos)
+        batches = {} if batches is None else batches
+        if default not in batches:
+            kept = runs[~short]
+            padlen = np.where(length[~short] > default, default, length[~short] - 1)
+            batches[default] = _RunBatch(values, kept, padlen)
+        batch = batches[default]
+        filtered[batch.rows, batch.columns] = batch.filtered(sos)
+    return filtered, unfiltered
+
+
+class _RunBatch:
+    """Runs of ``values`` padded as :func:`scipy.signal.sosfiltfilt` pads them, one row each, to filter at once.
+
+    :meth:`filtered` is ``sosfiltfilt(sos, run, padlen=p)`` of every run,
+    bit for bit: each run is odd-extended by its own ``padlen`` with the
+    element-wise operations scipy's ``odd_ext`` uses, the rows padded with
+    zeros after their own end (a causal filter's output never depends on
+    what follows), filtered by one :func:`scipy.signal.sosfilt` call
+    forward and one backward, each row reversed within its own length;
+    :func:`~scipy.signal.sosfilt` runs the rows one by one with the same
+    arithmetic as it runs one run alone.
+
+    Parameters
+    ----------
+    values : ndarray of shape (T, K)
+    runs : ndarray of int, shape (R, 3)
+        ``column, start, stop`` of each run (``stop - start > padlen``).
+    padlen : ndarray of int, shape (R,)
+    """
+
+    def __init__(self, values: np.ndarray, runs: np.ndarray, padlen: np.ndarray) -> None:
+        column, start, stop = runs[:, 0:1], runs[:, 1:2], runs[:, 2:3]
+        n, pad = stop - start, padlen[:, None]
+        self.extended = n + 2 * pad  # (R, 1)
+        j = np.arange(int(self.extended.max()))[None, :]
+        left, right = j < pad, (j >= pad + n) & (j < self.extended)
+        middle = (j >= pad) & (j < pad + n)
+        source = np.where(left, start + pad - j, np.where(middle, start + j - pad, stop - 2 - (j - pad - n)))
+        taken = values[np.where(j < self.extended, source, 0), column]
+        self.ext = np.zeros(taken.shape)
+        self.ext[middle] = taken[middle]
+        first = np.broadcast_to(values[start, column], taken.shape)
+        last = np.broadcast_to(values[stop - 1, column], taken.shape)
+        self.ext[left] = 2 * first[left] - taken[left]  # scipy's odd_ext: 2 * end - mirrored
+        self.ext[right] = 2 * last[right] - taken[right]
+        self.index = np.arange(len(runs))[:, None]
+        self.inside = j < self.extended
+        self.flip = np.where(self.inside, self.extended - 1 - j, 0)
+        k = np.arange(int(n.max()))[None, :]
+        kept = k < n
+        self.final = np.where(kept, self.extended - 1 - pad - k, 0)[kept]
+        self.final_rows = np.broadcast_to(self.index, kept.shape)[kept]
+        self.rows = (start + k)[kept]
+        self.columns = np.broadcast_to(column, kept.shape)[kept]
+
+    def filtered(self, sos: np.ndarray) -> np.ndarray:
+        """Every run's samples filtered forward and backward, in the order of ``rows``, ``columns``."""
+        from scipy.signal import sosfilt, sosfilt_zi  # imported when filtering: import solver stays cheap
+
+        zi = sosfilt_zi(sos)[:, None, :]  # (S, 1, 2)
+        forward, _ = sosfilt(sos, self.ext, axis=-1, zi=zi * self.ext[:, :1][None])
+        flipped = np.where(self.inside, forward[self.index, self.flip], 0.0)
+        end = forward[self.index[:, 0], self.extended[:, 0] - 1]
+        backward, _ = sosfilt(sos, flipped, axis=-1, zi=zi * end[None, :, None])
+        return backward[self.final_rows, self.final]
 
 
 def _design(rate_hz: float, cutoff_hz: float, order: int, correction: bool, where: str) -> np.ndarray:
@@ -305,8 +380,10 @@ def residual_analysis(
         raise InputError(f"residual_analysis: tail {tail!r} must be fractions of Nyquist with 0 < low < high < 1")
     counts = finite.sum(axis=0)
     residuals = np.empty((trial.size, columns.shape[1]))
-    for i, f in enumerate(trial):  # one filter call per trial cutoff, all columns at once
-        filtered = butterworth_filter(columns, rate_hz, f, order, double_pass_correction=double_pass_correction)
+    runs, batches = _finite_runs(finite), {}
+    for i, f in enumerate(trial):  # per trial cutoff, every run of every column in one filter call
+        sos = _design(rate_hz, f, order, double_pass_correction, "residual_analysis")
+        filtered, _ = _filter_runs(columns, sos, runs, batches)
         difference = np.where(finite, columns - filtered, 0.0)
         residuals[i] = np.sqrt((difference**2).sum(axis=0) / counts)
     in_tail = (trial >= low * nyquist) & (trial <= high * nyquist)

@@ -170,3 +170,66 @@ def test_residual_analysis_of_columns_equals_each_column_alone():
         alone = residual_analysis(data[:, k], 100.0)
         assert together.cutoff[k] == pytest.approx(alone.cutoff, rel=1e-12)
         np.testing.assert_allclose(together.residuals[:, k], alone.residuals, rtol=1e-12)
+
+
+def _filtered_column_by_column(data, rate_hz, cutoff_hz):
+    """The filter as scipy gives it run by run of one column at a time (the reference the batch must equal)."""
+    from scipy.signal import sosfiltfilt
+
+    from solver.filtering import _default_padlen, _design
+
+    sos = _design(rate_hz, cutoff_hz, 2, True, "reference")
+    default = _default_padlen(sos)
+    out = data.copy()
+    for k in range(data.shape[1]):
+        for start, stop in contiguous_runs(np.isfinite(data[:, k])):
+            n = stop - start
+            if n >= MIN_FILTER_RUN:
+                out[start:stop, k] = sosfiltfilt(sos, data[start:stop, k], padlen=default if n > default else n - 1)
+    return out
+
+
+def _gappy(seed, shape=(300, 7)):
+    """Noisy curves with NaN gaps of every kind: long and short runs, runs of 1–12 samples, a whole-NaN edge."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(shape[0]) / RATE
+    data = np.column_stack([np.sin(2 * np.pi * rng.uniform(0.5, 5) * t + rng.uniform(0, 6))
+                            for _ in range(shape[1])]) * rng.uniform(1, 50, shape[1])
+    data += rng.normal(0, 0.2, shape)
+    for k in range(shape[1]):
+        for _ in range(rng.integers(0, 8)):
+            start = rng.integers(0, shape[0])
+            data[start:start + rng.integers(1, 25), k] = np.nan
+    data[:rng.integers(1, 12), 0] = np.nan
+    data[[40, 42, 44, 47, 51, 56, 62, 69, 77, 86, 96], 1] = np.nan  # runs of 1, 1, 2, ... 9 samples
+    return data
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_every_run_filtered_at_once_is_bit_for_bit_scipy_run_by_run(seed):
+    data = _gappy(seed)
+    for cutoff in (0.9, 6.0, 31.0, 45.0):
+        batched = butterworth_filter(data, RATE, cutoff)
+        reference = _filtered_column_by_column(data, RATE, cutoff)
+        assert batched.tobytes() == reference.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_residual_analysis_is_bit_for_bit_the_column_by_column_filters(seed):
+    """The cut-offs chosen and the residuals are those of filtering each coordinate alone, to the bit."""
+    data = _gappy(seed, (400, 9))
+    trial = np.linspace(0.02, 0.9, 45) * RATE / 2
+    got = residual_analysis(data, RATE, cutoffs=trial)
+    finite = np.isfinite(data)
+    residuals = np.empty((trial.size, data.shape[1]))
+    for i, f in enumerate(trial):  # the analysis as it was written, with the reference filter
+        difference = np.where(finite, data - _filtered_column_by_column(data, RATE, f), 0.0)
+        residuals[i] = np.sqrt((difference**2).sum(axis=0) / finite.sum(axis=0))
+    assert got.residuals.tobytes() == residuals.tobytes()
+    in_tail = (trial >= 0.4 * RATE / 2) & (trial <= 0.8 * RATE / 2)
+    slope, intercept = np.polyfit(trial[in_tail], residuals[in_tail], 1)
+    assert got.intercept.tobytes() == intercept.tobytes()
+    from solver.filtering import _first_crossing
+
+    chosen = np.array([_first_crossing(trial, residuals[:, k], intercept[k]) for k in range(data.shape[1])])
+    assert got.cutoff.tobytes() == chosen.tobytes()
