@@ -9,6 +9,9 @@ Everything here works on the camera's :class:`~tracker.artefacts.Scan`
 2. the control points: averaged over those frames and identified
    (:mod:`tracker.identify`), a person's ``CP…`` rows winning;
 3. the targets: Kalman-tracked through the motion frames (:mod:`tracker.tracking`).
+
+The identification search and the linker (scipy.spatial, filterpy, scipy.stats)
+are imported where used: a run whose cameras' tracks are all cached needs neither.
 """
 
 from __future__ import annotations
@@ -25,11 +28,9 @@ from solver.structure import Structure
 from tracker.artefacts import Scan, Tracks2D
 from tracker.blobs import BlobParams
 from tracker.errors import CalibrationError
-from tracker.identify import (Identification, bead_likeness, count_static_frames, identify_control_points,
-                              static_constellation)
+from tracker.identify import Identification
 from tracker.tracking import (FrameDetections, ManualPoint, MarkerTestParams, StaticParams, TrackingParams,
-                              at_static_spots, background_rows, filter_tracks, link, split_tracks, static_spots,
-                              verdicts)
+                              at_static_spots, background_rows, filter_tracks, split_tracks, static_spots, verdicts)
 
 log = logging.getLogger(__name__)
 
@@ -159,6 +160,7 @@ def calibration_split(
     first_segment = good[scan.timeline.segment[good] == scan.timeline.segment[good[0]]] if len(good) else good
     if whole:
         return good
+    from tracker.identify import count_static_frames
     placed = np.array([uv for uv in (fixed or {}).values() if np.isfinite(uv).all()]).reshape(-1, 2)
     frames_uv = [scan.frame_uv(i) for i in first_segment]
     n_still = count_static_frames(
@@ -196,6 +198,7 @@ def identify_structure(
     :func:`tracker.identify.bead_likeness`) so that in a cluttered room
     the least bead-like are set aside first.
     """
+    from tracker.identify import bead_likeness, identify_control_points, static_constellation
     rows = [slice(scan.offsets[i], scan.offsets[i + 1]) for i in frames]
     # A bead hidden by a poster's glare in most frames is still a candidate;
     # its low presence only ranks it lower.
@@ -377,6 +380,7 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
     taken out and the frames tracked again, so that no marker's track is
     drawn aside by them; the counts are those of both passes.
     """
+    from tracker.tracking import link
     tracks = link(detections, params.tracking, manual=manual)
     brightness = _row_brightness(tracks, detections)
     tracks = split_tracks(tracks, brightness, params.markers)

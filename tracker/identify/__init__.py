@@ -28,14 +28,7 @@ the centre of the top-left pixel at ``(0, 0)``. Object coordinates are in the
 structure's frame and unit (cm for the default structure).
 """
 
-from tracker.identify.candidates import bead_likeness
-from tracker.identify.identify import identify_control_points
 from tracker.identify.results import Candidate, Identification
-from tracker.identify.static import (
-    StaticConstellation,
-    count_static_frames,
-    static_constellation,
-)
 
 __all__ = [
     "StaticConstellation",
@@ -46,3 +39,24 @@ __all__ = [
     "identify_control_points",
     "bead_likeness",
 ]
+
+# The search brings scipy.spatial and scipy.sparse: imported when first used, so that a run
+# that identifies nothing (every camera's identification cached) reads the results only.
+_LAZY = {
+    "StaticConstellation": "tracker.identify.static",
+    "static_constellation": "tracker.identify.static",
+    "count_static_frames": "tracker.identify.static",
+    "identify_control_points": "tracker.identify.identify",
+    "bead_likeness": "tracker.identify.candidates",
+}
+
+
+def __getattr__(name: str):
+    """A name of :data:`_LAZY`, its module imported on first use."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+    globals()[name] = value
+    return value

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from tracker.pipeline.inputs import (
     UserFiles,
+    camera_names,
     check_numbers,
     check_targets,
     check_time_step,
@@ -95,13 +96,20 @@ def process_command(args: argparse.Namespace) -> int:
     from tracker.trial import TrialFolder
 
     trial = TrialFolder(args.out)  # an --out that cannot be written is refused before any worker starts
-    # The workers start now and import the cameras' work while this process imports the pipeline.
-    with camera_pool(len(args.videos), args.workers) as pool:
+    if all(trial.has_tracks_cache(name) for name in camera_names(args.videos)):
+        # Perhaps a re-run with nothing to scan or track: the run looks, and starts workers only if needed.
         from tracker.pipeline.options import load_options
         from tracker.pipeline.process import run_process
 
         options = load_options(args, files)
-        result = run_process(options, trial, pool=pool)
+        result = run_process(options, trial)
+    else:  # the workers start now and import the cameras' work while this process imports the pipeline
+        with camera_pool(len(args.videos), args.workers) as pool:
+            from tracker.pipeline.options import load_options
+            from tracker.pipeline.process import run_process
+
+            options = load_options(args, files)
+            result = run_process(options, trial, pool=pool)
     _say(args, summary(result, options.out))
     return 0
 

@@ -38,7 +38,7 @@ from tracker.camera import CameraIdentification, CameraResult
 from tracker.errors import ConfigError, TimingError
 from tracker.parallel import NotedCall, WorkerPool, run_soon
 from tracker.pipeline import outputs
-from tracker.pipeline.cameras import CameraOutcome, run_cameras
+from tracker.pipeline.cameras import CameraOutcome, cameras_need_work, run_cameras
 from tracker.pipeline.inputs import check_videos
 from tracker.pipeline.options import ProcessOptions
 from tracker.pipeline.pool import camera_pool
@@ -138,8 +138,10 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
         The output folder (:mod:`tracker.trial`).
     pool : WorkerPool, optional
         Worker processes to use (:func:`tracker.pipeline.pool.camera_pool`);
-        without it the run starts its own. A caller that opens the pool
-        early lets the workers import while it does.
+        without it the run starts its own, unless every camera's scans and
+        tracks are cached (:func:`~tracker.pipeline.cameras.cameras_need_work`):
+        then everything runs here. A caller that opens the pool early lets
+        the workers import while it does.
     command : str
         The command named in the run manifest (``"demo"`` from the demo).
 
@@ -153,7 +155,8 @@ def run_process(options: ProcessOptions, trial, *, pool: WorkerPool | None = Non
     with trial.open_run(command, cameras=names, **options.manifest_record()):
         if pool is not None:
             return _run_stages(options, names, trial, pool)
-        with camera_pool(len(names), options.workers) as pool:
+        busy = cameras_need_work(options, names, trial)
+        with camera_pool(len(names) if busy else 0, options.workers) as pool:
             return _run_stages(options, names, trial, pool)
 
 

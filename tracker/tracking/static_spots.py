@@ -31,7 +31,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from tracker.errors import ConfigError, check_positive_fields
 
@@ -112,6 +111,8 @@ def static_spots(
     least = max(params.min_presence * params.min_span * len(frames_uv), params.min_seconds / max(step, 1e-12))
     if uv.shape[0] < least:
         return np.zeros((0, 2))
+    from scipy.spatial import cKDTree  # here: the options (StaticParams) are read without scipy.spatial
+
     tree = cKDTree(uv)
     spots = [p for p in _candidates(uv, tree, least, params.radius_px)]
     if not spots:
@@ -177,6 +178,8 @@ def at_static_spots(frames_uv: Sequence[np.ndarray], spots: np.ndarray, radius_p
     """Per frame, which detections (bool (n_i,)) lie within ``radius_px`` of a static spot (K, 2) px."""
     if len(spots) == 0:
         return [np.zeros(len(uv), bool) for uv in frames_uv]
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(np.asarray(spots, float))
     out = []
     for uv in frames_uv:

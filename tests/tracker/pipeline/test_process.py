@@ -338,6 +338,50 @@ def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
     assert TrialFolder(again).load_manifest()["run_id"] != TrialFolder(processed.out).load_manifest()["run_id"]
 
 
+def test_a_rerun_with_every_camera_cached_runs_in_this_process_only(processed, tmp_path, monkeypatch):
+    """``cine3d process`` again on a folder whose scans and tracks are all cached: no worker is started."""
+    from tracker.pipeline import commands, process
+    from tracker.pipeline.pool import camera_pool
+
+    asked = []
+
+    def pool(n_cameras, workers=None):
+        asked.append(n_cameras)
+        return camera_pool(n_cameras, workers)
+
+    monkeypatch.setattr(commands, "camera_pool", pool)
+    monkeypatch.setattr(process, "camera_pool", pool)
+    out = _copy(processed, tmp_path / "out")
+    videos = [str(v) for v in processed.truth.video_paths]
+    command = ["process", *videos, "--out", str(out), "--corrections", str(processed.corrections),
+               "--jca", str(processed.jca), "--quiet"]
+    assert main(command) == 0
+    assert asked == [0]  # asked for no worker: every camera's tracks were cached
+    assert {name: (out / name).read_bytes() for name in DATA_FILES} == processed.data
+
+
+def test_loading_a_cameras_cached_tracks_imports_neither_the_linker_nor_the_search(processed):
+    """filterpy, scipy.stats (the linker), the identification search and blob detection stay unimported."""
+    import subprocess
+    import sys
+
+    name = processed.truth.cameras[0].name
+    code = (
+        "import sys\n"
+        "import tracker.pipeline.commands, tracker.pipeline.options, tracker.pipeline.cameras\n"
+        "from tracker.formats.camera_npz import load_camera_tracks\n"
+        "from tracker.formats.scan_npz import CacheMiss\n"
+        f"try:\n    load_camera_tracks({str(processed.out / 'stages' / (name + '.tracks.npz'))!r}, camera={name!r}, key='')\n"
+        "except CacheMiss as miss:\n    assert 'changed' in str(miss), miss\n"
+        "heavy = ('filterpy', 'scipy.stats', 'tracker.tracking.linker', 'tracker.identify.identify', "
+        "'tracker.blobs.detect', 'tracker.scan')\n"
+        "print([m for m in heavy if m in sys.modules])\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[3])
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "[]"
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_a_run_signalled_mid_scan_leaves_the_earlier_set_and_no_process(processed, tmp_path, sig):
     import subprocess
