@@ -16,7 +16,7 @@ tests. Layout of a trial folder::
     DIR/report.txt           what was done, figures, WARNING lines
     DIR/<name>.png           plots
     DIR/stages/              the caches a re-run reuses: the scans and each camera's tracks
-        <camera>.scan.npz, <camera>.calscan.npz, <camera>.tracks.npz
+        <camera>.scan.npz, <camera>.calscan.npz, <camera>.tracks.npz, calibration.npz
     DIR/manifest.json        the run that made the set: inputs, options, files
 
 A run (:meth:`TrialFolder.open_run`) writes its outputs into a staging
@@ -49,7 +49,7 @@ from tracker.errors import ConfigError, OutputError
 from tracker.formats.angles_csv import read_angles_csv, write_angles_csv
 from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
 from tracker.formats.c3d import write_points_c3d
-from tracker.formats.camera_npz import TracksCache
+from tracker.formats.stage_npz import StageCache
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
 from tracker.formats.output_set import JOURNAL, NEW, OLD, FolderLock, read_json, recover, remove_tree, sibling, switch_in
 from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
@@ -243,8 +243,8 @@ class _Artefacts(abc.ABC):
         return ScanCache(self._stage_file(name), camera, fingerprint(content, options))
 
     def tracks_cache(self, camera: str, scans: Sequence[ScanCache], *, manual: Sequence, structure, params,
-                     lens=None) -> TracksCache:
-        """The cache of ``camera``'s identification and tracks (:mod:`tracker.formats.camera_npz`).
+                     lens=None) -> StageCache:
+        """The cache of ``camera``'s identification and tracks (:mod:`tracker.formats.stage_npz`).
 
         Its key is the fingerprint of all they are made from, each in full
         (:func:`~tracker.provenance.canonical`): ``scans`` (the camera's
@@ -255,7 +255,19 @@ class _Artefacts(abc.ABC):
         """
         key = fingerprint("tracks", [scan.key for scan in scans], canonical(list(manual)), canonical(structure),
                           canonical(lens), canonical(params), code_version())
-        return TracksCache(self._stage_file(f"{camera}.tracks.npz"), camera, key)
+        return StageCache(self._stage_file(f"{camera}.tracks.npz"), camera, key)
+
+    def calibration_cache(self, cameras: Sequence[str], control_points: Sequence, structure) -> StageCache:
+        """The cache of every camera's DLT fit and the leave-out validation (``stages/calibration.npz``).
+
+        Keyed by what they are made from: the cameras' names and identified
+        control points (``control_points``, each (M, 2) px), the
+        ``structure`` and the code; so an edit of the targets' corrections
+        leaves it valid.
+        """
+        key = fingerprint("calibration", list(cameras), canonical(list(control_points)), canonical(structure),
+                          code_version())
+        return StageCache(self._stage_file("calibration.npz"), "calibration", key)
 
     def has_tracks_cache(self, camera: str) -> bool:
         """Whether ``camera`` has a tracks cache file at all (whatever its key; nothing is read)."""

@@ -40,7 +40,7 @@ from tracker.artefacts import Scan
 from tracker.camera import CameraIdentification, CameraResult, TrackParams, identify_camera, track_camera
 from tracker.corrections import Corrections
 from tracker.errors import VideoError
-from tracker.formats.camera_npz import CameraTracks, TracksCache
+from tracker.formats.stage_npz import CameraTracks, StageCache
 from tracker.formats.scan_npz import CacheMiss, ScanCache
 from tracker.parallel import WorkerPool, map_jobs, report_progress
 from tracker.pipeline.inputs import frame_size
@@ -90,7 +90,7 @@ class CameraJob:
         The corrections file's rows for this camera.
     lens : BoardLens or None
         The camera's lens file (``process --lens``).
-    tracks : TracksCache or None
+    tracks : StageCache or None
         The cache of the camera's identification and tracks (None: none kept).
     tracked : bool
         True when ``tracks`` is up to date and is loaded instead of
@@ -104,7 +104,7 @@ class CameraJob:
     params: TrackParams
     manual: tuple[ManualPoint, ...] = ()
     lens: object | None = None
-    tracks: TracksCache | None = None
+    tracks: StageCache | None = None
     tracked: bool = False
 
     @property
@@ -171,6 +171,8 @@ def _cached_outcome(job: CameraJob, motion: Scan, calibration: Scan | None) -> C
         return None
     try:
         cached = job.tracks.load(job.lens)
+        if not isinstance(cached, CameraTracks):
+            raise CacheMiss("the cache holds no camera's tracks")
     except CacheMiss as miss:
         log.info("%s: identifying and tracking again: %s", job.motion.camera, miss)
         return None

@@ -36,6 +36,7 @@ from solver.structure import Structure
 from tracker.artefacts import Tracks2D
 from tracker.camera import CameraIdentification, CameraResult
 from tracker.errors import ConfigError, TimingError
+from tracker.formats.scan_npz import CacheMiss
 from tracker.parallel import NotedCall, WorkerPool, run_soon
 from tracker.pipeline import outputs
 from tracker.pipeline.cameras import CameraOutcome, cameras_need_work, run_cameras
@@ -118,6 +119,31 @@ def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Str
     return fits
 
 
+def _calibration(calibrated: Sequence[CameraIdentification], names, options: ProcessOptions, trial, pool):
+    """Every camera's DLT fit and the leave-out validation (a Future), and the cache to save them in (or None).
+
+    Both come from ``trial``'s cache when the control points, structure and
+    code are those they were made from (cameras with a lens file are always
+    calibrated anew). The leave-out validation feeds only the report and
+    calibration.json: an idle worker works it out while this process names
+    and reconstructs.
+    """
+    cache = None if any(options.lenses) else trial.calibration_cache(
+        names, [cal.identification.uv for cal in calibrated], options.structure)
+    if cache is not None and cache.matches():
+        try:
+            lenses, validation = cache.load()
+        except (CacheMiss, TypeError, ValueError) as miss:
+            log.info("calibrating again: %s", miss)
+        else:
+            log.info("reusing the calibration and its validation")
+            return list(lenses), run_soon(None, lambda: validation), None
+    lenses = _calibrate(calibrated, names, options.structure, options.lenses)
+    validating = run_soon(pool, validate.validate_calibration, ideal_identifications(calibrated, options.lenses),
+                          options.structure, when_idle=True)
+    return lenses, validating, cache
+
+
 def check_inputs(options: ProcessOptions) -> tuple[str, ...]:
     """The checks a run makes before any work (:func:`tracker.pipeline.inputs.check_videos`): the cameras' names.
 
@@ -169,13 +195,9 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     outcomes = _scan_stage(options, names, trial, pool, plots_here, report)
     with timed_stage("calibrate", report) as calibrate_stage:
         calibrated = finished(outcomes, "identify")
-        lenses = _calibrate(calibrated, names, options.structure, options.lenses)
+        lenses, validating, to_cache = _calibration(calibrated, names, options, trial, pool)
         dlt = [fit.camera for fit in lenses]
         warnings.calibration(calibrate_stage, names, calibrated, dlt, lenses)
-        # The leave-out validation feeds only the report and calibration.json:
-        # an idle worker works it out while this process names and reconstructs.
-        validating = run_soon(pool, validate.validate_calibration, ideal_identifications(calibrated, options.lenses),
-                              options.structure, when_idle=True)
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
         warnings.tracking(stage, results)
@@ -186,6 +208,8 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
             angles = compute_angles(points, options.jca)
             warnings.angles(stage, angles)
     validation = validating.result()
+    if to_cache is not None:
+        to_cache.save((lenses, validation))  # after the validation: both or neither
     warnings.validation(calibrate_stage, validation)
     result = ProcessResult(
         cameras=names,

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from tracker.errors import ConfigError
 
@@ -63,6 +62,8 @@ def check_calibration_order(motion, calibration, names: Sequence[str], paths: Se
     """
     if len(motion) < 2:
         return
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize is a second's import a run may not need
+
     distance = panel_distances(motion, calibration)
     given = np.trace(np.where(np.isfinite(distance), distance, 1e9))
     rows, cols = linear_sum_assignment(np.where(np.isfinite(distance), distance, 1e9))

@@ -145,6 +145,7 @@ def test_rerun_with_new_corrections_reuses_the_scans_and_the_other_cameras_track
     assert {p.name: after[p.name] for p in scans} == {p.name: before[p.name] for p in scans}
     assert after[f"{other.name}.tracks.npz"] == before[f"{other.name}.tracks.npz"]  # loaded
     assert after[f"{camera.name}.tracks.npz"] != before[f"{camera.name}.tracks.npz"]  # tracked again
+    assert after["calibration.npz"] == before["calibration.npz"]  # the same control points: loaded
     tracks = read_tracks2d_csv(out / "tracks2d.csv")[camera.name]
     hidden = (tracks.frame == frame) & (tracks.target == "A")
     assert set(tracks.source[hidden]) <= {"predicted"}  # not seen there: at most the tracker's estimate
@@ -331,7 +332,7 @@ def test_the_same_command_twice_gives_the_same_bytes(processed, tmp_path):
     """
     again = _copy(processed, tmp_path / "again")  # with the cached scans and tracks
     cached = {p: p.stat().st_mtime_ns for p in (again / "stages").glob("*.npz")}
-    assert len(cached) == 4  # each camera's scan and tracks
+    assert len(cached) == 5  # each camera's scan and tracks, the calibration
     run_process(dataclasses.replace(processed.options, out=again, workers=0), TrialFolder(again))
     assert {p: p.stat().st_mtime_ns for p in (again / "stages").glob("*.npz")} == cached  # loaded, not made again
     assert {name: (again / name).read_bytes() for name in DATA_FILES} == processed.data
@@ -369,9 +370,9 @@ def test_loading_a_cameras_cached_tracks_imports_neither_the_linker_nor_the_sear
     code = (
         "import sys\n"
         "import tracker.pipeline.commands, tracker.pipeline.options, tracker.pipeline.cameras\n"
-        "from tracker.formats.camera_npz import load_camera_tracks\n"
+        "from tracker.formats.stage_npz import load_stage\n"
         "from tracker.formats.scan_npz import CacheMiss\n"
-        f"try:\n    load_camera_tracks({str(processed.out / 'stages' / (name + '.tracks.npz'))!r}, camera={name!r}, key='')\n"
+        f"try:\n    load_stage({str(processed.out / 'stages' / (name + '.tracks.npz'))!r}, name={name!r}, key='')\n"
         "except CacheMiss as miss:\n    assert 'changed' in str(miss), miss\n"
         "heavy = ('filterpy', 'scipy.stats', 'tracker.tracking.linker', 'tracker.identify.identify', "
         "'tracker.blobs.detect', 'tracker.scan')\n"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from solver.dlt import DLTCamera
-from tracker.formats.camera_npz import CameraTracks, TracksCache
+from tracker.formats.stage_npz import CameraTracks, StageCache
 from tracker.formats.scan_npz import CacheMiss
 
 KEY = "t" * 64
@@ -52,11 +52,19 @@ def _value(result) -> CameraTracks:
 def test_a_cameras_identification_and_tracks_round_trip(standard_processed, tmp_path):
     """Both cameras of a processed render: the loaded value is the saved one in every bit and type."""
     for result in standard_processed.result.camera_results:
-        cache = TracksCache(tmp_path / f"{result.camera}.tracks.npz", result.camera, KEY)
+        cache = StageCache(tmp_path / f"{result.camera}.tracks.npz", result.camera, KEY)
         value = _value(result)
         cache.save(value)
         assert cache.matches()
         identical(value, cache.load())
+
+
+def test_the_calibration_and_its_validation_round_trip(standard_processed, tmp_path):
+    result = standard_processed.result
+    value = (list(result.lenses), result.validation)
+    cache = StageCache(tmp_path / "calibration.npz", "calibration", KEY)
+    cache.save(value)
+    identical(value, cache.load())
 
 
 def test_the_lens_a_camera_carries_is_given_back_not_stored(standard_processed, tmp_path):
@@ -68,7 +76,7 @@ def test_the_lens_a_camera_carries_is_given_back_not_stored(standard_processed, 
         object.__setattr__(camera, key, item)
     object.__setattr__(camera, "distortion", lens)
     value = dataclasses.replace(_value(result), identification=dataclasses.replace(ident, camera=camera))
-    cache = TracksCache(tmp_path / "cam1.tracks.npz", "cam1", KEY)
+    cache = StageCache(tmp_path / "cam1.tracks.npz", "cam1", KEY)
     cache.save(value, lens)
     assert cache.load(lens).identification.camera.distortion is lens
     with pytest.raises(CacheMiss, match="lens"):
@@ -78,19 +86,19 @@ def test_the_lens_a_camera_carries_is_given_back_not_stored(standard_processed, 
 def test_misses(standard_processed, tmp_path):
     result = standard_processed.result.camera_results[0]
     path = tmp_path / "cam1.tracks.npz"
-    with pytest.raises(CacheMiss, match="no cached tracks"):
-        TracksCache(path, "cam1", KEY).load()
-    TracksCache(path, "cam1", KEY).save(_value(result))
-    for cache, reason in ((TracksCache(path, "cam2", KEY), "camera 'cam1'"),
-                          (TracksCache(path, "cam1", "other"), "changed")):
+    with pytest.raises(CacheMiss, match="nothing cached"):
+        StageCache(path, "cam1", KEY).load()
+    StageCache(path, "cam1", KEY).save(_value(result))
+    for cache, reason in ((StageCache(path, "cam2", KEY), "made for 'cam1'"),
+                          (StageCache(path, "cam1", "other"), "changed")):
         assert not cache.matches()
         with pytest.raises(CacheMiss, match=reason):
             cache.load()
     data = bytearray(path.read_bytes())
     path.write_bytes(bytes(data[: len(data) // 2]))  # truncated
     with pytest.raises(CacheMiss, match="unreadable"):
-        TracksCache(path, "cam1", KEY).load()
+        StageCache(path, "cam1", KEY).load()
     path.write_bytes(pickle.dumps({"header": "x"}))  # a pickle is never loaded
-    assert not TracksCache(path, "cam1", KEY).matches()
+    assert not StageCache(path, "cam1", KEY).matches()
     with pytest.raises(CacheMiss, match="unreadable"):
-        TracksCache(path, "cam1", KEY).load()
+        StageCache(path, "cam1", KEY).load()

@@ -1,18 +1,20 @@
-"""The per-camera cache of identification and tracks (``stages/<camera>.tracks.npz``).
+"""The caches of the stages after the scan: each camera's tracks, the calibration (``stages/*.npz``).
 
-What one camera's 2D part made from its scans: the calibration frames, the
-identified control points (:class:`~tracker.identify.Identification`, its
-DLT camera and candidates), the motion frames and the targets' tracks
-(:class:`~tracker.artefacts.Tracks2D`), and the control points a person
-placed. A re-run whose inputs for the camera did not change loads them
-instead of identifying and tracking again.
+``<camera>.tracks.npz``: what one camera's 2D part made from its scans
+(:class:`CameraTracks`: the calibration frames, the identified control
+points — :class:`~tracker.identify.Identification`, its DLT camera and
+candidates —, the motion frames, the targets' tracks and the control points
+a person placed). ``calibration.npz``: every camera's DLT fit
+(:class:`~solver.distortion.LensFit`) and the leave-out validation. A
+re-run whose inputs for them did not change loads them instead of making
+them again.
 
-Like the scan cache (:mod:`tracker.formats.scan_npz`) the file is addressed
+Like the scan cache (:mod:`tracker.formats.scan_npz`) a file is addressed
 by content: it carries the key it was made for
-(:meth:`tracker.trial.TrialFolder.tracks_cache`: the camera's scans' keys,
-its rows of the corrections file, the structure, its lens file, the
-options and the code) and its camera; anything that does not match or does
-not read back whole raises :class:`~tracker.formats.scan_npz.CacheMiss`.
+(:meth:`tracker.trial.TrialFolder.tracks_cache`,
+:meth:`~tracker.trial.TrialFolder.calibration_cache`) and its name (the
+camera's); anything that does not match or does not read back whole
+raises :class:`~tracker.formats.scan_npz.CacheMiss`.
 Nothing is unpickled: the values are stored as JSON (numbers in Python's
 round-trip repr, numpy scalars and tuples tagged) with their arrays as
 ``.npz`` members, so that what loads is the value that was saved, bit for
@@ -35,9 +37,9 @@ from tracker.artefacts import Tracks2D
 from tracker.formats.atomic import atomic_write_bytes
 from tracker.formats.scan_npz import CacheMiss
 
-__all__ = ["CameraTracks", "TracksCache", "save_camera_tracks", "load_camera_tracks", "TRACKS_FORMAT"]
+__all__ = ["CameraTracks", "StageCache", "save_stage", "load_stage", "STAGE_FORMAT"]
 
-TRACKS_FORMAT = 1
+STAGE_FORMAT = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,9 +67,12 @@ class CameraTracks:
 
 def _classes() -> dict[str, type]:
     """The classes a cache may hold, by name (nothing else is ever built from a file)."""
+    from solver.distortion import LensFit
+    from solver.lens import LensDistortion
     from tracker.identify.results import Candidate, Identification
 
-    return {cls.__qualname__: cls for cls in (CameraTracks, Identification, Candidate, DLTCamera, Tracks2D)}
+    return {cls.__qualname__: cls
+            for cls in (CameraTracks, Identification, Candidate, DLTCamera, LensFit, LensDistortion, Tracks2D)}
 
 
 class _Encoder:
@@ -100,7 +105,7 @@ class _Encoder:
         name = type(value).__qualname__
         if dataclasses.is_dataclass(value) and name in self.classes:
             return {"$class": name, "state": {k: self.encode(v) for k, v in vars(value).items()}}
-        raise TypeError(f"the tracks cache cannot hold a {name}")
+        raise TypeError(f"a stage cache cannot hold a {name}")
 
 
 class _Decoder:
@@ -130,7 +135,7 @@ class _Decoder:
         if "$external" in node:
             value = self.externals.get(node["$external"])
             if value is None:
-                raise CacheMiss(f"the cached tracks need the camera's {node['$external']}, not given")
+                raise CacheMiss(f"the cached value needs the camera's {node['$external']}, not given")
             return value
         cls = self.classes[node["$class"]]
         value = cls.__new__(cls)  # the state as saved: no __post_init__ to run again
@@ -139,92 +144,91 @@ class _Decoder:
         return value
 
 
-def save_camera_tracks(path: str | Path, value: CameraTracks, *, camera: str, key: str, lens=None) -> None:
-    """Write ``camera``'s ``value``, made for cache key ``key``, to ``path`` whole or not at all.
+def save_stage(path: str | Path, value, *, name: str, key: str, lens=None) -> None:
+    """Write ``value`` (of ``name``, e.g. the camera), made for cache key ``key``, to ``path`` whole or not at all.
 
     ``lens`` is the camera's lens (its lens file), which a DLT camera in
     ``value`` may carry: it is noted, not stored.
     """
     encoder = _Encoder({"lens": lens})
-    header = {"format": TRACKS_FORMAT, "key": key, "camera": camera, "value": encoder.encode(value)}
+    header = {"format": STAGE_FORMAT, "key": key, "name": name, "value": encoder.encode(value)}
     buffer = io.BytesIO()
     np.savez(buffer, header=np.array(json.dumps(header)), **encoder.arrays)
     atomic_write_bytes(path, buffer.getvalue())
 
 
-def _check(header: dict, camera: str, key: str) -> None:
-    if header.get("format") != TRACKS_FORMAT:
-        raise CacheMiss(f"the cached tracks are in format {header.get('format')}")
-    if header.get("camera") != camera:
-        raise CacheMiss(f"the cached tracks are camera {header.get('camera')!r}'s")
+def _check(header: dict, name: str, key: str) -> None:
+    if header.get("format") != STAGE_FORMAT:
+        raise CacheMiss(f"the cache is in format {header.get('format')}")
+    if header.get("name") != name:
+        raise CacheMiss(f"the cache is made for {header.get('name')!r}")
     if header.get("key") != key:
-        raise CacheMiss("the camera's scans, corrections, structure, lens, options or code changed")
+        raise CacheMiss("what it was made from changed (scans, corrections, structure, lens, options or code)")
 
 
-def load_camera_tracks(path: str | Path, *, camera: str, key: str, lens=None) -> CameraTracks:
-    """The value cached at ``path``, if it was made for ``camera`` with cache key ``key``.
+def load_stage(path: str | Path, *, name: str, key: str, lens=None):
+    """The value cached at ``path``, if it was made for ``name`` with cache key ``key``.
 
     Raises
     ------
     CacheMiss
         The file is missing, unreadable or damaged, or was made for another
-        camera or other inputs.
+        name or other inputs.
     """
     try:
         with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}  # reads every member: CRC-checked
+            arrays = {member: data[member] for member in data.files}  # reads every member: CRC-checked
         header = json.loads(str(arrays.pop("header")))
     except FileNotFoundError:
-        raise CacheMiss("no cached tracks") from None
+        raise CacheMiss("nothing cached") from None
     except Exception as error:  # a cache is never trusted: anything unreadable is a miss
-        raise CacheMiss(f"the cached tracks are unreadable ({type(error).__name__})") from None
-    _check(header, camera, key)
+        raise CacheMiss(f"the cache is unreadable ({type(error).__name__})") from None
+    _check(header, name, key)
     try:
-        value = _Decoder(arrays, {"lens": lens}).decode(header["value"])
+        return _Decoder(arrays, {"lens": lens}).decode(header["value"])
     except CacheMiss:
         raise
     except Exception as error:
-        raise CacheMiss(f"the cached tracks are incomplete ({type(error).__name__})") from None
-    if not isinstance(value, CameraTracks):
-        raise CacheMiss("the cached tracks are incomplete")
-    return value
+        raise CacheMiss(f"the cache is incomplete ({type(error).__name__})") from None
 
 
-def _matches(path: Path, camera: str, key: str) -> bool:
+def _matches(path: Path, name: str, key: str) -> bool:
     try:
         with np.load(path, allow_pickle=False) as data:
-            _check(json.loads(str(data["header"])), camera, key)
+            _check(json.loads(str(data["header"])), name, key)
     except Exception:  # missing, unreadable or another's: not a match
         return False
     return True
 
 
 @dataclasses.dataclass(frozen=True)
-class TracksCache:
-    """One camera's tracks cache file and the key a value in it must carry (picklable: a worker uses it).
+class StageCache:
+    """One stage cache file and the key a value in it must carry (picklable: a worker uses it).
 
-    Made by :meth:`tracker.trial.TrialFolder.tracks_cache`.
+    Made by :meth:`tracker.trial.TrialFolder.tracks_cache` and
+    :meth:`~tracker.trial.TrialFolder.calibration_cache`.
 
     Attributes
     ----------
     path : Path
         The ``.npz`` file.
-    camera : str
+    name : str
+        Whose value it is (the camera's name, or ``"calibration"``).
     key : str
     """
 
     path: Path
-    camera: str
+    name: str
     key: str
 
     def matches(self) -> bool:
-        """Whether the file says it is this camera's value for this key (reads only its header)."""
-        return _matches(self.path, self.camera, self.key)
+        """Whether the file says it is this name's value for this key (reads only its header)."""
+        return _matches(self.path, self.name, self.key)
 
-    def load(self, lens=None) -> CameraTracks:
+    def load(self, lens=None):
         """The cached value; :class:`CacheMiss` (saying why) when it cannot be used."""
-        return load_camera_tracks(self.path, camera=self.camera, key=self.key, lens=lens)
+        return load_stage(self.path, name=self.name, key=self.key, lens=lens)
 
-    def save(self, value: CameraTracks, lens=None) -> None:
+    def save(self, value, lens=None) -> None:
         """Cache ``value`` under this key, whole or not at all."""
-        save_camera_tracks(self.path, value, camera=self.camera, key=self.key, lens=lens)
+        save_stage(self.path, value, name=self.name, key=self.key, lens=lens)
