@@ -49,11 +49,11 @@ from tracker.errors import ConfigError, OutputError
 from tracker.formats.angles_csv import read_angles_csv, write_angles_csv
 from tracker.formats.atomic import atomic_write_bytes, atomic_write_text
 from tracker.formats.c3d import write_points_c3d
-from tracker.formats.stage_npz import StageCache
 from tracker.formats.calibration_json import Calibration, read_calibration_json, write_calibration_json
 from tracker.formats.output_set import JOURNAL, NEW, OLD, FolderLock, read_json, recover, remove_tree, sibling, switch_in
 from tracker.formats.points3d_csv import read_points3d_csv, write_points3d_csv
 from tracker.formats.scan_npz import ScanCache
+from tracker.formats.stage_npz import StageCache
 from tracker.formats.timestamps_csv import read_timestamps_csv, write_timestamps_csv
 from tracker.formats.tracks2d_csv import read_tracks2d_csv, write_tracks2d_csv
 from tracker.formats.trc import write_points_trc

@@ -8,7 +8,9 @@
   ``points3d.csv``, ``angles.csv``, read and written as the
   :mod:`tracker.artefacts` types.
 * :mod:`~tracker.formats.trc` — ``points3d.trc`` (OpenSim).
-* :mod:`~tracker.formats.scan_npz` — the scan cache ``stages/<camera>.scan.npz``.
+* :mod:`~tracker.formats.scan_npz` — the scan cache ``stages/<camera>.scan.npz``;
+  :mod:`~tracker.formats.stage_npz` — the caches of the stages after it
+  (``stages/<camera>.tracks.npz``, ``stages/calibration.npz``).
 * :mod:`~tracker.formats.output_set` — a run's outputs switched in as one set.
 * :mod:`~tracker.formats.calibration_json` — ``calibration.json``.
 * :mod:`~tracker.formats.c3d` — ``points3d.c3d`` (through ezc3d).

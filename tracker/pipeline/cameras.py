@@ -40,8 +40,8 @@ from tracker.artefacts import Scan
 from tracker.camera import CameraIdentification, CameraResult, TrackParams, identify_camera, track_camera
 from tracker.corrections import Corrections
 from tracker.errors import VideoError
-from tracker.formats.stage_npz import CameraTracks, StageCache
 from tracker.formats.scan_npz import CacheMiss, ScanCache
+from tracker.formats.stage_npz import CameraTracks, StageCache
 from tracker.parallel import WorkerPool, map_jobs, report_progress
 from tracker.pipeline.inputs import frame_size
 from tracker.pipeline.options import ProcessOptions

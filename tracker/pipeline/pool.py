@@ -13,8 +13,9 @@ from tracker.parallel import WorkerPool, spare_cores, worker_pool
 
 __all__ = ["CAMERA_WORK", "camera_pool"]
 
-CAMERA_WORK = "tracker.pipeline.cameras"
-"""The module of the cameras' jobs, which every worker imports as it starts (named, not imported, here)."""
+CAMERA_WORK = ("tracker.pipeline.cameras", "tracker.scan", "tracker.identify.identify", "tracker.tracking.linker")
+"""The modules of the cameras' jobs, which every worker imports as it starts (named, not imported, here):
+the jobs' module imports the scan, the identification search and the linker only where a job needs them."""
 
 
 def camera_pool(n_cameras: int, workers: int | None = None) -> AbstractContextManager[WorkerPool | None]:
@@ -26,4 +27,4 @@ def camera_pool(n_cameras: int, workers: int | None = None) -> AbstractContextMa
     workers : int, optional
         What the user asked for (``--workers N``); 0: none, everything runs here.
     """
-    return worker_pool(spare_cores(n_cameras, workers), preload=(CAMERA_WORK,))
+    return worker_pool(spare_cores(n_cameras, workers), preload=CAMERA_WORK)
