@@ -21,25 +21,16 @@ batched window sums and the close-pair search the steps share. Figures and
 how they are measured: ``docs/blobs.md``.
 """
 
+from tracker.lazy import lazy_names
+
 from .params import BlobParams
 
 # Detection brings scipy.spatial: imported when first used, so that the options (BlobParams)
 # are there for a run that decodes nothing.
-_LAZY = {
+__getattr__ = lazy_names(__name__, {
     "Blobs": ".measure",
     "detect_blobs": ".detect",
     "detect_blobs_batch": ".detect",
-}
-
-
-def __getattr__(name: str):
-    """A name of :data:`_LAZY`, its module imported on first use."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-    globals()[name] = value
-    return value
+})
 
 __all__ = ["BlobParams", "Blobs", "detect_blobs", "detect_blobs_batch"]

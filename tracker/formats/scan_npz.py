@@ -27,7 +27,8 @@ from tracker.artefacts import Scan, SegmentFit, Timeline
 from tracker.formats.atomic import atomic_write_bytes
 from tracker.provenance import cine3d_version
 
-__all__ = ["CacheMiss", "ScanCache", "save_scan", "load_scan", "cache_matches", "SCAN_FORMAT"]
+__all__ = ["CacheMiss", "ScanCache", "save_scan", "load_scan", "cache_matches", "read_cache", "read_header",
+           "SCAN_FORMAT"]
 
 SCAN_FORMAT = 2
 _SCAN_ARRAYS = ("panel_corners", "offsets", "uv", "diameter", "peak")
@@ -63,10 +64,22 @@ def save_scan(path: str | Path, scan: Scan, key: str) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
-def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
-    with np.load(path, allow_pickle=False) as data:
-        arrays = {name: data[name] for name in data.files}  # reads every member: CRC-checked
-    return json.loads(str(arrays.pop("header"))), arrays
+def read_cache(path: Path, what: str) -> tuple[dict, dict[str, np.ndarray]]:
+    """A cache file's JSON ``header`` and its other members, every member read (so CRC-checked).
+
+    Raises
+    ------
+    CacheMiss
+        No such file (``"no cached <what>"``), or it does not read.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in data.files}
+        return json.loads(str(arrays.pop("header"))), arrays
+    except FileNotFoundError:
+        raise CacheMiss(f"no cached {what}") from None
+    except Exception as error:  # a cache is never trusted: anything unreadable is a miss
+        raise CacheMiss(f"the cached {what} is unreadable ({type(error).__name__})") from None
 
 
 def _check(header: dict, camera: str, key: str) -> None:
@@ -81,11 +94,16 @@ def _check(header: dict, camera: str, key: str) -> None:
 def cache_matches(path: str | Path, *, camera: str, key: str) -> bool:
     """Whether ``path`` says it is ``camera``'s scan for ``key`` (reads only its header)."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            _check(json.loads(str(data["header"])), camera, key)
+        _check(read_header(path), camera, key)
     except Exception:  # missing, unreadable or another's: not a match
         return False
     return True
+
+
+def read_header(path: str | Path) -> dict:
+    """A cache file's JSON ``header`` alone (the other members are not read)."""
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(str(data["header"]))
 
 
 def load_scan(path: str | Path, *, camera: str, key: str) -> Scan:
@@ -97,12 +115,7 @@ def load_scan(path: str | Path, *, camera: str, key: str) -> Scan:
         The file is missing, unreadable or damaged, or was made for another
         camera, another cine3d version or other inputs.
     """
-    try:
-        header, arrays = _read(Path(path))
-    except FileNotFoundError:
-        raise CacheMiss("no cached scan") from None
-    except Exception as error:  # a cache is never trusted: anything unreadable is a miss
-        raise CacheMiss(f"the cached scan is unreadable ({type(error).__name__})") from None
+    header, arrays = read_cache(Path(path), "scan")
     _check(header, camera, key)
     try:
         return _scan(header, arrays)

@@ -35,7 +35,7 @@ import numpy as np
 from solver.dlt import DLTCamera
 from tracker.artefacts import Tracks2D
 from tracker.formats.atomic import atomic_write_bytes
-from tracker.formats.scan_npz import CacheMiss
+from tracker.formats.scan_npz import CacheMiss, read_cache, read_header
 
 __all__ = ["CameraTracks", "StageCache", "save_stage", "load_stage", "STAGE_FORMAT"]
 
@@ -175,14 +175,7 @@ def load_stage(path: str | Path, *, name: str, key: str, lens=None):
         The file is missing, unreadable or damaged, or was made for another
         name or other inputs.
     """
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {member: data[member] for member in data.files}  # reads every member: CRC-checked
-        header = json.loads(str(arrays.pop("header")))
-    except FileNotFoundError:
-        raise CacheMiss("nothing cached") from None
-    except Exception as error:  # a cache is never trusted: anything unreadable is a miss
-        raise CacheMiss(f"the cache is unreadable ({type(error).__name__})") from None
+    header, arrays = read_cache(Path(path), f"{name} value")
     _check(header, name, key)
     try:
         return _Decoder(arrays, {"lens": lens}).decode(header["value"])
@@ -194,8 +187,7 @@ def load_stage(path: str | Path, *, name: str, key: str, lens=None):
 
 def _matches(path: Path, name: str, key: str) -> bool:
     try:
-        with np.load(path, allow_pickle=False) as data:
-            _check(json.loads(str(data["header"])), name, key)
+        _check(read_header(path), name, key)
     except Exception:  # missing, unreadable or another's: not a match
         return False
     return True

@@ -29,6 +29,7 @@ structure's frame and unit (cm for the default structure).
 """
 
 from tracker.identify.results import Candidate, Identification
+from tracker.lazy import lazy_names
 
 __all__ = [
     "StaticConstellation",
@@ -42,21 +43,10 @@ __all__ = [
 
 # The search brings scipy.spatial and scipy.sparse: imported when first used, so that a run
 # that identifies nothing (every camera's identification cached) reads the results only.
-_LAZY = {
+__getattr__ = lazy_names(__name__, {
     "StaticConstellation": "tracker.identify.static",
     "static_constellation": "tracker.identify.static",
     "count_static_frames": "tracker.identify.static",
     "identify_control_points": "tracker.identify.identify",
     "bead_likeness": "tracker.identify.candidates",
-}
-
-
-def __getattr__(name: str):
-    """A name of :data:`_LAZY`, its module imported on first use."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-    globals()[name] = value
-    return value
+})

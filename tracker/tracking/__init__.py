@@ -9,6 +9,8 @@ of targets hidden from every camera is a cross-camera step:
 :mod:`tracker.stages.reidentify`.
 """
 
+from tracker.lazy import lazy_names
+
 from .markers import (REASONS, MarkerTestParams, background_rows, filter_tracks, split_tracks, track_behaviour,
                       verdicts)
 from .params import Assignment, FrameDetections, ManualPoint, TrackingParams
@@ -16,21 +18,10 @@ from .static_spots import StaticParams, at_static_spots, static_spots
 
 # The linker brings filterpy and scipy.stats (about a second to import): imported when first used,
 # so that a run that tracks nothing (every camera's tracks cached) never pays for it.
-_LAZY = {
+__getattr__ = lazy_names(__name__, {
     "link": ".linker",
     "link_iter": ".linker",
-}
-
-
-def __getattr__(name: str):
-    """A name of :data:`_LAZY`, its module imported on first use."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-    globals()[name] = value
-    return value
+})
 
 __all__ = [
     "Assignment",

@@ -86,7 +86,7 @@ def test_the_lens_a_camera_carries_is_given_back_not_stored(standard_processed, 
 def test_misses(standard_processed, tmp_path):
     result = standard_processed.result.camera_results[0]
     path = tmp_path / "cam1.tracks.npz"
-    with pytest.raises(CacheMiss, match="nothing cached"):
+    with pytest.raises(CacheMiss, match="no cached cam1 value"):
         StageCache(path, "cam1", KEY).load()
     StageCache(path, "cam1", KEY).save(_value(result))
     for cache, reason in ((StageCache(path, "cam2", KEY), "made for 'cam1'"),
