@@ -2,7 +2,8 @@
 
 Per seed, in a full-resolution window: the local background is a plane
 fitted to a ring outside the aperture (other foreground pixels excluded),
-or for busy seeds — next to something larger than a blob — the window's
+or for busy seeds — next to something larger than a blob, or where the
+ring shows that the background steps (:func:`_ring_steps`) — the window's
 largest line-segment grey opening (:mod:`tracker.blobs.busy`); then the
 aperture centroid and shape figures (:mod:`tracker.blobs.centroid`). Seeds
 that converged onto one blob are merged; size, shape and contrast tests
@@ -69,6 +70,17 @@ class Blobs:
 #: when more than this fraction of its background ring is foreground.
 _BUSY_RING_FOREGROUND = 0.15
 
+#: ... or when its ring's mean residual from the ring plane differs between
+#: directions (:func:`_ring_steps`) by more than this many noise σ: the
+#: background steps under the blob (a pom-pom on a dark shoe by bare skin,
+#: a bright line beside it), which a plane cannot follow. On a plane
+#: background the sectors' means differ by a few σ / √(pixels per sector).
+_BUSY_RING_STEP_SIGMA = 8.0
+
+#: Sectors of the ring by direction, and the fewest usable pixels a sector needs to be compared.
+_RING_SECTORS = 12
+_MIN_SECTOR_PIXELS = 2
+
 _FIGURES = ("uv", "diameter", "peak", "elongation", "flux", "contrast")  # the per-blob fields of Blobs
 
 
@@ -109,15 +121,17 @@ def _measure(
     """
     radius, centre, busy = _apertures(halves, frame, seeds, params)
     # The seeds other than the busy ones are measured against a plane fitted
-    # to a ring; those whose ring is partly foreground with no other blob
-    # near (a blob next to a bright region its own pixels did not run into)
-    # join the busy ones, measured against the local grey opening.
+    # to a ring; those whose ring is partly foreground or steps, with no other
+    # blob near (a blob next to a bright region its own pixels did not run
+    # into, or on a background a plane cannot follow), join the busy ones,
+    # measured against the local grey opening.
     plain = np.setdiff1d(np.arange(seeds.shape[0]), busy, assume_unique=True)
     measured = _measure_windows(
         frames, halves.above, mask, frame[plain], centre[plain], radius[plain], seed_value[plain], sigma, params,
         False,
     )
-    crowded = (measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND) & params.follow_steps
+    crowded = (measured.pop("ring_foreground") > _BUSY_RING_FOREGROUND) | measured.pop("ring_step")
+    crowded &= params.follow_steps
     if crowded.any():
         strong = measured["contrast"] >= params.min_contrast_sigma  # only blobs, not noise on the region
         crowded &= ~_near_another(centre[plain], radius[plain] + 1.0 + params.ring_width_px, frame[plain], strong)
@@ -177,7 +191,7 @@ def _measure_windows(
     """
     if frame.size == 0:
         empty = {name: np.zeros((0, 2) if name == "uv" else 0) for name in _FIGURES}
-        return empty if opened else {**empty, "ring_foreground": np.zeros(0)}
+        return empty if opened else {**empty, "ring_foreground": np.zeros(0), "ring_step": np.zeros(0, bool)}
     # One batch of windows, gathered at the start centres, big enough for the
     # largest aperture (with ``opened``, and the opening's reach around it).
     start = np.rint(centre).astype(np.int64)
@@ -188,7 +202,7 @@ def _measure_windows(
     if opened:
         signal, local_bg = _opened_signal(win, square)
     else:
-        signal, local_bg, ring_foreground = _subtract_background(win, start_distance, centre, radius, params)
+        signal, local_bg, ring_foreground, ring = _subtract_background(win, start_distance, centre, radius, params)
     seed_sigma = sigma[frame]
     c = _iterate_centroid(
         signal, win, start_distance, centre, radius, 1.5, int(params.max_iterations),
@@ -202,6 +216,7 @@ def _measure_windows(
     measured["contrast"] = (seed_value - local_bg) / seed_sigma
     if not opened:
         measured["ring_foreground"] = ring_foreground
+        measured["ring_step"] = _ring_steps(win, signal, ring, centre, seed_sigma)
     return measured
 
 
@@ -226,7 +241,7 @@ def _opened_signal(win: _Windows, square: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _subtract_background(
     win: _Windows, distance: np.ndarray, centre: np.ndarray, radius: np.ndarray, params: BlobParams
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Signal above a plane fitted to a ring around each aperture.
 
     The ring runs from ``radius + 1`` to ``radius + 1 + ring_width_px`` around
@@ -245,6 +260,8 @@ def _subtract_background(
         The background's value at the centre, grey levels.
     foreground : ndarray of shape (N,)
         Fraction of the (valid) ring's pixels left out as foreground.
+    ring : ndarray of shape (N, K, K), float32
+        1 at the ring pixels the plane was fitted to, else 0.
     """
     n = centre.shape[0]
     inner = (radius.astype(np.float32) + np.float32(1.0))[:, None, None]
@@ -275,7 +292,35 @@ def _subtract_background(
     signal *= win.valid
     shift = centre - win.base
     foreground = 1.0 - a / np.maximum(np.count_nonzero(ring_all.reshape(n, -1), axis=1), 1)
-    return signal, coef[:, 0] + coef[:, 1] * shift[:, 0] + coef[:, 2] * shift[:, 1], foreground
+    return signal, coef[:, 0] + coef[:, 1] * shift[:, 0] + coef[:, 2] * shift[:, 1], foreground, ring
+
+
+def _ring_steps(
+    win: _Windows, signal: np.ndarray, ring: np.ndarray, centre: np.ndarray, sigma: np.ndarray
+) -> np.ndarray:
+    """Whether the background steps across each blob's ring, (N,) bool.
+
+    ``signal`` (N, K, K) is the grey level above the ring plane and ``ring``
+    (N, K, K) 1 at the ring pixels the plane was fitted to, around ``centre``
+    (N, 2) px; ``sigma`` (N,) the noise σ. The ring is cut into
+    :data:`_RING_SECTORS` sectors by direction; a plane leaves every sector's
+    mean residual near 0, a step or a line through the ring does not. True
+    when the largest and smallest of the sector means (of those with
+    :data:`_MIN_SECTOR_PIXELS` pixels or more, at least half the sectors)
+    differ by more than :data:`_BUSY_RING_STEP_SIGMA` σ.
+    """
+    n = signal.shape[0]
+    x, y = win.offsets(centre)
+    angle = np.arctan2(y[:, :, None], x[:, None, :])  # (N, K, K) rad, rows are v
+    sector = ((angle + np.float32(np.pi)) * np.float32(_RING_SECTORS / (2 * np.pi))).astype(np.int64) % _RING_SECTORS
+    index = (np.arange(n)[:, None, None] * _RING_SECTORS + sector).ravel()
+    bins = n * _RING_SECTORS
+    count = np.bincount(index, ring.ravel(), minlength=bins).reshape(n, _RING_SECTORS)
+    total = np.bincount(index, (ring * signal).ravel(), minlength=bins).reshape(n, _RING_SECTORS)
+    usable = count >= _MIN_SECTOR_PIXELS
+    mean = total / np.maximum(count, 1)
+    spread = np.where(usable, mean, -np.inf).max(axis=1) - np.where(usable, mean, np.inf).min(axis=1)
+    return (usable.sum(axis=1) >= _RING_SECTORS // 2) & (spread > _BUSY_RING_STEP_SIGMA * sigma)
 
 
 def _own_square(win: _Windows, k: int, radius: float, params: BlobParams) -> np.ndarray:

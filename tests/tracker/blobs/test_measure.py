@@ -23,7 +23,7 @@ def test_ring_plane_is_the_tilted_background_under_the_blob():
     radius = np.array([5.0])
     win = _Windows.gather([grey], halves.above, None, np.zeros(1, int), np.rint(centre).astype(np.int64),
                           _half_side(radius.max(), BlobParams()))
-    signal, local_bg, foreground = _subtract_background(win, win.distance(centre), centre, radius, BlobParams())
+    signal, local_bg, foreground, _ = _subtract_background(win, win.distance(centre), centre, radius, BlobParams())
     assert local_bg[0] == pytest.approx(50 + 0.5 * 60.3 + 0.25 * 40.6, abs=0.3)
     assert foreground[0] < 0.05
     far = win.distance(centre)[0] > 7.0  # beyond the spot: background only, left at rounding
