@@ -1,5 +1,6 @@
 """Blobs next to something larger than a blob: the step-following local background."""
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -64,6 +65,30 @@ def test_fuzzy_pompoms_give_one_centroid_each_with_a_steady_size(light_deg, back
     assert np.std(diameters) / np.mean(diameters) < 0.1
     # Light from one side moves the intensity centroid towards it (about 1 px here); even light does not.
     assert max(errors) < (0.35 if light_deg is None else 1.5)
+
+
+def _on_a_shoe(rng, centre, gap):
+    """Bare skin (85) with a dark shoe (7, a disc of 14 px radius) whose edge passes ``gap`` px from ``centre``."""
+    angle = rng.uniform(0, 2 * np.pi)
+    shoe = centre - (14.0 - gap) * np.array([np.cos(angle), np.sin(angle)])
+    yy, xx = np.mgrid[0:96, 0:96]
+    img = np.where(np.hypot(xx - shoe[0], yy - shoe[1]) < 14.0, 7.0, 85.0).astype(np.float32)
+    return cv2.GaussianBlur(img, (0, 0), 0.7)
+
+
+def test_a_pompom_on_a_dark_shoe_by_bare_skin_is_measured_against_the_step():
+    """A 4.6 px pom-pom 4 px from the shoe's edge: the skin is the room's level, not foreground, so only
+    the ring's sectors show that a plane cannot be the background there (0.17 px RMS against a plane)."""
+    rng = np.random.default_rng(8)
+    errors = []
+    for _ in range(16):
+        centre = np.array([48.3, 47.6]) + rng.uniform(-0.5, 0.5, 2)
+        img = _on_a_shoe(rng, centre, 4.0)
+        pompom(img, centre, 2.3, 190.0, rng, None)
+        blobs = detect_blobs(as_frame(img, rng))
+        errors.append(np.hypot(*(blobs.uv - centre).T).min())
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.1
+    assert max(errors) <= 0.2
 
 
 @settings(max_examples=12, deadline=None)

@@ -5,7 +5,7 @@ import pytest
 
 from tracker.blobs import BlobParams
 from tracker.blobs.background import _foreground
-from tracker.blobs.measure import _accept, _half_side, _subtract_background
+from tracker.blobs.measure import _accept, _half_side, _ring_steps, _subtract_background
 from tracker.blobs.windows import _Windows
 from tracker.render.spots import draw_spots
 
@@ -29,6 +29,30 @@ def test_ring_plane_is_the_tilted_background_under_the_blob():
     far = win.distance(centre)[0] > 7.0  # beyond the spot: background only, left at rounding
     assert np.abs(signal[0][far & win.valid[0]]).max() <= 1.0
     assert signal[0].max() == pytest.approx(100.0, abs=2.0)
+
+
+def _ring_test(background, rng):
+    """``_ring_steps`` of a 6 px spot at (60.3, 40.6) drawn on ``background`` (H, W), noise σ 2."""
+    img = background + rng.normal(0, 2.0, SHAPE).astype(np.float32)
+    centre = np.array([[60.3, 40.6]])
+    draw_spots(img, centre, 6.0, 100.0)
+    grey = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    halves, _ = _foreground([grey], None, BlobParams())
+    radius = np.array([5.0])
+    win = _Windows.gather([grey], halves.above, None, np.zeros(1, int), np.rint(centre).astype(np.int64),
+                          _half_side(radius.max(), BlobParams()))
+    signal, _, _, ring = _subtract_background(win, win.distance(centre), centre, radius, BlobParams())
+    return bool(_ring_steps(win, signal, ring, centre, np.array([2.0]))[0])
+
+
+def test_the_ring_tells_a_step_under_the_blob_from_a_tilted_plane():
+    rng = np.random.default_rng(3)
+    yy, xx = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]].astype(np.float32)
+    assert not _ring_test(np.full(SHAPE, 50.0, np.float32), rng)
+    assert not _ring_test(50 + 0.5 * xx + 0.25 * yy, rng)  # a steep plane is still a plane
+    # A dark shoe (10) by bare skin (40) whose edge passes 3 px from the spot: 30 grey levels = 15 σ.
+    assert _ring_test(np.where(xx < 63.3, 10.0, 40.0).astype(np.float32), rng)
+    assert _ring_test(np.where(yy + 0.4 * xx < 40.6 + 0.4 * 60.3 - 2.5, 40.0, 10.0).astype(np.float32), rng)
 
 
 def measured(**figures):
