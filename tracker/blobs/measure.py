@@ -14,6 +14,7 @@ result is what it gives alone.
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -303,24 +304,43 @@ def _ring_steps(
     ``signal`` (N, K, K) is the grey level above the ring plane and ``ring``
     (N, K, K) 1 at the ring pixels the plane was fitted to, around ``centre``
     (N, 2) px; ``sigma`` (N,) the noise σ. The ring is cut into
-    :data:`_RING_SECTORS` sectors by direction; a plane leaves every sector's
-    mean residual near 0, a step or a line through the ring does not. True
-    when the largest and smallest of the sector means (of those with
-    :data:`_MIN_SECTOR_PIXELS` pixels or more, at least half the sectors)
-    differ by more than :data:`_BUSY_RING_STEP_SIGMA` σ.
+    :data:`_RING_SECTORS` sectors by direction from the window's centre
+    pixel; a plane leaves every sector's mean residual near 0, a step or a
+    line through the ring does not. True when the largest and smallest of
+    the sector means (of those with :data:`_MIN_SECTOR_PIXELS` pixels or
+    more, at least half the sectors) differ by more than
+    :data:`_BUSY_RING_STEP_SIGMA` σ. Only rings whose residual's RMS exceeds
+    1.5 σ (noise alone: σ) are cut into sectors: a step of that spread
+    raises the RMS above it, and most rings are spared the sums.
     """
     n = signal.shape[0]
-    x, y = win.offsets(centre)
-    angle = np.arctan2(y[:, :, None], x[:, None, :])  # (N, K, K) rad, rows are v
-    sector = ((angle + np.float32(np.pi)) * np.float32(_RING_SECTORS / (2 * np.pi))).astype(np.int64) % _RING_SECTORS
-    index = (np.arange(n)[:, None, None] * _RING_SECTORS + sector).ravel()
-    bins = n * _RING_SECTORS
-    count = np.bincount(index, ring.ravel(), minlength=bins).reshape(n, _RING_SECTORS)
-    total = np.bincount(index, (ring * signal).ravel(), minlength=bins).reshape(n, _RING_SECTORS)
+    stepped = np.zeros(n, bool)
+    count = ring.reshape(n, -1).sum(axis=1)
+    square = (ring * signal * signal).reshape(n, -1).sum(axis=1)
+    rough = np.flatnonzero(square > (1.5 * sigma) ** 2 * np.maximum(count, 1))
+    if rough.size == 0:
+        return stepped
+    sector = _sectors(win.offset.size // 2)
+    index = (np.arange(rough.size)[:, None] * _RING_SECTORS + sector.ravel()).ravel()
+    bins = rough.size * _RING_SECTORS
+    weight = ring[rough].ravel()
+    count = np.bincount(index, weight, minlength=bins).reshape(-1, _RING_SECTORS)
+    total = np.bincount(index, weight * signal[rough].ravel(), minlength=bins).reshape(-1, _RING_SECTORS)
     usable = count >= _MIN_SECTOR_PIXELS
     mean = total / np.maximum(count, 1)
     spread = np.where(usable, mean, -np.inf).max(axis=1) - np.where(usable, mean, np.inf).min(axis=1)
-    return (usable.sum(axis=1) >= _RING_SECTORS // 2) & (spread > _BUSY_RING_STEP_SIGMA * sigma)
+    stepped[rough] = (usable.sum(axis=1) >= _RING_SECTORS // 2) & (spread > _BUSY_RING_STEP_SIGMA * sigma[rough])
+    return stepped
+
+
+@functools.lru_cache(maxsize=64)
+def _sectors(s: int) -> np.ndarray:
+    """The ring sector (0 … _RING_SECTORS − 1) of every pixel of a window of half side ``s``, (K, K), cached."""
+    offset = np.arange(-s, s + 1, dtype=float)
+    angle = np.arctan2(offset[:, None], offset[None, :]) + np.pi  # rows are v
+    sector = np.minimum((angle * (_RING_SECTORS / (2 * np.pi))).astype(np.int64), _RING_SECTORS - 1)
+    sector.flags.writeable = False
+    return sector
 
 
 def _own_square(win: _Windows, k: int, radius: float, params: BlobParams) -> np.ndarray:
