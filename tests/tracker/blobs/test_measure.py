@@ -12,10 +12,9 @@ from tracker.render.spots import draw_spots
 SHAPE = (96, 128)
 
 
-def test_ring_plane_is_the_tilted_background_under_the_blob():
-    yy, xx = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]].astype(np.float32)
-    plane = 50 + 0.5 * xx + 0.25 * yy
-    img = plane.copy()
+def _spot_window(background):
+    """A 6 px spot at (60.3, 40.6) drawn on ``background`` (H, W): its window, centre (1, 2) and radius (1,)."""
+    img = background.copy()
     centre = np.array([[60.3, 40.6]])
     draw_spots(img, centre, 6.0, 100.0)
     grey = np.clip(np.rint(img), 0, 255).astype(np.uint8)
@@ -23,6 +22,12 @@ def test_ring_plane_is_the_tilted_background_under_the_blob():
     radius = np.array([5.0])
     win = _Windows.gather([grey], halves.above, None, np.zeros(1, int), np.rint(centre).astype(np.int64),
                           _half_side(radius.max(), BlobParams()))
+    return win, centre, radius
+
+
+def test_ring_plane_is_the_tilted_background_under_the_blob():
+    yy, xx = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]].astype(np.float32)
+    win, centre, radius = _spot_window(50 + 0.5 * xx + 0.25 * yy)
     signal, local_bg, foreground, _ = _subtract_background(win, win.distance(centre), centre, radius, BlobParams())
     assert local_bg[0] == pytest.approx(50 + 0.5 * 60.3 + 0.25 * 40.6, abs=0.3)
     assert foreground[0] < 0.05
@@ -32,15 +37,8 @@ def test_ring_plane_is_the_tilted_background_under_the_blob():
 
 
 def _ring_test(background, rng):
-    """``_ring_steps`` of a 6 px spot at (60.3, 40.6) drawn on ``background`` (H, W), noise σ 2."""
-    img = background + rng.normal(0, 2.0, SHAPE).astype(np.float32)
-    centre = np.array([[60.3, 40.6]])
-    draw_spots(img, centre, 6.0, 100.0)
-    grey = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    halves, _ = _foreground([grey], None, BlobParams())
-    radius = np.array([5.0])
-    win = _Windows.gather([grey], halves.above, None, np.zeros(1, int), np.rint(centre).astype(np.int64),
-                          _half_side(radius.max(), BlobParams()))
+    """``_ring_steps`` of the spot of :func:`_spot_window` on ``background`` with noise σ 2."""
+    win, centre, radius = _spot_window(background + rng.normal(0, 2.0, SHAPE).astype(np.float32))
     signal, _, _, ring = _subtract_background(win, win.distance(centre), centre, radius, BlobParams())
     return bool(_ring_steps(win, signal, ring, centre, np.array([2.0]))[0])
 
