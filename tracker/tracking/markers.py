@@ -206,17 +206,30 @@ def verdicts(tracks: Tracks2D, brightness: np.ndarray | None = None,
         raise ValueError(f"brightness has {len(brightness)} rows for {len(tracks)} track rows")
     manual = set(np.unique(tracks.target[tracks.source == "manual"]).tolist())
     measured = tracks.source != "predicted"
+    uv = tracks.uv
     out = {}
-    for name in tracks.targets:
+    for name, rows in _track_rows(tracks):
         if name in manual:
             continue
-        rows = np.flatnonzero(tracks.target == name)
-        rows = rows[np.argsort(tracks.frame[rows], kind="stable")]
-        reason = track_behaviour(tracks.frame[rows], tracks.time[rows], tracks.uv[rows], measured[rows],
+        reason = track_behaviour(tracks.frame[rows], tracks.time[rows], uv[rows], measured[rows],
                                  None if brightness is None else brightness[rows], params)
         if reason:
             out[name] = reason
     return out
+
+
+def _track_rows(tracks: Tracks2D):
+    """Each track's name and rows (indices, by frame; ties in table order), the tracks in order of first appearance.
+
+    One stable sort of the whole table by (track, frame) instead of a
+    comparison of every row's name per track.
+    """
+    names, first, code = np.unique(tracks.target, return_index=True, return_inverse=True)
+    code = code.ravel()
+    order = np.lexsort((tracks.frame, code))  # stable: equal frames keep the table's order
+    bounds = np.searchsorted(code[order], np.arange(len(names) + 1))
+    for c in np.argsort(first, kind="stable").tolist():
+        yield str(names[c]), order[bounds[c]:bounds[c + 1]]
 
 
 def background_rows(tracks: Tracks2D, not_markers: dict[str, str], radius_px: float = 1.0,
@@ -260,12 +273,12 @@ def split_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,
     target = tracks.target.astype(object).copy()
     numbers = [int(n[1:]) for n in np.unique(tracks.target) if n[:1] == "T" and n[1:].isdigit()]
     fresh = max(numbers, default=0)
-    for name in tracks.targets:
+    uv, measured = tracks.uv, tracks.source != "predicted"
+    for name, rows in _track_rows(tracks):
         if name in manual:
             continue
-        rows = np.flatnonzero(tracks.target == name)
-        rows = rows[np.argsort(tracks.frame[rows], kind="stable")]
-        cuts = _cuts(tracks, rows, None if brightness is None else brightness[rows], params)
+        cuts = _cuts(tracks.frame[rows], uv[rows], measured[rows], None if brightness is None else brightness[rows],
+                     params)
         for start, stop in zip(cuts, cuts[1:] + [len(rows)]):
             fresh += 1
             target[rows[start:stop]] = f"T{fresh}"
@@ -275,12 +288,17 @@ def split_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,
     return dataclasses.replace(tracks, target=target.astype(str))
 
 
-def _cuts(tracks: Tracks2D, rows: np.ndarray, brightness: np.ndarray | None, params: MarkerTestParams) -> list[int]:
-    """Positions (into ``rows``) where a new piece of the track starts (none: [])."""
-    measured = np.flatnonzero(tracks.source[rows] != "predicted")
+def _cuts(frame: np.ndarray, uv: np.ndarray, measured: np.ndarray, brightness: np.ndarray | None,
+          params: MarkerTestParams) -> list[int]:
+    """Positions (into the track's rows) where a new piece of the track starts (none: []).
+
+    ``frame`` (R,), ``uv`` (R, 2) px, ``measured`` (R,) bool and
+    ``brightness`` (R,) are the track's rows in frame order.
+    """
+    measured = np.flatnonzero(measured)
     if len(measured) < 2 * _LEVEL_ROWS:
         return []
-    f, p = tracks.frame[rows][measured], tracks.uv[rows][measured]
+    f, p = frame[measured], uv[measured]
     noise, _ = _noise_and_deviation(f, p)
     starts = set()
     step = np.diff(f)
@@ -297,11 +315,13 @@ def _cuts(tracks: Tracks2D, rows: np.ndarray, brightness: np.ndarray | None, par
                 starts.add(int(k))
     if brightness is not None:
         level = np.log(np.maximum(brightness[measured], 1e-9))
-        for k in range(_LEVEL_ROWS, len(level) - _LEVEL_ROWS + 1):
-            before, after = np.median(level[k - _LEVEL_ROWS:k]), np.median(level[k:k + _LEVEL_ROWS])
-            if abs(after - before) >= math.log(params.split_level_change):
-                starts.add(k)
-                break  # one cut at a level change per pass: the rest are judged on their own
+        # The level before row k is window k - L's median, after it window k's
+        # (k = L .. n - L): each median is one of its rows' values (L is odd)
+        # or NaN, whether taken alone or along the windows' axis.
+        window = np.median(np.lib.stride_tricks.sliding_window_view(level, _LEVEL_ROWS), axis=1)
+        change = np.abs(window[_LEVEL_ROWS:] - window[:-_LEVEL_ROWS]) >= math.log(params.split_level_change)
+        if change.any():  # one cut at a level change per pass: the rest are judged on their own
+            starts.add(_LEVEL_ROWS + int(np.argmax(change)))
     # A cut starts at the measured row; coasted rows before it stay with the piece they follow.
     return sorted(int(measured[k]) for k in starts if 0 < k < len(measured))
 
