@@ -9,11 +9,16 @@ decodes again (the trial folder caches it).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import queue
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Callable
 
+import cv2
 import numpy as np
 
 from tracker.artefacts import Scan, Timeline
@@ -77,8 +82,8 @@ def scan_video(
         batch.clear()
 
     pending = 0  # missing frames before the first whole one
-    with VideoReader(path) as reader:
-        for index, grey in reader.frames(missing_ok=True):
+    with VideoReader(path) as reader, contextlib.closing(_decoded(reader)) as decoded:
+        for index, grey in decoded:
             if grey is None and panel is None:
                 pending += 1
                 continue
@@ -115,6 +120,65 @@ def scan_video(
         diameter=np.concatenate(diameter) if diameter else np.empty(0),
         peak=np.concatenate(peak) if peak else np.empty(0),
     )
+
+
+def _decoded(reader: VideoReader) -> Iterator[tuple[int, np.ndarray | None]]:
+    """``reader.frames(missing_ok=True)``, decoded a batch ahead by a thread of its own when a core is free.
+
+    OpenCV allowed more than one thread (``cv2.getNumThreads() > 1``) is
+    the sign: a pool's worker, its lanes and a batch set it to one, since
+    one job per core already fills the cores; ``cine3d track``, one camera
+    in one process, leaves it. The decoder (libjpeg, FFmpeg) runs without
+    Python's lock, so decoding the next frames overlaps the detection of
+    this batch's. The same frames come in the same order either way; up to
+    ``_BLOB_BATCH`` of them wait in the queue (memory flat in video length),
+    and an error of the reader is raised here, after the frames before it.
+    Close the generator before the reader (it stops and joins the thread).
+    """
+    if cv2.getNumThreads() <= 1:
+        yield from reader.frames(missing_ok=True)
+        return
+    ahead: queue.Queue = queue.Queue(maxsize=_BLOB_BATCH)
+    stop = threading.Event()
+    thread = threading.Thread(target=_decode_into, args=(reader, ahead, stop), daemon=True, name="decode-ahead")
+    thread.start()
+    try:
+        while (item := ahead.get()) is not _END:
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join()
+
+
+_END = object()  # the decoding thread's last item
+
+
+def _decode_into(reader: VideoReader, ahead: queue.Queue, stop: threading.Event) -> None:
+    """The decoding thread of :func:`_decoded`: frames, then an error or ``_END``, into ``ahead`` until ``stop``."""
+    frames = reader.frames(missing_ok=True)
+    try:
+        for item in frames:
+            if not _put(ahead, item, stop):
+                return
+        item = _END
+    except BaseException as error:  # raised in the scanning thread
+        item = error
+    finally:
+        frames.close()  # its decoder released here, by this thread
+    _put(ahead, item, stop)
+
+
+def _put(ahead: queue.Queue, item, stop: threading.Event) -> bool:
+    """Put ``item`` into ``ahead``, waiting while it is full; False if ``stop`` is set first."""
+    while not stop.is_set():
+        try:
+            ahead.put(item, timeout=0.1)
+            return True
+        except queue.Full:
+            continue
+    return False
 
 
 def _mark_damaged(timeline: Timeline, damaged: dict[int, str]) -> Timeline:
