@@ -63,11 +63,17 @@ def _brightness_penalty(tracks: Sequence[_Track], brightness: list[float], free:
     spot is as bright.
     """
     refs = np.array([tr.reference_brightness() or np.nan for tr in tracks])
-    if not np.isfinite(refs).any() or not free:
+    steady = np.isfinite(refs)
+    if not steady.any() or not free:
         return None
     b = np.maximum(np.asarray(brightness, float)[free], 1e-9)
-    ratio = np.log(b[None, :] / refs[:, None]) / math.log(params.brightness_sigma)
-    return np.nan_to_num(ratio * ratio, nan=0.0)
+    ratio = np.log(b[None, :] / refs[steady, None]) / math.log(params.brightness_sigma)
+    square = ratio * ratio
+    if not np.isfinite(square).all():  # a NaN brightness counts 0, as a track without a reference does
+        square = np.nan_to_num(square, nan=0.0)
+    penalty = np.zeros((len(tracks), len(free)))
+    penalty[steady] = square
+    return penalty
 
 
 def _untaken(free: list[int], pairs: list[tuple[int, int]]) -> list[int]:

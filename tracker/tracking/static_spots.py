@@ -177,13 +177,10 @@ def at_static_spots(frames_uv: Sequence[np.ndarray], spots: np.ndarray, radius_p
     """Per frame, which detections (bool (n_i,)) lie within ``radius_px`` of a static spot (K, 2) px."""
     if len(spots) == 0:
         return [np.zeros(len(uv), bool) for uv in frames_uv]
-    tree = cKDTree(np.asarray(spots, float))
-    out = []
-    for uv in frames_uv:
-        uv = np.asarray(uv, float).reshape(-1, 2)
-        if len(uv) == 0:
-            out.append(np.zeros(0, bool))
-            continue
-        d, _ = tree.query(np.nan_to_num(uv, nan=-1e9))
-        out.append(d <= radius_px)
-    return out
+    uv = [np.asarray(f, float).reshape(-1, 2) for f in frames_uv]
+    if not uv:
+        return []
+    # One query for every frame's detections: each point's nearest spot is
+    # found on its own, whatever else is asked with it.
+    d, _ = cKDTree(np.asarray(spots, float)).query(np.nan_to_num(np.concatenate(uv), nan=-1e9))
+    return np.split(d <= radius_px, np.cumsum([len(f) for f in uv])[:-1])
