@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -218,7 +219,7 @@ def verdicts(tracks: Tracks2D, brightness: np.ndarray | None = None,
     return out
 
 
-def _track_rows(tracks: Tracks2D):
+def _track_rows(tracks: Tracks2D) -> Iterator[tuple[str, np.ndarray]]:
     """Each track's name and rows (indices, by frame; ties in table order), the tracks in order of first appearance.
 
     One stable sort of the whole table by (track, frame) instead of a
@@ -316,8 +317,8 @@ def _cuts(frame: np.ndarray, uv: np.ndarray, measured: np.ndarray, brightness: n
     if brightness is not None:
         level = np.log(np.maximum(brightness[measured], 1e-9))
         # The level before row k is window k - L's median, after it window k's
-        # (k = L .. n - L): each median is one of its rows' values (L is odd)
-        # or NaN, whether taken alone or along the windows' axis.
+        # (k = L .. n - L); a median along the windows' axis is the one each
+        # window gives alone (one of its values, L being odd, or NaN).
         window = np.median(np.lib.stride_tricks.sliding_window_view(level, _LEVEL_ROWS), axis=1)
         change = np.abs(window[_LEVEL_ROWS:] - window[:-_LEVEL_ROWS]) >= math.log(params.split_level_change)
         if change.any():  # one cut at a level change per pass: the rest are judged on their own
