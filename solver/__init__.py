@@ -34,6 +34,8 @@ from solver.validation import (
     radius_of_error,
     vector_magnitude_test,
 )
+# the time of an image row of a rolling-shutter frame
+from solver.rolling_shutter import reference_row, row_time_offset_s
 # time matching (TMAT01)
 from solver.timematch import common_time_base, time_match
 # filtering
@@ -81,9 +83,11 @@ __all__ = [
     "project_batch",
     "propagate_pixel_noise",
     "radius_of_error",
+    "reference_row",
     "residual_analysis",
     "residual_analysis_cutoff",
     "right_handed",
+    "row_time_offset_s",
     "structure_axes",
     "structure_frame",
     "time_match",

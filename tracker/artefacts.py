@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from solver.jca import AnkleAngles
+from solver.rolling_shutter import row_time_offset_s
 
 __all__ = ["SOURCES", "AnglesResult", "Points3D", "Scan", "SegmentFit", "Timeline", "Tracks2D"]
 
@@ -93,6 +94,18 @@ class Timeline:
     segments : tuple of SegmentFit, or None
     exposure_s : float
         The camera's exposure duration, s (NaN if unknown).
+    readout_s : float
+        The camera's rolling-shutter readout: start of image row 0's exposure
+        to start of row ``H``'s, s; 0 for a global shutter. Each row starts
+        ``readout_s / H`` after the one above it.
+    image_height : int or None
+        Image height ``H``, px (None when unknown; needed only when
+        ``readout_s`` is not 0).
+
+    Times are those of the frame's reference row, its middle image row
+    ``(H - 1) / 2`` (SPEC.md §2); :meth:`row_times` gives the time of any
+    other row (:func:`solver.rolling_shutter.row_time_offset_s`). For a
+    global shutter every row is at the frame's time.
 
     ``timestamps.csv`` holds ``time``, ``confidence``, ``segment`` and
     ``flag`` only: a timeline read from it
@@ -110,6 +123,28 @@ class Timeline:
     residual_ms: np.ndarray | None
     segments: tuple | None
     exposure_s: float
+    readout_s: float = 0.0
+    image_height: int | None = None
+
+    def row_times(self, frame, v) -> np.ndarray:
+        """Time of image row ``v`` of frame ``frame``, s.
+
+        Parameters
+        ----------
+        frame : int or array_like of int
+            Frame index(es).
+        v : float or array_like
+            Image row coordinate(s), px (SPEC.md §2), broadcast with
+            ``frame``.
+
+        Returns
+        -------
+        ndarray
+            ``time[frame] + (v - (H - 1) / 2) * readout_s / H``, s (NaN where
+            the frame's time or ``v`` is NaN).
+        """
+        offset = row_time_offset_s(v, self.readout_s, self.image_height)
+        return np.asarray(self.time, dtype=float)[np.asarray(frame)] + offset
 
 
 @dataclass(frozen=True)
