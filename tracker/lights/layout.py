@@ -35,6 +35,7 @@ __all__ = [
     "board_to_image",
     "apply_homography",
     "lamp_fractions",
+    "own_lamp_fractions",
 ]
 
 N_ROWS = 10
@@ -204,3 +205,43 @@ def lamp_fractions(t_start, t_end) -> np.ndarray:
     # Each column sums to 1 analytically; remove the rounding residue.
     fractions = fractions / fractions.sum(axis=1, keepdims=True)
     return fractions[0] if scalar else fractions
+
+
+def own_lamp_fractions(t_start, t_end) -> np.ndarray:
+    """Exact lit fraction of each lamp over its own exposure (a rolling shutter's rows).
+
+    In a rolling-shutter frame each lamp is exposed when its image rows are,
+    so every lamp has its own window. Lamp ``(d, c)`` over window
+    ``[t_start[..., d, c], t_end[..., d, c]]``, with the lit time of
+    :func:`lamp_fractions`. A column's fractions then sum to 1 only where
+    its lamps share a window.
+
+    Parameters
+    ----------
+    t_start, t_end : array_like of shape (..., 10, 4)
+        Each lamp's exposure, seconds on the clock; ``t_end > t_start``.
+
+    Returns
+    -------
+    ndarray of shape (..., 10, 4)
+        Fraction in [0, 1].
+
+    Raises
+    ------
+    InputError
+        If the times are not finite or a window is empty or reversed.
+    """
+    t0, t1 = np.broadcast_arrays(np.asarray(t_start, dtype=float), np.asarray(t_end, dtype=float))
+    if t0.shape[-2:] != (N_ROWS, N_COLUMNS):
+        raise InputError(f"own_lamp_fractions: windows must end in shape (10, 4), got {t0.shape}")
+    if not (np.all(np.isfinite(t0)) and np.all(np.isfinite(t1))) or np.any(t1 <= t0):
+        raise InputError("own_lamp_fractions: each lamp's exposure must be finite seconds with t_end > t_start")
+    digits = np.arange(N_ROWS, dtype=float)[:, None]
+    scales = COLUMN_SCALES[None, :]
+
+    def lit_time(t):
+        st = t * scales
+        n = np.floor(st / 10.0)
+        return n + np.clip(st - 10.0 * n - digits, 0.0, 1.0)
+
+    return np.clip((lit_time(t1) - lit_time(t0)) / ((t1 - t0) * scales), 0.0, 1.0)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tracker.errors import InputError
 from tracker.render.panel import draw_panel
 from tracker.render.rig import draw_beads, draw_segments
 from tracker.render.room import defocus, floor_points, render_room
@@ -229,6 +230,9 @@ class LabCamera:
         self.camera = lab.scene.cameras[index]
         self.optics = lab.optics[index]
         camera = self.camera
+        if camera.readout_s:
+            raise InputError(f"camera {camera.name}: the realistic renderer has a global shutter only; "
+                             "render a rolling shutter with standard_trial(readout_frames=...)")
         self.calibration_base, self.motion_base, self.clutter = static_images(lab, index)
         self.lamp_gain = np.random.default_rng([lab.scene.seed, index, 8]).uniform(0.9, 1.1, size=(10, 4))
         self.leds = clutter_rows(camera.model, lab.leds, camera.width, camera.height)

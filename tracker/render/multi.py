@@ -79,8 +79,10 @@ def multi_camera_trial(cameras: int = 2, size: str = "small", *, distortion=None
     **standard
         Every other keyword of :func:`~tracker.render.standard_trial`
         (``seed``, ``motion_seconds``, ``codec``, ``noise_sigma``,
-        ``calibration_videos``, ``frame_faults``); ``rates_hz`` applies to
-        cameras 1 and 2 only.
+        ``calibration_videos``, ``frame_faults``, ``readout_frames``);
+        ``rates_hz`` applies to cameras 1 and 2 only, and a per-camera
+        ``readout_frames`` has their two values (the cameras added take
+        camera 1's).
 
     Returns
     -------
@@ -109,6 +111,7 @@ def multi_camera_trial(cameras: int = 2, size: str = "small", *, distortion=None
         duration = (template.motion_frames - 1) / template.rate_hz
         extra.append(dataclasses.replace(
             template,
+            readout_s=template.readout_s * template.rate_hz / rate,  # the same fraction of its frame interval
             name=f"cam{index}",
             model=_camera_model(view, spec, distortion),
             rate_hz=rate,

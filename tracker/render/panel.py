@@ -88,6 +88,7 @@ def draw_panel(
     rng: np.random.Generator | None = None,
     gain: np.ndarray | None = None,
     grain: float = 2.0,
+    row_delay_s: float = 0.0,
 ) -> None:
     """Draw the panel, as exposed over ``[t_start, t_end]``, into an image in place.
 
@@ -117,6 +118,12 @@ def draw_panel(
         Relative brightness per lamp (lamps are never quite alike); default 1.
     grain : float
         Standard deviation of the board grain, grey levels (used with ``rng``).
+    row_delay_s : float
+        A rolling shutter: image row ``r`` (0 = top) is exposed over
+        ``[t_start, t_end] + r * row_delay_s``, so each row of a lamp shows
+        the lamp lit for the fraction of that row's own exposure (s per row;
+        0, the default, for a global shutter: every row over
+        ``[t_start, t_end]``).
 
     Raises
     ------
@@ -134,12 +141,28 @@ def draw_panel(
         logger.debug("draw_panel: board %s lies outside the image", corners.tolist())
         return
     window, coverage, lamp_index, lamp_cover = footprint
-    levels = lamp_levels(lamp_fractions(t_start, t_end), gain).ravel()  # (40,)
-    value = (coverage - lamp_cover) * BOARD_LEVEL + lamp_cover * levels[lamp_index]
+    if row_delay_s:
+        lamp_value = _rolling_lamp_levels(window[0], lamp_index, t_start, t_end, row_delay_s, gain)
+    else:
+        lamp_value = lamp_levels(lamp_fractions(t_start, t_end), gain).ravel()[lamp_index]  # (40,) per pixel
+    value = (coverage - lamp_cover) * BOARD_LEVEL + lamp_cover * lamp_value
     if rng is not None and grain > 0:
         value = value + coverage * rng.normal(0.0, grain, size=value.shape)
     patch = image[window]
     patch[...] = (1.0 - coverage) * patch + value
+
+
+def _rolling_lamp_levels(rows: slice, lamp_index: np.ndarray, t_start: float, t_end: float,
+                         row_delay_s: float, gain) -> np.ndarray:
+    """Per pixel of the board's box (h, w), its lamp's level as exposed by the pixel's own row.
+
+    Every image row of the box gets the exact fractions of its own exposure
+    window (:func:`lamp_fractions` over ``[t_start, t_end] + r * row_delay_s``),
+    one vectorised call for all the box's rows.
+    """
+    shift = np.arange(rows.start, rows.stop, dtype=float) * row_delay_s  # (h,)
+    levels = lamp_levels(lamp_fractions(t_start + shift, t_end + shift), gain).reshape(len(shift), -1)  # (h, 40)
+    return np.take_along_axis(levels, lamp_index, axis=1)
 
 
 @functools.lru_cache(maxsize=16)
@@ -218,6 +241,7 @@ def panel_frames(
     spot_peak: float = 200.0,
     gain: np.ndarray | None = None,
     seed: int = 0,
+    readout_s: float = 0.0,
 ) -> Iterator[np.ndarray]:
     """Frames of a static scene holding only the panel (and some bright spots).
 
@@ -233,7 +257,8 @@ def panel_frames(
     corners : array_like of shape (4, 2)
         The board's image corners TL, TR, BR, BL, pixels.
     t_start, t_end : array_like of shape (F,)
-        Each frame's exposure, seconds on the clock.
+        Each frame's exposure, seconds on the clock (of the middle image
+        row, ``(H - 1) / 2``, for a rolling shutter).
     noise : float
         Standard deviation of the per-frame Gaussian noise, grey levels.
     background, texture : float
@@ -247,6 +272,9 @@ def panel_frames(
         Relative brightness per lamp (see :func:`draw_panel`).
     seed : int
         Seed of the random generator (texture, grain, noise).
+    readout_s : float
+        Rolling-shutter readout, s: row ``r`` is exposed ``(r - (H - 1) / 2)
+        * readout_s / H`` after the given exposure (0: a global shutter).
 
     Yields
     ------
@@ -268,8 +296,14 @@ def panel_frames(
             )
     t_start = np.atleast_1d(np.asarray(t_start, dtype=float))
     t_end = np.atleast_1d(np.asarray(t_end, dtype=float))
+    row_delay = readout_s / height
+    shift = -0.5 * (height - 1) * row_delay  # row 0's exposure relative to the middle row's
     for t0, t1 in zip(t_start, t_end):
         image = base.copy()
-        draw_panel(image, corners, float(t0), float(t1), rng=rng, gain=gain)
+        if readout_s:
+            draw_panel(image, corners, float(t0) + shift, float(t1) + shift, rng=rng, gain=gain,
+                       row_delay_s=row_delay)
+        else:
+            draw_panel(image, corners, float(t0), float(t1), rng=rng, gain=gain)
         image += rng.normal(0.0, noise, image.shape).astype(np.float32)
         yield np.clip(np.rint(image), 0, 255).astype(np.uint8)

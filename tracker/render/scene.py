@@ -100,6 +100,12 @@ class CameraSetup:
     dropped_frames, duplicated_frames : tuple of int, optional
         Nominal frame indices (counting the calibration frames first) that
         are missing from, or written twice into, the video.
+    readout_s : float, optional
+        Rolling-shutter readout, s: image row ``r`` (0 = top) starts its
+        exposure ``r * readout_s / height`` after row 0, each row exposed
+        for ``exposure_s``. 0 (the default) is a global shutter. In
+        ``[0, 1 / rate_hz)``. A frame's nominal time is then that of its
+        middle row, ``(height - 1) / 2`` (SPEC §2).
     """
 
     name: str
@@ -123,6 +129,7 @@ class CameraSetup:
     decoys: tuple[Decoy, ...] = ()
     dropped_frames: tuple[int, ...] = ()
     duplicated_frames: tuple[int, ...] = ()
+    readout_s: float = 0.0
 
     def __post_init__(self) -> None:
         corners = np.asarray(self.panel_corners, dtype=float)
@@ -138,6 +145,9 @@ class CameraSetup:
         cal_end = self.calibration_start_s + (self.calibration_frames - 1) / self.rate_hz
         if self.motion_start_s <= cal_end + self.exposure_s:
             raise InputError(f"camera {self.name}: motion_start_s={self.motion_start_s} must come after the calibration sequence (ends {cal_end:.4f} s)")
+        if not 0.0 <= self.readout_s < 1.0 / self.rate_hz:
+            raise InputError(f"camera {self.name}: readout_s={self.readout_s} must be in [0, {1.0 / self.rate_hz:.6g}) s "
+                             "(0 = global shutter, under one frame interval)")
         if self.width < 16 or self.height < 16 or self.motion_frames < 1:
             raise InputError(f"camera {self.name}: image must be at least 16x16 px and motion_frames >= 1")
         total = self.nominal_frames
@@ -149,6 +159,11 @@ class CameraSetup:
     def exposure_s(self) -> float:
         """Exposure time, s."""
         return self.shutter_fraction / self.rate_hz
+
+    @property
+    def row_delay_s(self) -> float:
+        """Delay between the exposures of neighbouring image rows, s (0 for a global shutter)."""
+        return self.readout_s / self.height
 
     @property
     def nominal_frames(self) -> int:

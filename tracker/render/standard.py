@@ -174,6 +174,17 @@ def _checked_options(caller: str, size: str, rates_hz, duration) -> tuple[dict, 
     return _SIZES[size], rates, duration
 
 
+def _checked_readouts(caller: str, readout_frames, count: int) -> tuple:
+    """Per camera, its readout in frame intervals (one value for all), each in [0, 1)."""
+    values = np.atleast_1d(np.asarray(readout_frames, dtype=float))
+    if values.size == 1:
+        values = np.repeat(values, count)
+    if values.size != count or not np.all((values >= 0.0) & (values < 1.0)):
+        raise InputError(f"{caller}: readout_frames must be one value or one per camera ({count}), each in [0, 1) "
+                         f"frame intervals, got {readout_frames!r}")
+    return tuple(float(v) for v in values)
+
+
 def standard_trial(
     size: str = "small",
     *,
@@ -185,6 +196,7 @@ def standard_trial(
     noise_sigma: float = 2.0,
     calibration_videos: bool = False,
     frame_faults: bool = False,
+    readout_frames=0.0,
 ) -> Scene:
     """The demo trial: six targets on foot and shank, two unsynchronized cameras.
 
@@ -213,6 +225,11 @@ def standard_trial(
         Render the calibration sequences as separate ``camN_cal`` videos.
     frame_faults : bool, optional
         Drop one motion frame of camera 1 and duplicate one of camera 2.
+    readout_frames : float or tuple of float, optional
+        Rolling-shutter readout of each camera (one value: all of them), in
+        frame intervals, in [0, 1): camera ``i`` gets ``readout_s =
+        readout_frames[i] / rate_hz[i]`` (:class:`CameraSetup`). 0, the
+        default, is a global shutter.
 
     Returns
     -------
@@ -235,6 +252,7 @@ def standard_trial(
     target_px = spec["f"] * spec["target_cm"] / 275.0
     scale = spec["width"] / 1280.0
     starts = ((0.0123, -0.0071), (0.0457, 0.0093))  # per camera offsets of calibration and motion starts, s
+    readouts = _checked_readouts("standard_trial", readout_frames, len(rates))
     cameras = []
     for index, rate in enumerate(rates):
         # The panel keeps its place in the image; small images get a relatively larger board.
@@ -263,6 +281,7 @@ def standard_trial(
             occlusions=(Occlusion("E", mid - 0.025, mid + 0.025),) if index == 1 else (),
             dropped_frames=(8 + frames // 3,) if frame_faults and index == 0 else (),
             duplicated_frames=(8 + frames // 2,) if frame_faults and index == 1 else (),
+            readout_s=readouts[index] / rate,
         ))
     return Scene(
         cameras=tuple(cameras),

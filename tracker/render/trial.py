@@ -40,6 +40,7 @@ import numpy as np
 from scipy.special import ndtri
 from tqdm import tqdm
 
+from solver.rolling_shutter import row_time_offset_s
 from tracker.lights.layout import BOARD_HEIGHT, BOARD_WIDTH, board_to_image
 from tracker.render.panel import draw_panel
 from tracker.render.scene import VIDEO_CODECS, CameraSetup, Scene
@@ -91,12 +92,16 @@ class RenderedFrame:
     ----------
     nominal_index : int
     time : float
-        Mid-exposure clock time, s.
+        Mid-exposure clock time, s (of the middle image row for a rolling shutter).
     calibration : bool
     image : ndarray of shape (H, W), uint8
     target_uv : ndarray of shape (n, 2)
         Exposure-averaged target centroids, px (NaN when absent).
     visible : ndarray of shape (n,), bool
+    target_times : ndarray of shape (n,), or None
+        Time at which each ``target_uv`` holds, s: ``time`` for a global
+        shutter, the time of the target's image row for a rolling one
+        (None: ``time`` for all).
     """
 
     nominal_index: int
@@ -105,6 +110,7 @@ class RenderedFrame:
     image: np.ndarray
     target_uv: np.ndarray
     visible: np.ndarray
+    target_times: np.ndarray | None = None
 
 
 def background(camera: CameraSetup, rng: np.random.Generator) -> np.ndarray:
@@ -159,8 +165,31 @@ def _occluded(scene: Scene, camera: CameraSetup, time: float) -> np.ndarray:
     return hidden
 
 
+def _draw_camera_panel(image: np.ndarray, camera: CameraSetup, t_mid: float, gain: np.ndarray) -> None:
+    """Draw the panel as ``camera`` exposes it in the frame whose (middle row's) mid-exposure is ``t_mid``."""
+    exposure = camera.exposure_s
+    if not camera.readout_s:
+        draw_panel(image, camera.panel_corners, t_mid - exposure / 2, t_mid + exposure / 2, gain=gain)
+        return
+    row0 = t_mid + row_time_offset_s(0.0, camera.readout_s, camera.height)  # row 0's mid-exposure
+    draw_panel(image, camera.panel_corners, row0 - exposure / 2, row0 + exposure / 2, gain=gain,
+               row_delay_s=camera.row_delay_s)
+
+
 def render_camera(scene: Scene, index: int) -> Iterator[RenderedFrame]:
     """Render one camera's frames in file order (drops and duplicates applied).
+
+    A rolling-shutter camera (``readout_s`` > 0) exposes each image row at
+    its own time: the panel's lamps are drawn row by row, each row showing
+    the lamps lit for the fraction of its own exposure, and each target's
+    spot is drawn whole where the target is at the time of the spot's
+    centre row (iterated: the row depends on the time). A spot is a few
+    pixels tall and the rows of it span microseconds, so drawing it per row
+    would only shear it, by the image speed times the row delay per row
+    (~0.01 px for the standard trial at a 0.8-frame readout), leaving its
+    centroid where the centre row's time puts it to first order; drawn
+    whole, the truth is exact: the spot's centroid is the truth position
+    at the truth time (``CameraTruth.target_times``).
 
     Parameters
     ----------
@@ -199,27 +228,66 @@ def render_camera(scene: Scene, index: int) -> Iterator[RenderedFrame]:
         image = (cal_base if calibration else base).copy()
         uv = np.full((n_targets, 2), np.nan)
         visible = np.zeros(n_targets, dtype=bool)
+        target_times = np.full(n_targets, t_mid)
         if not calibration and n_targets:
-            uv, visible = _draw_targets(scene, camera, image, t_mid, exposure, diameters_cm, peaks)
-        draw_panel(image, camera.panel_corners, t_mid - exposure / 2, t_mid + exposure / 2, gain=lamp_gain)
+            uv, visible, target_times = _draw_targets(scene, camera, image, t_mid, exposure, diameters_cm, peaks)
+        _draw_camera_panel(image, camera, t_mid, lamp_gain)
         if camera.noise_sigma > 0:
             image += gaussian_noise(rng, image.shape, camera.noise_sigma)
         np.rint(image, out=image)
         np.clip(image, 0, 255, out=image)
-        frame = RenderedFrame(int(nominal), t_mid, bool(calibration), image.astype(np.uint8), uv, visible)
+        frame = RenderedFrame(int(nominal), t_mid, bool(calibration), image.astype(np.uint8), uv, visible, target_times)
         if nominal in camera.duplicated_frames:
             rendered[nominal] = frame
         yield frame
 
 
+def _positions_at(scene, times) -> np.ndarray:
+    """Targets' 3D positions (S, n, 3) cm at instants (S,) s, or each target at its own instants (S, n)."""
+    times = np.asarray(times, dtype=float)
+    if times.ndim == 1:
+        return target_positions(scene.bodies, scene.targets, times)
+    every = target_positions(scene.bodies, scene.targets, times.ravel()).reshape(*times.shape, times.shape[1], 3)
+    own = np.arange(times.shape[1])
+    return every[:, own, own]  # (S, n, 3): target j at its own instants times[:, j]
+
+
+def _row_times(scene, camera, t_mid: float) -> np.ndarray:
+    """Per target (n,), the mid-exposure time of the image row its spot's centre is on, s.
+
+    A rolling shutter exposes row ``v`` at ``t_mid + (v - (H - 1) / 2) * readout / H``
+    (``t_mid`` the middle row's); the spot is drawn whole at its centre
+    row's time (see :func:`render_camera`). The row depends on the time it
+    is seen at, so the two are iterated; the shift per iteration shrinks by
+    the image speed times the row delay (a few hundredths at most), so three
+    iterations leave far under a nanosecond.
+    """
+    mids = np.full(len(scene.targets), t_mid)
+    for _ in range(3):
+        v = camera.model.project(_positions_at(scene, mids[None, :]))[0, :, 1]
+        mids = t_mid + np.nan_to_num(row_time_offset_s(v, camera.readout_s, camera.height))
+    return mids
+
+
 def _draw_targets(scene, camera, image, t_mid, exposure, diameters_cm, peaks):
-    """Draw the motion-blurred targets of one frame; return truth (n, 2) px and visibility (n,)."""
-    ends = target_positions(scene.bodies, scene.targets, [t_mid - exposure / 2, t_mid + exposure / 2])
-    ends_uv = camera.model.project(ends)  # (2, n, 2)
+    """Draw the motion-blurred targets of one frame.
+
+    Returns truth (n, 2) px, visibility (n,) and the time (n,) s at which
+    each target's truth position holds: the frame's time for a global
+    shutter, its centre row's for a rolling one.
+    """
+    if camera.readout_s:
+        mids = _row_times(scene, camera, t_mid)
+        span = np.array([-0.5, 0.5])[:, None] * exposure + mids[None, :]
+    else:
+        mids = np.full(len(scene.targets), t_mid)
+        span = [t_mid - exposure / 2, t_mid + exposure / 2]
+    ends_uv = camera.model.project(_positions_at(scene, span))  # (2, n, 2)
     travel = np.nanmax(np.linalg.norm(ends_uv[1] - ends_uv[0], axis=-1), initial=0.0)
     samples = int(np.clip(np.ceil(travel / _BLUR_STEP_PX) + 1, 1, _MAX_BLUR_SAMPLES))
-    instants = t_mid + exposure * ((np.arange(samples) + 0.5) / samples - 0.5)
-    positions = target_positions(scene.bodies, scene.targets, instants)  # (S, n, 3)
+    steps = exposure * ((np.arange(samples) + 0.5) / samples - 0.5)
+    instants = steps[:, None] + mids[None, :] if camera.readout_s else t_mid + steps
+    positions = _positions_at(scene, instants)  # (S, n, 3)
     path = camera.model.project(positions).transpose(1, 0, 2)  # (n, S, 2)
     uv = path.mean(axis=1)
     decoyed = np.zeros(len(scene.targets), dtype=bool)
@@ -242,7 +310,7 @@ def _draw_targets(scene, camera, image, t_mid, exposure, diameters_cm, peaks):
     if drawn.any():
         draw_spots(image, path[drawn], diameter[drawn], peaks[drawn])
     visible = drawn & inside & ~decoyed & ~_on_board(camera, np.nan_to_num(uv, nan=-1e9))
-    return uv, visible
+    return uv, visible, mids
 
 
 class _EncoderThread:
@@ -305,6 +373,8 @@ def _truth_for(scene: Scene, index: int, video: str, frames: list) -> CameraTrut
         nominal_index=np.array([f[2] for f in frames], dtype=int),
         target_uv=np.array([f[3] for f in frames], dtype=float).reshape(len(frames), n, 2),
         visible=np.array([f[4] for f in frames], dtype=bool).reshape(len(frames), n),
+        target_times=np.array([f[5] for f in frames], dtype=float).reshape(len(frames), n),
+        readout_s=float(camera.readout_s),
         panel_corners=camera.panel_corners.copy(),
         distractors=camera.distractors.copy(),
     )
@@ -324,7 +394,8 @@ def _render_camera_files(scene: Scene, index: int, out: Path, separate: bool, ba
         for frame in renderer(scene, index):
             name = cal_name if (separate and frame.calibration) else main_name
             encoder.put(name, frame.image)
-            rows[name].append((frame.time, frame.calibration, frame.nominal_index, frame.target_uv, frame.visible))
+            times = np.full(len(frame.visible), frame.time) if frame.target_times is None else frame.target_times
+            rows[name].append((frame.time, frame.calibration, frame.nominal_index, frame.target_uv, frame.visible, times))
             bar.update(1)
     log.info("rendered %s: %d frames at %g frames/s", camera.name, len(camera.file_order()), camera.rate_hz)
     main = _truth_for(scene, index, main_name, rows[main_name])

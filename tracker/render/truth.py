@@ -57,7 +57,9 @@ class CameraTruth:
         True image positions of the structure's points (distortion included),
         px; they hold in the frames where ``calibration`` is True.
     frame_times : ndarray of shape (F,)
-        Mid-exposure clock time of every frame of the file, s (unwrapped).
+        Mid-exposure clock time of every frame of the file, s (unwrapped);
+        for a rolling shutter, that of the frame's middle image row
+        ``(height - 1) / 2`` (SPEC §2).
     calibration : ndarray of shape (F,), bool
         True for the calibration frames (structure present, targets absent).
     nominal_index : ndarray of shape (F,), int
@@ -73,6 +75,15 @@ class CameraTruth:
         Timing-light board corners TL, TR, BR, BL, px.
     distractors : ndarray of shape (K, 4)
         Static spots that are not targets: ``u, v`` px, diameter px, peak.
+    target_times : ndarray of shape (F, n), or None
+        The time at which each ``target_uv`` holds, s: the frame's time for
+        a global shutter; for a rolling one, the mid-exposure of the image
+        row of the target's spot centre (so a detection at row ``v`` is
+        right when timed ``frame_times + (v - (height - 1) / 2) * readout_s
+        / height``). None (read from a truth without it): ``frame_times``.
+    readout_s : float
+        Rolling-shutter readout, s (row ``r`` starts ``r * readout_s /
+        height`` after row 0); 0 for a global shutter.
     """
 
     name: str
@@ -90,6 +101,13 @@ class CameraTruth:
     visible: np.ndarray
     panel_corners: np.ndarray
     distractors: np.ndarray
+    target_times: np.ndarray | None = None
+    readout_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.target_times is None:
+            times = np.repeat(np.asarray(self.frame_times, dtype=float)[:, None], self.target_uv.shape[1], axis=1)
+            object.__setattr__(self, "target_times", times)
 
     @property
     def n_frames(self) -> int:
@@ -101,7 +119,8 @@ class CameraTruth:
         return DLTCamera.from_coefficients(self.coefficients)
 
     def _meta(self) -> dict:
-        return {"name": self.name, "video": self.video, "width": self.width, "height": self.height, "rate_hz": self.rate_hz, "exposure_s": self.exposure_s}
+        return {"name": self.name, "video": self.video, "width": self.width, "height": self.height, "rate_hz": self.rate_hz, "exposure_s": self.exposure_s,
+                "readout_s": self.readout_s}
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,7 +191,7 @@ class TrialTruth:
         arrays = {}
         for group, cams in (("camera", self.cameras), ("calibration", self.calibration_cameras)):
             for index, cam in enumerate(cams):
-                for key in _ARRAYS:
+                for key in (*_ARRAYS, "target_times"):
                     arrays[f"{group}{index}.{key}"] = getattr(cam, key)
         for index, body in enumerate(self.bodies):
             arrays[f"body{index}.times"] = body.trajectory.times
@@ -219,6 +238,7 @@ def load_truth(folder) -> TrialTruth:
         out = []
         for index, info in enumerate(meta[group + "_cameras" if group == "calibration" else "cameras"]):
             values = {key: arrays[f"{group}{index}.{key}"] for key in _ARRAYS}
+            values["target_times"] = arrays.get(f"{group}{index}.target_times")  # absent: the frame times
             out.append(CameraTruth(**info, **values))
         return tuple(out)
 
