@@ -101,6 +101,10 @@ class Timeline:
     image_height : int or None
         Image height ``H``, px (None when unknown; needed only when
         ``readout_s`` is not 0).
+    readout_source : str
+        Where ``readout_s`` comes from: ``""`` (a global shutter assumed,
+        nothing looked for), ``"given"`` (by the user) or ``"estimated"``
+        (from the panel; 0 when no rolling shutter was seen).
 
     Times are those of the frame's reference row, its middle image row
     ``(H - 1) / 2`` (SPEC.md §2); :meth:`row_times` gives the time of any
@@ -125,6 +129,7 @@ class Timeline:
     exposure_s: float
     readout_s: float = 0.0
     image_height: int | None = None
+    readout_source: str = ""
 
     def row_times(self, frame, v) -> np.ndarray:
         """Time of image row ``v`` of frame ``frame``, s.

@@ -16,14 +16,15 @@ import numpy as np
 
 from tracker.errors import TimingError
 from tracker.lights.decode import SATURATION_LEVEL, LampCalibration, decode_level_stack
-from tracker.lights.layout import N_COLUMNS, lamp_fractions
+from tracker.lights.layout import N_COLUMNS, lamp_fractions, own_lamp_fractions
 
 __all__ = ["learn_lamp_calibration"]
 
 logger = logging.getLogger(__name__)
 
 
-def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCalibration:
+def learn_lamp_calibration(readings, *, min_confidence: float = 0.5, offsets_s=None,
+                           exposure_s: float | None = None) -> LampCalibration:
     """Learn a camera's unlit lamp levels, full levels and exposure from many frames.
 
     Lamps differ (each its own brightness), and at a steady 100 frames/s the
@@ -51,6 +52,14 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
         One camera's readings (each with its ``levels``).
     min_confidence : float
         Readings below this are not used.
+    offsets_s : ndarray of shape (10, 4), optional
+        A rolling shutter: each lamp's row time offset from the frame's
+        reference row, s (:meth:`tracker.lights.rolling.LampRows.offsets_s`);
+        each lamp is then modelled over its own window. None: a global
+        shutter.
+    exposure_s : float, optional
+        The exposure, s, when known already (a rolling shutter's, found with
+        its readout): kept as it is.
 
     Returns
     -------
@@ -72,18 +81,20 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     estimates = np.array([r.exposure_estimate_s for r in good])
     estimates = estimates[np.isfinite(estimates)]
     exposure = float(np.median(estimates)) if estimates.size else float("nan")
+    if exposure_s is not None:
+        exposure = float(exposure_s)
     if np.isfinite(exposure):
         half = np.full(len(good), exposure / 2.0)
     else:
         half = np.nan_to_num(np.array([r.exposure_s for r in good])) / 2.0
-    model = lamp_fractions(times - half, times + half)  # (G, 10, 4)
-    off = lamp_fractions(times - half - 0.5e-3, times + half + 0.5e-3) <= 0.0
+    model = _model(times, half, offsets_s)  # (G, 10, 4)
+    off = _model(times, half, offsets_s, 0.5e-3) <= 0.0
     unlit = _learn_unlit(levels, off)
     floor = _unlit_floor(levels, unlit, off)
     unsaturated = levels < SATURATION_LEVEL
     if np.isfinite(exposure) and exposure > 0:
         unlit, full, exposure = _learn_from_interior_lamps(
-            levels, unlit, model, off, unsaturated, times, half, exposure
+            levels, unlit, model, off, unsaturated, times, half, exposure, offsets_s
         )
     else:
         full = np.full(unlit.shape, np.nan)
@@ -103,7 +114,18 @@ def learn_lamp_calibration(readings, *, min_confidence: float = 0.5) -> LampCali
     return LampCalibration(unlit=unlit, full=full, exposure_s=exposure, floor=floor)
 
 
-def _learn_from_interior_lamps(levels, unlit, model, off, unsaturated, times, half, exposure):
+def _model(times: np.ndarray, half: np.ndarray, offsets_s, widen: float = 0.0) -> np.ndarray:
+    """Exact fractions (G, 10, 4) of exposures ``times ± (half + widen)`` (G,) s; each lamp at its own row with ``offsets_s``."""
+    if offsets_s is None:
+        if widen:
+            return lamp_fractions(times - half - widen, times + half + widen)
+        return lamp_fractions(times - half, times + half)
+    centre = times[:, None, None] + np.asarray(offsets_s, dtype=float)[None]
+    half = np.maximum(half + widen, 1e-9)[:, None, None]
+    return own_lamp_fractions(centre - half, centre + half)
+
+
+def _learn_from_interior_lamps(levels, unlit, model, off, unsaturated, times, half, exposure, offsets_s=None):
     """Steps 2–4 of :func:`learn_lamp_calibration`, where a first exposure is known.
 
     Parameters
@@ -122,6 +144,8 @@ def _learn_from_interior_lamps(levels, unlit, model, off, unsaturated, times, ha
         Decoded mid-exposure times and half exposures, s.
     exposure : float
         The first decoding's exposure, s.
+    offsets_s : ndarray of shape (10, 4), optional
+        Each lamp's row time offset (a rolling shutter), s.
 
     Returns
     -------
@@ -149,8 +173,9 @@ def _learn_from_interior_lamps(levels, unlit, model, off, unsaturated, times, ha
         unlit = np.where(guess, interior_level * a / (1.0 + a), unlit)
         interior_excess = interior_level - unlit
     brightness = _fill_proportional(interior_excess, unlit)
-    near = lamp_fractions(times - half - 0.3e-3, times + half + 0.3e-3) > 0.0
-    exposure = _exposure_from_brightness(levels, unlit, brightness, model, near, exposure)
+    if offsets_s is None:  # a rolling shutter's exposure comes with its readout
+        near = _model(times, half, offsets_s, 0.3e-3) > 0.0
+        exposure = _exposure_from_brightness(levels, unlit, brightness, model, near, exposure)
     return unlit, interior_excess * (1000.0 * exposure), exposure
 
 

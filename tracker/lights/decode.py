@@ -289,8 +289,15 @@ def _decode_stack(levels: np.ndarray, exposure_s, calibration: LampCalibration |
     )
 
 
-def _lit_fractions(levels: np.ndarray, calibration: LampCalibration | None) -> np.ndarray:
+def _lit_fractions(levels: np.ndarray, calibration: LampCalibration | None, with_saturation: bool = False,
+                   frame_full: np.ndarray | None = None):
     """Observed lit fraction of the exposure per lamp, (F, 10, 4), from levels (F, 10, 4).
+
+    With ``with_saturation``, also the lamps read by complement (F, 10, 4)
+    bool and whether the fractions are absolute (by a full level, not by the
+    column's sum). ``frame_full`` (F,), without a calibration: each frame's
+    full level, grey levels, for absolute fractions (the rolling-shutter
+    decoder's, whose columns need not sum to 1).
 
     Each lamp's excess over its unlit level (the calibration's, else the
     frame's median over the three coarse columns, where at most six of 30
@@ -320,6 +327,10 @@ def _lit_fractions(levels: np.ndarray, calibration: LampCalibration | None) -> n
     if calibrated:
         full_lamp = np.broadcast_to(np.asarray(calibration.full, dtype=float), levels.shape)
         full = np.full(n_frames, float(np.mean(calibration.full)))
+    elif frame_full is not None:
+        full = np.asarray(frame_full, dtype=float)
+        full_lamp = np.broadcast_to(full[:, None, None], levels.shape)
+        calibrated = True  # absolute fractions
     else:
         full = _frame_full_level(excess, saturated)
         full_lamp = np.broadcast_to(full[:, None, None], levels.shape)
@@ -327,7 +338,8 @@ def _lit_fractions(levels: np.ndarray, calibration: LampCalibration | None) -> n
     if calibration is not None:
         threshold = np.maximum(threshold, np.asarray(calibration.floor, dtype=float))
     excess = np.where(excess > threshold, excess, 0.0)
-    return _column_fractions(excess, saturated, full_lamp, calibrated)
+    fractions = _column_fractions(excess, saturated, full_lamp, calibrated)
+    return (fractions, saturated, calibrated) if with_saturation else fractions
 
 
 def _frame_full_level(excess: np.ndarray, saturated: np.ndarray) -> np.ndarray:

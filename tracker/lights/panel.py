@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from tracker.errors import InputError, TimingError
+from tracker.lights.rolling import LampRows
 from tracker.lights.lattice import TOPHAT_SIZE, disc_candidates, full_grid, grow_lattice, orient_grid
 from tracker.lights.layout import (
     BOARD_HEIGHT,
@@ -149,6 +150,24 @@ class PanelLocation:
         if key not in self._samplers:
             self._samplers[key] = _build_sampler(self, key)
         return self._samplers[key]
+
+    def lamp_rows(self, shape: tuple[int, int]) -> LampRows:
+        """The lamps' rows in an image of ``shape`` (H, W), for a rolling shutter's row times.
+
+        Returns
+        -------
+        LampRows
+            Each lamp's mean sampled pixel row, px (a lamp's sampled level is
+            the mean over those pixels, so over their rows' times), and ``H``.
+        """
+        return LampRows(_lamp_rows(self, shape), int(shape[0]))
+
+
+def _lamp_rows(panel: PanelLocation, shape: tuple[int, int]) -> np.ndarray:
+    """Mean image row (10, 4) of the pixels that sample each lamp, px."""
+    flat_index, lamp, count = panel.sampler(shape)
+    rows = (flat_index // int(shape[1])).astype(float)
+    return (np.bincount(lamp, weights=rows, minlength=count.size) / count).reshape(N_ROWS, N_COLUMNS)
 
 
 def _build_sampler(panel: PanelLocation, shape: tuple[int, int]):

@@ -15,6 +15,7 @@ from tracker.errors import InputError
 from tracker.lights.decode import LampCalibration, LightReading, decode_level_stack, decode_levels
 from tracker.lights.layout import N_COLUMNS, N_ROWS
 from tracker.lights.panel import PanelLocation
+from tracker.lights.rolling import LampRows
 
 __all__ = ["LightReader", "read_frame_time", "sample_lamp_levels"]
 
@@ -108,12 +109,26 @@ class LightReader:
     def __init__(self, panel: PanelLocation):
         self.panel = panel
         self._levels: list[np.ndarray] = []
+        self._shape: tuple[int, int] | None = None
 
     def add(self, grey: np.ndarray) -> np.ndarray:
         """Sample one frame's lamps; returns its levels (10, 4)."""
         levels = sample_lamp_levels(grey, self.panel)
         self._levels.append(levels)
+        self._shape = grey.shape[:2]
         return levels
+
+    def lamp_rows(self) -> LampRows:
+        """Where the lamps sampled are among the image rows (for a rolling shutter), from the frames added.
+
+        Raises
+        ------
+        InputError
+            If no frame was added yet (the image height is not known).
+        """
+        if self._shape is None:
+            raise InputError("LightReader.lamp_rows: add a frame first (the image height comes from it)")
+        return self.panel.lamp_rows(self._shape)
 
     def __len__(self) -> int:
         return len(self._levels)

@@ -57,7 +57,9 @@ from tracker.errors import ConfigError, TimingError
 from tracker.lights.assemble import assemble_timeline, level_change, typical_change
 from tracker.lights.calibrate import learn_lamp_calibration
 from tracker.lights.decode import LampCalibration, LightReading, decode_level_stack, redecode
-from tracker.lights.segments import Readable, find_segments
+from tracker.lights.readout import estimate_exposure, estimate_readout
+from tracker.lights.rolling import LampRows, decode_rolling_stack
+from tracker.lights.segments import Readable, find_segments, frame_period
 
 __all__ = ["TimelineOptions", "build_timeline"]
 
@@ -94,6 +96,13 @@ class TimelineOptions:
     recalibrate : bool
         Learn the camera's lamp calibration from these readings and decode
         them again with it before fitting.
+    readout_s : float or None
+        The camera's rolling-shutter readout, s (start of image row 0's
+        exposure to row ``H``'s): 0, the default, for a global shutter
+        (today's model, nothing looked for); a positive value as given;
+        None to estimate it from the panel (:mod:`tracker.lights.readout`;
+        a camera showing no rolling shutter gets 0). Anything but 0 needs
+        the panel's lamp rows (``build_timeline(..., lamp_rows=...)``).
 
     Raises
     ------
@@ -108,6 +117,7 @@ class TimelineOptions:
     max_dropped: int = 25
     duplicate_ratio: float = 0.35
     recalibrate: bool = True
+    readout_s: float | None = 0.0
 
     def __post_init__(self):
         if self.nominal_fps is not None and not _number_above(self.nominal_fps, 0.0):
@@ -124,6 +134,8 @@ class TimelineOptions:
             self._reject("duplicate_ratio", "a number of 0 or more")
         if not isinstance(self.recalibrate, bool):
             self._reject("recalibrate", "True or False")
+        if self.readout_s is not None and not (_number_above(self.readout_s, -math.inf) and self.readout_s >= 0):
+            self._reject("readout_s", "a readout of 0 or more seconds (0: global shutter), or None to estimate it")
 
     def _reject(self, name: str, what: str):
         raise ConfigError(f"TimelineOptions.{name} is {getattr(self, name)!r}; give {what}.")
@@ -141,7 +153,8 @@ def _whole(value) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, np.integer))
 
 
-def build_timeline(readings: Sequence[LightReading], options: TimelineOptions | None = None) -> Timeline:
+def build_timeline(readings: Sequence[LightReading], options: TimelineOptions | None = None, *,
+                   lamp_rows: LampRows | None = None) -> Timeline:
     """Fit a camera's frame times from its timing-light readings.
 
     Parameters
@@ -149,19 +162,36 @@ def build_timeline(readings: Sequence[LightReading], options: TimelineOptions | 
     readings : sequence of LightReading, length F
         One reading per frame, in the order the decoder delivered the frames.
     options : TimelineOptions, optional
-        How to fit; the defaults suit lab cameras.
+        How to fit; the defaults suit lab cameras (a global shutter).
+    lamp_rows : LampRows, optional
+        The panel's lamp rows and the image height
+        (:meth:`tracker.lights.reader.LightReader.lamp_rows`); needed for a
+        rolling shutter (``options.readout_s`` not 0).
 
     Returns
     -------
     Timeline
+        Times of each frame's reference row (the middle image row, for a
+        rolling shutter), with ``readout_s``, ``image_height`` and
+        ``readout_source`` saying which shutter the times are for.
 
     Raises
     ------
     TimingError
         If no segment can be fitted (the lights are unreadable): the message
         says how many frames were readable and what to check.
+    ConfigError
+        A rolling shutter without ``lamp_rows``, or a given readout not under
+        the fitted frame interval.
     """
-    timeline = _build_timeline(list(readings), options or TimelineOptions())
+    options = options or TimelineOptions()
+    readings = list(readings)
+    if options.readout_s == 0.0:
+        timeline = _build_timeline(readings, options)
+    else:
+        if lamp_rows is None:
+            raise ConfigError("a rolling-shutter readout needs the panel's lamp rows (LightReader.lamp_rows())")
+        timeline = _rolling_timeline(readings, options, lamp_rows)
     for fit in timeline.segments:
         logger.debug(
             "timeline segment %d: frames %d-%d, %.4f frames/s, RMS %.3f ms, %d dropped, %d duplicated",
@@ -183,38 +213,133 @@ def build_timeline(readings: Sequence[LightReading], options: TimelineOptions | 
     return timeline
 
 
-def _build_timeline(readings: list, options: TimelineOptions) -> Timeline:
-    """:func:`build_timeline` without its logging."""
-    if len(readings) == 0:
-        raise TimingError("no frames to time: the video gave no timing-light readings")
+@dataclass(frozen=True)
+class Decoder:
+    """How a camera's lamp levels are decoded: a global shutter, or each lamp at its own row's time.
+
+    Attributes
+    ----------
+    offsets_s : ndarray of shape (10, 4), or None
+        Each lamp's row time offset from the frame's reference row, s (a
+        rolling shutter, :mod:`tracker.lights.rolling`); None for a global
+        shutter (:mod:`tracker.lights.decode`).
+    exposure_s : float
+        A rolling shutter's exposure, s (found with its readout).
+    """
+
+    offsets_s: np.ndarray | None = None
+    exposure_s: float = float("nan")
+
+    def stack(self, levels: np.ndarray, exposure_s=None, calibration=None) -> list[LightReading]:
+        """Decode lamp levels (F, 10, 4)."""
+        if self.offsets_s is None:
+            return decode_level_stack(levels, exposure_s=exposure_s, calibration=calibration)
+        return decode_rolling_stack(levels, self.offsets_s, self.exposure_s if exposure_s is None else exposure_s,
+                                    calibration=calibration)
+
+    def redecode(self, readings, calibration: LampCalibration) -> list[LightReading]:
+        """Decode readings again with a learned calibration."""
+        if self.offsets_s is None:
+            return redecode(readings, calibration)
+        return self.stack(np.stack([r.levels for r in readings]), calibration=calibration)
+
+    def learn(self, readings, min_confidence: float) -> LampCalibration:
+        """Learn the camera's lamps from decoded readings."""
+        if self.offsets_s is None:
+            return learn_lamp_calibration(readings, min_confidence=min_confidence)
+        return learn_lamp_calibration(readings, min_confidence=min_confidence, offsets_s=self.offsets_s,
+                                      exposure_s=self.exposure_s)
+
+
+GLOBAL_SHUTTER = Decoder()
+
+
+def _rolling_timeline(readings: list, options: TimelineOptions, rows: LampRows) -> Timeline:
+    """The timeline of a camera with a rolling shutter: readout given, or estimated (0 if none is seen)."""
+    levels = np.stack([r.levels for r in readings])
+    if options.readout_s is None:
+        readout, exposure = estimate_readout(levels, rows, _frame_interval(readings, options))
+        if readout:  # again, with each lamp's brightness learned under the first estimate
+            _, _, calibration = _learned(readings, options, Decoder(rows.offsets_s(readout), exposure))
+            readout, exposure = estimate_readout(levels, rows, _frame_interval(readings, options),
+                                                 calibration=calibration, around=(readout, exposure))
+        source = "estimated"
+    else:
+        readout, source = float(options.readout_s), "given"
+        exposure = estimate_exposure(levels, rows, readout) if readout else float("nan")
+        if readout and not np.isfinite(exposure):
+            raise TimingError("no frame lights two thousandths lamps: the exposure of this rolling-shutter "
+                              "camera cannot be told; check the panel is in view")
+    if readout == 0.0:
+        timeline = _build_timeline(readings, options)
+    else:
+        timeline = _build_timeline(readings, options, Decoder(rows.offsets_s(readout), exposure))
+        period = 1.0 / max(fit.rate for fit in timeline.segments)
+        if readout >= period:
+            raise ConfigError(f"rolling-shutter readout {readout:g} s is not under the frame interval "
+                              f"{period:.6g} s; give a readout in [0, {period:.6g}) s")
+    return replace(timeline, readout_s=readout, image_height=rows.height, readout_source=source)
+
+
+def _frame_interval(readings, options: TimelineOptions) -> float:
+    """The frame interval, s: the container's, else the median step of consecutive readings, else 1/24 s."""
+    if options.nominal_fps is not None:
+        return 1.0 / float(options.nominal_fps)
+    raw = np.array([r.time for r in readings], dtype=float)
+    frames = np.nonzero(np.isfinite(raw))[0]
+    try:
+        return frame_period(frames, raw[frames], None)
+    except TimingError:
+        return 1.0 / 24.0
+
+
+def _learned(readings: list, options: TimelineOptions, decoder: Decoder) -> tuple[list, list, LampCalibration | None]:
+    """The readings as the decoder reads them, decoded again with the lamps learned, and the lamps learned.
+
+    Returns ``(readings, decoded, calibration)``; ``decoded`` is ``readings``
+    and ``calibration`` None when nothing could be learned.
+    """
+    if decoder.offsets_s is not None:  # the readings came decoded as a global shutter's
+        readings = decoder.stack(np.stack([r.levels for r in readings]))
     calibration = None
     if options.recalibrate:
         try:
-            calibration = learn_lamp_calibration(readings, min_confidence=options.min_confidence)
+            calibration = decoder.learn(readings, options.min_confidence)
         except TimingError:
             calibration = None
     if calibration is None:
-        return _fit_readings(readings, float("nan"), options)
-    decoded = redecode(readings, calibration)
+        return readings, readings, None
+    decoded = decoder.redecode(readings, calibration)
     # Learn once more from the better decoding (exposure, per-lamp levels).
     try:
-        calibration = learn_lamp_calibration(decoded, min_confidence=options.min_confidence)
-        decoded = redecode(readings, calibration)
+        calibration = decoder.learn(decoded, options.min_confidence)
+        decoded = decoder.redecode(readings, calibration)
     except TimingError:
         pass
+    return readings, decoded, calibration
+
+
+def _build_timeline(readings: list, options: TimelineOptions, decoder: Decoder = GLOBAL_SHUTTER) -> Timeline:
+    """:func:`build_timeline` without its logging, for one way of decoding."""
+    if len(readings) == 0:
+        raise TimingError("no frames to time: the video gave no timing-light readings")
+    readings, decoded, calibration = _learned(readings, options, decoder)
+    if calibration is None:
+        return _fit_readings(readings, float("nan"), options)
     timeline = _fit_readings(decoded, calibration.exposure_s, options)
     if np.isfinite(calibration.exposure_s):
         return timeline
     # No frame lit three thousandths lamps (exposure under ~1 ms): find the
     # exposure that best explains the two-lamp frames given the fitted grid.
-    exposure = _search_exposure(readings, calibration, options)
+    exposure = _search_exposure(readings, calibration, options, decoder)
     if not np.isfinite(exposure):
         return timeline
     calibration = replace(calibration, exposure_s=exposure)
-    return _fit_readings(redecode(readings, calibration), exposure, options)
+    return _fit_readings(decoder.redecode(readings, calibration), exposure, options)
 
 
-def _search_exposure(readings, calibration: LampCalibration, options: TimelineOptions) -> float:
+def _search_exposure(readings, calibration: LampCalibration, options: TimelineOptions,
+                     decoder: Decoder = GLOBAL_SHUTTER) -> float:
     """Exposure (s) under which the two-lamp readings fit their frame grid best.
 
     For each candidate the readings are decoded and the timeline fitted
@@ -227,7 +352,7 @@ def _search_exposure(readings, calibration: LampCalibration, options: TimelineOp
     tolerance_ms = 1000.0 * options.tolerance_s
 
     def misfit(exposure: float) -> float:
-        decoded = decode_level_stack(levels, exposure_s=exposure, calibration=calibration)
+        decoded = decoder.stack(levels, exposure_s=exposure, calibration=calibration)
         try:
             timeline = _fit_readings(decoded, exposure, options)
         except TimingError:

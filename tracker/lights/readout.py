@@ -1,0 +1,134 @@
+"""Estimating a camera's rolling-shutter readout (and exposure) from its own timing-light panel.
+
+The thousandths lamps lie on different image rows. With a rolling shutter
+each is read at its own time, ``δ[d] = (v[d] − (H − 1) / 2) · readout / H``
+after the frame's reference row: lamp ``d``'s window slides down the column
+by ``δ[d + 1] − δ[d]`` per lamp while the lit lamp moves 1 ms per lamp, so
+one edge of the exposure crosses several lamps, each lit for a different
+part of its millisecond — a pattern that tells the readout within a single
+frame, and the exposure with it (:func:`tracker.lights.rolling.thousandths_table`).
+
+Owns :func:`estimate_readout`: over a sample of frames, the readout and
+exposure whose patterns match the thousandths lamps' lit fractions best,
+each frame at its own best phase and brightness scale
+(:func:`tracker.lights.rolling.fit_phase`; so neither the lamp calibration
+nor the frame grid is needed). A grid over readouts in ``[0, 0.95)`` frame
+intervals and exposures of 0.2–9.8 ms, then a finer grid around the best.
+The score is the mean over the frames of the fit's residual relative to the
+lamps' own size. A readout that does not fit clearly better than none
+(:data:`EVIDENCE_RATIO`) or is under :data:`MIN_READOUT_FRAMES` is no
+rolling shutter: 0.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from tracker.lights.decode import LampCalibration, _lit_fractions
+from tracker.lights.rolling import LampRows, _best, thousandths_table
+
+__all__ = ["EVIDENCE_RATIO", "MIN_READOUT_FRAMES", "estimate_readout", "estimate_exposure"]
+
+logger = logging.getLogger(__name__)
+
+EVIDENCE_RATIO = 0.6
+"""A rolling shutter is seen when its best fit's score is under this fraction of a global shutter's."""
+MIN_READOUT_FRAMES = 0.02
+"""Readouts under this many frame intervals are taken as a global shutter."""
+_SAMPLE = 120
+_READOUTS = 20
+_EXPOSURES_MS = np.arange(0.2, 9.81, 0.2)
+
+
+def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
+                     calibration: LampCalibration | None = None, around=None) -> tuple[float, float]:
+    """The readout and exposure (s, s) that explain a camera's thousandths lamps best; readout 0 if none shows.
+
+    Parameters
+    ----------
+    levels : ndarray of shape (F, 10, 4)
+        The camera's lamp levels, frame by frame.
+    rows : LampRows
+        The panel's lamp rows and the image height.
+    period_s : float
+        The frame interval, s (the readout is under it).
+    calibration : LampCalibration, optional
+        The camera's lamps learned under a first estimate: their unlike
+        brightness then no longer biases the fit (±8 % lamps move a first
+        estimate by a tenth of a frame interval).
+    around : tuple (readout_s, exposure_s), optional
+        A first estimate: only its neighbourhood is searched.
+
+    Returns
+    -------
+    readout_s : float
+        0 (no rolling shutter seen) or in ``[MIN_READOUT_FRAMES, 0.95)`` frame intervals.
+    exposure_s : float
+        The exposure that goes with it, s (NaN when the readout is 0: the
+        global decoder finds its own).
+    """
+    sample = _Sample.of(levels, rows, calibration)
+    if sample is None:
+        return 0.0, float("nan")
+    top = 0.95 * period_s
+    exposures = _EXPOSURES_MS[_EXPOSURES_MS < 1000.0 * period_s]
+    if around is None:
+        readouts = np.linspace(0.0, top, _READOUTS)
+    else:
+        readouts = np.clip(around[0] + np.linspace(-0.15, 0.15, 13) * period_s, 0.0, top)
+        exposures = np.clip(1000.0 * around[1] + np.arange(-0.6, 0.61, 0.1), 0.05, None)
+    scores = np.array([[sample.score(r, e) for e in exposures] for r in readouts])  # (R, E)
+    i, j = np.unravel_index(np.argmin(scores), scores.shape)
+    r_step = np.ptp(readouts) / max(len(readouts) - 1, 1)
+    e_step = exposures[1] - exposures[0]
+    fine_r = np.linspace(max(readouts[i] - r_step, 0.0), min(readouts[i] + r_step, top), 11)
+    fine_e = np.linspace(max(exposures[j] - e_step, 0.05), exposures[j] + e_step, 11)
+    fine = np.array([[sample.score(r, e) for e in fine_e] for r in fine_r])
+    a, b = np.unravel_index(np.argmin(fine), fine.shape)
+    readout, exposure, best = float(fine_r[a]), float(fine_e[b]) / 1000.0, float(fine[a, b])
+    none = min(sample.score(0.0, e) for e in _EXPOSURES_MS[_EXPOSURES_MS < 1000.0 * period_s])
+    logger.debug("readout estimate %.3f ms, exposure %.3f ms (score %.4f; global shutter %.4f)",
+                 1000 * readout, 1000 * exposure, best, none)
+    if readout < MIN_READOUT_FRAMES * period_s or not best < EVIDENCE_RATIO * none:
+        return 0.0, float("nan")
+    return readout, exposure
+
+
+def estimate_exposure(levels: np.ndarray, rows: LampRows, readout_s: float) -> float:
+    """The exposure (s) that explains the thousandths lamps best for a given readout; NaN if no frame tells."""
+    sample = _Sample.of(levels, rows)
+    if sample is None:
+        return float("nan")
+    scores = np.array([sample.score(readout_s, e) for e in _EXPOSURES_MS])
+    j = int(np.argmin(scores))
+    fine = np.linspace(max(_EXPOSURES_MS[j] - 0.2, 0.05), _EXPOSURES_MS[j] + 0.2, 21)
+    return float(fine[int(np.argmin([sample.score(readout_s, e) for e in fine]))]) / 1000.0
+
+
+class _Sample:
+    """Up to ``_SAMPLE`` frames' thousandths fractions, evenly spread, to score readouts and exposures on."""
+
+    def __init__(self, lit: np.ndarray, weight: np.ndarray, rows: LampRows):
+        self.lit, self.weight, self.rows = lit, weight, rows
+        self.size = np.sqrt((weight * lit**2).sum(axis=1) / np.maximum(weight.sum(axis=1), 1e-12))
+        self.grid = np.arange(0.0, 10.0, 0.02)
+
+    @classmethod
+    def of(cls, levels: np.ndarray, rows: LampRows, calibration: LampCalibration | None = None) -> "_Sample | None":
+        levels = np.asarray(levels, dtype=float)
+        fractions, saturated, _ = _lit_fractions(levels, calibration, with_saturation=True)
+        thou = fractions[:, :, 3]
+        usable = np.nonzero((thou > 0).sum(axis=1) >= 2)[0]
+        if usable.size == 0:
+            return None
+        pick = usable[np.unique(np.linspace(0, usable.size - 1, min(_SAMPLE, usable.size)).astype(int))]
+        return cls(thou[pick], np.where(saturated[pick, :, 3], 0.0, 1.0), rows)
+
+    def score(self, readout_s: float, exposure_ms: float) -> float:
+        """Mean over the frames of the best phase's residual relative to the lamps' size (scale fitted)."""
+        delta = 1000.0 * self.rows.offsets_s(readout_s)[:, 3]
+        table = thousandths_table(self.grid, delta, exposure_ms)
+        _, residual, _ = _best(self.lit, self.weight, table, True)
+        return float(np.mean(residual / np.maximum(self.size, 1e-12)))
