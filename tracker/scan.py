@@ -18,9 +18,9 @@ import numpy as np
 
 from tracker.artefacts import Scan, Timeline
 from tracker.blobs import BlobParams, detect_blobs_batch
-from tracker.errors import TimingError
+from tracker.errors import ConfigError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
-from tracker.lights.timeline import build_timeline
+from tracker.lights.timeline import TimelineOptions, build_timeline
 from tracker.video import VideoReader
 
 log = logging.getLogger(__name__)
@@ -37,6 +37,7 @@ def scan_video(
     camera: str,
     blobs: BlobParams = BlobParams(),
     progress: Callable[[int], None] | None = None,
+    readout_s: float | None = 0.0,
 ) -> Scan:
     """Decode a video once and read its lights and blobs, frame by frame.
 
@@ -53,6 +54,12 @@ def scan_video(
         Detection options.
     progress : callable, optional
         Called with the number of frames done since the last call.
+    readout_s : float or None, optional
+        The camera's rolling-shutter readout, s: 0 (the default) for a
+        global shutter, None to estimate it from the panel
+        (:class:`~tracker.lights.timeline.TimelineOptions`). The scan's
+        timeline then holds it (``readout_s``, ``image_height``,
+        ``readout_source``) and its times are the middle image row's.
 
     Raises
     ------
@@ -99,7 +106,7 @@ def scan_video(
         damaged = dict(reader.damaged)
     if batch:
         detect()
-    timeline = _mark_damaged(_build_timeline(lights.readings() if lights is not None else [], path), damaged)
+    timeline = _mark_damaged(_build_timeline(lights, path, readout_s), damaged)
     for index, why in sorted(damaged.items()):
         log.debug("%s: frame %d of %s %s: missing", camera, index, path, why)
     log.info("%s: %d frames; lights read, lamp radius %.1f px; %s", camera, len(offsets) - 1, panel.radius,
@@ -142,10 +149,13 @@ def _find_panel(grey: np.ndarray, path) -> object:
         raise TimingError(f"{path}: frame 0: {error}") from None
 
 
-def _build_timeline(readings, path) -> Timeline:
+def _build_timeline(lights: LightReader | None, path, readout_s: float | None) -> Timeline:
+    readings = lights.readings() if lights is not None else []
     try:
-        return build_timeline(readings)
-    except TimingError as error:
-        raise TimingError(f"{path}: {error}") from None
+        if readout_s == 0.0 or lights is None:
+            return build_timeline(readings)
+        return build_timeline(readings, TimelineOptions(readout_s=readout_s), lamp_rows=lights.lamp_rows())
+    except (TimingError, ConfigError) as error:
+        raise type(error)(f"{path}: {error}") from None
 
 

@@ -37,9 +37,9 @@ EVIDENCE_RATIO = 0.6
 """A rolling shutter is seen when its best fit's score is under this fraction of a global shutter's."""
 MIN_READOUT_FRAMES = 0.02
 """Readouts under this many frame intervals are taken as a global shutter."""
-_SAMPLE = 120
-_READOUTS = 20
-_EXPOSURES_MS = np.arange(0.2, 9.81, 0.2)
+_READOUTS = 16
+_ZOOMS = 4
+_EXPOSURES_MS = np.arange(0.2, 9.81, 0.4)
 
 
 def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
@@ -69,7 +69,8 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
         The exposure that goes with it, s (NaN when the readout is 0: the
         global decoder finds its own).
     """
-    sample = _Sample.of(levels, rows, calibration)
+    # the first, wide search on fewer frames and a coarser phase grid; the refinements finer
+    sample = _Sample.of(levels, rows, calibration, *((60, 0.04) if around is None else (100, 0.02)))
     if sample is None:
         return 0.0, float("nan")
     top = 0.95 * period_s
@@ -77,28 +78,34 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
     if around is None:
         readouts = np.linspace(0.0, top, _READOUTS)
     else:
-        readouts = np.clip(around[0] + np.linspace(-0.15, 0.15, 13) * period_s, 0.0, top)
-        exposures = np.clip(1000.0 * around[1] + np.arange(-0.6, 0.61, 0.1), 0.05, None)
+        readouts = np.clip(around[0] + np.linspace(-0.12, 0.12, 9) * period_s, 0.0, top)
+        exposures = np.clip(1000.0 * around[1] + np.arange(-0.4, 0.41, 0.1), 0.05, None)
     scores = np.array([[sample.score(r, e) for e in exposures] for r in readouts])  # (R, E)
     i, j = np.unravel_index(np.argmin(scores), scores.shape)
+    readout, exposure_ms, best = float(readouts[i]), float(exposures[j]), float(scores[i, j])
     r_step = np.ptp(readouts) / max(len(readouts) - 1, 1)
-    e_step = exposures[1] - exposures[0]
-    fine_r = np.linspace(max(readouts[i] - r_step, 0.0), min(readouts[i] + r_step, top), 11)
-    fine_e = np.linspace(max(exposures[j] - e_step, 0.05), exposures[j] + e_step, 11)
-    fine = np.array([[sample.score(r, e) for e in fine_e] for r in fine_r])
-    a, b = np.unravel_index(np.argmin(fine), fine.shape)
-    readout, exposure, best = float(fine_r[a]), float(fine_e[b]) / 1000.0, float(fine[a, b])
-    none = min(sample.score(0.0, e) for e in _EXPOSURES_MS[_EXPOSURES_MS < 1000.0 * period_s])
-    logger.debug("readout estimate %.3f ms, exposure %.3f ms (score %.4f; global shutter %.4f)",
-                 1000 * readout, 1000 * exposure, best, none)
+    e_step = float(exposures[1] - exposures[0])
+    for _ in range(_ZOOMS):  # halve the steps around the best so far
+        r_step, e_step = r_step / 2.0, e_step / 2.0
+        fine_r = np.clip(readout + r_step * np.arange(-2, 3), 0.0, top)
+        fine_e = np.maximum(exposure_ms + e_step * np.arange(-2, 3), 0.05)
+        fine = np.array([[sample.score(r, e) for e in fine_e] for r in fine_r])
+        a, b = np.unravel_index(np.argmin(fine), fine.shape)
+        readout, exposure_ms, best = float(fine_r[a]), float(fine_e[b]), float(fine[a, b])
+    exposure = exposure_ms / 1000.0
+    logger.debug("readout estimate %.3f ms, exposure %.3f ms (score %.4f)", 1000 * readout, 1000 * exposure, best)
+    if around is not None:  # a refinement: whether a rolling shutter shows was decided by the first search
+        return readout, exposure
+    none = float(scores[0].min())
     if readout < MIN_READOUT_FRAMES * period_s or not best < EVIDENCE_RATIO * none:
+        logger.debug("no rolling shutter: score %.4f against %.4f for a global shutter", best, none)
         return 0.0, float("nan")
     return readout, exposure
 
 
 def estimate_exposure(levels: np.ndarray, rows: LampRows, readout_s: float) -> float:
     """The exposure (s) that explains the thousandths lamps best for a given readout; NaN if no frame tells."""
-    sample = _Sample.of(levels, rows)
+    sample = _Sample.of(levels, rows, None, 120, 0.02)
     if sample is None:
         return float("nan")
     scores = np.array([sample.score(readout_s, e) for e in _EXPOSURES_MS])
@@ -108,23 +115,25 @@ def estimate_exposure(levels: np.ndarray, rows: LampRows, readout_s: float) -> f
 
 
 class _Sample:
-    """Up to ``_SAMPLE`` frames' thousandths fractions, evenly spread, to score readouts and exposures on."""
+    """Some frames' thousandths fractions, evenly spread, to score readouts and exposures on."""
 
-    def __init__(self, lit: np.ndarray, weight: np.ndarray, rows: LampRows):
+    def __init__(self, lit: np.ndarray, weight: np.ndarray, rows: LampRows, step_ms: float):
         self.lit, self.weight, self.rows = lit, weight, rows
         self.size = np.sqrt((weight * lit**2).sum(axis=1) / np.maximum(weight.sum(axis=1), 1e-12))
-        self.grid = np.arange(0.0, 10.0, 0.02)
+        self.grid = np.arange(0.0, 10.0, step_ms)
 
     @classmethod
-    def of(cls, levels: np.ndarray, rows: LampRows, calibration: LampCalibration | None = None) -> "_Sample | None":
+    def of(cls, levels: np.ndarray, rows: LampRows, calibration: LampCalibration | None = None,
+           size: int = 60, step_ms: float = 0.04) -> "_Sample | None":
+        """At most ``size`` frames lighting two thousandths lamps or more, phases on a ``step_ms`` grid."""
         levels = np.asarray(levels, dtype=float)
         fractions, saturated, _ = _lit_fractions(levels, calibration, with_saturation=True)
         thou = fractions[:, :, 3]
         usable = np.nonzero((thou > 0).sum(axis=1) >= 2)[0]
         if usable.size == 0:
             return None
-        pick = usable[np.unique(np.linspace(0, usable.size - 1, min(_SAMPLE, usable.size)).astype(int))]
-        return cls(thou[pick], np.where(saturated[pick, :, 3], 0.0, 1.0), rows)
+        pick = usable[np.unique(np.linspace(0, usable.size - 1, min(size, usable.size)).astype(int))]
+        return cls(thou[pick], np.where(saturated[pick, :, 3], 0.0, 1.0), rows, step_ms)
 
     def score(self, readout_s: float, exposure_ms: float) -> float:
         """Mean over the frames of the best phase's residual relative to the lamps' size (scale fitted)."""

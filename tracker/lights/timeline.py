@@ -253,16 +253,25 @@ class Decoder:
 
 GLOBAL_SHUTTER = Decoder()
 
+#: Most refinements of a readout estimate with the lamps learned (each moves it at most 0.12 frame intervals).
+_READOUT_ROUNDS = 4
+
 
 def _rolling_timeline(readings: list, options: TimelineOptions, rows: LampRows) -> Timeline:
     """The timeline of a camera with a rolling shutter: readout given, or estimated (0 if none is seen)."""
     levels = np.stack([r.levels for r in readings])
     if options.readout_s is None:
-        readout, exposure = estimate_readout(levels, rows, _frame_interval(readings, options))
-        if readout:  # again, with each lamp's brightness learned under the first estimate
+        period = _frame_interval(readings, options)
+        readout, exposure = estimate_readout(levels, rows, period)
+        for _ in range(_READOUT_ROUNDS):  # again, each lamp's brightness learned under the last estimate
+            if not readout:
+                break
             _, _, calibration = _learned(readings, options, Decoder(rows.offsets_s(readout), exposure))
-            readout, exposure = estimate_readout(levels, rows, _frame_interval(readings, options),
-                                                 calibration=calibration, around=(readout, exposure))
+            last = readout
+            readout, exposure = estimate_readout(levels, rows, period, calibration=calibration,
+                                                 around=(readout, exposure))
+            if abs(readout - last) < 0.02 * period:
+                break
         source = "estimated"
     else:
         readout, source = float(options.readout_s), "given"

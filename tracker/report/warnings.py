@@ -15,13 +15,31 @@ __all__ = ["scans", "calibration", "tracking", "naming", "points", "angles"]
 
 def _timeline_figures(scan) -> dict:
     timeline = scan.timeline
-    return {
+    figures = {
         "frames": int(len(timeline.time)),
         "segments": int(len(np.unique(timeline.segment))),
         "flagged_frames": int((timeline.flag != "").sum()),
         "time_span_s": f"{np.nanmin(timeline.time):.4f}–{np.nanmax(timeline.time):.4f}",
         "blobs_per_frame": round(float(len(scan.uv) / max(scan.n_frames, 1)), 2),
     }
+    shutter = _shutter(timeline)
+    if shutter:
+        figures["shutter"] = shutter
+    return figures
+
+
+def _shutter(timeline) -> str:
+    """Which shutter the camera's times are for, and where its readout came from ('' when none was asked about)."""
+    source = getattr(timeline, "readout_source", "")
+    if not source:
+        return ""
+    if timeline.readout_s == 0.0:
+        return "global (no rolling shutter seen on the panel)" if source == "estimated" else "global (given)"
+    rates = [fit.rate for fit in timeline.segments or ()]
+    frames = f", {timeline.readout_s * max(rates):.2f} frame intervals" if rates else ""
+    origin = "estimated from the panel" if source == "estimated" else "given"
+    return (f"rolling, readout {1000.0 * timeline.readout_s:.3f} ms{frames}, {origin}; "
+            "times are the middle image row's")
 
 
 def scans(stage, motion, calibration) -> None:
