@@ -29,7 +29,8 @@ import numpy as np
 from tracker.lights.decode import LampCalibration, _lit_fractions
 from tracker.lights.rolling import LampRows, _best, thousandths_table
 
-__all__ = ["EVIDENCE_RATIO", "MIN_READOUT_FRAMES", "estimate_readout", "estimate_exposure"]
+__all__ = ["EVIDENCE_RATIO", "MIN_READOUT_FRAMES", "estimate_readout", "estimate_exposure", "grid_misfit",
+           "shape_score"]
 
 logger = logging.getLogger(__name__)
 
@@ -43,7 +44,8 @@ _EXPOSURES_MS = np.arange(0.2, 9.81, 0.4)
 
 
 def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
-                     calibration: LampCalibration | None = None, around=None) -> tuple[float, float]:
+                     calibration: LampCalibration | None = None, around=None,
+                     evidence: bool = True) -> tuple[float, float]:
     """The readout and exposure (s, s) that explain a camera's thousandths lamps best; readout 0 if none shows.
 
     Parameters
@@ -60,6 +62,9 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
         estimate by a tenth of a frame interval).
     around : tuple (readout_s, exposure_s), optional
         A first estimate: only its neighbourhood is searched.
+    evidence : bool
+        Return 0 for a readout that fits no better than none (the test of
+        the module docstring); False: the best readout whatever.
 
     Returns
     -------
@@ -94,7 +99,7 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
         readout, exposure_ms, best = float(fine_r[a]), float(fine_e[b]), float(fine[a, b])
     exposure = exposure_ms / 1000.0
     logger.debug("readout estimate %.3f ms, exposure %.3f ms (score %.4f)", 1000 * readout, 1000 * exposure, best)
-    if around is not None:  # a refinement: whether a rolling shutter shows was decided by the first search
+    if around is not None or not evidence:  # whether a rolling shutter shows is decided elsewhere
         return readout, exposure
     none = float(scores[0].min())
     if readout < MIN_READOUT_FRAMES * period_s or not best < EVIDENCE_RATIO * none:
@@ -141,3 +146,16 @@ class _Sample:
         table = thousandths_table(self.grid, delta, exposure_ms)
         _, residual, _ = _best(self.lit, self.weight, table, True)
         return float(np.mean(residual / np.maximum(self.size, 1e-12)))
+
+
+def shape_score(levels: np.ndarray, rows: LampRows, readout_s: float, exposure_s: float) -> float:
+    """How well a readout and exposure explain the thousandths lamps' patterns (lower is better; see :class:`_Sample`)."""
+    sample = _Sample.of(levels, rows, None, 100, 0.02)
+    return float("inf") if sample is None else sample.score(readout_s, 1000.0 * exposure_s)
+
+
+def grid_misfit(timeline, tolerance_ms: float) -> float:
+    """RMS over every frame of its reading's residual about the fitted grid, ms; a frame without an accepted one at the tolerance."""
+    residual = np.where(timeline.flag == "", timeline.residual_ms, tolerance_ms)
+    residual = np.minimum(np.abs(np.where(np.isfinite(residual), residual, tolerance_ms)), tolerance_ms)
+    return float(np.sqrt(np.mean(residual**2)))

@@ -57,7 +57,7 @@ from tracker.errors import ConfigError, TimingError
 from tracker.lights.assemble import assemble_timeline, level_change, typical_change
 from tracker.lights.calibrate import learn_lamp_calibration
 from tracker.lights.decode import LampCalibration, LightReading, decode_level_stack, redecode
-from tracker.lights.readout import estimate_exposure, estimate_readout
+from tracker.lights.readout import EVIDENCE_RATIO, estimate_exposure, estimate_readout, grid_misfit, shape_score
 from tracker.lights.rolling import LampRows, decode_rolling_stack
 from tracker.lights.segments import Readable, find_segments, frame_period
 
@@ -255,23 +255,19 @@ GLOBAL_SHUTTER = Decoder()
 
 #: Most refinements of a readout estimate with the lamps learned (each moves it at most 0.12 frame intervals).
 _READOUT_ROUNDS = 4
+#: Readouts tried across the frame interval when estimating one (besides none and the lamps' own estimate).
+_READOUT_CANDIDATES = 7
+#: A global shutter's frame grid fitting this well (RMS over frames, ms) is no sign of a rolling shutter.
+_GLOBAL_FITS_MS = 0.05
+#: Readouts whose frame grids fit within this of the best (ms) are told apart by the lamps' patterns.
+_GRID_TIE_MS = 0.01
 
 
 def _rolling_timeline(readings: list, options: TimelineOptions, rows: LampRows) -> Timeline:
     """The timeline of a camera with a rolling shutter: readout given, or estimated (0 if none is seen)."""
     levels = np.stack([r.levels for r in readings])
     if options.readout_s is None:
-        period = _frame_interval(readings, options)
-        readout, exposure = estimate_readout(levels, rows, period)
-        for _ in range(_READOUT_ROUNDS):  # again, each lamp's brightness learned under the last estimate
-            if not readout:
-                break
-            _, _, calibration = _learned(readings, options, Decoder(rows.offsets_s(readout), exposure))
-            last = readout
-            readout, exposure = estimate_readout(levels, rows, period, calibration=calibration,
-                                                 around=(readout, exposure))
-            if abs(readout - last) < 0.02 * period:
-                break
+        readout, exposure = _estimated_readout(readings, options, rows, levels)
         source = "estimated"
     else:
         readout, source = float(options.readout_s), "given"
@@ -288,6 +284,54 @@ def _rolling_timeline(readings: list, options: TimelineOptions, rows: LampRows) 
             raise ConfigError(f"rolling-shutter readout {readout:g} s is not under the frame interval "
                               f"{period:.6g} s; give a readout in [0, {period:.6g}) s")
     return replace(timeline, readout_s=readout, image_height=rows.height, readout_source=source)
+
+
+def _estimated_readout(readings: list, options: TimelineOptions, rows: LampRows, levels: np.ndarray):
+    """The readout and exposure (s, s) of a camera estimated from its panel; readout 0 when none shows.
+
+    The lamps' patterns alone (:func:`estimate_readout`) tell the readout
+    when the frames' phases vary, but can be fooled by unlike lamps when the
+    rate divides the clock (every frame the same phase). So candidates over
+    the frame interval are each decoded and fitted, and the frame grid
+    decides (:func:`grid_misfit`): the best candidate, refined with the
+    lamps learned, must fit clearly better than a global shutter.
+    """
+    period = _frame_interval(readings, options)
+    tolerance_ms = 1000.0 * options.tolerance_s
+
+    def misfit(readout: float, exposure: float) -> float:
+        decoder = Decoder(rows.offsets_s(readout), exposure) if readout else GLOBAL_SHUTTER
+        try:
+            return grid_misfit(_build_timeline(readings, options, decoder), tolerance_ms)
+        except TimingError:
+            return np.inf
+
+    shape = estimate_readout(levels, rows, period, evidence=False)
+    candidates = sorted({0.0, shape[0], *np.linspace(0.05, 0.95, _READOUT_CANDIDATES) * period})
+    scored = []
+    for readout in candidates:
+        exposure = shape[1] if readout == shape[0] else estimate_exposure(levels, rows, readout)
+        if readout == 0.0 or np.isfinite(exposure):
+            scored.append((misfit(readout, exposure), readout, exposure))
+    none = next(score for score, readout, _ in scored if readout == 0.0)
+    best = min(score for score, _, _ in scored)
+    if none < _GLOBAL_FITS_MS or not best < EVIDENCE_RATIO * none:
+        return 0.0, float("nan")
+    # Readouts the grid cannot tell apart (a rate dividing the clock: every
+    # frame at one phase) are told by the lamps' patterns.
+    ties = [(r, e) for score, r, e in scored if r and score <= best + _GRID_TIE_MS]
+    readout, exposure = min(ties, key=lambda pair: shape_score(levels, rows, *pair))
+    for _ in range(_READOUT_ROUNDS):  # refined, each lamp's brightness learned under the last estimate
+        _, _, calibration = _learned(readings, options, Decoder(rows.offsets_s(readout), exposure))
+        refined = estimate_readout(levels, rows, period, calibration=calibration, around=(readout, exposure))
+        score = misfit(*refined)
+        if score > 1.1 * best + 1e-3:  # the frame grid disagrees: keep what it chose
+            break
+        moved = abs(refined[0] - readout)
+        (readout, exposure), best = refined, min(best, score)
+        if moved < 0.01 * period:
+            break
+    return readout, exposure
 
 
 def _frame_interval(readings, options: TimelineOptions) -> float:

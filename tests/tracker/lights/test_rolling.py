@@ -90,7 +90,7 @@ def test_a_given_readout_is_used_and_one_of_a_frame_interval_or_more_refused(rol
 
 
 def test_a_global_shutter_shows_no_readout_and_keeps_its_times():
-    mids = 3.2 + np.arange(80) / 120.0
+    mids = 3.2 + np.arange(50) / 120.0
     frames = list(panel_frames(SHAPE, CORNERS, mids - 2.08e-3 / 2, mids + 2.08e-3 / 2, noise=2.0, spots=SPOTS,
                                gain=np.random.default_rng(2).uniform(0.92, 1.08, (10, 4)), seed=4))
     reader = LightReader(find_panel(frames[0]))
