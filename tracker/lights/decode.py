@@ -381,12 +381,15 @@ def _column_fractions(
     return finite_or_zero(fractions)
 
 
-def _place_phase(fractions: np.ndarray, phase_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _place_phase(fractions: np.ndarray, phase_ms: np.ndarray, offsets_ms: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Clock time modulo 10 s (F,) from the thousandths phase and the coarse columns.
 
     Each coarse column's fraction-weighted centroid around its brightest lamp
     is within half a digit (less half the exposure) of the true mid time, so
-    the carry-consistent digit is the one whose time lies nearest it.
+    the carry-consistent digit is the one whose time lies nearest it. With a
+    rolling shutter's lamp offsets (``offsets_ms`` (10, 4), ms after the
+    reference row) each column is compared with its brightest lamp's own time.
 
     Returns
     -------
@@ -405,9 +408,12 @@ def _place_phase(fractions: np.ndarray, phase_ms: np.ndarray) -> tuple[np.ndarra
     placed = np.all(total > 0, axis=1)
     with np.errstate(all="ignore"):
         centroid = (k + 0.5 + (f_plus - f_minus) / total) % 10.0  # (F, 3) digits
+    # A rolling shutter's column shows its brightest lamp's rows' time (offsets_ms (10, 4), ms).
+    seen_offset = None if offsets_ms is None else offsets_ms[k, cols] / 1000.0
     t = phase_ms / 1000.0
     for column, period in ((2, 0.01), (1, 0.1), (0, 1.0)):
-        n = np.round((centroid[:, column] * period - t) / period)
+        seen = t if seen_offset is None else t + seen_offset[:, column]
+        n = np.round((centroid[:, column] * period - seen) / period)
         t = (t + n * period) % (10.0 * period)
     return t, placed
 

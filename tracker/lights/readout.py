@@ -8,16 +8,22 @@ one edge of the exposure crosses several lamps, each lit for a different
 part of its millisecond — a pattern that tells the readout within a single
 frame, and the exposure with it (:func:`tracker.lights.rolling.thousandths_table`).
 
-Owns :func:`estimate_readout`: over a sample of frames, the readout and
-exposure whose patterns match the thousandths lamps' lit fractions best,
-each frame at its own best phase and brightness scale
-(:func:`tracker.lights.rolling.fit_phase`; so neither the lamp calibration
-nor the frame grid is needed). A grid over readouts in ``[0, 0.95)`` frame
-intervals and exposures of 0.2–9.8 ms, then a finer grid around the best.
-The score is the mean over the frames of the fit's residual relative to the
-lamps' own size. A readout that does not fit clearly better than none
-(:data:`EVIDENCE_RATIO`) or is under :data:`MIN_READOUT_FRAMES` is no
-rolling shutter: 0.
+Owns the lamps' side of the estimate: :func:`estimate_readout` (over a
+sample of frames, the readout and exposure whose patterns match the
+thousandths lamps' lit fractions best, each frame at its own best phase and
+brightness scale, :func:`tracker.lights.rolling.fit_phase`: a grid over
+readouts in ``[0, 0.95)`` frame intervals and exposures of 0.2–9.8 ms, then
+halving steps around the best), :func:`estimate_exposure` (for a given
+readout), :func:`shape_score` and :func:`grid_misfit` (how well a decoded
+camera's frames fit their grid). :func:`tracker.lights.timeline.build_timeline`
+combines them: the frame grid decides between candidate readouts, the
+patterns between those the grid cannot tell apart, and the patterns again,
+with the lamps learned, refine the choice.
+
+Limit: at a rate that divides the clock's 10 ms (100 frames/s on a
+perfect clock) every frame shows the lamps at one phase, so neither the
+grid nor unlike lamps' patterns tell the readout well (docs/timing-lights.md):
+give it (``TimelineOptions.readout_s``).
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ __all__ = ["EVIDENCE_RATIO", "MIN_READOUT_FRAMES", "estimate_readout", "estimate
 logger = logging.getLogger(__name__)
 
 EVIDENCE_RATIO = 0.6
-"""A rolling shutter is seen when its best fit's score is under this fraction of a global shutter's."""
+"""A rolling shutter is seen when its best score is under this fraction of a global shutter's."""
 MIN_READOUT_FRAMES = 0.02
 """Readouts under this many frame intervals are taken as a global shutter."""
 _READOUTS = 16

@@ -32,7 +32,7 @@ import numpy as np
 
 from solver.rolling_shutter import row_time_offset_s
 from tracker.errors import InputError
-from tracker.lights.decode import LampCalibration, LightReading, _lit_fractions, _reasons
+from tracker.lights.decode import LampCalibration, LightReading, _lit_fractions, _place_phase, _reasons
 from tracker.lights.layout import N_COLUMNS, N_ROWS, own_lamp_fractions
 from tracker.lights.thousandths import Thousandths, finite_or_zero
 
@@ -195,7 +195,7 @@ def decode_rolling_stack(levels: np.ndarray, offsets_s: np.ndarray, exposure_s: 
     weight = np.where(saturated[:, :, 3], 0.0, 1.0)
     phase, residual, scale = fit_phase(thou * e_ms, weight, offsets_ms[:, 3], e_ms, scaled=not absolute)
     n_lit = (thou > 0).sum(axis=1)
-    time, placed = _place(fractions, phase, offsets_ms)
+    time, placed = _place_phase(fractions, phase, offsets_ms)  # each coarse column at its lamp's rows
     readable = (n_lit >= 1) & placed
     time = np.where(readable, time, np.nan)
     column_misfit = _misfit(fractions, saturated, absolute, time, e_ms, offsets_ms)
@@ -212,31 +212,6 @@ def decode_rolling_stack(levels: np.ndarray, offsets_s: np.ndarray, exposure_s: 
                      float(misfit[i]) if readable[i] else float("nan"), 0.0)
         for i in range(levels.shape[0])
     ]
-
-
-def _place(fractions: np.ndarray, phase_ms: np.ndarray, offsets_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Reference-row time modulo 10 s (F,) from the thousandths phase and each coarse column at its lamp's row.
-
-    As :func:`tracker.lights.decode._place_phase`, each coarse column's
-    fraction-weighted centroid placing the digit, but compared with the time
-    its brightest lamp's rows were exposed (``offsets_ms`` (10, 4)).
-    """
-    frames = np.arange(fractions.shape[0])
-    k = np.argmax(fractions[:, :, :3], axis=1)  # (F, 3)
-    cols = np.arange(3)[None, :]
-    f_minus = fractions[frames[:, None], (k - 1) % 10, cols]
-    f_mid = fractions[frames[:, None], k, cols]
-    f_plus = fractions[frames[:, None], (k + 1) % 10, cols]
-    total = f_minus + f_mid + f_plus
-    placed = np.all(total > 0, axis=1)
-    with np.errstate(all="ignore"):
-        centroid = (k + 0.5 + (f_plus - f_minus) / total) % 10.0
-    lamp_offset = offsets_ms[k, cols] / 1000.0  # (F, 3) s
-    t = phase_ms / 1000.0
-    for column, period in ((2, 0.01), (1, 0.1), (0, 1.0)):
-        n = np.round((centroid[:, column] * period - (t + lamp_offset[:, column])) / period)
-        t = (t + finite_or_zero(n) * period) % (10.0 * period)
-    return t, placed
 
 
 def _misfit(fractions, saturated, absolute: bool, time, e_ms: float, offsets_ms) -> np.ndarray:
