@@ -114,15 +114,23 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
     return readout, exposure
 
 
-def estimate_exposure(levels: np.ndarray, rows: LampRows, readout_s: float) -> float:
-    """The exposure (s) that explains the thousandths lamps best for a given readout; NaN if no frame tells."""
-    sample = _Sample.of(levels, rows, None, 120, 0.02)
+def estimate_exposure(levels: np.ndarray, rows: LampRows, readout_s: float,
+                      calibration: LampCalibration | None = None) -> float:
+    """The exposure (s) that explains the thousandths lamps best for a given readout; NaN if no frame tells.
+
+    ``calibration``: the camera's lamps learned under a first estimate (their
+    unlike brightness then no longer biases it).
+    """
+    sample = _Sample.of(levels, rows, calibration, 120, 0.02)
     if sample is None:
         return float("nan")
     scores = np.array([sample.score(readout_s, e) for e in _EXPOSURES_MS])
-    j = int(np.argmin(scores))
-    fine = np.linspace(max(_EXPOSURES_MS[j] - 0.2, 0.05), _EXPOSURES_MS[j] + 0.2, 21)
-    return float(fine[int(np.argmin([sample.score(readout_s, e) for e in fine]))]) / 1000.0
+    exposure, step = float(_EXPOSURES_MS[int(np.argmin(scores))]), 0.4
+    for _ in range(_ZOOMS):  # halve the step around the best so far
+        step /= 2.0
+        trial = np.maximum(exposure + step * np.arange(-2, 3), 0.05)
+        exposure = float(trial[int(np.argmin([sample.score(readout_s, e) for e in trial]))])
+    return exposure / 1000.0
 
 
 class _Sample:

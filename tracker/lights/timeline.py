@@ -275,6 +275,9 @@ def _rolling_timeline(readings: list, options: TimelineOptions, rows: LampRows) 
         if readout and not np.isfinite(exposure):
             raise TimingError("no frame lights two thousandths lamps: the exposure of this rolling-shutter "
                               "camera cannot be told; check the panel is in view")
+        if readout:  # again, with each lamp's brightness learned under the first estimate
+            _, _, calibration = _learned(readings, options, Decoder(rows.offsets_s(readout), exposure))
+            exposure = estimate_exposure(levels, rows, readout, calibration) if calibration else exposure
     if readout == 0.0:
         timeline = _build_timeline(readings, options)
     else:
