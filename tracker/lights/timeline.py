@@ -38,9 +38,15 @@ Method
 The clock shows time modulo 10 s; times are unwrapped forward from the first
 reading, so a camera stop longer than 10 s is seen modulo 10 s.
 
+A rolling-shutter camera (``TimelineOptions.readout_s`` not 0) is decoded
+each lamp at its own rows' time (:class:`Decoder`, :mod:`tracker.lights.rolling`),
+its readout given or estimated (:func:`_estimated_readout`); its times are
+its middle image row's.
+
 Owns :func:`build_timeline` and its options (:class:`TimelineOptions`), the
-two decodings and the exposure search (steps 1–2); the forward pass is
-:mod:`tracker.lights.segments`, the final fits :mod:`tracker.lights.assemble`.
+two decodings, the exposure search and the choice of a readout (steps 1–2);
+the forward pass is :mod:`tracker.lights.segments`, the final fits
+:mod:`tracker.lights.assemble`.
 """
 
 from __future__ import annotations
