@@ -51,7 +51,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tracker.blobs import BlobParams, detect_blobs, detect_blobs_batch
+from tracker.blobs import BlobParams
+from tracker.blobs.detect import detect_blobs, detect_blobs_batch
 from tracker.lights import PanelLocation, panel_mask
 from tracker.render.busy import brick_crop, pompom, step_edge
 from tracker.render.spots import draw_spots

@@ -24,7 +24,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tracker.blobs import BlobParams, detect_blobs_batch
+from tracker.blobs import BlobParams
+from tracker.blobs.detect import detect_blobs_batch
 from tracker.lights import PanelLocation, panel_mask
 
 

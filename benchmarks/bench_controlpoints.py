@@ -6,7 +6,7 @@ from 200-320 cm (strong perspective for a ~65 cm structure), elevation -20 to
 50 degrees, any azimuth, roll up to 10 degrees, with the structure filling 40 to
 80 % of the image height. Image points are the exact projections plus
 Gaussian noise, with beads hidden and spurious points added near the
-structure. Each run of :func:`tracker.identify.identify_control_points`
+structure. Each run of :func:`tracker.identify.identify.identify_control_points`
 is classed as
 
 * ``correct`` -- every visible bead found under its own name, none invented;
@@ -42,7 +42,9 @@ import numpy as np
 from solver.dlt import calibrate_dlt
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE, Structure
-from tracker.identify import StaticConstellation, bead_likeness, identify_control_points
+from tracker.identify.static import StaticConstellation
+from tracker.identify.candidates import bead_likeness
+from tracker.identify.identify import identify_control_points
 from tracker.render import PinholeCamera, look_at
 
 class Scenario(NamedTuple):
@@ -169,8 +171,8 @@ def render_check(size: str, seed: int) -> None:
     """The real chain on the standard render: detect, average, identify."""
     import cv2
 
-    from tracker.blobs import detect_blobs
-    from tracker.identify import count_static_frames, static_constellation
+    from tracker.blobs.detect import detect_blobs
+    from tracker.identify.static import count_static_frames, static_constellation
     from tracker.render import render_camera, standard_trial
 
     scene = standard_trial(size, seed=seed)

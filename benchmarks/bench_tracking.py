@@ -56,9 +56,10 @@ import time
 import cv2
 import numpy as np
 
-from tracker.blobs import detect_blobs
+from tracker.blobs.detect import detect_blobs
 from tracker.render.spots import draw_spots
-from tracker.tracking import FrameDetections, TrackingParams, link
+from tracker.tracking import FrameDetections, TrackingParams
+from tracker.tracking.linker import link
 
 FPS = 100.0
 SHAPE = (1024, 1280)

@@ -201,7 +201,7 @@ class Scan:
 class Tracks2D:
     """One camera's tracks as columns, one row per target and frame.
 
-    Rows come as their producer orders them (:func:`tracker.tracking.link`:
+    Rows come as their producer orders them (:func:`tracker.tracking.linker.link`:
     by frame, then target).
 
     Attributes

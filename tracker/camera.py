@@ -160,7 +160,7 @@ def calibration_split(
     first_segment = good[scan.timeline.segment[good] == scan.timeline.segment[good[0]]] if len(good) else good
     if whole:
         return good
-    from tracker.identify import count_static_frames
+    from tracker.identify.static import count_static_frames
     placed = np.array([uv for uv in (fixed or {}).values() if np.isfinite(uv).all()]).reshape(-1, 2)
     frames_uv = [scan.frame_uv(i) for i in first_segment]
     n_still = count_static_frames(
@@ -193,12 +193,13 @@ def identify_structure(
     """Average the still frames and decide which blob is which control point.
 
     Every point seen at one place in more than 30 % of the frames is a
-    candidate, scored by how bead-like it is (its presence, a size shared
-    with the other beads, brightness:
-    :func:`tracker.identify.bead_likeness`) so that in a cluttered room
-    the least bead-like are set aside first.
+    candidate, scored by how bead-like it is (its presence, a size shared with the other beads,
+    brightness: :func:`tracker.identify.candidates.bead_likeness`) so that in a cluttered room the
+    least bead-like are set aside first.
     """
-    from tracker.identify import bead_likeness, identify_control_points, static_constellation
+    from tracker.identify.candidates import bead_likeness
+    from tracker.identify.identify import identify_control_points
+    from tracker.identify.static import static_constellation
     rows = [slice(scan.offsets[i], scan.offsets[i + 1]) for i in frames]
     # A bead hidden by a poster's glare in most frames is still a candidate;
     # its low presence only ranks it lower.
@@ -380,7 +381,7 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
     taken out and the frames tracked again, so that no marker's track is
     drawn aside by them; the counts are those of both passes.
     """
-    from tracker.tracking import link
+    from tracker.tracking.linker import link
     tracks = link(detections, params.tracking, manual=manual)
     brightness = _row_brightness(tracks, detections)
     tracks = split_tracks(tracks, brightness, params.markers)

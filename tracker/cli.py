@@ -180,7 +180,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "track":
         return commands.track_command(args)
     if args.command == "review":
-        from tracker.review import serve_review
+        from tracker.review.run import serve_review
 
         return serve_review(args.folder, port=args.port, corrections=args.corrections, browser=not args.no_browser)
     if args.command == "batch":

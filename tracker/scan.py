@@ -22,7 +22,8 @@ import cv2
 import numpy as np
 
 from tracker.artefacts import Scan, Timeline
-from tracker.blobs import BlobParams, detect_blobs_batch
+from tracker.blobs import BlobParams
+from tracker.blobs.detect import detect_blobs_batch
 from tracker.errors import ConfigError, TimingError
 from tracker.lights import LightReader, find_panel, panel_mask
 from tracker.lights.timeline import TimelineOptions, build_timeline
@@ -32,7 +33,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["scan_video"]
 
-#: Frames whose blobs are measured together (:func:`tracker.blobs.detect_blobs_batch`):
+#: Frames whose blobs are measured together (:func:`tracker.blobs.detect.detect_blobs_batch`):
 #: the per-call cost is shared, the memory held is a few frames.
 _BLOB_BATCH = 16
 

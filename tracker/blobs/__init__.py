@@ -21,16 +21,10 @@ batched window sums and the close-pair search the steps share. Figures and
 how they are measured: ``docs/blobs.md``.
 """
 
-from tracker.lazy import lazy_names
-
 from .params import BlobParams
 
-# Detection brings scipy.spatial: imported when first used, so that the options (BlobParams)
-# are there for a run that decodes nothing.
-__getattr__ = lazy_names(__name__, {
-    "Blobs": ".measure",
-    "detect_blobs": ".detect",
-    "detect_blobs_batch": ".detect",
-})
-
-__all__ = ["BlobParams", "Blobs", "detect_blobs", "detect_blobs_batch"]
+# The detection (tracker.blobs.detect: detect_blobs, detect_blobs_batch) and
+# its result (tracker.blobs.measure: Blobs) are imported from their modules,
+# not with the package: they bring scipy.spatial, which a run that decodes
+# nothing (every scan cached) never needs.
+__all__ = ["BlobParams"]

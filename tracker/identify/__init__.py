@@ -29,24 +29,12 @@ structure's frame and unit (cm for the default structure).
 """
 
 from tracker.identify.results import Candidate, Identification
-from tracker.lazy import lazy_names
 
-__all__ = [
-    "StaticConstellation",
-    "static_constellation",
-    "count_static_frames",
-    "Candidate",
-    "Identification",
-    "identify_control_points",
-    "bead_likeness",
-]
+# The search and its parts are imported from their modules, not with the
+# package: they bring scipy.spatial and scipy.sparse, which a run that
+# identifies nothing (every camera's identification cached) never needs —
+# tracker.identify.identify: identify_control_points; tracker.identify.static:
+# StaticConstellation, static_constellation, count_static_frames;
+# tracker.identify.candidates: bead_likeness.
+__all__ = ["Candidate", "Identification"]
 
-# The search brings scipy.spatial and scipy.sparse: imported when first used, so that a run
-# that identifies nothing (every camera's identification cached) reads the results only.
-__getattr__ = lazy_names(__name__, {
-    "StaticConstellation": "tracker.identify.static",
-    "static_constellation": "tracker.identify.static",
-    "count_static_frames": "tracker.identify.static",
-    "identify_control_points": "tracker.identify.identify",
-    "bead_likeness": "tracker.identify.candidates",
-})

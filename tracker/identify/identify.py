@@ -96,7 +96,7 @@ def identify_control_points(
         sparsest surroundings); placed points are always kept.
     priority : array_like of shape (N,), optional
         How bead-like each image point is (larger is more; e.g. from
-        :func:`tracker.identify.bead_likeness`); used only to drop
+        :func:`tracker.identify.candidates.bead_likeness`); used only to drop
         points beyond ``max_points``.
 
     Returns

@@ -1,6 +1,6 @@
 """Control-point identification for a camera whose lens is known.
 
-The identification search (:func:`tracker.identify.identify_control_points`)
+The identification search (:func:`tracker.identify.identify.identify_control_points`)
 tests assignments by how well a linear DLT fits them, which a strong lens
 defeats: on an action camera the right assignment leaves 0.5 px and a
 mirrored one 0.65 px, and the search rightly refuses to choose.
@@ -20,7 +20,7 @@ from typing import Mapping
 import numpy as np
 
 from solver.dlt import DLTCamera
-from tracker.identify import identify_control_points
+from tracker.identify.identify import identify_control_points
 
 __all__ = ["identify_through_lens"]
 

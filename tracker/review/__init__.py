@@ -10,12 +10,7 @@ command's stage). The page itself is plain JavaScript and CSS in
 ``static/``, shipped with the package.
 """
 
-__all__ = ["open_review", "serve_review"]
-
-
-def __getattr__(name: str):
-    if name in __all__:
-        from tracker.review import run
-
-        return getattr(run, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# The command's entry points (tracker.review.run: open_review, serve_review)
+# are imported from their module, not with the package, so that importing one
+# part (the record, the frames) does not bring the server.
+__all__: list[str] = []

@@ -1,6 +1,6 @@
 """One camera's 2D tracking: detections in, named tracks out.
 
-:func:`link` (or the frame-by-frame :func:`link_iter`) Kalman-tracks one
+:func:`~tracker.tracking.linker.link` (or the frame-by-frame :func:`~tracker.tracking.linker.link_iter`) Kalman-tracks one
 camera's detections into a :class:`tracker.artefacts.Tracks2D`;
 :func:`filter_tracks` drops the tracks that do not behave like markers;
 :func:`static_spots` / :func:`at_static_spots` find the room's spots that
@@ -9,27 +9,21 @@ of targets hidden from every camera is a cross-camera step:
 :mod:`tracker.stages.reidentify`.
 """
 
-from tracker.lazy import lazy_names
-
 from .markers import (REASONS, MarkerTestParams, background_rows, filter_tracks, split_tracks, track_behaviour,
                       verdicts)
 from .params import Assignment, FrameDetections, ManualPoint, TrackingParams
 from .static_spots import StaticParams, at_static_spots, static_spots
 
-# The linker brings filterpy and scipy.stats (about a second to import): imported when first used,
-# so that a run that tracks nothing (every camera's tracks cached) never pays for it.
-__getattr__ = lazy_names(__name__, {
-    "link": ".linker",
-    "link_iter": ".linker",
-})
+# The linker (tracker.tracking.linker: link, link_iter) is imported from its
+# module, not with the package: it brings filterpy and scipy.stats (about a
+# second), which a run that tracks nothing (every camera's tracks cached)
+# never needs.
 
 __all__ = [
     "Assignment",
     "FrameDetections",
     "ManualPoint",
     "TrackingParams",
-    "link",
-    "link_iter",
     "REASONS",
     "MarkerTestParams",
     "background_rows",

@@ -1,10 +1,10 @@
 """The inputs and options of 2D tracking: detections, manual points, parameters, rows.
 
 :class:`FrameDetections` (one frame's detections) and :class:`ManualPoint`
-(a person's correction) are what :func:`tracker.tracking.link` takes;
+(a person's correction) are what :func:`tracker.tracking.linker.link` takes;
 :class:`TrackingParams` its options, checked on construction (a
 ``ConfigError`` names the field); :class:`Assignment` one row
-:func:`tracker.tracking.link_iter` yields. ``_normalise_manual`` and
+:func:`tracker.tracking.linker.link_iter` yields. ``_normalise_manual`` and
 ``_detections`` check the inputs (``InputError``) and put them in the form
 the linker reads.
 """

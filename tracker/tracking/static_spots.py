@@ -29,10 +29,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tracker.errors import ConfigError, check_positive_fields
+
+if TYPE_CHECKING:  # imported where used: scipy.spatial is not needed to read the options
+    from scipy.spatial import cKDTree
 
 __all__ = ["StaticParams", "static_spots", "at_static_spots"]
 

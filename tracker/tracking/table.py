@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 
 
 def tracks_table(rows: Sequence[Assignment], params: TrackingParams, reserved: set[str]) -> Tracks2D:
-    """One camera's table from every row :func:`tracker.tracking.link_iter` yielded.
+    """One camera's table from every row :func:`tracker.tracking.linker.link_iter` yielded.
 
     Parameters
     ----------

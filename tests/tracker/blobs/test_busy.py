@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.tracker.blobs.frames import as_frame
-from tracker.blobs import BlobParams, detect_blobs
+from tracker.blobs import BlobParams
+from tracker.blobs.detect import detect_blobs
 from tracker.blobs.busy import _lines, open_windows
 from tracker.render.busy import brick_crop, pompom, step_edge
 from tracker.render.spots import draw_spots

@@ -7,7 +7,9 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from tests.tracker.blobs.frames import SHAPE, assert_same_blobs, render, textured_background, varied_frames
-from tracker.blobs import BlobParams, Blobs, detect_blobs, detect_blobs_batch
+from tracker.blobs import BlobParams
+from tracker.blobs.measure import Blobs
+from tracker.blobs.detect import detect_blobs, detect_blobs_batch
 from tracker.errors import InputError
 from tracker.lights import PanelLocation, panel_mask
 from tracker.render.spots import draw_spots

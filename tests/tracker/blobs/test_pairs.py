@@ -5,7 +5,7 @@ import pytest
 
 import tracker.blobs.pairs
 from tests.tracker.blobs.frames import assert_same_blobs, varied_frames
-from tracker.blobs import detect_blobs_batch
+from tracker.blobs.detect import detect_blobs_batch
 from tracker.blobs.pairs import _pairs_within, _thin
 
 

@@ -17,12 +17,9 @@ from solver.dlt import project
 from solver.errors import CalibrationError
 from solver.structure import THESIS_STRUCTURE
 from tests.conftest import structure_camera, symmetric_structure
-from tracker.identify import (
-    StaticConstellation,
-    bead_likeness,
-    count_static_frames,
-    identify_control_points,
-)
+from tracker.identify.static import StaticConstellation, count_static_frames
+from tracker.identify.candidates import bead_likeness
+from tracker.identify.identify import identify_control_points
 from tracker.camera import TrackParams, calibration_split, identify_camera
 from tracker.tracking import ManualPoint
 
@@ -265,7 +262,7 @@ def cluttered_small_render(seed, n_spots):
 
     import cv2
 
-    from tracker.blobs import detect_blobs
+    from tracker.blobs.detect import detect_blobs
     from tracker.render import render_camera, standard_trial
 
     scene = standard_trial("small", seed=5)

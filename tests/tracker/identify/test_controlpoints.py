@@ -24,11 +24,8 @@ from tests.conftest import (
     structure_camera,
     symmetric_structure,
 )
-from tracker.identify import (
-    count_static_frames,
-    identify_control_points,
-    static_constellation,
-)
+from tracker.identify.static import count_static_frames, static_constellation
+from tracker.identify.identify import identify_control_points
 
 # ---------------------------------------------------------------------------
 # static constellation
@@ -338,7 +335,7 @@ def test_mirror_image_is_not_a_camera():
 
 
 def test_small_render_control_points_are_found_and_named():
-    from tracker.blobs import detect_blobs
+    from tracker.blobs.detect import detect_blobs
     from tracker.render import render_camera, standard_trial
 
     scene = standard_trial("small", seed=5)

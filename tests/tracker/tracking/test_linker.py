@@ -8,10 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tracker.artefacts import Tracks2D
-from tracker.blobs import detect_blobs
+from tracker.blobs.detect import detect_blobs
 from tracker.errors import ConfigError, InputError
 from tracker.render.spots import draw_spots
-from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link, link_iter
+from tracker.tracking import FrameDetections, ManualPoint, TrackingParams
+from tracker.tracking.linker import link, link_iter
 
 FPS = 100.0
 STATIC = np.array([30.0, 30.0])

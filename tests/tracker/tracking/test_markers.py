@@ -5,7 +5,8 @@ import pytest
 
 from tracker.errors import ConfigError
 from tracker.tracking import MarkerTestParams, filter_tracks, track_behaviour
-from tracker.tracking import FrameDetections, ManualPoint, TrackingParams, link
+from tracker.tracking import FrameDetections, ManualPoint, TrackingParams
+from tracker.tracking.linker import link
 
 RATE = 100.0
 
