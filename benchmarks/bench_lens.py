@@ -101,11 +101,15 @@ def _action(args, root: Path) -> None:
     lens_file, _ = _measure_lens(lensed.cameras[2], root / "action", args.board_frames)
     board, models = _process(truth, root / "action" / "board", [("cam3", lens_file)])
     print(f"    process --lens cam3=LENS.json: 3D RMS {board:.4f} cm ({models})")
+    automatic, models = _process(truth, root / "action" / "automatic")
+    print(f"    structure alone, automatic (no lens file, no placed points): 3D RMS {automatic:.4f} cm "
+          f"({models})")
     structure, models = _process(truth, root / "action" / "structure", placed=("cam3",))
     print(f"    structure alone (cam3's control points placed): 3D RMS {structure:.4f} cm ({models})")
     reference, _ = _process(_render(plain, root / "action_plain" / "videos"), root / "action_plain")
     print(f"    the same trial without distortion: 3D RMS {reference:.4f} cm")
-    print(f"    ratios to it: board {board / reference:.2f}, structure {structure / reference:.2f}")
+    print(f"    ratios to it: board {board / reference:.2f}, automatic {automatic / reference:.2f}, "
+          f"placed {structure / reference:.2f}")
 
 
 def _barrel(args, root: Path) -> None:

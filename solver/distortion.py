@@ -31,7 +31,7 @@ from solver.dlt import DLTCamera, calibrate_dlt, project
 from solver.errors import CalibrationError, InputError
 from solver.lens import TERMS, LensDistortion, displace
 
-__all__ = ["MODELS", "LensFit", "calibrate_distorted", "fit_lens", "model_name"]
+__all__ = ["MODELS", "LensFit", "calibrate_distorted", "fit_lens", "lens_residuals", "model_name"]
 
 logger = logging.getLogger(__name__)
 
@@ -108,6 +108,37 @@ def _residuals(params, terms, xyz, uv):
     return np.where(np.isfinite(out), out, 1e6).ravel()  # a step into a degenerate camera
 
 
+def _residuals_many(params, terms, xyz, uv):
+    """:func:`_residuals` of P parameter vectors at once: (P, 2 N) from params (P, 11 + T)."""
+    a, b, c, d, e, f, g, h, j, k, l = (params[:, i, None] for i in range(11))
+    x, y, z = xyz.T
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        norm = e * e + f * f + g * g  # the principal point and distance of _principal
+        u0 = (a * e + b * f + c * g) / norm
+        v0 = (h * e + j * f + k * g) / norm
+        fx = np.sqrt(np.maximum((a * a + b * b + c * c) * norm - (u0 * norm) ** 2, 0.0)) / norm
+        fy = np.sqrt(np.maximum((h * h + j * j + k * k) * norm - (v0 * norm) ** 2, 0.0)) / norm
+        scale = (fx + fy) / 2.0
+        w = e * x + f * y + g * z + 1.0
+        xd, yd = displace(((a * x + b * y + c * z + d) / w - u0) / scale,
+                          ((h * x + j * y + k * z + l) / w - v0) / scale,
+                          **{t: params[:, 11 + i, None] for i, t in enumerate(terms)})
+        out = np.stack([u0 + scale * xd - uv[:, 0], v0 + scale * yd - uv[:, 1]], axis=2)
+    return np.where(np.isfinite(out), out, 1e6).reshape(len(params), -1)
+
+
+def _jacobian(params, terms, xyz, uv):
+    """Forward-difference Jacobian of :func:`_residuals`, (2 N, 11 + T), in one vectorised call.
+
+    The steps are scipy's (``sqrt(eps) max(1, |x|)``); every column is one
+    row of :func:`_residuals_many`, so a fit costs a few array operations
+    per iteration instead of 11 + T calls.
+    """
+    step = np.sqrt(np.finfo(np.float64).eps) * np.maximum(1.0, np.abs(params))
+    both = _residuals_many(np.vstack([params, params + np.diag(step)]), terms, xyz, uv)
+    return ((both[1:] - both[0]) / step[:, None]).T
+
+
 def _fit(xyz, uv, terms, start: DLTCamera):
     """Least-squares camera with ``terms``, from ``start``; raises CalibrationError if undetermined."""
     from scipy.optimize import least_squares  # imported when fitting: import solver stays cheap
@@ -161,6 +192,68 @@ def calibrate_distorted(object_points, image_points, terms=TERMS) -> DLTCamera:
     obj = np.asarray(object_points, dtype=np.float64)
     img = np.asarray(image_points, dtype=np.float64)
     return _distorted_camera(obj, img, terms, linear)[0]
+
+
+def lens_residuals(object_points, image_points, terms=("k1", "k2"), *,
+                   max_evaluations: int | None = None) -> tuple[np.ndarray, bool]:
+    """Per-point residuals (px) of the best camera with ``terms``, determined or not.
+
+    For comparing assignments of image points to control points on one
+    footing (the identification of a distorted camera): the least-squares
+    fit of :func:`calibrate_distorted` from the linear DLT, without its test
+    that the points determine the terms (a rival's smallest residual is what
+    counts, not whether its terms are meaningful).
+
+    Parameters
+    ----------
+    object_points : array_like of shape (N, 3)
+    image_points : array_like of shape (N, 2)
+        Observed pixels, NaN where unseen.
+    terms : sequence of str, optional
+    max_evaluations : int, optional
+        Stop the fit after this many residual evaluations (a wrongly named
+        set of points lets the terms wander for a thousand; a right one
+        settles in about ten).
+
+    Returns
+    -------
+    residuals : ndarray of shape (N,)
+        Distance of each point's projection to its pixel, px, NaN where
+        unseen. The linear DLT's when there are too few equations for the
+        terms or the fit does not reach a finite result (its residuals bound
+        the fit's from above: the fit starts there and only descends).
+    settled : bool
+        False when the fit was stopped by ``max_evaluations`` (the residuals
+        are then an upper bound of the fit's).
+
+    Raises
+    ------
+    CalibrationError
+        What :func:`calibrate_dlt` raises.
+    """
+    from scipy.optimize import least_squares  # imported when fitting: import solver stays cheap
+
+    obj = np.asarray(object_points, dtype=np.float64)
+    img = np.asarray(image_points, dtype=np.float64)
+    terms = tuple(terms)
+    linear = calibrate_dlt(obj, img)
+    usable = np.isfinite(obj).all(axis=1) & np.isfinite(img).all(axis=1)
+    if 2 * int(usable.sum()) < 11 + len(terms) + 1:
+        return linear.residuals, True
+    start = np.concatenate([linear.coefficients, np.zeros(len(terms))])
+    # ftol 1e-4: a step gaining less than 1e-4 of the cost ends it. A right set of
+    # points is settled by then; a wrong one's residual stays within about 1 % of
+    # where a thousand more evaluations would take it, which ranks it the same.
+    result = least_squares(_residuals, start, jac=_jacobian, method="lm", x_scale="jac",
+                           ftol=1e-4, max_nfev=max_evaluations,
+                           args=(terms, obj[usable], img[usable]))
+    fitted = np.linalg.norm(result.fun.reshape(-1, 2), axis=1)
+    settled = result.status != 0
+    if not (np.isfinite(result.x).all() and np.all(fitted < 1e5)):
+        return linear.residuals, settled
+    residuals = np.full(len(obj), np.nan)
+    residuals[usable] = fitted
+    return residuals, settled
 
 
 def _distorted_camera(obj, img, terms, linear):

@@ -98,3 +98,26 @@ def test_intersection_uses_the_same_lens_as_project():
     # Without the lens the same pixels miss: the model matters.
     bare = [DLTCamera.from_coefficients(c.coefficients) for c in cameras]
     assert intersect(bare, image).residual.max() > 0.1
+
+
+def test_lens_residuals_reach_the_lens_and_never_exceed_the_linear_dlt():
+    from solver.distortion import lens_residuals
+
+    lens = LensDistortion((643.0, 509.0), 2300.0, k1=-0.25, k2=0.08)
+    uv = project(camera(40.0, lens), CONTROL)
+    linear = calibrate_dlt(CONTROL, uv).residuals
+    assert np.sqrt(np.mean(linear**2)) > 0.05  # the lens is visible to the linear DLT
+    right, settled = lens_residuals(CONTROL, uv)
+    assert settled and right.max() < 1e-6  # and the terms take it away
+    # a wrong assignment: residuals smaller than the linear DLT's, far from zero, and a
+    # fit stopped early bounds the settled one from above
+    swapped = uv[[1, 0, *range(2, 12)]]
+    wrong, settled = lens_residuals(CONTROL, swapped)
+    stopped, halted = lens_residuals(CONTROL, swapped, max_evaluations=3)
+    assert settled and not halted
+    assert np.sum(wrong**2) <= np.sum(stopped**2) <= np.sum(calibrate_dlt(CONTROL, swapped).residuals**2) + 1e-9
+    assert np.sqrt(np.mean(wrong**2)) > 1.0
+    # too few equations for the terms: the linear DLT's, unseen points NaN
+    few = uv.copy()
+    few[6:] = np.nan
+    np.testing.assert_array_equal(lens_residuals(CONTROL, few)[0], calibrate_dlt(CONTROL, few).residuals)

@@ -117,7 +117,7 @@ class _Rules:
 
 def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules,
             gate_px: float, *, label: str, prefix: str, frame: int,
-            hint: str) -> Identification:
+            hint: str, retry=None) -> Identification:
     """Accept the best assignment, or refuse with what the user can do.
 
     The plain rule first (the best conflicting assignment leaves at least
@@ -127,6 +127,13 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
     off then no longer bring the true assignment close to a rotated one.
     Points the accepted camera leaves far off are then left out of the
     calibration (:func:`_without_far_points`).
+
+    ``retry`` (the identification through a lens, :mod:`.distorted`) is
+    called with the verdict when the linear DLT leaves what it cannot
+    explain (:func:`_unexplained`); it returns an Identification that
+    replaces the verdict, a CalibrationError to raise (a lens explains the
+    residuals, but not which bead is which), or None (no lens explains
+    them: the verdict stands).
     """
     m = len(names)
     scored = _score(search.assignment, search.residual2 / search.scale**2, search.valid,
@@ -144,6 +151,12 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
         "(%d refined candidates)%s", prefix, frame, chosen.n_matched, m, chosen.camera.rms,
         chosen.runner_up_rms, len(search.assignment),
         f" after leaving {n_left_out} point(s) out" if n_left_out else "")
+    if retry is not None and _unexplained(chosen, n_left_out, len(points), m, rules):
+        found = retry(chosen)
+        if isinstance(found, Identification):
+            return found
+        if found is not None:  # a lens explains the residuals but does not settle the names
+            raise found
     if chosen.problem:
         raise _refusal(plain, search.assignment, names, manual, rules, label=label,
                        prefix=prefix, frame=frame, hint=hint)
@@ -170,6 +183,23 @@ def _decide(search: _Search, xyz, names, points, original, manual, rules: _Rules
         manual=manual & (winner >= 0), image_index=np.where(manual, -1, image_index),
         candidates=candidates,
     )
+
+
+def _unexplained(verdict, n_left_out: int, n_points: int, m: int, rules: _Rules) -> bool:
+    """Whether the linear DLT's verdict leaves what a lens might explain (:mod:`.distorted`).
+
+    Its RMS above ``noise_floor_px`` (refused for the RMS or the margin, or
+    accepted), or an acceptance that left points out or left beads unmatched
+    while image points were spare: a wide lens's bending makes the right
+    assignment fit worse than a wrong one of a few points. An identification
+    of every bead at the noise floor is never looked at again, so a camera
+    without distortion keeps the linear verdict at no cost.
+    """
+    if verdict.problem == "few":
+        return False
+    if verdict.camera.rms > rules.noise_floor_px:
+        return True
+    return verdict.problem == "" and (n_left_out > 0 or verdict.n_matched < min(m, n_points))
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,8 +314,12 @@ def _robust_verdict(search: _Search, xyz, points, manual, rules: _Rules, gate_px
 
 
 def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, label: str,
-             prefix: str, frame: int, hint: str) -> CalibrationError:
-    """The one-line error for a refused identification, saying what to add."""
+             prefix: str, frame: int, hint: str, fit: str = "") -> CalibrationError:
+    """The one-line error for a refused identification, saying what to add.
+
+    ``fit`` names the model the RMS figures are of when it is not the
+    linear DLT (e.g. ``" with lens terms k1,k2"``).
+    """
     m = len(names)
     winner = assignment[verdict.best]
     if verdict.problem == "few":
@@ -297,7 +331,7 @@ def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, lab
     if verdict.problem == "rms":
         return CalibrationError(
             f"{prefix}the best assignment of the beads in frame {frame} leaves "
-            f"{verdict.rms:.2f} px RMS (limit {rules.max_rms_px:g} px): a bead merged with "
+            f"{verdict.rms:.2f} px RMS{fit} (limit {rules.max_rms_px:g} px): a bead merged with "
             f"another spot, or clutter taken for beads; {hint}."
         )
     rival = assignment[verdict.rivals[0]]
@@ -307,7 +341,7 @@ def _refusal(verdict: _Verdict, assignment, names, manual, rules: _Rules, *, lab
         f"'{label},{frame},{names[j]},{verdict.uv[j, 0]:.2f},{verdict.uv[j, 1]:.2f}'"
         for j in (disputed or list(np.flatnonzero(winner >= 0)))[:2])
     return CalibrationError(
-        f"{prefix}control points ambiguous in frame {frame}: best assignment "
+        f"{prefix}control points ambiguous in frame {frame}{fit}: best assignment "
         f"{verdict.rms:.2f} px RMS, next {verdict.runner_up_rms:.2f} px "
         f"({_describe_differences(names, winner, rival)}); add rows such as {rows} (each "
         f"the point's true name and position) to the corrections file to settle it."

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -18,6 +19,7 @@ from scipy.spatial import cKDTree
 from solver.dlt import MIN_CONTROL_POINTS
 from solver.errors import CalibrationError, InputError
 from tracker.identify.decide import _decide, _Rules
+from tracker.identify.distorted import _identify_distorted, _Problem
 from tracker.identify.placed import identify_from_placed
 from tracker.identify.refine import _search
 from tracker.identify.results import Identification
@@ -181,8 +183,14 @@ def identify_control_points(
         # (seen in the benchmark); with 9 (7 redundant equations) it does not.
         min_matched = min(m, 9) if len(points) > m + 6 else min(7, m)
     rules = _Rules(max_rms_px, min_ratio, noise_floor_px, min_matched)
-    return _decide(search, xyz, names, points, original, manual, rules, gate_px,
-                   label=label, prefix=prefix, frame=frame, hint=hint)
+    messages = dict(label=label, prefix=prefix, frame=frame, hint=hint)
+    # A refusal (or a doubtful acceptance) may be a wide lens's doing: judged through one.
+    problem = _Problem(xyz, names, points, original, manual, allowed, allowed & manual[:, None],
+                       rules, gate_px, dict(n_subsets=n_subsets, keep_per_subset=keep_per_subset,
+                                            max_candidates=max_candidates), messages)
+    retry = partial(_identify_distorted, search=search, problem=problem)
+    return _decide(search, xyz, names, points, original, manual, rules, gate_px, **messages,
+                   retry=retry)
 
 
 def _checked_points(image_points, xyz, names, max_rms_px, min_ratio, gate_px,
