@@ -1,34 +1,42 @@
 """The identification of a camera whose lens bends the structure's image.
 
-Owns the search's fourth step (``docs/control-points.md``), taken only when
-the linear DLT's decision refuses (too large an RMS, or a rival too close)
-and its best assignments leave more than ``noise_floor_px``: a wide lens
-(an action camera's) bends the image of the twelve beads by pixels that no
-11-coefficient DLT can follow, so the right assignment fits little better
-than a rotated one. Then:
+Owns the search's fourth step (``docs/control-points.md``). A wide lens (an
+action camera's) bends the image of the twelve beads by pixels that no
+11-coefficient DLT can follow: the right names fit little better than a
+rotation of them, or the linear search never meets them at all. The step is
+taken only when the linear decision leaves what it cannot explain
+(:func:`~tracker.identify.decide._unexplained`: an RMS above
+``noise_floor_px``, points left out, or beads unmatched while image points
+are spare); an identification of every bead at the noise floor never comes
+here.
 
-1. **The lens fit.** The leading candidates by the linear cost
-   (``_TOP``) are each refitted with radial distortion (``k1, k2``) by
-   :func:`solver.distortion.lens_residuals`, every one with the same
-   freedom, and ranked by the gated cost of those residuals
-   (:func:`~tracker.identify.decide._score`). The acceptance rule is the
-   linear one (:func:`~tracker.identify.decide._verdict`): enough points,
-   an RMS within ``max_rms_px``, every conflicting candidate ``min_ratio``
-   times worse. Nothing is refitted when the first ``_PROBE`` candidates'
-   lens fits take none of them below ``_EXPLAINED`` of its linear RMS: the
-   residuals are then noise or a wrong structure, not a lens.
-2. **The lens is real.** :func:`solver.distortion.fit_lens` on the winner's
-   points must choose some distortion terms by leave-one-out prediction and
-   take the RMS below ``_EXPLAINED`` of the linear DLT's.
-3. **The whole search again, through that lens.** Every image point is
-   undistorted by the winner's lens and the full search (hypotheses,
-   refinement, the decision with its margins) runs on the ideal pixels,
-   where the linear DLT holds; it must accept, and agree with the lens
-   fit's winner. So every assignment the search meets is judged, not only
-   the leading ones of step 1.
+1. **Is there a lens?** The linear search's best ``_PROBE`` candidates are
+   refitted with radial distortion (``k1, k2``,
+   :func:`solver.distortion.lens_residuals`); unless the fit takes one of
+   them below ``_EXPLAINED`` of its linear RMS, the linear verdict stands.
+2. **The lens fit.** The best ``_TOP`` candidates are refitted alike, every
+   one with the same freedom, and ranked by the gated cost of those
+   residuals (:func:`~tracker.identify.decide._score`); the acceptance rule
+   is the linear one (:func:`~tracker.identify.decide._verdict`: enough
+   points, at least ``_FIT_POINTS``; an RMS within ``max_rms_px``; every
+   conflicting candidate ``min_ratio`` times worse on the winner's footing).
+   The winner's lens must be real: :func:`solver.distortion.fit_lens` on its
+   points chooses some terms by leave-one-out prediction and takes the RMS
+   below ``_EXPLAINED`` of the linear DLT's.
+3. **Searches through the lens.** Every image point is undistorted by the
+   winner's lens (or, when no winner's lens is real yet, by the lens of the
+   best candidate a lens explains) and the whole search runs again on those
+   ideal pixels, where the linear DLT holds; its leading candidates join the
+   pool and step 2 is repeated. The names are accepted when the same
+   winner is accepted again after a search through its own lens (so every
+   assignment that search meets has been judged too), at most ``_ROUNDS``
+   searches.
 
-Any step failing lets the linear refusal stand. The result is in observed
-pixels, with the camera :func:`~solver.distortion.fit_lens` chooses for them.
+If a lens explains the winner but the names are not settled, the camera is
+refused in one line (the rows to add); if none does, the linear verdict
+stands, unless it accepted names that the same candidates fitted with a lens
+do not rank first (then refused as well). The result is in observed pixels,
+with the camera :func:`~solver.distortion.fit_lens` chooses for them.
 """
 
 from __future__ import annotations
