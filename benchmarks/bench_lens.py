@@ -1,6 +1,6 @@
 """3D accuracy with lenses: measured on a board (``cine3d lens``) or fitted from the structure alone.
 
-    python -m benchmarks.bench_lens [--size full|small] [--seconds 1] [--keep DIR]
+    python -m benchmarks.bench_lens [--size full|small] [--seconds 1] [--keep DIR] [--only action|barrel|poses]
 
 Two trials, each rendered with the lens and without it (the same trial,
 same seed, for the reference error):
@@ -12,12 +12,15 @@ same seed, for the reference error):
    video of the same camera (:mod:`tracker.render.board`, 9 × 7 squares of
    25 mm, 60 frames) and given to ``process --lens cam3=LENS.json``; then the
    same trial is processed with the lens terms fitted from the structure
-   alone. The identification cannot name an action camera's control points
-   on its observed pixels (the mirrored assignment fits nearly as well), so
-   that run has cam3's twelve control points placed in the corrections file
-   (from the render's truth: what a person does when told to).
+   alone, twice: automatically (the control points named through fitted lens
+   terms, :mod:`tracker.identify.distorted`), and with cam3's twelve control
+   points placed in the corrections file (from the render's truth: what a
+   person does when told to).
 2. **k1 = −0.2** on both cameras of the standard trial: each camera's lens
    from its own board video, and from the structure alone.
+3. **Random poses** (``--poses``, no video): wide-lens cameras drawn at
+   random around the structure, their control points identified from noisy
+   image points; how many are named right, refused, misnamed.
 
 Each figure is the 3D RMS error inside the control volume against the
 render's truth (:func:`tracker.pipeline.demo.compare_with_truth`), cm.
@@ -129,13 +132,53 @@ def _barrel(args, root: Path) -> None:
     print(f"    ratios to it: board {board / reference:.2f}, structure {structure / reference:.2f}")
 
 
+def _poses(args) -> None:
+    """Control points of wide-lens cameras at random poses named from the structure alone (no video)."""
+    import numpy as np
+
+    from solver import THESIS_STRUCTURE, CalibrationError, DLTCamera, LensDistortion, project
+    from tracker.identify import identify_control_points
+    from tracker.render.cameras import look_at
+
+    points = THESIS_STRUCTURE.points
+    counts = {"right": 0, "refused": 0, "misnamed": 0}
+    for seed in range(args.poses):
+        rng = np.random.default_rng(seed)
+        target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
+        azimuth, elevation = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(-20, 50))
+        centre = target + rng.uniform(70, 110) * np.array(
+            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+        f_px = rng.uniform(0.4, 0.6) * 1280
+        pp = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
+        rotation = look_at(centre, target)
+        ideal = DLTCamera.from_pinhole([[f_px, 0, pp[0]], [0, f_px, pp[1]], [0, 0, 1]], rotation, -rotation @ centre)
+        lens = LensDistortion(tuple(pp), f_px, k1=rng.uniform(-0.35, -0.1), k2=rng.uniform(0.0, 0.1))
+        truth = project(DLTCamera.from_coefficients(ideal.coefficients, distortion=lens), points)
+        noise = rng.uniform(0.03, 0.3)
+        seen = rng.permutation(12) >= int(rng.integers(0, 3))
+        spurious = rng.uniform(truth.min(axis=0) - 40, truth.max(axis=0) + 40, (int(rng.integers(0, 3)), 2))
+        image = np.concatenate([truth[seen] + rng.normal(0, noise, (seen.sum(), 2)), spurious])
+        try:
+            found = identify_control_points(image, THESIS_STRUCTURE)
+        except CalibrationError:
+            counts["refused"] += 1
+            continue
+        named = found.matched
+        right = not (named & ~seen).any() and np.all(np.abs(found.uv[named] - truth[named]) < 4 * noise)
+        counts["right" if right else "misnamed"] += 1
+    print(f"wide-lens cameras at {args.poses} random poses (f 0.4-0.6 x 1280 px, 70-110 cm, k1 -0.35..-0.1, "
+          f"k2 0..0.1, noise 0.03-0.3 px, 0-2 hidden, 0-2 spurious): {counts['right']} named right, "
+          f"{counts['refused']} refused, {counts['misnamed']} misnamed")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", choices=("small", "full"), default="full")
     parser.add_argument("--seconds", type=float, default=1.0, help="motion length, s")
     parser.add_argument("--board-frames", type=int, default=60, help="frames of each board video")
     parser.add_argument("--keep", type=Path, help="work in this folder and keep it (a later run reuses the renders)")
-    parser.add_argument("--only", choices=("action", "barrel"), help="run one of the two trials")
+    parser.add_argument("--only", choices=("action", "barrel", "poses"), help="run one part")
+    parser.add_argument("--poses", type=int, default=40, help="random wide-lens poses identified")
     args = parser.parse_args()
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -144,6 +187,8 @@ def main() -> None:
             _action(args, root)
         if args.only in (None, "barrel"):
             _barrel(args, root)
+        if args.only in (None, "poses"):
+            _poses(args)
     print(f"({time.perf_counter() - start:.0f} s)")
 
 
