@@ -132,28 +132,49 @@ def _barrel(args, root: Path) -> None:
     print(f"    ratios to it: board {board / reference:.2f}, structure {structure / reference:.2f}")
 
 
+def wide_lens_camera(rng, points):
+    """A wide lens close to the structure: f 0.4-0.6 x 1280 px, 70-110 cm away, k1 -0.35..-0.1, k2 0..0.1.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    points : ndarray of shape (M, 3)
+        The structure, cm.
+
+    Returns
+    -------
+    DLTCamera
+        With the ``LensDistortion`` about its principal point.
+    """
+    import numpy as np
+
+    from solver import DLTCamera, LensDistortion
+    from tracker.render.cameras import look_at
+
+    target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
+    azimuth, elevation = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(-20, 50))
+    centre = target + rng.uniform(70, 110) * np.array(
+        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    f_px = rng.uniform(0.4, 0.6) * 1280
+    pp = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
+    rotation = look_at(centre, target, roll_deg=rng.uniform(-10, 10))
+    ideal = DLTCamera.from_pinhole([[f_px, 0, pp[0]], [0, f_px, pp[1]], [0, 0, 1]], rotation, -rotation @ centre)
+    lens = LensDistortion(tuple(pp), f_px, k1=rng.uniform(-0.35, -0.1), k2=rng.uniform(0.0, 0.1))
+    return DLTCamera.from_coefficients(ideal.coefficients, distortion=lens)
+
+
 def _poses(args) -> None:
     """Control points of wide-lens cameras at random poses named from the structure alone (no video)."""
     import numpy as np
 
-    from solver import THESIS_STRUCTURE, CalibrationError, DLTCamera, LensDistortion, project
+    from solver import THESIS_STRUCTURE, CalibrationError, project
     from tracker.identify import identify_control_points
-    from tracker.render.cameras import look_at
 
     points = THESIS_STRUCTURE.points
     counts = {"right": 0, "refused": 0, "misnamed": 0}
     for seed in range(args.poses):
         rng = np.random.default_rng(seed)
-        target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
-        azimuth, elevation = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(-20, 50))
-        centre = target + rng.uniform(70, 110) * np.array(
-            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
-        f_px = rng.uniform(0.4, 0.6) * 1280
-        pp = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
-        rotation = look_at(centre, target)
-        ideal = DLTCamera.from_pinhole([[f_px, 0, pp[0]], [0, f_px, pp[1]], [0, 0, 1]], rotation, -rotation @ centre)
-        lens = LensDistortion(tuple(pp), f_px, k1=rng.uniform(-0.35, -0.1), k2=rng.uniform(0.0, 0.1))
-        truth = project(DLTCamera.from_coefficients(ideal.coefficients, distortion=lens), points)
+        truth = project(wide_lens_camera(rng, points), points)
         noise = rng.uniform(0.03, 0.3)
         seen = rng.permutation(12) >= int(rng.integers(0, 3))
         spurious = rng.uniform(truth.min(axis=0) - 40, truth.max(axis=0) + 40, (int(rng.integers(0, 3)), 2))

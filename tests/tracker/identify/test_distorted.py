@@ -1,7 +1,7 @@
 """The identification of a distorted camera from the structure alone (tracker/identify/distorted.py).
 
-Image points come from known cameras with a wide lens (``DLTCamera`` with a
-``LensDistortion``, or the action camera of the benchmark's trial), so the
+Image points come from known cameras with a wide lens (the benchmark's
+``wide_lens_camera``, or the action camera of its trial), so the
 right names are known exactly; noise, hidden beads and spurious points are
 seeded.
 """
@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver import THESIS_STRUCTURE, LensDistortion
-from solver.dlt import DLTCamera, calibrate_dlt, project
+from solver import THESIS_STRUCTURE
+from solver.dlt import calibrate_dlt, project
 from solver.errors import CalibrationError
-from tests.conftest import (assert_identified, camera_matrix, dlt_from_matrix, observe,
-                            structure_camera)
+from benchmarks.bench_lens import wide_lens_camera
+from tests.conftest import assert_identified, observe, structure_camera
 from tracker.identify import identify_control_points
 from tracker.identify import distorted
 from tracker.render import standard_trial
@@ -24,20 +24,6 @@ from tracker.render.action import with_action_camera
 #: A search smaller than the default (as in test_controlpoints.py): fewer
 #: rivals met, the harder case for the decision, and a test in about a second.
 _SMALL_SEARCH = dict(n_subsets=12, keep_per_subset=20, max_candidates=60)
-
-
-def action_camera(rng: np.random.Generator, points: np.ndarray) -> DLTCamera:
-    """A wide lens close to the structure: f 0.4-0.6 x 1280 px, 70-110 cm away, k1 -0.35..-0.1."""
-    target = points.mean(axis=0) + rng.uniform(-5, 5, 3)
-    azimuth, elevation = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(-20, 50))
-    centre = target + rng.uniform(70, 110) * np.array(
-        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
-    f_px = rng.uniform(0.4, 0.6) * 1280
-    principal_point = np.array([640.0, 512.0]) + rng.uniform(-20, 20, 2)
-    p = camera_matrix(centre, target, f_px, principal_point, roll_deg=rng.uniform(-10, 10))
-    lens = LensDistortion(tuple(principal_point), f_px, k1=rng.uniform(-0.35, -0.1),
-                          k2=rng.uniform(0.0, 0.1))
-    return DLTCamera.from_coefficients(dlt_from_matrix(p).coefficients, distortion=lens)
 
 
 def test_the_action_camera_is_named_from_the_structure_alone():
@@ -60,13 +46,13 @@ def test_the_action_camera_is_named_from_the_structure_alone():
 @pytest.mark.parametrize("seed", [8, 10, 31])
 def test_a_distorted_camera_is_named_right_or_refused(seed):
     # Random wide-lens poses with noise, hidden beads and spurious points (these seeds:
-    # two named, one refused; 40 seeds explored give 31 named right, 9 refused, none
-    # misnamed): every bead it names is the right one, or it refuses in one line
-    # saying which rows to add. The default search: a smaller one misses the right
-    # names of some of these cameras altogether (seed 31), and its linear verdict,
-    # 8 beads misnamed at 0.56 px, is not one a lens can put right.
+    # 11 and 10 beads named through a fitted lens, one camera refused;
+    # ``python -m benchmarks.bench_lens --only poses`` counts 40 such poses): every
+    # bead it names is the right one, or it refuses in one line saying which rows
+    # to add. The default search: with a smaller one the linear search can miss the
+    # right names altogether and accept 8 wrong ones, which no lens puts right.
     rng = np.random.default_rng(seed)
-    camera = action_camera(rng, THESIS_STRUCTURE.points)
+    camera = wide_lens_camera(rng, THESIS_STRUCTURE.points)
     noise = rng.uniform(0.03, 0.3)
     points, truth, seen = observe(rng, camera, THESIS_STRUCTURE, noise=noise,
                                   hidden=int(rng.integers(0, 3)), extra=int(rng.integers(0, 3)))
