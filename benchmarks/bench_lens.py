@@ -168,7 +168,7 @@ def _poses(args) -> None:
     import numpy as np
 
     from solver import THESIS_STRUCTURE, CalibrationError, project
-    from tracker.identify import identify_control_points
+    from tracker.identify.identify import identify_control_points
 
     points = THESIS_STRUCTURE.points
     counts = {"right": 0, "refused": 0, "misnamed": 0}

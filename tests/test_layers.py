@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: docs/architecture.md's layers, lowest first: a module imports only its own layer or lower ones.
 LAYERS = (
     ("solver",),
-    ("tracker.errors", "tracker.video", "tracker.provenance", "tracker.artefacts", "tracker.lazy"),
+    ("tracker.errors", "tracker.video", "tracker.provenance", "tracker.artefacts"),
     ("tracker.lights", "tracker.blobs", "tracker.tracking", "tracker.identify", "tracker.lens"),
     ("tracker.formats", "tracker.corrections", "tracker.render"),
     ("tracker.trial",),

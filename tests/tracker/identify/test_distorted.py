@@ -16,7 +16,7 @@ from solver.dlt import calibrate_dlt, project
 from solver.errors import CalibrationError
 from benchmarks.bench_lens import wide_lens_camera
 from tests.conftest import assert_identified, observe, structure_camera
-from tracker.identify import identify_control_points
+from tracker.identify.identify import identify_control_points
 from tracker.identify import distorted
 from tracker.render import standard_trial
 from tracker.render.action import with_action_camera
