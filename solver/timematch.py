@@ -13,6 +13,10 @@ Rules that hold for both methods:
 - Observations may come unsorted, irregularly spaced, with NaN values (the
   target was not seen) and with NaN times (the frame has no time); NaN rows
   are not observations.
+- Times are one per row (every column observed at the frame's time: a
+  global shutter) or one per row and column (each observation at its own
+  time: a rolling shutter exposes each image row at its own instant, so a
+  target's time depends on where it is in the image).
 - Several observations at exactly the same time are averaged.
 - A *gap* is the time between two consecutive valid observations. A gap longer
   than ``max_gap`` is never bridged: base samples inside it stay NaN. The
@@ -24,9 +28,10 @@ Rules that hold for both methods:
   ends) per run; a run with fewer than :data:`MIN_CUBIC_RUN` observations falls
   back to linear interpolation.
 
-Columns whose values are missing at the same observations (typically ``u``
-and ``v`` of one target) are solved together in one batched evaluation; the
-only Python loops are over distinct missing-value patterns and over runs.
+Columns whose values are missing at the same observations and observed at
+the same times (typically ``u`` and ``v`` of one target) are solved together
+in one batched evaluation; the only Python loops are over distinct
+missing-value and time patterns and over runs.
 """
 
 from __future__ import annotations
@@ -109,9 +114,11 @@ def time_match(
 
     Parameters
     ----------
-    times : ndarray of shape (M,)
-        Observation times, s on the timing-light clock, in any order. NaN marks
-        an untimed frame (its row is ignored); infinite times are an error.
+    times : ndarray of shape (M,) or (M, K)
+        Observation times, s on the timing-light clock, in any order: one per
+        row, or one per row and column (same shape as `values`, each column's
+        observations at their own times). NaN marks an untimed observation
+        (ignored); infinite times are an error.
     values : ndarray of shape (M, K) or (M,)
         Observed values at those times (e.g. ``u, v`` pixel coordinates of one or
         more targets), NaN where the target was not seen. Columns are matched
@@ -152,29 +159,35 @@ def time_match(
     """
     times_arr, values_2d, base, squeeze = _check_inputs(times, values, base_times, method, max_gap)
     out = np.full((base.shape[0], values_2d.shape[1]), np.nan)
-    timed = ~np.isnan(times_arr)
-    valid = np.isfinite(values_2d) & timed[:, None]
-    for columns in _same_rows(valid):
+    per_column = times_arr.ndim == 2
+    times_2d = times_arr if per_column else times_arr[:, None]
+    valid = np.isfinite(values_2d) & ~np.isnan(times_2d)
+    for columns in _same_rows(valid, times_arr if per_column else None):
         rows = valid[:, columns[0]]
         if not rows.any():
             continue
-        obs_times, obs_values = _merge_duplicates(times_arr[rows], values_2d[np.ix_(rows, columns)])
+        column_times = times_arr[rows, columns[0]] if per_column else times_arr[rows]
+        obs_times, obs_values = _merge_duplicates(column_times, values_2d[np.ix_(rows, columns)])
         gap = _resolve_max_gap(obs_times, max_gap)
         out[:, columns] = _match_sorted(obs_times, obs_values, base, method, gap)
     return out[:, 0] if squeeze else out
 
 
-def _same_rows(valid: np.ndarray) -> list[list[int]]:
-    """The columns of ``valid`` (M, K) bool grouped by their pattern of valid rows.
+def _same_rows(valid: np.ndarray, times: np.ndarray | None = None) -> list[list[int]]:
+    """The columns of ``valid`` (M, K) bool grouped by their pattern of valid rows (and times).
 
     Each column's pattern is packed to bytes and grouped in a dict:
     ``np.unique(valid.T, axis=0)`` does the same through a structured view of
-    M fields, which costs milliseconds a call.
+    M fields, which costs milliseconds a call. With per-column ``times``
+    (M, K) a group's columns also share their times at the valid rows.
     """
     packed = np.packbits(valid, axis=0)
     groups: dict[bytes, list[int]] = {}
     for k in range(valid.shape[1]):
-        groups.setdefault(packed[:, k].tobytes(), []).append(k)
+        key = packed[:, k].tobytes()
+        if times is not None:
+            key += np.where(valid[:, k], times[:, k], 0.0).tobytes()
+        groups.setdefault(key, []).append(k)
     return list(groups.values())
 
 
@@ -183,14 +196,19 @@ def _check_inputs(times, values, base_times, method, max_gap):
     times_arr = np.asarray(times, dtype=float)
     values_arr = np.asarray(values, dtype=float)
     base = np.asarray(base_times, dtype=float)
-    if times_arr.ndim != 1:
-        raise InputError(f"time_match: times must have shape (M,), got {times_arr.shape}")
+    if times_arr.ndim not in (1, 2):
+        raise InputError(f"time_match: times must have shape (M,) or (M, K), got {times_arr.shape}")
     squeeze = values_arr.ndim == 1
     values_2d = values_arr[:, None] if squeeze else values_arr
     if values_2d.ndim != 2 or values_2d.shape[0] != times_arr.shape[0]:
         raise InputError(
             f"time_match: values must have shape (M,) or (M, K) with M = {times_arr.shape[0]} rows like times, "
             f"got {values_arr.shape}"
+        )
+    if times_arr.ndim == 2 and times_arr.shape != values_arr.shape:
+        raise InputError(
+            f"time_match: per-observation times must have the shape of values, {values_arr.shape}, "
+            f"got {times_arr.shape}"
         )
     if base.ndim != 1:
         raise InputError(f"time_match: base_times must have shape (T,), got {base.shape}")

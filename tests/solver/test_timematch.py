@@ -177,3 +177,67 @@ def test_property_nan_only_where_rules_say_and_values_bounded(seed, method, drop
     # the second column is linear in time: both methods reproduce it exactly
     finite = np.isfinite(out[:, 1])
     np.testing.assert_allclose(out[finite, 1], base[finite], atol=1e-9)
+
+
+# Per-observation times (a rolling shutter: each image row exposed at its own instant).
+
+
+def _frames_and_rows(rng, n_frames, n_columns, drop):
+    """Frame times (M,) of a 100 Hz camera with jitter, row offsets (M, K) s, and a missing mask."""
+    frames = np.arange(n_frames) * 0.01 + rng.uniform(-1e-4, 1e-4, n_frames)
+    offsets = rng.uniform(-0.004, 0.004, (n_frames, n_columns))  # ±0.4 frame: rows exposed apart
+    missing = rng.random((n_frames, n_columns)) < drop
+    return frames, offsets, missing
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), method=st.sampled_from(["linear", "cubic"]), drop=st.floats(0.0, 0.3))
+def test_property_per_column_times_equal_to_the_rows_give_todays_result(seed, method, drop):
+    rng = np.random.default_rng(seed)
+    frames, _, missing = _frames_and_rows(rng, 30, 4, drop)
+    values = rng.normal(0.0, 50.0, (30, 4))
+    values[missing] = np.nan
+    base = common_time_base(0.0, 0.3, 0.0073)
+    shared = time_match(frames, values, base, method=method)
+    per_column = time_match(np.repeat(frames[:, None], 4, axis=1), values, base, method=method)
+    np.testing.assert_array_equal(per_column, shared)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), method=st.sampled_from(["linear", "cubic"]), drop=st.floats(0.0, 0.3))
+def test_property_linear_motion_at_row_dependent_times_is_recovered_exactly(seed, method, drop):
+    rng = np.random.default_rng(seed)
+    frames, offsets, missing = _frames_and_rows(rng, 30, 6, drop)
+    times = frames[:, None] + offsets
+    slope, start = rng.normal(0.0, 500.0, 6), rng.normal(0.0, 100.0, 6)  # px/s, px
+    values = start + slope * times
+    values[missing] = np.nan
+    base = common_time_base(0.0, 0.3, 0.0037)
+    out = time_match(times, values, base, method=method, max_gap=1.0)
+    truth = start + slope * base[:, None]
+    finite = np.isfinite(out)
+    np.testing.assert_allclose(out[finite], truth[finite], atol=1e-8)
+    # each column is matched over its own span (gaps all bridged here), nothing more
+    for k in range(6):
+        t = times[~missing[:, k], k]
+        if t.size >= 2:
+            inside = (base >= t.min()) & (base <= t.max())
+            np.testing.assert_array_equal(finite[:, k], inside)
+
+
+def test_frame_times_would_leave_the_rolling_offset_in():
+    # The same linear motion matched at its frame times (the global-shutter
+    # model) is wrong by slope × offset; the per-observation times remove it.
+    frames = np.arange(20) * 0.01
+    times = frames + 0.003  # a target low in the image, exposed 3 ms after the reference row
+    values = 200.0 * times
+    base = np.array([0.05, 0.105])
+    np.testing.assert_allclose(time_match(times[:, None], values[:, None], base)[:, 0], 200.0 * base, atol=1e-10)
+    np.testing.assert_allclose(time_match(frames, values, base) - 200.0 * base, 0.6, atol=1e-10)
+
+
+def test_per_column_times_of_another_shape_are_refused():
+    with pytest.raises(InputError, match="shape of values"):
+        time_match(np.zeros((3, 1)), np.zeros((3, 2)), np.arange(3.0))
+    with pytest.raises(InputError, match=r"\(M,\) or \(M, K\)"):
+        time_match(np.zeros((3, 2, 1)), np.zeros((3, 2)), np.arange(3.0))
