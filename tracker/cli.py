@@ -30,7 +30,7 @@ log = logging.getLogger("cine3d")
 # Options of ``process`` that make no sense for a whole batch: each trial
 # has its own videos and output folder, and the batch decides the workers.
 _NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "quiet", "verbose", "debug",
-                  "lens"}  # a lens file belongs to one camera of one trial
+                  "lens", "rolling_shutter"}  # a lens file, a shutter belong to one camera of one trial
 
 
 class _Version(argparse.Action):
@@ -96,6 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
                               "else decided from the videos)")
     process.add_argument("--lens", action="append", metavar="CAMERA=LENS.json",
                          help="a camera's lens measured by cine3d lens (repeat per camera; see docs/lens.md)")
+    process.add_argument("--rolling-shutter", action="append", metavar="CAMERA=auto|SECONDS",
+                         help="a camera's rolling shutter: auto (its readout estimated from the timing panel) or "
+                              "its readout in seconds, first row to last, 0 for a global shutter (repeat per "
+                              "camera; default: rolling when the panel shows it clearly; see "
+                              "docs/rolling-shutter.md)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")

@@ -15,7 +15,8 @@ Layout (one section per camera, keyed by camera name)::
           "validation": {...named figures...},
           "lens": {"model": "DLT+k1", "terms": {"k1": -0.19}, "centre_px": [640.1, 511.7],
                    "scale_px": 2301.5, "rms_px_before": 0.29, "rms_px_after": 0.05,
-                   "leave_out_rms_px": {"DLT": 0.31, "DLT+k1": 0.06, ...}}
+                   "leave_out_rms_px": {"DLT": 0.31, "DLT+k1": 0.06, ...}},
+          "shutter": {"model": "rolling", "readout_ms": 8.0, "source": "estimated", "estimated_ms": 8.0}
         }, ...
       }
     }
@@ -33,6 +34,12 @@ leave-one-out figures that chose it (``"board"``: a lens file's model and
 terms under ``board``, see :mod:`tracker.formats.lens_json`, given with
 ``process --lens``); reading rebuilds the distortion, so
 ``project`` and ``intersect`` with a read camera use the same lens.
+``shutter`` is the camera's shutter model as the run used it (``"rolling"``
+with its readout, or ``"global"``), where the readout came from (``given``
+with ``process --rolling-shutter CAMERA=SECONDS``, ``estimated`` with
+``auto``, ``default`` without the option) and the timing panel's estimate
+(:func:`tracker.stages.shutter.shutter_record`); a camera without it has a
+global shutter by default.
 Floats are written with Python's shortest round-trip repr, so coefficients
 survive a write/read exactly.
 """
@@ -97,6 +104,9 @@ class CameraCalibration:
         mean, max, ...); free-form, see the module notes.
     lens : dict
         The lens model's figures (module notes); empty: not recorded.
+    shutter : dict
+        The shutter model and readout (module notes); empty: a global
+        shutter by default.
     """
 
     name: str
@@ -106,6 +116,7 @@ class CameraCalibration:
     runner_up_rms: float = float("nan")
     validation: dict[str, Any] = field(default_factory=dict)
     lens: dict[str, Any] = field(default_factory=dict)
+    shutter: dict[str, Any] = field(default_factory=dict)
 
     @property
     def rms(self) -> float:
@@ -217,6 +228,7 @@ def _camera_to_dict(section: CameraCalibration, structure: Structure) -> dict[st
         },
         "validation": _jsonable(section.validation),
         **({"lens": _jsonable(section.lens)} if section.lens else {}),
+        **({"shutter": _jsonable(section.shutter)} if section.shutter else {}),
     }
 
 
@@ -339,6 +351,7 @@ def calibration_from_json(text: str, source: str = "calibration.json") -> Calibr
             runner_up_rms=_float(identification.get("runner_up_rms_px"), f"{where} runner_up_rms_px"),
             validation=_restore(doc.get("validation") or {}),
             lens=lens,
+            shutter=doc.get("shutter") or {},
         ))
     return Calibration(structure=structure, cameras=tuple(sections))
 

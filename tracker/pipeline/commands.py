@@ -23,6 +23,7 @@ from tracker.pipeline.inputs import (
     check_time_step,
     check_videos,
     read_lens_files,
+    read_rolling_shutter,
     read_user_files,
     show_progress,
 )
@@ -42,8 +43,8 @@ def read_process_inputs(args: argparse.Namespace) -> UserFiles:
     """Every option and user file of ``process`` read and checked, cheapest first, before any worker starts.
 
     The numbers, the structure, corrections and JCA files, ``--targets``,
-    the videos (their count, names and containers) and last ``--time-step``
-    against the videos' length.
+    the videos (their count, names and containers), ``--time-step``
+    against the videos' length, the lens files and last ``--rolling-shutter``.
 
     Raises
     ------
@@ -56,7 +57,9 @@ def read_process_inputs(args: argparse.Namespace) -> UserFiles:
     calibration = tuple(args.calibration_videos) if args.calibration_videos else None
     check_videos(tuple(args.videos), calibration, files.corrections)
     check_time_step(args.time_step, args.videos)
-    return dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos))
+    return dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos),
+                               rolling_shutter=read_rolling_shutter(getattr(args, "rolling_shutter", None),
+                                                                    args.videos))
 
 
 def _terminated(number, frame) -> None:

@@ -20,6 +20,7 @@ from typing import Sequence
 from solver.structure import THESIS_STRUCTURE, Structure
 from tracker.corrections import Corrections, read_corrections
 from tracker.errors import ConfigError
+from tracker.pipeline.camera_option import camera_index, split_camera_value
 from tracker.formats.jca_toml import JCAConfig, read_jca_toml
 from tracker.formats.structure_csv import read_structure_csv
 
@@ -34,6 +35,7 @@ __all__ = [
     "check_videos",
     "frame_size",
     "read_lens_files",
+    "read_rolling_shutter",
     "show_progress",
 ]
 
@@ -61,6 +63,9 @@ class UserFiles:
     jca : JCAConfig or None
     lenses : tuple of LensFile or None
         Per camera, its ``--lens`` file (:func:`read_lens_files`; empty: none).
+    rolling_shutter : tuple
+        Per camera, its ``--rolling-shutter``: None, ``"auto"`` or the
+        readout in seconds (:func:`read_rolling_shutter`; empty: none given).
     """
 
     structure: Structure = THESIS_STRUCTURE
@@ -68,6 +73,7 @@ class UserFiles:
     corrections: Corrections | None = None
     jca: JCAConfig | None = None
     lenses: tuple = ()
+    rolling_shutter: tuple = ()
 
 
 def read_user_files(structure: Path | None, corrections: Path | None = None, jca: Path | None = None) -> UserFiles:
@@ -223,6 +229,80 @@ def read_lens_files(values: Sequence[str] | None, videos: Sequence[Path]) -> tup
     from tracker.pipeline.lens import read_lenses
 
     return read_lenses(values, camera_names(videos), [frame_size(v) for v in videos])
+
+
+_SHUTTER_FORM = "CAMERA=auto or CAMERA=SECONDS (a camera's name or position, then auto or its readout in seconds)"
+
+
+def _readout(option_value: str, text: str) -> str | float:
+    """``"auto"`` or a readout in seconds, finite and ≥ 0, from ``text``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        seconds = float(text)
+    except ValueError:
+        raise ConfigError(f"--rolling-shutter {option_value}: {text!r} is neither auto nor a number of seconds; "
+                          f"give {_SHUTTER_FORM}") from None
+    if not (math.isfinite(seconds) and seconds >= 0):
+        raise ConfigError(f"--rolling-shutter {option_value}: a readout of {text} s; give the time from the first "
+                          "image row's exposure to the last's, in seconds, ≥ 0 (0: a global shutter)")
+    return seconds
+
+
+def _frame_interval_hint(video: Path) -> float:
+    """A video's frame interval by its container, s (NaN when the container does not say)."""
+    from tracker.video import VideoReader
+
+    with VideoReader(video) as reader:
+        fps = reader.info.fps_hint
+    return 1.0 / fps if fps > 0 else math.nan
+
+
+def read_rolling_shutter(values: Sequence[str] | None, videos: Sequence[Path]) -> tuple:
+    """Every ``--rolling-shutter CAMERA=auto|SECONDS`` parsed and checked against the run.
+
+    A readout must be shorter than the camera's frame interval (by its
+    container here; by its lights again once scanned,
+    :func:`tracker.stages.shutter.resolve_shutters`).
+
+    Parameters
+    ----------
+    values : sequence of str or None
+        The option's values.
+    videos : sequence of Path
+        One video per camera.
+
+    Returns
+    -------
+    tuple
+        Per camera, None (not given), ``"auto"`` or the readout in seconds;
+        empty when the option was not given.
+
+    Raises
+    ------
+    ConfigError
+        A value not ``CAMERA=auto|SECONDS``, a camera not in the run or
+        given twice, a negative or non-finite readout, a readout not shorter
+        than the frame interval.
+    """
+    if not values:
+        return ()
+    names = camera_names(videos)
+    chosen: list = [None] * len(names)
+    for value in values:
+        camera, text = split_camera_value("--rolling-shutter", value, _SHUTTER_FORM)
+        index = camera_index("--rolling-shutter", value, camera, names)
+        if chosen[index] is not None:
+            raise ConfigError(f"--rolling-shutter {value}: camera {names[index]} has a shutter given already; "
+                              "give one per camera")
+        chosen[index] = _readout(value, text)
+        interval = _frame_interval_hint(videos[index]) if chosen[index] != "auto" else math.nan
+        if chosen[index] != "auto" and chosen[index] >= interval:
+            raise ConfigError(
+                f"--rolling-shutter {value}: a readout of {chosen[index] * 1e3:.3g} ms is not shorter than "
+                f"{names[index]}'s frame interval, {interval * 1e3:.3g} ms ({1 / interval:.4g} frames/s); "
+                "give the readout in seconds, below one frame interval")
+    return tuple(chosen)
 
 
 def show_progress(args: argparse.Namespace) -> bool:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Sequence
 
 from tracker.errors import ConfigError
+from tracker.pipeline.camera_option import camera_index, split_camera_value
 from tracker.formats.lens_json import LensFile, read_lens_json, write_lens_json
 from tracker.lens import LensCalibration, LensOptions, calibrate_lens, parse_board
 
@@ -40,22 +41,6 @@ def run_lens(video: Path, board: str, model: str, out: Path) -> LensCalibration:
                                   frames_searched=found.frames_searched, frames_found=found.frames_found,
                                   source=str(out)))
     return found
-
-
-def _split(value: str) -> tuple[str, Path]:
-    camera, sep, path = value.partition("=")
-    if not sep or not camera or not path:
-        raise ConfigError(f"--lens {value}: give CAMERA=LENS.json (a camera's name or position, then its lens file)")
-    return camera, Path(path)
-
-
-def _camera_index(camera: str, names: Sequence[str], value: str) -> int:
-    if camera in names:
-        return names.index(camera)
-    if camera.isdigit() and 1 <= int(camera) <= len(names):
-        return int(camera) - 1
-    raise ConfigError(f"--lens {value}: no camera {camera!r} in this run (cameras: {', '.join(names)}); "
-                      "name a camera by its video's file stem or its position")
 
 
 def read_lenses(values: Sequence[str] | None, names: Sequence[str],
@@ -86,11 +71,12 @@ def read_lenses(values: Sequence[str] | None, names: Sequence[str],
         return ()
     lenses: list[LensFile | None] = [None] * len(names)
     for value in values:
-        camera, path = _split(value)
-        index = _camera_index(camera, list(names), value)
+        camera, path = split_camera_value(
+            "--lens", value, "CAMERA=LENS.json (a camera's name or position, then its lens file)")
+        index = camera_index("--lens", value, camera, names)
         if lenses[index] is not None:
             raise ConfigError(f"--lens {value}: camera {names[index]} has a lens already; give one per camera")
-        found = read_lens_json(path)
+        found = read_lens_json(Path(path))
         width, height = found.lens.image_size
         if (width, height) != tuple(frame_sizes[index]):
             raise ConfigError(

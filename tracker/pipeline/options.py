@@ -24,6 +24,7 @@ from tracker.pipeline.inputs import (
     check_targets,
     check_time_step,
     read_lens_files,
+    read_rolling_shutter,
     read_user_files,
     show_progress,
 )
@@ -76,6 +77,7 @@ class ProcessOptions:
     workers: int | None = None
     structure_path: Path | None = None
     lenses: tuple = ()  # per camera, a LensFile or None (process --lens: tracker.stages.lenses)
+    rolling_shutter: tuple = ()  # per camera, None, "auto" or seconds (--rolling-shutter: tracker.stages.shutter)
 
     def manifest_record(self) -> dict:
         """The inputs and options for :meth:`tracker.trial.TrialFolder.open_run`."""
@@ -87,7 +89,8 @@ class ProcessOptions:
             "structure": self.structure_path,
             "jca": None if self.jca is None else self.jca.source,
             "options": {"time_step_s": r.time_step_s, "cutoff_hz": r.cutoff_hz, "time_matching": r.method,
-                        **lens_manifest(self.lenses)},
+                        **lens_manifest(self.lenses),
+                        **({"rolling_shutter": list(self.rolling_shutter)} if self.rolling_shutter else {})},
         }
 
 
@@ -107,7 +110,9 @@ def load_options(args: argparse.Namespace, files: UserFiles | None = None):
         check_time_step(args.time_step, args.videos)
         files = read_user_files(args.structure, args.corrections, args.jca)
         check_targets(getattr(args, "targets", None))
-        files = dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos))
+        files = dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos),
+                                    rolling_shutter=read_rolling_shutter(getattr(args, "rolling_shutter", None),
+                                                                         args.videos))
     try:
         reconstruct = ReconstructParams(
             time_step_s=args.time_step, cutoff_hz=args.cutoff, method=args.time_matching
@@ -127,4 +132,5 @@ def load_options(args: argparse.Namespace, files: UserFiles | None = None):
         workers=getattr(args, "workers", None),
         structure_path=files.structure_path,
         lenses=files.lenses,
+        rolling_shutter=files.rolling_shutter,
     )

@@ -16,6 +16,7 @@ import numpy as np
 from solver.structure import Structure
 from tracker.artefacts import Tracks2D
 from tracker.formats.calibration_json import Calibration, CameraCalibration
+from tracker.stages.shutter import shutter_record
 from tracker.stages.validate import lens_figures
 from tracker.report.plots import render_angles, render_trajectories
 from tracker.camera import CameraResult, control_point_rows
@@ -50,7 +51,10 @@ def write_2d(trial, results, named_tracks, structure: Structure) -> None:
 def _calibration(result, structure: Structure) -> Calibration:
     sections = []
     lenses = [lens_figures(fit) for fit in result.lenses] or [{}] * len(result.dlt)
-    for r, camera, lens in zip(result.camera_results, result.dlt, lenses):
+    # A global shutter by default keeps the camera's record as it is; any other is said.
+    shutters = [shutter_record(s) if s.rolling or s.source != "default" else {} for s in result.shutters]
+    for r, camera, lens, shutter in zip(result.camera_results, result.dlt, lenses,
+                                        shutters or [{}] * len(result.dlt)):
         ident = r.identification
         sections.append(CameraCalibration(
             name=r.camera,
@@ -60,6 +64,7 @@ def _calibration(result, structure: Structure) -> Calibration:
             runner_up_rms=float(ident.runner_up_rms),
             validation={"leave_out": result.validation},
             lens=lens,
+            shutter=shutter,
         ))
     return Calibration(structure=structure, cameras=tuple(sections))
 

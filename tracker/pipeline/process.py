@@ -52,6 +52,7 @@ from tracker.stages.lenses import calibrate_with_lens, ideal_identifications
 from tracker.stages.naming import TargetNaming, name_targets, rename_tracks
 from tracker.stages.targets import NamingParams
 from tracker.stages.reconstruct import Points3D, reconstruct
+from tracker.stages.shutter import Shutter, resolve_shutters, row_timed
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +72,7 @@ class ProcessResult:
     angles: AnglesResult | None
     report: Report
     lenses: tuple[LensFit, ...] = ()
+    shutters: tuple[Shutter, ...] = ()
 
     @property
     def warnings(self) -> list[str]:
@@ -176,7 +178,10 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     with timed_stage("track", report) as stage:
         results = finished(outcomes, "track")
         warnings.tracking(stage, results)
-    naming, named, points = _cross_camera_stages(options, names, results, dlt, report)
+        shutters = resolve_shutters(options.rolling_shutter, [r.motion.timeline for r in results],
+                                    [r.motion.shape[0] for r in results], names)
+        warnings.shutters(stage, names, shutters)
+    naming, named, points = _cross_camera_stages(options, names, results, dlt, report, shutters)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:
@@ -194,6 +199,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         angles=angles,
         report=report,
         lenses=tuple(lenses),
+        shutters=shutters,
     )
     with timed_stage("write", report):
         drawing = _draw_plots(outputs.plot_jobs(result, options.structure), pool, plots_here.ran_here)
@@ -216,19 +222,24 @@ def _scan_stage(options: ProcessOptions, names, trial, pool, then, report: Repor
     return outcomes
 
 
-def _cross_camera_stages(options: ProcessOptions, names, results, dlt, report: Report):
-    """Naming and reconstruction: (naming, each camera's named tracks, points)."""
+def _cross_camera_stages(options: ProcessOptions, names, results, dlt, report: Report, shutters):
+    """Naming and reconstruction: (naming, each camera's named tracks, points).
+
+    Both see a rolling-shutter camera's observations at their own image rows' times
+    (:mod:`tracker.stages.shutter`); the tracks written keep the frames' times.
+    """
     with timed_stage("name", report) as stage:
         # Rows without a time (untimed frames, see tracker.lights.assemble) are written, and name their
         # targets, but are never matched in time.
         timed = [_timed(r.tracks) for r in results]
-        naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
+        row_tracks = [row_timed(r.tracks, shutter) for r, shutter in zip(results, shutters)]
+        naming = name_targets(dlt, row_tracks, names, _naming_params(options, results))
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         warnings.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names, options.reconstruct.time_step_s)
         points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
-                             options.reconstruct, camera_names=names)
+                             options.reconstruct, camera_names=names, shutters=shutters)
         warnings.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
         for text in damage.suspect_3d_warnings(points, results, named):
             stage.warn(text)

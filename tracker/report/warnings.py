@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from tracker.stages import validate
+from tracker.stages.shutter import shutter_record
 
-__all__ = ["scans", "calibration", "tracking", "naming", "points", "angles"]
+__all__ = ["scans", "calibration", "tracking", "shutters", "naming", "points", "angles"]
 
 
 def _timeline_figures(scan) -> dict:
@@ -71,6 +72,12 @@ def tracking(stage, results) -> None:
             **({"not_markers_dropped": dict(r.tracks.dropped)}
                if r.tracks.dropped else {}),
         })
+
+
+def shutters(stage, names, models) -> None:
+    """Per camera: its shutter model and readout, given or estimated (:func:`tracker.stages.shutter.shutter_record`)."""
+    for name, shutter in zip(names, models):
+        stage.figures.setdefault(name, {})["shutter"] = shutter_record(shutter)
 
 
 def naming(stage, result, cameras, named_tracks) -> None:

@@ -8,6 +8,10 @@ contiguous run.
 
 Decisions (see ``docs/decisions.md``):
 
+- A rolling-shutter camera's samples are each at its own image row's time
+  (:func:`tracker.stages.shutter.row_timed`), not at the frame's: time
+  matching takes them at those times, so the rows' readout does not move
+  the 3D points. A global-shutter camera's samples are at its frames' times.
 - The common time base starts at the first instant at least two cameras are
   filming the motion and ends at the last; its default step is the frame
   interval of the slowest camera, so no camera is upsampled past its own rate.
@@ -42,6 +46,7 @@ from solver.rays import calibration_noise, detection_noise
 from solver.timematch import common_time_base, time_match
 from solver.uncertainty import propagate_pixel_noise
 from tracker.artefacts import Points3D, Tracks2D
+from tracker.stages.shutter import GLOBAL, Shutter, row_timed
 
 log = logging.getLogger(__name__)
 
@@ -120,7 +125,10 @@ def default_time_base(
 
 
 def _camera_samples(tracks: Tracks2D, names: Sequence[str], base: np.ndarray, params, interval):
-    """One camera's (P, T, 2) image positions on the base; NaN where unseen."""
+    """One camera's (P, T, 2) image positions on the base; NaN where unseen.
+
+    ``tracks.time`` is each sample's own time (:func:`row_timed`), s.
+    """
     out = np.full((len(names), len(base), 2), np.nan)
     observed = tracks.source != "predicted"
     for p, name in enumerate(names):
@@ -178,6 +186,7 @@ def reconstruct(
     params: ReconstructParams = ReconstructParams(),
     *,
     camera_names: Sequence[str] | None = None,
+    shutters: Sequence[Shutter] | None = None,
 ) -> Points3D:
     """3D trajectories of every commonly named target.
 
@@ -186,18 +195,23 @@ def reconstruct(
     cameras : sequence of DLTCamera
         Calibrated cameras, C ≥ 2.
     tracks : sequence of Tracks2D
-        Each camera's motion tracks, already named across cameras.
+        Each camera's motion tracks, already named across cameras, ``time``
+        their frames' times (a rolling shutter's reference row), s.
     params : ReconstructParams
     camera_names : sequence of str, optional
         The cameras' names (``Points3D.cameras``, which ``points3d.csv``'s
         ``dropped`` column needs).
+    shutters : sequence of Shutter, optional
+        Each camera's shutter (:mod:`tracker.stages.shutter`); None: all
+        global. A rolling camera's samples are matched at their rows' times.
 
     Returns
     -------
     Points3D
     """
     names = tuple(sorted({str(n) for t in tracks for n in np.unique(t.target)}))
-    intervals = [_frame_interval(t) for t in tracks]
+    intervals = [_frame_interval(t) for t in tracks]  # the frames' own times
+    tracks = [row_timed(t, s) for t, s in zip(tracks, shutters or [GLOBAL] * len(tracks))]
     spans = [(float(t.time.min()), float(t.time.max())) for t in tracks if len(t.time)]
     if len(spans) < 2:
         base = np.empty(0)

@@ -1,0 +1,177 @@
+"""Each camera's shutter as the run models it, and its detections timed by their image rows.
+
+A rolling-shutter camera exposes its image rows one after another: row ``v``
+of frame ``i`` is at ``time[i] + (v - (H - 1) / 2) * readout_s / H``
+(:func:`solver.rolling_shutter.row_time_offset_s`), the frame's time being
+its reference (middle) row's. :func:`resolve_shutters` decides each camera's
+model from ``process --rolling-shutter`` and the readout the timing-light
+reader estimated from the panel (``Timeline.readout_s``), and
+:func:`row_timed` gives a camera's tracks with every observation at its own
+row's time, which naming and time matching use. A global-shutter camera's
+tracks are returned unchanged, so its model is exactly the frame-time one.
+
+Decisions (``docs/decisions.md``): without the option a camera is rolling
+when the panel's estimate is clearly not zero (at least
+:data:`DETECTED_READOUT_FRACTION` of a frame interval); ``auto`` takes the
+estimate as it is; a number of seconds is the readout, 0 a global shutter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from solver.rolling_shutter import row_time_offset_s
+from tracker.artefacts import Timeline, Tracks2D
+from tracker.errors import ConfigError
+
+__all__ = ["DETECTED_READOUT_FRACTION", "SHUTTER_SOURCES", "Shutter", "resolve_shutters", "row_timed",
+           "shutter_record"]
+
+DETECTED_READOUT_FRACTION = 0.1
+"""Without ``--rolling-shutter`` a camera is modelled as rolling when the
+panel's estimated readout is at least this fraction of its frame interval:
+below it the rows are within ±5 % of a frame of the reference row's time,
+and a global-shutter camera's estimate (near 0, never exactly) keeps the
+frame-time model exactly."""
+
+SHUTTER_SOURCES = ("default", "estimated", "given")
+"""Where a camera's readout came from: ``default`` (no option; the estimate
+used only when clearly not zero), ``estimated`` (``auto``), ``given``
+(``SECONDS``)."""
+
+
+@dataclass(frozen=True)
+class Shutter:
+    """One camera's shutter model.
+
+    Attributes
+    ----------
+    readout_s : float
+        Start of image row 0's exposure to start of row ``H``'s, s; 0 for a
+        global shutter.
+    image_height : int or None
+        ``H``, px (None only for a global shutter).
+    source : str
+        One of :data:`SHUTTER_SOURCES`.
+    estimated_s : float
+        The readout the panel's reader estimated, s (NaN when not known).
+    """
+
+    readout_s: float = 0.0
+    image_height: int | None = None
+    source: str = "default"
+    estimated_s: float = math.nan
+
+    def __post_init__(self):
+        if not (math.isfinite(self.readout_s) and self.readout_s >= 0):
+            raise ValueError(f"a readout must be a finite number of seconds ≥ 0, got {self.readout_s!r}")
+        if self.readout_s > 0 and not (self.image_height and self.image_height > 0):
+            raise ValueError("a rolling shutter needs the image height")
+        if self.source not in SHUTTER_SOURCES:
+            raise ValueError(f"shutter source must be one of {', '.join(SHUTTER_SOURCES)}, got {self.source!r}")
+
+    @property
+    def rolling(self) -> bool:
+        """True when rows are exposed at different times (``readout_s`` > 0)."""
+        return self.readout_s > 0
+
+
+GLOBAL = Shutter()
+
+
+def _frame_interval(timeline: Timeline) -> float:
+    """The camera's median frame interval, s, from its timed frames (NaN with fewer than two)."""
+    time = np.asarray(timeline.time, dtype=float)
+    frames = np.flatnonzero(np.isfinite(time))
+    if len(frames) < 2:
+        return math.nan
+    return float(np.median(np.diff(time[frames]) / np.diff(frames)))
+
+
+def _one_shutter(requested, timeline: Timeline, height: int, name: str) -> Shutter:
+    """One camera's shutter from its option (None, ``"auto"`` or seconds) and its timeline."""
+    estimate = float(getattr(timeline, "readout_s", 0.0) or 0.0)
+    interval = _frame_interval(timeline)
+    if requested is None:
+        clearly = math.isfinite(interval) and estimate >= DETECTED_READOUT_FRACTION * interval
+        return Shutter(estimate if clearly else 0.0, height, "default", estimate)
+    readout = estimate if requested == "auto" else float(requested)
+    if math.isfinite(interval) and readout >= interval:
+        what = "the panel's estimate" if requested == "auto" else "the readout given"
+        raise ConfigError(
+            f"--rolling-shutter {name}={requested}: {what}, {readout * 1e3:.3g} ms, is not shorter than "
+            f"{name}'s frame interval, {interval * 1e3:.3g} ms; give the readout in seconds, below one frame interval")
+    return Shutter(readout, height, "estimated" if requested == "auto" else "given", estimate)
+
+
+def resolve_shutters(requested: Sequence, timelines: Sequence[Timeline], heights: Sequence[int],
+                     names: Sequence[str]) -> tuple[Shutter, ...]:
+    """Every camera's shutter model (module notes).
+
+    Parameters
+    ----------
+    requested : sequence
+        Per camera, ``None`` (no ``--rolling-shutter``), ``"auto"`` or the
+        readout in seconds; empty: none given for any camera.
+    timelines : sequence of Timeline
+        Each camera's motion timeline (its ``readout_s`` is the panel's estimate).
+    heights : sequence of int
+        Each camera's image height, px.
+    names : sequence of str
+        The cameras' names, for messages.
+
+    Returns
+    -------
+    tuple of Shutter
+        Per camera, in ``names`` order.
+
+    Raises
+    ------
+    ConfigError
+        A readout (given, or estimated for ``auto``) not shorter than the
+        camera's frame interval on its lights.
+    """
+    requested = list(requested) if requested else [None] * len(names)
+    return tuple(_one_shutter(r, t, int(h), n) for r, t, h, n in zip(requested, timelines, heights, names))
+
+
+def row_timed(tracks: Tracks2D, shutter: Shutter) -> Tracks2D:
+    """``tracks`` with each observation's time at its own image row.
+
+    Parameters
+    ----------
+    tracks : Tracks2D
+        One camera's tracks, ``time`` the frames' (reference row) times, s.
+    shutter : Shutter
+
+    Returns
+    -------
+    Tracks2D
+        ``tracks`` itself for a global shutter; else a copy whose ``time``
+        is ``time + (v - (H - 1) / 2) * readout_s / H`` where ``v`` is
+        known (rows without a position keep the frame's time).
+    """
+    if not shutter.rolling:
+        return tracks
+    offset = row_time_offset_s(tracks.v, shutter.readout_s, shutter.image_height)
+    time = np.where(np.isfinite(tracks.v), tracks.time + offset, tracks.time)
+    return dataclasses.replace(tracks, time=time)
+
+
+def shutter_record(shutter: Shutter) -> dict:
+    """A camera's shutter for the report and ``calibration.json``.
+
+    ``model`` ``"rolling"`` or ``"global"``; ``readout_ms`` the readout used,
+    ms; ``source`` (:data:`SHUTTER_SOURCES`); ``estimated_ms`` the panel's
+    estimate, ms (absent when not known).
+    """
+    record = {"model": "rolling" if shutter.rolling else "global",
+              "readout_ms": round(shutter.readout_s * 1e3, 4), "source": shutter.source}
+    if math.isfinite(shutter.estimated_s):
+        record["estimated_ms"] = round(shutter.estimated_s * 1e3, 4)
+    return record
