@@ -119,6 +119,19 @@ def test_calibration_json_round_trip_is_exact(tmp_path):
     assert np.allclose(project(back.dlt[0], THESIS_STRUCTURE.points), project(calibration.dlt[0], THESIS_STRUCTURE.points))
 
 
+def test_calibration_json_keeps_a_cameras_shutter_and_leaves_a_default_one_out(tmp_path):
+    import dataclasses
+
+    calibration = _calibration()
+    rolling = {"model": "rolling", "readout_ms": 8.0, "source": "estimated", "estimated_ms": 7.9987}
+    cameras = (dataclasses.replace(calibration.cameras[0], shutter=rolling), calibration.cameras[1])
+    text = calibration_to_json(dataclasses.replace(calibration, cameras=cameras))
+    assert text.count('"shutter"') == 1 and '"shutter"' not in calibration_to_json(calibration)
+    write_calibration_json(tmp_path / "calibration.json", dataclasses.replace(calibration, cameras=cameras))
+    back = read_calibration_json(tmp_path / "calibration.json")
+    assert back.cameras[0].shutter == rolling and back.cameras[1].shutter == {}
+
+
 def test_calibration_json_is_readable(tmp_path):
     text = calibration_to_json(_calibration())
     assert "NaN" not in text

@@ -144,3 +144,36 @@ def test_good_inputs_reach_the_workers_start(short_videos, tmp_path, no_workers)
     with pytest.raises(_Started):
         main(["process", *short_videos, "--out", str(tmp_path / "o"), "--structure", str(structure), "--quiet"])
     assert no_workers == [2]
+
+
+@pytest.mark.parametrize("values, says", [
+    (["cam3=auto"], "--rolling-shutter cam3=auto: no camera 'cam3' in this run (cameras: cam1, cam2)"),
+    (["3=0.005"], "no camera '3' in this run"),
+    (["cam1"], "--rolling-shutter cam1: give CAMERA=auto or CAMERA=SECONDS"),
+    (["=auto"], "give CAMERA=auto or CAMERA=SECONDS"),
+    (["cam1=fast"], "--rolling-shutter cam1=fast: 'fast' is neither auto nor a number of seconds"),
+    (["cam1=-0.001"], "a readout of -0.001 s; give the time"),
+    (["cam1=nan"], "a readout of nan s"),
+    (["cam1=0.01"], "a readout of 10 ms is not shorter than cam1's frame interval, 10 ms (100 frames/s)"),
+    (["2=0.5"], "a readout of 500 ms is not shorter than cam2's frame interval"),
+    (["cam1=auto", "1=0.004"], "--rolling-shutter 1=0.004: camera cam1 has a shutter given already"),
+])
+def test_a_bad_rolling_shutter_is_refused_before_any_worker_starts(short_videos, tmp_path, capsys, no_workers,
+                                                                  values, says):
+    options = [a for v in values for a in ("--rolling-shutter", v)]
+    code, err = _run(["process", *short_videos, "--out", str(tmp_path / "o"), *options], capsys)
+    assert code == 2 and err.startswith("cine3d: error: --rolling-shutter ") and says in err, err
+    assert err.count("\n") == 1 and no_workers == [] and not (tmp_path / "o").exists()
+
+
+def test_rolling_shutters_by_name_or_position_reach_the_workers_start(short_videos, tmp_path, no_workers):
+    from tracker.pipeline.inputs import read_rolling_shutter
+
+    videos = [Path(v) for v in short_videos]
+    assert read_rolling_shutter(["2=0.008", "cam1=AUTO"], videos) == ("auto", 0.008)
+    assert read_rolling_shutter(["cam2=0"], videos) == (None, 0.0)
+    assert read_rolling_shutter(None, videos) == ()
+    with pytest.raises(_Started):
+        main(["process", *short_videos, "--out", str(tmp_path / "o"), "--rolling-shutter", "cam2=0.0099",
+              "--quiet"])
+    assert no_workers == [2]

@@ -74,3 +74,48 @@ def test_wrong_blob_in_one_camera_is_dropped_reported_and_written(tmp_path):
     assert set(cells[bad & points.dropped[..., 2]]) == {"cam3"}
     assert set(cells[~points.dropped.any(axis=-1)]) == {""}
     assert np.array_equal(read_points3d_csv(tmp_path / "points3d.csv", CAMERAS).dropped, points.dropped)
+
+
+def _rolling_tracks(camera, path, frame_times, readout_s, height=1024):
+    """Detections of targets on ``path`` (t → (P, 3)) each at its own image row's time, as a rolling shutter
+    exposes them: t = frame time + (v(t) - (H - 1) / 2) × readout / H, solved by fixed point."""
+    times = np.repeat(frame_times[:, None], path(frame_times[:1]).shape[1], axis=1)  # (F, P)
+    for _ in range(8):
+        uv = np.stack([project(camera, path(times[:, p])[:, p]) for p in range(times.shape[1])], axis=1)
+        times = frame_times[:, None] + (uv[..., 1] - (height - 1) / 2) * readout_s / height
+    frames, targets = times.shape
+    names = np.array([f"T{p}" for p in range(targets)])
+    return Tracks2D(frame=np.repeat(np.arange(frames), targets), time=np.repeat(frame_times, targets),
+                    target=np.tile(names, frames), u=uv[..., 0].ravel(), v=uv[..., 1].ravel(),
+                    source=np.full(frames * targets, "detected")), times
+
+
+def test_rolling_shutter_detections_timed_by_their_rows_give_the_global_shutters_accuracy():
+    from tracker.stages.shutter import Shutter
+
+    rig = _rig(np.random.default_rng(5))[:2]
+    centre = THESIS_STRUCTURE.points.mean(axis=0)
+    offsets = np.array([[0, 0, 0], [0, 0, 20.0], [0, 0, -20.0]])  # targets high, middle and low in the image
+
+    def path(t):  # (n,) s → (n, P, 3) cm: 40 cm/s sideways with a sway
+        t = np.asarray(t, float)[:, None, None]
+        return centre + offsets + np.concatenate([40.0 * t, 5.0 * np.sin(2 * np.pi * t), 0 * t], axis=2)
+
+    frames = [np.arange(100) / 100.0 + 0.0031, np.arange(120) / 120.0 - 0.0043]
+    readouts = [0.8 / 100.0, 0.8 / 120.0]
+    params = ReconstructParams(cutoff_hz=0)
+    errors = {}
+    for label, readout in (("global", (0.0, 0.0)), ("rolling", readouts)):
+        made = [_rolling_tracks(truth, path, f, r) for (truth, _), f, r in zip(rig, frames, readout)]
+        tracks = [t for t, _ in made]
+        for shutters in ([Shutter(r, 1024, "given") for r in readout], None):
+            points = reconstruct([truth for truth, _ in rig], tracks, params, shutters=shutters)
+            error = np.linalg.norm(points.points - path(points.times), axis=-1)
+            errors[label, shutters is None] = float(np.sqrt(np.nanmean(error**2)))
+            assert np.isfinite(points.points).mean() > 0.95
+    # a global shutter: the shutter model changes nothing, exactly
+    assert errors["global", True] == errors["global", False]
+    # timed by their own rows: as good as a global shutter (cubic matching leaves ~1e-7 cm of either);
+    # at their frames' times: off by the motion during ±0.4 frame, ~0.02 cm
+    assert errors["global", False] < 1e-6 and errors["rolling", False] < 2 * errors["global", False]
+    assert errors["rolling", True] > 0.01
