@@ -63,7 +63,8 @@ class RunRecord:
     jca : Path or None
         The JCA file (None: no angles).
     options : dict
-        The run's reconstruction options (``time_step_s``, ``cutoff_hz``, ``time_matching``).
+        The run's reconstruction options (``time_step_s``, ``cutoff_hz``, ``time_matching``; ``rolling_shutter``
+        when it was given).
     """
 
     folder: Path
@@ -210,4 +211,5 @@ def process_options(record: RunRecord, corrections: Path | None):
         jca=read_jca_toml(record.jca, length_unit=structure.unit) if record.jca else None,
         reconstruct=reconstruct,
         show_progress=False,
+        rolling_shutter=tuple(o.get("rolling_shutter") or ()),  # the run's --rolling-shutter, as given
     )
