@@ -10,8 +10,8 @@ overlap the other cameras' decoding. :func:`tracker.parallel.map_jobs` runs
 the jobs on this process and the pool's workers, the longest videos first.
 
 A scan is cached in the trial folder under a key made of the video's content
-fingerprint and the detection options (:meth:`tracker.trial.TrialFolder.scan_cache`), so
-a re-run whose videos did not change reads the cache instead of decoding
+fingerprint, the detection options and a rolling shutter's readout asked for
+(:func:`scan_options`, :meth:`tracker.trial.TrialFolder.scan_cache`), so a re-run whose videos did not change reads the cache instead of decoding
 again, and a cache that does not match or does not load is scanned again. A
 camera whose scans are all cached is a light job.
 
@@ -40,6 +40,7 @@ from tracker.parallel import WorkerPool, map_jobs, report_progress
 from tracker.pipeline.inputs import frame_size
 from tracker.pipeline.options import ProcessOptions
 from tracker.scan import scan_video
+from tracker.stages.shutter import scan_readouts
 from tracker.tracking import ManualPoint
 from tracker.video import VideoReader
 
@@ -52,6 +53,7 @@ __all__ = [
     "run_camera",
     "camera_jobs",
     "run_cameras",
+    "scan_options",
 ]
 
 
@@ -62,6 +64,7 @@ class ScanJob:
     camera: str
     path: Path
     cache: ScanCache
+    readout_s: float | None = 0.0  # the lights' shutter: 0 global, None estimated, else given (tracker.scan)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,7 +143,9 @@ def _load_or_scan(job: ScanJob, fresh: bool, params: TrackParams) -> Scan:
         else:
             log.info("%s: reusing the scan of %s", job.camera, job.path)
             return scan
-    scan = scan_video(job.path, job.camera, params.blobs, progress=report_progress)
+    # A global shutter's scan is asked for as it always was; a rolling one names its readout.
+    rolling = {} if job.readout_s == 0.0 else {"readout_s": job.readout_s}
+    scan = scan_video(job.path, job.camera, params.blobs, progress=report_progress, **rolling)
     job.cache.save(scan)
     return scan
 
@@ -184,12 +189,22 @@ def _manual_for(corrections: Corrections | None, camera: str, index: int) -> lis
     return corrections.for_camera(camera, index)
 
 
-def _scan_job(trial, video: Path, camera: str, kind: str, params: TrackParams) -> tuple[ScanJob, bool]:
+def scan_options(params: TrackParams, readout_s: float | None = 0.0) -> str:
+    """The identity of a scan's options, its cache key's part: the detection options and a rolling shutter's readout.
+
+    A global shutter's (``readout_s`` 0) is the detection options' alone, as
+    before rolling shutters were read.
+    """
+    return repr(params) if readout_s == 0.0 else f"{params!r} readout_s={readout_s!r}"
+
+
+def _scan_job(trial, video: Path, camera: str, kind: str, params: TrackParams,
+              readout_s: float | None = 0.0) -> tuple[ScanJob, bool]:
     """One video's scan job (its cache from ``trial``, which notes the video's fingerprint) and whether the cache is fresh."""
     if not Path(video).is_file():
         raise VideoError(f"{video}: no such video file; check the path")
-    cache = trial.scan_cache(camera, video, repr(params), calibration=kind == "calscan")
-    job = ScanJob(camera=camera, path=Path(video), cache=cache)
+    cache = trial.scan_cache(camera, video, scan_options(params, readout_s), calibration=kind == "calscan")
+    job = ScanJob(camera=camera, path=Path(video), cache=cache, readout_s=readout_s)
     fresh = cache.matches()
     if not fresh and cache.path.exists():
         log.info("%s: the cached scan of %s does not match it; scanning again", camera, video)
@@ -205,10 +220,12 @@ def camera_jobs(options: ProcessOptions, names: Sequence[str], trial) -> list[Ca
         A video file is missing.
     """
     params = options.track
-    motion = [_scan_job(trial, video, name, "scan", params) for video, name in zip(options.videos, names)]
+    readouts = scan_readouts(options.rolling_shutter, len(names))
+    motion = [_scan_job(trial, video, name, "scan", params, r)
+              for video, name, r in zip(options.videos, names, readouts)]
     separate = options.calibration_videos is not None
-    calibration = [_scan_job(trial, video, name, "calscan", params)
-                   for video, name in zip(options.calibration_videos, names)] if separate else []
+    calibration = [_scan_job(trial, video, name, "calscan", params, r)
+                   for video, name, r in zip(options.calibration_videos, names, readouts)] if separate else []
     return [
         CameraJob(
             motion=motion[i][0],

@@ -180,7 +180,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         warnings.tracking(stage, results)
         shutters = resolve_shutters(options.rolling_shutter, [r.motion.timeline for r in results],
                                     [r.motion.shape[0] for r in results], names)
-        warnings.shutters(stage, names, shutters)
+        warnings.shutters(stage, results, shutters)
     naming, named, points = _cross_camera_stages(options, names, results, dlt, report, shutters)
     angles = None
     if options.jca is not None:

@@ -160,12 +160,16 @@ def load_scans(record: RunRecord) -> dict:
     """
     from tracker.camera import TrackParams
     from tracker.formats.scan_npz import CacheMiss
+    from tracker.pipeline.cameras import scan_options
+    from tracker.stages.shutter import scan_readouts
     from tracker.trial import TrialFolder
 
     trial = TrialFolder(record.folder)
     scans = {}
-    for camera in record.cameras:
-        cache = trial.scan_cache(camera.name, camera.video, repr(TrackParams()), content=camera.fingerprint)
+    readouts = scan_readouts(record.options.get("rolling_shutter") or (), len(record.cameras))
+    for camera, readout in zip(record.cameras, readouts):
+        cache = trial.scan_cache(camera.name, camera.video, scan_options(TrackParams(), readout),
+                                 content=camera.fingerprint)
         try:
             scans[camera.name] = cache.load()
         except CacheMiss as miss:

@@ -3,17 +3,19 @@
 A rolling-shutter camera exposes its image rows one after another: row ``v``
 of frame ``i`` is at ``time[i] + (v - (H - 1) / 2) * readout_s / H``
 (:func:`solver.rolling_shutter.row_time_offset_s`), the frame's time being
-its reference (middle) row's. :func:`resolve_shutters` decides each camera's
-model from ``process --rolling-shutter`` and the readout the timing-light
-reader estimated from the panel (``Timeline.readout_s``), and
-:func:`row_timed` gives a camera's tracks with every observation at its own
-row's time, which naming and time matching use. A global-shutter camera's
-tracks are returned unchanged, so its model is exactly the frame-time one.
+its reference (middle) row's. ``process --rolling-shutter CAMERA=auto|SECONDS``
+asks the camera's scan to estimate the readout from the timing panel or to
+decode the lamps with the readout given (:func:`scan_readouts`, the scan's
+``readout_s``); :func:`resolve_shutters` then takes each camera's model from
+its option and its scanned timeline, and :func:`row_timed` gives a camera's
+tracks with every observation at its own row's time, which naming and time
+matching use. A global-shutter camera's tracks are returned unchanged, so
+its model is exactly the frame-time one.
 
-Decisions (``docs/decisions.md``): without the option a camera is rolling
-when the panel's estimate is clearly not zero (at least
-:data:`DETECTED_READOUT_FRACTION` of a frame interval); ``auto`` takes the
-estimate as it is; a number of seconds is the readout, 0 a global shutter.
+Decisions (``docs/decisions.md``): without the option a camera has a global
+shutter (nothing is looked for, so its outputs are those of a global-shutter
+run exactly); ``auto`` takes the panel's estimate (0 when the panel shows no
+rolling shutter); a number of seconds is the readout, 0 a global shutter.
 """
 
 from __future__ import annotations
@@ -29,19 +31,11 @@ from solver.rolling_shutter import row_time_offset_s
 from tracker.artefacts import Timeline, Tracks2D
 from tracker.errors import ConfigError
 
-__all__ = ["DETECTED_READOUT_FRACTION", "SHUTTER_SOURCES", "Shutter", "resolve_shutters", "row_timed",
-           "shutter_record"]
-
-DETECTED_READOUT_FRACTION = 0.1
-"""Without ``--rolling-shutter`` a camera is modelled as rolling when the
-panel's estimated readout is at least this fraction of its frame interval:
-below it the rows are within ±5 % of a frame of the reference row's time,
-and a global-shutter camera's estimate (near 0, never exactly) keeps the
-frame-time model exactly."""
+__all__ = ["SHUTTER_SOURCES", "Shutter", "scan_readouts", "resolve_shutters", "row_timed", "shutter_record"]
 
 SHUTTER_SOURCES = ("default", "estimated", "given")
-"""Where a camera's readout came from: ``default`` (no option; the estimate
-used only when clearly not zero), ``estimated`` (``auto``), ``given``
+"""Where a camera's readout came from: ``default`` (no option: a global
+shutter), ``estimated`` (``auto``: the timing panel's estimate), ``given``
 (``SECONDS``)."""
 
 
@@ -59,7 +53,8 @@ class Shutter:
     source : str
         One of :data:`SHUTTER_SOURCES`.
     estimated_s : float
-        The readout the panel's reader estimated, s (NaN when not known).
+        The readout the timing panel's reader estimated, s (NaN when it was
+        not asked to).
     """
 
     readout_s: float = 0.0
@@ -84,6 +79,26 @@ class Shutter:
 GLOBAL = Shutter()
 
 
+def scan_readouts(requested: Sequence, n_cameras: int) -> tuple[float | None, ...]:
+    """What each camera's lights are read with (:func:`tracker.scan.scan_video`'s ``readout_s``).
+
+    Parameters
+    ----------
+    requested : sequence
+        Per camera, None (no ``--rolling-shutter``), ``"auto"`` or seconds;
+        empty: the option was not given.
+    n_cameras : int
+
+    Returns
+    -------
+    tuple of float or None
+        Per camera: 0.0 a global shutter, None the readout estimated from the
+        panel, else the readout given, s.
+    """
+    requested = list(requested) if requested else [None] * n_cameras
+    return tuple(0.0 if r is None else None if r == "auto" else float(r) for r in requested)
+
+
 def _frame_interval(timeline: Timeline) -> float:
     """The camera's median frame interval, s, from its timed frames (NaN with fewer than two)."""
     time = np.asarray(timeline.time, dtype=float)
@@ -94,19 +109,19 @@ def _frame_interval(timeline: Timeline) -> float:
 
 
 def _one_shutter(requested, timeline: Timeline, height: int, name: str) -> Shutter:
-    """One camera's shutter from its option (None, ``"auto"`` or seconds) and its timeline."""
-    estimate = float(getattr(timeline, "readout_s", 0.0) or 0.0)
-    interval = _frame_interval(timeline)
+    """One camera's shutter from its option (None, ``"auto"`` or seconds) and its scanned timeline."""
     if requested is None:
-        clearly = math.isfinite(interval) and estimate >= DETECTED_READOUT_FRACTION * interval
-        return Shutter(estimate if clearly else 0.0, height, "default", estimate)
-    readout = estimate if requested == "auto" else float(requested)
+        return GLOBAL
+    readout = float(timeline.readout_s) if requested == "auto" else float(requested)
+    interval = _frame_interval(timeline)
     if math.isfinite(interval) and readout >= interval:
         what = "the panel's estimate" if requested == "auto" else "the readout given"
         raise ConfigError(
             f"--rolling-shutter {name}={requested}: {what}, {readout * 1e3:.3g} ms, is not shorter than "
             f"{name}'s frame interval, {interval * 1e3:.3g} ms; give the readout in seconds, below one frame interval")
-    return Shutter(readout, height, "estimated" if requested == "auto" else "given", estimate)
+    if requested == "auto":
+        return Shutter(readout, height, "estimated", readout)
+    return Shutter(readout, height, "given")
 
 
 def resolve_shutters(requested: Sequence, timelines: Sequence[Timeline], heights: Sequence[int],
@@ -119,7 +134,9 @@ def resolve_shutters(requested: Sequence, timelines: Sequence[Timeline], heights
         Per camera, ``None`` (no ``--rolling-shutter``), ``"auto"`` or the
         readout in seconds; empty: none given for any camera.
     timelines : sequence of Timeline
-        Each camera's motion timeline (its ``readout_s`` is the panel's estimate).
+        Each camera's motion timeline, its lights read as
+        :func:`scan_readouts` asks (its ``readout_s`` the panel's estimate
+        for ``auto``).
     heights : sequence of int
         Each camera's image height, px.
     names : sequence of str
@@ -168,7 +185,7 @@ def shutter_record(shutter: Shutter) -> dict:
 
     ``model`` ``"rolling"`` or ``"global"``; ``readout_ms`` the readout used,
     ms; ``source`` (:data:`SHUTTER_SOURCES`); ``estimated_ms`` the panel's
-    estimate, ms (absent when not known).
+    estimate, ms (only when it was asked for).
     """
     record = {"model": "rolling" if shutter.rolling else "global",
               "readout_ms": round(shutter.readout_s * 1e3, 4), "source": shutter.source}

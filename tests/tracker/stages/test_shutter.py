@@ -5,7 +5,7 @@ import pytest
 
 from tracker.artefacts import Timeline, Tracks2D
 from tracker.errors import ConfigError
-from tracker.stages.shutter import DETECTED_READOUT_FRACTION, Shutter, resolve_shutters, row_timed, shutter_record
+from tracker.stages.shutter import Shutter, resolve_shutters, row_timed, scan_readouts, shutter_record
 
 
 def _timeline(readout_s, rate=100.0, frames=50, time0=1.0):
@@ -16,20 +16,21 @@ def _timeline(readout_s, rate=100.0, frames=50, time0=1.0):
                     image_height=480)
 
 
-def test_without_the_option_only_a_clear_estimate_makes_a_camera_rolling():
-    clear, faint = DETECTED_READOUT_FRACTION * 0.01 * 1.01, DETECTED_READOUT_FRACTION * 0.01 * 0.99
-    shutters = resolve_shutters((), [_timeline(clear), _timeline(faint), _timeline(0.0)], [480] * 3, "abc")
-    assert [s.rolling for s in shutters] == [True, False, False]
-    assert shutters[0].readout_s == clear and shutters[1].readout_s == 0.0 and shutters[1].estimated_s == faint
-    assert {s.source for s in shutters} == {"default"}
+def test_the_option_asks_each_cameras_scan_for_its_shutter():
+    assert scan_readouts((), 2) == (0.0, 0.0)
+    assert scan_readouts((None, "auto", 0.008, 0.0), 4) == (0.0, None, 0.008, 0.0)
 
 
-def test_auto_takes_the_estimate_and_seconds_are_the_readout():
-    timelines = [_timeline(0.0003), _timeline(0.007), _timeline(0.007)]
-    auto, given, forced = resolve_shutters(("auto", 0.006, 0.0), timelines, [480] * 3, "abc")
-    assert (auto.readout_s, auto.source, auto.rolling) == (0.0003, "estimated", True)
-    assert (given.readout_s, given.source, given.estimated_s) == (0.006, "given", 0.007)
+def test_without_the_option_a_camera_is_global_and_auto_takes_the_estimate():
+    timelines = [_timeline(0.0), _timeline(0.007), _timeline(0.007), _timeline(0.0)]
+    default, auto, given, forced = resolve_shutters((None, "auto", 0.006, 0.0), timelines, [480] * 4, "abcd")
+    assert default == Shutter() and not default.rolling
+    assert (auto.readout_s, auto.source, auto.rolling, auto.estimated_s) == (0.007, "estimated", True, 0.007)
+    assert (given.readout_s, given.source, given.image_height) == (0.006, "given", 480)
     assert (forced.readout_s, forced.source, forced.rolling) == (0.0, "given", False)
+    assert resolve_shutters((), timelines[:2], [480] * 2, "ab") == (Shutter(), Shutter())
+    # the panel showing no rolling shutter: auto is a global shutter, its estimate said
+    assert not resolve_shutters(("auto",), [_timeline(0.0)], [480], "a")[0].rolling
 
 
 def test_a_readout_not_shorter_than_the_lights_frame_interval_is_refused():
