@@ -6,17 +6,15 @@ Renders the standard trial (:func:`tracker.render.standard_trial`, two
 cameras, the standard motion) three times, the same motion and seed each
 time: camera 1 with a rolling shutter of ``--readout`` frame intervals,
 both cameras rolling, and both global. Each is processed end to end
-(``run_process``, the demo's naming corrections, no ``--rolling-shutter``:
-the shutter as the run detects it), and the rolling ones again with
-``--rolling-shutter CAMERA=auto`` on the rolling cameras and with their
-true readout given. Printed per run and camera: frames timed of the
-video's frames (goal: all), the reference (middle) row's time error
-against the render's truth (RMS and largest, ms; goal ≤ 0.1 ms), the
-readout estimated and used; per run the 3D RMS error against the truth and
-its ratio to the global-shutter trial's (goal ≤ 1.5×). A last run treats
-the both-rolling trial's cameras as global (``--rolling-shutter 1=0
-2=0``: every detection at its frame's time) to show what the rows' times
-are worth.
+(``run_process``, the demo's naming corrections): without
+``--rolling-shutter`` (every camera global), and the rolling trials again
+with ``--rolling-shutter CAMERA=auto`` on their rolling cameras and with
+their true readout given. Printed per run and camera: frames timed of the
+video's frames (goal: all), the reference (middle) row's time error against
+the render's truth (RMS and largest, ms; goal ≤ 0.1 ms), the readout
+estimated and used; per run the 3D RMS error against the truth and its
+ratio to the global-shutter trial's (goal ≤ 1.5×). A run the pipeline
+refuses prints its one-line error.
 
 ``--true-times`` replaces the timing-light reader's timelines by the
 render's truth (frame times of the reference row, the true readout as the
@@ -83,7 +81,7 @@ def _timing(result, truth) -> list[str]:
         lines.append(
             f"      {camera.camera}: {int(timed.sum())} of {len(timed)} frames timed; reference row's time error "
             f"RMS {rms:.4f} ms, largest {largest:.4f} ms; readout true {made.readout_s * 1e3:.3f} ms, "
-            f"estimated {float(getattr(timeline, 'readout_s', 0.0)) * 1e3:.3f} ms, used {shutter.readout_s * 1e3:.3f} ms "
+            f"the lights' {float(timeline.readout_s) * 1e3:.3f} ms, used {shutter.readout_s * 1e3:.3f} ms "
             f"({'rolling' if shutter.rolling else 'global'}, {shutter.source})")
     return lines
 
@@ -103,7 +101,7 @@ def _render(args, readouts, folder: Path):
 def _runs(args, readouts):
     """The ``--rolling-shutter`` values each rolling trial is processed with: (label, per-camera values)."""
     rolling = [i for i, r in enumerate(readouts) if r > 0]
-    runs = [("no option", ())]
+    runs = [("no option (global)", ())]
     if rolling:
         runs.append(("auto", tuple("auto" if i in rolling else None for i in range(len(readouts)))))
         runs.append(("given", tuple(readouts[i] / args.rates[i] if i in rolling else None
@@ -120,6 +118,7 @@ def main() -> None:
     parser.add_argument("--true-times", action="store_true",
                         help="the render's frame times and readout instead of the timing-light reader's")
     args = parser.parse_args()
+    from solver.errors import Cine3dError
     from tracker.pipeline.demo import compare_with_truth
     from tracker.render import standard_trial
 
@@ -135,10 +134,13 @@ def main() -> None:
             truth, corrections = _render(args, readouts, folder)
             if args.true_times:
                 _use_true_times(truth)
-            runs = _runs(args, readouts) + ([("as global", (0.0, 0.0))] if all(readouts) else [])
-            for run, values in runs:
-                result, options, seconds = _process(truth.video_paths, folder / "out", corrections, values,
-                                                    workers=0 if args.true_times else None)
+            for run, values in _runs(args, readouts):
+                try:
+                    result, options, seconds = _process(truth.video_paths, folder / "out", corrections, values,
+                                                        workers=0 if args.true_times else None)
+                except Cine3dError as error:
+                    print(f"  {label}, {run}: refused: {error}")
+                    continue
                 comparison = compare_with_truth(result, truth, options.structure)
                 reference = comparison.rms_error if reference is None else reference
                 print(f"  {label}, {run}: 3D RMS {comparison.rms_error:.4f} cm = "

@@ -33,6 +33,11 @@ _NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "qui
                   "lens", "rolling_shutter"}  # a lens file, a shutter belong to one camera of one trial
 
 
+_ROLLING_HELP = ("a camera's rolling shutter: auto (its readout estimated from the timing panel) or its readout "
+                 "in seconds, the first image row's exposure start to one row past the last's, 0 for a global "
+                 "shutter (default: a global shutter; see docs/rolling-shutter.md)")
+
+
 class _Version(argparse.Action):
     """``--version``: the installed version, looked up only when asked (the lookup costs a command's start)."""
 
@@ -97,10 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     process.add_argument("--lens", action="append", metavar="CAMERA=LENS.json",
                          help="a camera's lens measured by cine3d lens (repeat per camera; see docs/lens.md)")
     process.add_argument("--rolling-shutter", action="append", metavar="CAMERA=auto|SECONDS",
-                         help="a camera's rolling shutter: auto (its readout estimated from the timing panel) or "
-                              "its readout in seconds, first row to last, 0 for a global shutter (repeat per "
-                              "camera; default: rolling when the panel shows it clearly; see "
-                              "docs/rolling-shutter.md)")
+                         help=_ROLLING_HELP + " (repeat per camera)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")
@@ -110,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="calibration structure as name,x,y,z (default: the thesis's 12 points, cm)")
     track.add_argument("--corrections", type=Path, metavar="CORRECTIONS.csv",
                        help="a person's corrections: camera,frame,target,u,v")
+    track.add_argument("--rolling-shutter", action="append", metavar="CAMERA=auto|SECONDS", help=_ROLLING_HELP)
     _common(track)
 
     demo = commands.add_parser("demo", help="render a synthetic trial and process it")

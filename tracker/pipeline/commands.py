@@ -114,11 +114,13 @@ def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
     files = read_user_files(args.structure, args.corrections)
     check_videos((Path(args.video),), None, files.corrections, at_least=1)  # before the output folder is made
+    shutter = read_rolling_shutter(getattr(args, "rolling_shutter", None), (Path(args.video),))
     from tracker.pipeline.track import TrackOptions, run_track
     from tracker.trial import TrialFolder
 
     options = TrackOptions(video=Path(args.video), structure=files.structure, corrections=files.corrections,
-                           show_progress=show_progress(args), structure_path=files.structure_path)
+                           show_progress=show_progress(args), structure_path=files.structure_path,
+                           rolling_shutter=shutter)
     result = run_track(options, TrialFolder(args.out))
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
                f"{len(set(result.tracks.target))} targets; control points "

@@ -31,7 +31,7 @@ import numpy as np
 
 from solver.distortion import LensFit, fit_lens
 from solver.dlt import DLTCamera
-from solver.errors import CalibrationError
+from solver.errors import CalibrationError, Cine3dError
 from solver.structure import Structure
 from tracker.artefacts import Tracks2D
 from tracker.camera import CameraIdentification, CameraResult
@@ -52,7 +52,7 @@ from tracker.stages.lenses import calibrate_with_lens, ideal_identifications
 from tracker.stages.naming import TargetNaming, name_targets, rename_tracks
 from tracker.stages.targets import NamingParams
 from tracker.stages.reconstruct import Points3D, reconstruct
-from tracker.stages.shutter import Shutter, resolve_shutters, row_timed
+from tracker.stages.shutter import Shutter, resolve_shutters, rolling_hint, row_timed
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +101,23 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
         if outcome.phase == phase or (outcome.phase == "identify" and phase == "track"):
             raise outcome.error
     return [o.calibrated if phase == "identify" else o.result for o in outcomes]
+
+
+def _with_rolling_hint(outcomes: Sequence[CameraOutcome], options: ProcessOptions, phase: str) -> list:
+    """:func:`finished`, a camera's error followed by :func:`rolling_hint` when it was read as global by default.
+
+    A rolling shutter read as a global one stops a run in identification or
+    tracking (its frames look unsteady); the user then learns of the option.
+    """
+    try:
+        return finished(outcomes, phase)
+    except Cine3dError as error:
+        asked = options.rolling_shutter or (None,) * len(outcomes)
+        for outcome, requested in zip(outcomes, asked):
+            hint = rolling_hint(outcome.motion.camera, outcome.motion.timeline) if requested is None else ""
+            if outcome.error is error and hint:
+                raise type(error)(f"{error}; {hint}") from None
+        raise
 
 
 def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure, lenses=()) -> list:
@@ -167,7 +184,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     plots_here = NotedCall(import_matplotlib)
     outcomes = _scan_stage(options, names, trial, pool, plots_here, report)
     with timed_stage("calibrate", report) as calibrate_stage:
-        calibrated = finished(outcomes, "identify")
+        calibrated = _with_rolling_hint(outcomes, options, "identify")
         lenses = _calibrate(calibrated, names, options.structure, options.lenses)
         dlt = [fit.camera for fit in lenses]
         warnings.calibration(calibrate_stage, names, calibrated, dlt, lenses)
@@ -176,7 +193,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         validating = run_soon(pool, validate.validate_calibration, ideal_identifications(calibrated, options.lenses),
                               options.structure, when_idle=True)
     with timed_stage("track", report) as stage:
-        results = finished(outcomes, "track")
+        results = _with_rolling_hint(outcomes, options, "track")
         warnings.tracking(stage, results)
         shutters = resolve_shutters(options.rolling_shutter, [r.motion.timeline for r in results],
                                     [r.motion.shape[0] for r in results], names)

@@ -37,6 +37,9 @@ class TrackOptions:
     show_progress : bool
     structure_path : Path or None
         The file ``structure`` was read from (None: the default), for the run manifest.
+    rolling_shutter : tuple
+        ``(None | "auto" | seconds,)``: how the camera's lights are read
+        (``--rolling-shutter``; empty: a global shutter).
     """
 
     video: Path
@@ -45,6 +48,7 @@ class TrackOptions:
     track: TrackParams = field(default_factory=TrackParams)
     show_progress: bool = True
     structure_path: Path | None = None
+    rolling_shutter: tuple = ()
 
 
 def run_track(options: TrackOptions, trial) -> CameraResult:
@@ -53,10 +57,11 @@ def run_track(options: TrackOptions, trial) -> CameraResult:
 
     process = ProcessOptions(videos=(options.video,), out=trial.path, structure=options.structure,
                              corrections=options.corrections, track=options.track,
-                             show_progress=options.show_progress, structure_path=options.structure_path)
+                             show_progress=options.show_progress, structure_path=options.structure_path,
+                             rolling_shutter=options.rolling_shutter)
     names = check_videos(process.videos, None, options.corrections, at_least=1)
     record = process.manifest_record()
-    record["options"] = {}
+    record["options"] = {"rolling_shutter": list(options.rolling_shutter)} if options.rolling_shutter else {}
     with trial.open_run("track", cameras=names, **record):
         outcomes = run_cameras(process, names, trial)
         finished(outcomes, "identify")

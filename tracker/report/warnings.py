@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from tracker.stages import validate
-from tracker.stages.shutter import shutter_record
+from tracker.stages.shutter import rolling_hint, shutter_record
 
 __all__ = ["scans", "calibration", "tracking", "shutters", "naming", "points", "angles"]
 
@@ -92,26 +92,18 @@ def tracking(stage, results) -> None:
         })
 
 
-#: Fraction of a global camera's frames whose lights read doubtfully above which the report
-#: suggests a rolling shutter: a global shutter's panel reads cleanly in the demos (0 frames).
-_ROLLING_HINT_FRACTION = 0.05
-
-
 def shutters(stage, results, models) -> None:
     """Per camera: its shutter model and readout, given or estimated (:func:`shutter_record`).
 
     A camera taken as global by default whose lights read doubtfully in
-    many frames gets a WARNING suggesting ``--rolling-shutter``: a rolling
-    shutter's panel, read as a global one's, reads so.
+    many frames gets a WARNING suggesting ``--rolling-shutter``
+    (:func:`rolling_hint`).
     """
     for r, shutter in zip(results, models):
         stage.figures.setdefault(r.camera, {})["shutter"] = shutter_record(shutter)
-        flag = r.motion.timeline.flag
-        doubtful = int(np.isin(flag, ("low-confidence", "misread", "unreadable")).sum())
-        if shutter.source == "default" and doubtful > _ROLLING_HINT_FRACTION * len(flag):
-            stage.warn(f"{r.camera}: the timing lights read doubtfully in {doubtful} of {len(flag)} frames as a "
-                       f"global shutter's; if {r.camera} has a rolling shutter (a phone, an action camera), give "
-                       f"--rolling-shutter {r.camera}=auto or its readout in seconds")
+        hint = rolling_hint(r.camera, r.motion.timeline) if shutter.source == "default" else ""
+        if hint:
+            stage.warn(hint)
 
 
 def naming(stage, result, cameras, named_tracks) -> None:

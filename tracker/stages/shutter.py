@@ -31,12 +31,19 @@ from solver.rolling_shutter import row_time_offset_s
 from tracker.artefacts import Timeline, Tracks2D
 from tracker.errors import ConfigError
 
-__all__ = ["SHUTTER_SOURCES", "Shutter", "scan_readouts", "resolve_shutters", "row_timed", "shutter_record"]
+__all__ = ["SHUTTER_SOURCES", "ROLLING_HINT_FRACTION", "Shutter", "scan_readouts", "resolve_shutters", "row_timed",
+           "shutter_record", "rolling_hint"]
 
 SHUTTER_SOURCES = ("default", "estimated", "given")
 """Where a camera's readout came from: ``default`` (no option: a global
 shutter), ``estimated`` (``auto``: the timing panel's estimate), ``given``
 (``SECONDS``)."""
+
+ROLLING_HINT_FRACTION = 0.05
+"""Fraction of a global camera's frames whose lights read doubtfully above
+which the run suggests ``--rolling-shutter`` (:func:`rolling_hint`): a
+rolling shutter's panel read as a global one's reads so, a global shutter's
+reads cleanly (no such frame in the demos)."""
 
 
 @dataclass(frozen=True)
@@ -192,3 +199,22 @@ def shutter_record(shutter: Shutter) -> dict:
     if math.isfinite(shutter.estimated_s):
         record["estimated_ms"] = round(shutter.estimated_s * 1e3, 4)
     return record
+
+
+def rolling_hint(camera: str, timeline: Timeline) -> str:
+    """A sentence suggesting ``--rolling-shutter`` for a camera read as global whose lights read doubtfully; else ''.
+
+    Parameters
+    ----------
+    camera : str
+        The camera's name.
+    timeline : Timeline
+        Its motion timeline, read as a global shutter's.
+    """
+    flag = np.asarray(timeline.flag)
+    doubtful = int(np.isin(flag, ("low-confidence", "misread", "unreadable")).sum())
+    if timeline.readout_source or doubtful <= ROLLING_HINT_FRACTION * len(flag):
+        return ""
+    return (f"{camera}'s timing lights read doubtfully in {doubtful} of {len(flag)} frames as a global shutter's: "
+            f"if {camera} has a rolling shutter (a phone, an action camera), give --rolling-shutter {camera}=auto "
+            "or its readout in seconds")

@@ -177,3 +177,10 @@ def test_rolling_shutters_by_name_or_position_reach_the_workers_start(short_vide
         main(["process", *short_videos, "--out", str(tmp_path / "o"), "--rolling-shutter", "cam2=0.0099",
               "--quiet"])
     assert no_workers == [2]
+
+
+def test_track_refuses_a_bad_rolling_shutter_before_any_work(short_videos, tmp_path, capsys):
+    code, err = _run(["track", short_videos[0], "--out", str(tmp_path / "o"), "--rolling-shutter", "cam2=auto"],
+                     capsys)
+    assert code == 2 and "--rolling-shutter cam2=auto: no camera 'cam2' in this run (cameras: cam1)" in err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()

@@ -5,7 +5,7 @@ import pytest
 
 from tracker.artefacts import Timeline, Tracks2D
 from tracker.errors import ConfigError
-from tracker.stages.shutter import Shutter, resolve_shutters, row_timed, scan_readouts, shutter_record
+from tracker.stages.shutter import Shutter, resolve_shutters, rolling_hint, row_timed, scan_readouts, shutter_record
 
 
 def _timeline(readout_s, rate=100.0, frames=50, time0=1.0):
@@ -58,3 +58,17 @@ def test_the_record_says_model_readout_and_source():
     assert shutter_record(Shutter()) == {"model": "global", "readout_ms": 0.0, "source": "default"}
     with pytest.raises(ValueError, match="image height"):
         Shutter(0.008, None)
+
+
+def test_a_global_camera_whose_lights_read_doubtfully_is_told_of_the_option():
+    import dataclasses
+
+    clean = _timeline(0.0)
+    flag = clean.flag.astype(object)
+    flag[:2] = "low-confidence"  # 2 of 50: a few doubtful frames say nothing
+    assert rolling_hint("cam2", dataclasses.replace(clean, flag=flag.astype(str))) == ""
+    flag[2:6] = "misread"  # 6 of 50
+    hint = rolling_hint("cam2", dataclasses.replace(clean, flag=flag.astype(str)))
+    assert hint.startswith("cam2's timing lights read doubtfully in 6 of 50 frames") and "--rolling-shutter cam2=auto" in hint
+    # lights read for a rolling shutter already (auto or given): no hint
+    assert rolling_hint("cam2", dataclasses.replace(clean, flag=flag.astype(str), readout_source="given")) == ""
