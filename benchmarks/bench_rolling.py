@@ -43,15 +43,30 @@ def _true_timeline(camera):
     return Timeline(time=np.asarray(camera.frame_times, float), confidence=np.ones(n), segment=np.zeros(n, int),
                     flag=np.full(n, ""), slot=np.arange(n), reading=np.asarray(camera.frame_times, float),
                     residual_ms=np.zeros(n), segments=(fit,), exposure_s=camera.exposure_s,
-                    readout_s=camera.readout_s, image_height=camera.height)
+                    readout_s=camera.readout_s, image_height=camera.height)  # the readout as an ideal estimate
 
 
 def _use_true_times(truth) -> None:
-    """The scans' timelines from the truth instead of the timing-light reader (``--true-times``)."""
+    """The scans' timelines from the truth instead of the timing-light reader (``--true-times``).
+
+    As the reader would give them: no readout for a global request, the
+    true one as the estimate for ``auto``, the one given for a number.
+    """
+    import dataclasses
+
     import tracker.scan
 
     by_path = {str(Path(path)): _true_timeline(camera) for path, camera in zip(truth.video_paths, truth.cameras)}
-    tracker.scan._build_timeline = lambda readings, path: by_path[str(Path(path))]
+
+    def build(lights, path, readout_s):
+        timeline = by_path[str(Path(path))]
+        if readout_s == 0.0:
+            return dataclasses.replace(timeline, readout_s=0.0)
+        if readout_s is None:
+            return dataclasses.replace(timeline, readout_source="estimated")
+        return dataclasses.replace(timeline, readout_s=readout_s, readout_source="given")
+
+    tracker.scan._build_timeline = build
 
 
 def _process(videos, folder: Path, corrections: Path, rolling_shutter=(), workers=None):
