@@ -8,16 +8,22 @@ one edge of the exposure crosses several lamps, each lit for a different
 part of its millisecond — a pattern that tells the readout within a single
 frame, and the exposure with it (:func:`tracker.lights.rolling.thousandths_table`).
 
-Owns :func:`estimate_readout`: over a sample of frames, the readout and
-exposure whose patterns match the thousandths lamps' lit fractions best,
-each frame at its own best phase and brightness scale
-(:func:`tracker.lights.rolling.fit_phase`; so neither the lamp calibration
-nor the frame grid is needed). A grid over readouts in ``[0, 0.95)`` frame
-intervals and exposures of 0.2–9.8 ms, then a finer grid around the best.
-The score is the mean over the frames of the fit's residual relative to the
-lamps' own size. A readout that does not fit clearly better than none
-(:data:`EVIDENCE_RATIO`) or is under :data:`MIN_READOUT_FRAMES` is no
-rolling shutter: 0.
+Owns the lamps' side of the estimate: :func:`estimate_readout` (over a
+sample of frames, the readout and exposure whose patterns match the
+thousandths lamps' lit fractions best, each frame at its own best phase and
+brightness scale, :func:`tracker.lights.rolling.fit_phase`: a grid over
+readouts in ``[0, 0.95)`` frame intervals and exposures of 0.2–9.8 ms, then
+halving steps around the best), :func:`estimate_exposure` (for a given
+readout), :func:`shape_score` and :func:`grid_misfit` (how well a decoded
+camera's frames fit their grid). :func:`tracker.lights.timeline.build_timeline`
+combines them: the frame grid decides between candidate readouts, the
+patterns between those the grid cannot tell apart, and the patterns again,
+with the lamps learned, refine the choice.
+
+Limit: at a rate that divides the clock's 10 ms (100 frames/s on a
+perfect clock) every frame shows the lamps at one phase, so neither the
+grid nor unlike lamps' patterns tell the readout well (docs/timing-lights.md):
+give it (``TimelineOptions.readout_s``).
 """
 
 from __future__ import annotations
@@ -29,12 +35,13 @@ import numpy as np
 from tracker.lights.decode import LampCalibration, _lit_fractions
 from tracker.lights.rolling import LampRows, _best, thousandths_table
 
-__all__ = ["EVIDENCE_RATIO", "MIN_READOUT_FRAMES", "estimate_readout", "estimate_exposure"]
+__all__ = ["EVIDENCE_RATIO", "MIN_READOUT_FRAMES", "estimate_readout", "estimate_exposure", "grid_misfit",
+           "shape_score"]
 
 logger = logging.getLogger(__name__)
 
 EVIDENCE_RATIO = 0.6
-"""A rolling shutter is seen when its best fit's score is under this fraction of a global shutter's."""
+"""A rolling shutter is seen when its best score is under this fraction of a global shutter's."""
 MIN_READOUT_FRAMES = 0.02
 """Readouts under this many frame intervals are taken as a global shutter."""
 _READOUTS = 16
@@ -43,7 +50,8 @@ _EXPOSURES_MS = np.arange(0.2, 9.81, 0.4)
 
 
 def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
-                     calibration: LampCalibration | None = None, around=None) -> tuple[float, float]:
+                     calibration: LampCalibration | None = None, around=None,
+                     evidence: bool = True) -> tuple[float, float]:
     """The readout and exposure (s, s) that explain a camera's thousandths lamps best; readout 0 if none shows.
 
     Parameters
@@ -60,6 +68,9 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
         estimate by a tenth of a frame interval).
     around : tuple (readout_s, exposure_s), optional
         A first estimate: only its neighbourhood is searched.
+    evidence : bool
+        Return 0 for a readout that fits no better than none (the test of
+        the module docstring); False: the best readout whatever.
 
     Returns
     -------
@@ -94,7 +105,7 @@ def estimate_readout(levels: np.ndarray, rows: LampRows, period_s: float, *,
         readout, exposure_ms, best = float(fine_r[a]), float(fine_e[b]), float(fine[a, b])
     exposure = exposure_ms / 1000.0
     logger.debug("readout estimate %.3f ms, exposure %.3f ms (score %.4f)", 1000 * readout, 1000 * exposure, best)
-    if around is not None:  # a refinement: whether a rolling shutter shows was decided by the first search
+    if around is not None or not evidence:  # whether a rolling shutter shows is decided elsewhere
         return readout, exposure
     none = float(scores[0].min())
     if readout < MIN_READOUT_FRAMES * period_s or not best < EVIDENCE_RATIO * none:
@@ -141,3 +152,16 @@ class _Sample:
         table = thousandths_table(self.grid, delta, exposure_ms)
         _, residual, _ = _best(self.lit, self.weight, table, True)
         return float(np.mean(residual / np.maximum(self.size, 1e-12)))
+
+
+def shape_score(levels: np.ndarray, rows: LampRows, readout_s: float, exposure_s: float) -> float:
+    """How well a readout and exposure explain the thousandths lamps' patterns (lower is better; see :class:`_Sample`)."""
+    sample = _Sample.of(levels, rows, None, 100, 0.02)
+    return float("inf") if sample is None else sample.score(readout_s, 1000.0 * exposure_s)
+
+
+def grid_misfit(timeline, tolerance_ms: float) -> float:
+    """RMS over every frame of its reading's residual about the fitted grid, ms; a frame without an accepted one at the tolerance."""
+    residual = np.where(timeline.flag == "", timeline.residual_ms, tolerance_ms)
+    residual = np.minimum(np.abs(np.where(np.isfinite(residual), residual, tolerance_ms)), tolerance_ms)
+    return float(np.sqrt(np.mean(residual**2)))
