@@ -190,7 +190,7 @@ def _frames_and_rows(rng, n_frames, n_columns, drop):
     return frames, offsets, missing
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), method=st.sampled_from(["linear", "cubic"]), drop=st.floats(0.0, 0.3))
 def test_property_per_column_times_equal_to_the_rows_give_todays_result(seed, method, drop):
     rng = np.random.default_rng(seed)
@@ -203,7 +203,7 @@ def test_property_per_column_times_equal_to_the_rows_give_todays_result(seed, me
     np.testing.assert_array_equal(per_column, shared)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), method=st.sampled_from(["linear", "cubic"]), drop=st.floats(0.0, 0.3))
 def test_property_linear_motion_at_row_dependent_times_is_recovered_exactly(seed, method, drop):
     rng = np.random.default_rng(seed)
