@@ -30,7 +30,12 @@ log = logging.getLogger("cine3d")
 # Options of ``process`` that make no sense for a whole batch: each trial
 # has its own videos and output folder, and the batch decides the workers.
 _NOT_FOR_BATCH = {"help", "videos", "out", "calibration_videos", "workers", "quiet", "verbose", "debug",
-                  "lens"}  # a lens file belongs to one camera of one trial
+                  "lens", "rolling_shutter"}  # a lens file, a shutter belong to one camera of one trial
+
+
+_ROLLING_HELP = ("a camera's rolling shutter: auto (its readout estimated from the timing panel) or its readout "
+                 "in seconds, the first image row's exposure start to one row past the last's, 0 for a global "
+                 "shutter (default: a global shutter; see docs/rolling-shutter.md)")
 
 
 class _Version(argparse.Action):
@@ -96,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
                               "else decided from the videos)")
     process.add_argument("--lens", action="append", metavar="CAMERA=LENS.json",
                          help="a camera's lens measured by cine3d lens (repeat per camera; see docs/lens.md)")
+    process.add_argument("--rolling-shutter", action="append", metavar="CAMERA=auto|SECONDS",
+                         help=_ROLLING_HELP + " (repeat per camera)")
     _common(process)
 
     track = commands.add_parser("track", help="one camera: timestamps.csv and tracks2d.csv")
@@ -105,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="calibration structure as name,x,y,z (default: the thesis's 12 points, cm)")
     track.add_argument("--corrections", type=Path, metavar="CORRECTIONS.csv",
                        help="a person's corrections: camera,frame,target,u,v")
+    track.add_argument("--rolling-shutter", action="append", metavar="CAMERA=auto|SECONDS", help=_ROLLING_HELP)
     _common(track)
 
     demo = commands.add_parser("demo", help="render a synthetic trial and process it")

@@ -24,6 +24,7 @@ from tracker.pipeline.inputs import (
     check_time_step,
     check_videos,
     read_lens_files,
+    read_rolling_shutter,
     read_user_files,
     show_progress,
 )
@@ -43,8 +44,8 @@ def read_process_inputs(args: argparse.Namespace) -> UserFiles:
     """Every option and user file of ``process`` read and checked, cheapest first, before any worker starts.
 
     The numbers, the structure, corrections and JCA files, ``--targets``,
-    the videos (their count, names and containers) and last ``--time-step``
-    against the videos' length.
+    the videos (their count, names and containers), ``--time-step``
+    against the videos' length, the lens files and last ``--rolling-shutter``.
 
     Raises
     ------
@@ -57,7 +58,9 @@ def read_process_inputs(args: argparse.Namespace) -> UserFiles:
     calibration = tuple(args.calibration_videos) if args.calibration_videos else None
     check_videos(tuple(args.videos), calibration, files.corrections)
     check_time_step(args.time_step, args.videos)
-    return dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos))
+    return dataclasses.replace(files, lenses=read_lens_files(getattr(args, "lens", None), args.videos),
+                               rolling_shutter=read_rolling_shutter(getattr(args, "rolling_shutter", None),
+                                                                    args.videos))
 
 
 def _terminated(number, frame) -> None:
@@ -119,11 +122,13 @@ def track_command(args: argparse.Namespace) -> int:
     """``cine3d track``: one camera's timestamps.csv and tracks2d.csv."""
     files = read_user_files(args.structure, args.corrections)
     check_videos((Path(args.video),), None, files.corrections, at_least=1)  # before the output folder is made
+    shutter = read_rolling_shutter(getattr(args, "rolling_shutter", None), (Path(args.video),))
     from tracker.pipeline.track import TrackOptions, run_track
     from tracker.trial import TrialFolder
 
     options = TrackOptions(video=Path(args.video), structure=files.structure, corrections=files.corrections,
-                           show_progress=show_progress(args), structure_path=files.structure_path)
+                           show_progress=show_progress(args), structure_path=files.structure_path,
+                           rolling_shutter=shutter)
     result = run_track(options, TrialFolder(args.out))
     _say(args, f"{result.camera}: {len(result.motion_frames)} motion frames tracked, "
                f"{len(set(result.tracks.target))} targets; control points "

@@ -31,7 +31,7 @@ import numpy as np
 
 from solver.distortion import LensFit, fit_lens
 from solver.dlt import DLTCamera
-from solver.errors import CalibrationError
+from solver.errors import CalibrationError, Cine3dError
 from solver.structure import Structure
 from tracker.artefacts import Tracks2D
 from tracker.camera import CameraIdentification, CameraResult
@@ -53,6 +53,7 @@ from tracker.stages.lenses import calibrate_with_lens, ideal_identifications
 from tracker.stages.naming import TargetNaming, name_targets, rename_tracks
 from tracker.stages.targets import NamingParams
 from tracker.stages.reconstruct import Points3D, reconstruct
+from tracker.stages.shutter import Shutter, resolve_shutters, rolling_hint, row_timed
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +73,7 @@ class ProcessResult:
     angles: AnglesResult | None
     report: Report
     lenses: tuple[LensFit, ...] = ()
+    shutters: tuple[Shutter, ...] = ()
 
     @property
     def warnings(self) -> list[str]:
@@ -100,6 +102,23 @@ def finished(outcomes: Sequence[CameraOutcome], phase: str) -> list:
         if outcome.phase == phase or (outcome.phase == "identify" and phase == "track"):
             raise outcome.error
     return [o.calibrated if phase == "identify" else o.result for o in outcomes]
+
+
+def _with_rolling_hint(outcomes: Sequence[CameraOutcome], options: ProcessOptions, phase: str) -> list:
+    """:func:`finished`, a camera's error followed by :func:`rolling_hint` when it was read as global by default.
+
+    A rolling shutter read as a global one stops a run in identification or
+    tracking (its frames look unsteady); the user then learns of the option.
+    """
+    try:
+        return finished(outcomes, phase)
+    except Cine3dError as error:
+        asked = options.rolling_shutter or (None,) * len(outcomes)
+        for outcome, requested in zip(outcomes, asked):
+            hint = rolling_hint(outcome.motion.camera, outcome.motion.timeline) if requested is None else ""
+            if outcome.error is error and hint:
+                raise type(error)(f"{error}; {hint}") from None
+        raise
 
 
 def _calibrate(calibrated: Sequence[CameraIdentification], names, structure: Structure, lenses=()) -> list:
@@ -194,14 +213,17 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
     plots_here = NotedCall(import_matplotlib)
     outcomes = _scan_stage(options, names, trial, pool, plots_here, report)
     with timed_stage("calibrate", report) as calibrate_stage:
-        calibrated = finished(outcomes, "identify")
+        calibrated = _with_rolling_hint(outcomes, options, "identify")
         lenses, validating, to_cache = _calibration(calibrated, names, options, trial, pool)
         dlt = [fit.camera for fit in lenses]
         warnings.calibration(calibrate_stage, names, calibrated, dlt, lenses)
     with timed_stage("track", report) as stage:
-        results = finished(outcomes, "track")
+        results = _with_rolling_hint(outcomes, options, "track")
         warnings.tracking(stage, results)
-    naming, named, points = _cross_camera_stages(options, names, results, dlt, report)
+        shutters = resolve_shutters(options.rolling_shutter, [r.motion.timeline for r in results],
+                                    [r.motion.shape[0] for r in results], names)
+        warnings.shutters(stage, results, shutters)
+    naming, named, points = _cross_camera_stages(options, names, results, dlt, report, shutters)
     angles = None
     if options.jca is not None:
         with timed_stage("angles", report) as stage:
@@ -221,6 +243,7 @@ def _run_stages(options: ProcessOptions, names: Sequence[str], trial, pool: Work
         angles=angles,
         report=report,
         lenses=tuple(lenses),
+        shutters=shutters,
     )
     with timed_stage("write", report):
         drawing = _draw_plots(outputs.plot_jobs(result, options.structure), pool, plots_here.ran_here)
@@ -243,19 +266,24 @@ def _scan_stage(options: ProcessOptions, names, trial, pool, then, report: Repor
     return outcomes
 
 
-def _cross_camera_stages(options: ProcessOptions, names, results, dlt, report: Report):
-    """Naming and reconstruction: (naming, each camera's named tracks, points)."""
+def _cross_camera_stages(options: ProcessOptions, names, results, dlt, report: Report, shutters):
+    """Naming and reconstruction: (naming, each camera's named tracks, points).
+
+    Both see a rolling-shutter camera's observations at their own image rows' times
+    (:mod:`tracker.stages.shutter`); the tracks written keep the frames' times.
+    """
     with timed_stage("name", report) as stage:
         # Rows without a time (untimed frames, see tracker.lights.assemble) are written, and name their
         # targets, but are never matched in time.
         timed = [_timed(r.tracks) for r in results]
-        naming = name_targets(dlt, [r.tracks for r in results], names, _naming_params(options, results))
+        row_tracks = [row_timed(r.tracks, shutter) for r, shutter in zip(results, shutters)]
+        naming = name_targets(dlt, row_tracks, names, _naming_params(options, results))
         named = [rename_tracks(r.tracks, naming.mapping[i]) for i, r in enumerate(results)]
         warnings.naming(stage, naming, names, named)
     with timed_stage("reconstruct", report) as stage:
         _check_shared_time(results, names, options.reconstruct.time_step_s)
         points = reconstruct(dlt, [rename_tracks(t, naming.mapping[i]) for i, t in enumerate(timed)],
-                             options.reconstruct, camera_names=names)
+                             options.reconstruct, camera_names=names, shutters=shutters)
         warnings.points(stage, points, options.structure, options.reconstruct.cutoff_hz, cameras=names)
         for text in damage.suspect_3d_warnings(points, results, named):
             stage.warn(text)

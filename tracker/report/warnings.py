@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from tracker.stages import validate
+from tracker.stages.shutter import rolling_hint, shutter_record
 
-__all__ = ["scans", "calibration", "tracking", "naming", "points", "angles"]
+__all__ = ["scans", "calibration", "tracking", "shutters", "naming", "points", "angles"]
 
 
 def _timeline_figures(scan) -> dict:
@@ -89,6 +90,20 @@ def tracking(stage, results) -> None:
             **({"not_markers_dropped": dict(r.tracks.dropped)}
                if r.tracks.dropped else {}),
         })
+
+
+def shutters(stage, results, models) -> None:
+    """Per camera: its shutter model and readout, given or estimated (:func:`shutter_record`).
+
+    A camera taken as global by default whose lights read doubtfully in
+    many frames gets a WARNING suggesting ``--rolling-shutter``
+    (:func:`rolling_hint`).
+    """
+    for r, shutter in zip(results, models):
+        stage.figures.setdefault(r.camera, {})["shutter"] = shutter_record(shutter)
+        hint = rolling_hint(r.camera, r.motion.timeline) if shutter.source == "default" else ""
+        if hint:
+            stage.warn(hint)
 
 
 def naming(stage, result, cameras, named_tracks) -> None:

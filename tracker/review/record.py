@@ -63,7 +63,8 @@ class RunRecord:
     jca : Path or None
         The JCA file (None: no angles).
     options : dict
-        The run's reconstruction options (``time_step_s``, ``cutoff_hz``, ``time_matching``).
+        The run's reconstruction options (``time_step_s``, ``cutoff_hz``, ``time_matching``; ``rolling_shutter``
+        when it was given).
     """
 
     folder: Path
@@ -159,12 +160,16 @@ def load_scans(record: RunRecord) -> dict:
     """
     from tracker.camera import TrackParams
     from tracker.formats.scan_npz import CacheMiss
+    from tracker.pipeline.cameras import scan_options
+    from tracker.stages.shutter import scan_readouts
     from tracker.trial import TrialFolder
 
     trial = TrialFolder(record.folder)
     scans = {}
-    for camera in record.cameras:
-        cache = trial.scan_cache(camera.name, camera.video, repr(TrackParams()), content=camera.fingerprint)
+    readouts = scan_readouts(record.options.get("rolling_shutter") or (), len(record.cameras))
+    for camera, readout in zip(record.cameras, readouts):
+        cache = trial.scan_cache(camera.name, camera.video, scan_options(TrackParams(), readout),
+                                 content=camera.fingerprint)
         try:
             scans[camera.name] = cache.load()
         except CacheMiss as miss:
@@ -210,4 +215,5 @@ def process_options(record: RunRecord, corrections: Path | None):
         jca=read_jca_toml(record.jca, length_unit=structure.unit) if record.jca else None,
         reconstruct=reconstruct,
         show_progress=False,
+        rolling_shutter=tuple(o.get("rolling_shutter") or ()),  # the run's --rolling-shutter, as given
     )
