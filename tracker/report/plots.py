@@ -79,9 +79,29 @@ def _figure(width_in: float, height_in: float, **margins: float):
     return figure
 
 
+_TITLE_Y = 1.0
+"""2D axes' titles sit just above their axes (axes fraction). Given, not fitted: matplotlib
+otherwise measures every tick label of the axes to keep the title clear of them, about a tenth
+of a plot's drawing, and no 2D axes here has tick labels on top. (The 3D view's title is
+fitted: its axes shrink to the box aspect.)"""
+
+_TICKS = 6
+"""At most this many major ticks per axis (gridlines, labels): a tick is the costliest part of
+a plot to draw, and the automatic locator puts up to nine on the longer axes."""
+
+
+def _ticks(*axes) -> None:
+    """At most :data:`_TICKS` major ticks on each of ``axes`` (matplotlib ``Axis``), at round steps."""
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in axes:
+        axis.set_major_locator(MaxNLocator(nbins=_TICKS, steps=[1, 2, 2.5, 5, 10]))
+
+
 def _png(figure) -> bytes:
+    """The figure as PNG. zlib level 1: a third of level 6's time for 3 % more bytes on these plots."""
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=_DPI)
+    figure.savefig(buffer, format="png", dpi=_DPI, pil_kwargs={"compress_level": 1})
     return buffer.getvalue()
 
 
@@ -161,6 +181,7 @@ def render_trajectories(
     for i, name in enumerate(names):
         ax.plot(points[:, i, 0], points[:, i, 1], points[:, i, 2], color=colours[i], lw=1.2, label=name)
     ax.set_box_aspect(_extent(points, box))  # equal scale on the three axes
+    _ticks(ax.xaxis, ax.yaxis, ax.zaxis)
     ax.set_xlabel(f"x ({unit})")
     ax.set_ylabel(f"y ({unit})")
     ax.set_zlabel(f"z ({unit})")
@@ -181,9 +202,10 @@ def render_trajectories(
             ax2.plot(points[:, i, h], points[:, i, v], color=colours[i], lw=1.2, label=name)
         ax2.set_xlabel(f"{axis_names[h]} ({unit})")
         ax2.set_ylabel(f"{axis_names[v]} ({unit})")
-        ax2.set_title(f"{view} view")
+        ax2.set_title(f"{view} view", y=_TITLE_Y)
         ax2.set_aspect("equal", adjustable="datalim")
         ax2.grid(True, lw=0.3)
+        _ticks(ax2.xaxis, ax2.yaxis)
     if names:
         axes[0].legend(loc="best", fontsize="small")
     figure2d.suptitle(title + ("" if box is None else " (dashed: control volume)"))
@@ -254,8 +276,9 @@ def render_angles(times, unfiltered, filtered=None, *, title: str = "Ankle angle
         if filtered is not None:
             ax.plot(times, filtered[k], "-", lw=1.5, color="C3", label="filtered")
         ax.set_ylabel("degrees")
-        ax.set_title(_ANGLE_TITLES[name])
+        ax.set_title(_ANGLE_TITLES[name], y=_TITLE_Y)
         ax.grid(True, lw=0.3)
+        _ticks(ax.xaxis, ax.yaxis)
     axes[0].legend(loc="best", fontsize="small")
     axes[-1].set_xlabel("time (s)")
     figure.suptitle(title)
