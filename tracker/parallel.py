@@ -207,14 +207,13 @@ def worker_pool(size: int, preload: Sequence[str] = ()) -> Iterator[WorkerPool |
 def _stop_workers(pool: WorkerPool) -> None:
     """End the workers now, whatever they are doing: the run is ending by an exception.
 
-    Workers still starting are left to finish their start (about a second)
-    and are then shut down as usual: one stopped half-way through its start
-    would print a traceback of its own.
+    A worker still starting (importing, about a second) is ended too, by
+    SIGTERM, which Python leaves to the system: it prints nothing. The
+    processes are listed before the shutdown, which may forget them.
     """
-    if not pool.ready():
-        return
+    processes = list((getattr(pool.executor, "_processes", None) or {}).values())
     pool.executor.shutdown(wait=False, cancel_futures=True)
-    for process in list((getattr(pool.executor, "_processes", None) or {}).values()):
+    for process in processes:
         process.terminate()
 
 
