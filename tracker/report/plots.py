@@ -175,9 +175,9 @@ def render_trajectories(
 
     figure3d = _figure(7.0, 6.0, left=0.0, right=1.0, bottom=0.02, top=0.95)
     ax = figure3d.add_subplot(projection="3d")
-    if edges is not None:
-        for edge in edges:
-            ax.plot(edge[:, 0], edge[:, 1], edge[:, 2], color="0.6", lw=0.8, ls="--")
+    if edges is not None:  # one line, the edges apart by NaN: a line each costs as much as the box's drawing
+        gaps = np.concatenate([edges, np.full((len(edges), 1, 3), np.nan)], axis=1).reshape(-1, 3)
+        ax.plot(gaps[:, 0], gaps[:, 1], gaps[:, 2], color="0.6", lw=0.8, ls="--")
     for i, name in enumerate(names):
         ax.plot(points[:, i, 0], points[:, i, 1], points[:, i, 2], color=colours[i], lw=1.2, label=name)
     ax.set_box_aspect(_extent(points, box))  # equal scale on the three axes

@@ -97,12 +97,15 @@ def test_control_volume_is_drawn(drawn):
     box = np.stack([structure.min(axis=0), structure.max(axis=0)])  # (2, 3) min and max corners, cm
     images = render_trajectories(times, names, points, structure_points=structure)
     figure3d, views = drawn
-    edges = [line.get_data_3d() for line in figure3d.axes[0].lines if line.get_linestyle() == "--"]
-    assert len(edges) == 12
-    corners = {tuple(np.asarray(edge)[:, end]) for edge in edges for end in (0, 1)}
+    (dashed,) = [line for line in figure3d.axes[0].lines if line.get_linestyle() == "--"]
+    xyz = np.asarray(dashed.get_data_3d()).T  # (N, 3): the edges' ends, each edge ended by a NaN row, cm
+    pieces = np.split(xyz, np.flatnonzero(np.isnan(xyz).any(axis=1)))
+    edges = [finite for piece in pieces if len(finite := piece[np.isfinite(piece).all(axis=1)])]
+    assert len(edges) == 12 and all(len(edge) == 2 for edge in edges)
+    corners = {tuple(edge[end]) for edge in edges for end in (0, 1)}
     assert corners == {(box[i, 0], box[j, 1], box[k, 2]) for i in (0, 1) for j in (0, 1) for k in (0, 1)}
     for edge in edges:  # each edge runs along one axis
-        assert (np.ptp(np.asarray(edge), axis=1) > 0).sum() == 1
+        assert (np.ptp(edge, axis=0) > 0).sum() == 1
 
     image = _pixels(images["views"])
     plain = _pixels(render_trajectories(times, names, points)["views"])  # the same views without the box
