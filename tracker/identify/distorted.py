@@ -13,7 +13,8 @@ here.
 1. **Is there a lens?** The linear search's best ``_PROBE`` candidates are
    refitted with radial distortion (``k1, k2``,
    :func:`solver.distortion.lens_residuals`); unless the fit takes one of
-   them below ``_EXPLAINED`` of its linear RMS, the linear verdict stands.
+   them below ``_EXPLAINED`` of its linear RMS and within ``_NEAR_FLOOR`` times the
+   noise floor, the linear verdict stands.
 2. **The lens fit.** The best ``_TOP`` candidates are refitted alike, every
    one with the same freedom, and ranked by the gated cost of those
    residuals (:func:`~tracker.identify.decide._score`); the acceptance rule
@@ -63,6 +64,11 @@ _PROBE = 3
 
 #: A lens explains a fit's residuals when it leaves below this share of their RMS.
 _EXPLAINED = 0.5
+
+#: A lens explains a candidate only when it takes the residuals this near the noise floor
+#: (times ``noise_floor_px``): a wrong assignment's pixels of error may halve with two more
+#: terms, the right names through a real lens come down to the detection noise.
+_NEAR_FLOOR = 3.0
 
 #: A candidate's lens seeds a search only with at least this many points.
 _SEED_POINTS = 7
@@ -118,11 +124,13 @@ class _Pool:
             (other.assignment, other.lens_px2, other.linear_rms, other.settled))))
 
     def explained(self, floor_px: float) -> np.ndarray:
-        """(K,) bool: the lens fit leaves below ``_EXPLAINED`` of the linear RMS, itself above the floor."""
+        """(K,) bool: the lens fit leaves below ``_EXPLAINED`` of the linear RMS, itself above the
+        floor, and within ``_NEAR_FLOOR`` times the floor."""
         matched = np.isfinite(self.lens_px2)
         n = np.maximum(matched.sum(axis=1), 1)
         lens_rms = np.sqrt(np.where(matched, self.lens_px2, 0.0).sum(axis=1) / n)
-        return (self.linear_rms > floor_px) & (lens_rms < _EXPLAINED * self.linear_rms)
+        return ((self.linear_rms > floor_px) & (lens_rms < _EXPLAINED * self.linear_rms)
+                & (lens_rms <= _NEAR_FLOOR * floor_px))
 
 
 def _identify_distorted(linear, *, search, problem: _Problem):
