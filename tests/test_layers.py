@@ -124,3 +124,12 @@ def test_module_and_function_sizes(module):
             if node.end_lineno - start + 1 > MAX_FUNCTION_LINES:
                 long.append(node.name)
     assert long == []
+
+
+def test_no_module_exports_names_lazily():
+    """No module-level ``__getattr__``: every public name is visible to static tools (docs/decisions.md)."""
+    lazy = [name for name, path in MODULES.items()
+            if any(isinstance(node, ast.FunctionDef) and node.name == "__getattr__"
+                   or isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__getattr__" for t in node.targets)
+                   for node in ast.parse(path.read_text()).body)]
+    assert lazy == []
