@@ -81,3 +81,24 @@ def test_an_undistorted_camera_never_looks_for_a_lens(monkeypatch):
         found = identify_control_points(points, THESIS_STRUCTURE, **_SMALL_SEARCH)
         assert_identified(found, truth, seen, tolerance=0.3)
         assert found.camera.distortion is None
+
+
+def test_a_fit_that_never_settles_ends_the_decision(monkeypatch):
+    # A lens fit that stops at the solver's own limit every time (as a wrongly named set
+    # of points can): each candidate is fitted to the end once, then the decision ends.
+    scene = with_action_camera(standard_trial("full", seed=0, motion_seconds=0.1), -0.25, 0.08)
+    truth = scene.cameras[2].model.project(scene.structure.points)
+    points = truth + np.random.default_rng(1).normal(0.0, 0.1, truth.shape)
+    real_fit, calls = distorted.lens_residuals, []
+
+    def never_settled(*args, **kwargs):
+        calls.append(kwargs.get("max_evaluations"))
+        assert len(calls) < 2000, "the lens fits go on for ever"
+        return real_fit(*args, **kwargs)[0], False
+
+    monkeypatch.setattr(distorted, "lens_residuals", never_settled)
+    try:
+        identify_control_points(points[::-1], scene.structure, camera_name="cam3", **_SMALL_SEARCH)
+    except CalibrationError as error:
+        assert "\n" not in str(error)
+    assert None in calls  # the close candidates were fitted to the end
