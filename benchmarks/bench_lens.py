@@ -163,22 +163,42 @@ def wide_lens_camera(rng, points):
     return DLTCamera.from_coefficients(ideal.coefficients, distortion=lens)
 
 
+def random_pose(seed: int):
+    """One wide-lens camera at a random pose seeing the thesis structure, with noise, hidden beads, spurious points.
+
+    Returns
+    -------
+    image : ndarray of shape (N, 2)
+        The seen beads' noisy pixels, then 0–2 spurious points, px.
+    truth : ndarray of shape (12, 2)
+        Every bead's true pixel, px.
+    seen : ndarray of shape (12,), bool
+    noise : float
+        The pixel noise's standard deviation, px.
+    """
+    import numpy as np
+
+    from solver import THESIS_STRUCTURE, project
+
+    points = THESIS_STRUCTURE.points
+    rng = np.random.default_rng(seed)
+    truth = project(wide_lens_camera(rng, points), points)
+    noise = rng.uniform(0.03, 0.3)
+    seen = rng.permutation(12) >= int(rng.integers(0, 3))
+    spurious = rng.uniform(truth.min(axis=0) - 40, truth.max(axis=0) + 40, (int(rng.integers(0, 3)), 2))
+    return np.concatenate([truth[seen] + rng.normal(0, noise, (seen.sum(), 2)), spurious]), truth, seen, noise
+
+
 def _poses(args) -> None:
     """Control points of wide-lens cameras at random poses named from the structure alone (no video)."""
     import numpy as np
 
-    from solver import THESIS_STRUCTURE, CalibrationError, project
+    from solver import THESIS_STRUCTURE, CalibrationError
     from tracker.identify.identify import identify_control_points
 
-    points = THESIS_STRUCTURE.points
     counts = {"right": 0, "refused": 0, "misnamed": 0}
     for seed in range(args.poses):
-        rng = np.random.default_rng(seed)
-        truth = project(wide_lens_camera(rng, points), points)
-        noise = rng.uniform(0.03, 0.3)
-        seen = rng.permutation(12) >= int(rng.integers(0, 3))
-        spurious = rng.uniform(truth.min(axis=0) - 40, truth.max(axis=0) + 40, (int(rng.integers(0, 3)), 2))
-        image = np.concatenate([truth[seen] + rng.normal(0, noise, (seen.sum(), 2)), spurious])
+        image, truth, seen, noise = random_pose(seed)
         try:
             found = identify_control_points(image, THESIS_STRUCTURE)
         except CalibrationError:

@@ -248,7 +248,9 @@ def lens_residuals(object_points, image_points, terms=("k1", "k2"), *,
                            ftol=1e-4, max_nfev=max_evaluations,
                            args=(terms, obj[usable], img[usable]))
     fitted = np.linalg.norm(result.fun.reshape(-1, 2), axis=1)
-    settled = result.status != 0
+    # Unsettled only when the caller's limit stopped it: a fit run to the solver's own
+    # limit has gone as far as it goes.
+    settled = max_evaluations is None or result.status != 0
     if not (np.isfinite(result.x).all() and np.all(fitted < 1e5)):
         return linear.residuals, settled
     residuals = np.full(len(obj), np.nan)

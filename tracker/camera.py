@@ -30,7 +30,8 @@ from tracker.blobs import BlobParams
 from tracker.errors import CalibrationError
 from tracker.identify import Identification
 from tracker.tracking import (FrameDetections, ManualPoint, MarkerTestParams, StaticParams, TrackingParams,
-                              at_static_spots, background_rows, filter_tracks, split_tracks, static_spots, verdicts)
+                              at_static_spots, background_rows, filter_tracks, split_tracks, static_spots, verdicts,
+                              without_tracks)
 
 log = logging.getLogger(__name__)
 
@@ -374,8 +375,7 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
     (:func:`tracker.tracking.markers.split_tracks`); naming joins a marker's
     pieces again.
 
-    The tracks left out are counted in the result's ``dropped``
-    (:func:`tracker.tracking.markers.filter_tracks`, with the blobs' brightness).
+    The tracks left out are counted in the result's ``dropped`` (:func:`~tracker.tracking.markers.verdicts`).
     When some of them were spots of the room that came and went (not the
     tracker's always-there static spots), their recurring detections are
     taken out and the frames tracked again, so that no marker's track is
@@ -387,7 +387,7 @@ def track_detections(detections: list[FrameDetections], manual: Sequence[ManualP
     tracks = split_tracks(tracks, brightness, params.markers)
     not_markers = verdicts(tracks, brightness, params.markers)
     background = background_rows(tracks, not_markers)
-    first = filter_tracks(tracks, brightness, params.markers)
+    first = without_tracks(tracks, not_markers)
     if len(background) == 0:
         return first
     detections = _without(detections, tracks, background)

@@ -290,9 +290,6 @@ def _lens_verdict(problem: _Problem, pool: _Pool):
         if not close.any():
             return verdict, scored, pool
         again = _refitted(problem, pool.assignment[close], max_evaluations=None)
-        # Fitted as far as the solver goes (its own evaluation limit included): settled,
-        # or a fit stopped by that limit would be fitted again for ever.
-        again = _Pool(again.assignment, again.lens_px2, again.linear_rms, np.ones_like(again.settled))
         rows = np.flatnonzero(close)
         pool = _Pool(*(_replaced(a, rows, b) for a, b in zip(
             (pool.assignment, pool.lens_px2, pool.linear_rms, pool.settled),

@@ -10,7 +10,7 @@ of targets hidden from every camera is a cross-camera step:
 """
 
 from .markers import (REASONS, MarkerTestParams, background_rows, filter_tracks, split_tracks, track_behaviour,
-                      verdicts)
+                      verdicts, without_tracks)
 from .params import Assignment, FrameDetections, ManualPoint, TrackingParams
 from .static_spots import StaticParams, at_static_spots, static_spots
 
@@ -31,6 +31,7 @@ __all__ = [
     "split_tracks",
     "track_behaviour",
     "verdicts",
+    "without_tracks",
     "StaticParams",
     "at_static_spots",
     "static_spots",

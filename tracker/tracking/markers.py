@@ -46,8 +46,8 @@ from tracker.errors import ConfigError, check_positive_fields
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MarkerTestParams", "REASONS", "filter_tracks", "track_behaviour", "verdicts", "background_rows",
-           "split_tracks"]
+__all__ = ["MarkerTestParams", "REASONS", "filter_tracks", "without_tracks", "track_behaviour", "verdicts",
+           "background_rows", "split_tracks"]
 
 #: Rows each side of a possible change of brightness level.
 _LEVEL_ROWS = 5
@@ -346,8 +346,17 @@ def filter_tracks(tracks: Tracks2D, brightness: np.ndarray | None = None,
         The kept rows (order unchanged); ``dropped`` counts the dropped
         tracks by reason (added to those already counted).
     """
+    return without_tracks(tracks, verdicts(tracks, brightness, params))
+
+
+def without_tracks(tracks: Tracks2D, not_markers: dict[str, str]) -> Tracks2D:
+    """``tracks`` without the tracks ``not_markers`` names (``{name: reason}``, :func:`verdicts`).
+
+    The kept rows keep their order; ``dropped`` counts the dropped tracks by
+    reason (added to those already counted).
+    """
     dropped: dict[str, list[str]] = {}
-    for name, reason in verdicts(tracks, brightness, params).items():
+    for name, reason in not_markers.items():
         dropped.setdefault(reason, []).append(name)
     keep = ~np.isin(tracks.target, [n for names in dropped.values() for n in names])
     if not keep.all():

@@ -14,7 +14,7 @@ import pytest
 from solver import THESIS_STRUCTURE
 from solver.dlt import calibrate_dlt, project
 from solver.errors import CalibrationError
-from benchmarks.bench_lens import wide_lens_camera
+from benchmarks.bench_lens import random_pose, wide_lens_camera
 from tests.conftest import assert_identified, observe, structure_camera
 from tracker.identify.identify import identify_control_points
 from tracker.identify import distorted
@@ -83,22 +83,25 @@ def test_an_undistorted_camera_never_looks_for_a_lens(monkeypatch):
         assert found.camera.distortion is None
 
 
-def test_a_fit_that_never_settles_ends_the_decision(monkeypatch):
-    # A lens fit that stops at the solver's own limit every time (as a wrongly named set
-    # of points can): each candidate is fitted to the end once, then the decision ends.
-    scene = with_action_camera(standard_trial("full", seed=0, motion_seconds=0.1), -0.25, 0.08)
-    truth = scene.cameras[2].model.project(scene.structure.points)
-    points = truth + np.random.default_rng(1).normal(0.0, 0.1, truth.shape)
+
+def test_a_fit_run_to_the_solvers_limit_ends_the_decision(monkeypatch):
+    # bench_lens's random pose 21: lens fits of wrongly named beads run to least_squares'
+    # own evaluation limit. Fitted to the end once they are settled, so the decision ends
+    # (named right or refused) instead of fitting them again for ever.
+    image, truth, seen, noise = random_pose(21)
     real_fit, calls = distorted.lens_residuals, []
 
-    def never_settled(*args, **kwargs):
+    def counted(*args, **kwargs):
         calls.append(kwargs.get("max_evaluations"))
-        assert len(calls) < 2000, "the lens fits go on for ever"
-        return real_fit(*args, **kwargs)[0], False
+        assert len(calls) < 300, "the lens fits go on for ever"  # 64 fits settle it
+        return real_fit(*args, **kwargs)
 
-    monkeypatch.setattr(distorted, "lens_residuals", never_settled)
+    monkeypatch.setattr(distorted, "lens_residuals", counted)
     try:
-        identify_control_points(points[::-1], scene.structure, camera_name="cam3", **_SMALL_SEARCH)
+        found = identify_control_points(image, THESIS_STRUCTURE, camera_name="cam3")
     except CalibrationError as error:
         assert "\n" not in str(error)
+    else:
+        named = found.matched
+        assert not (named & ~seen).any() and np.all(np.abs(found.uv[named] - truth[named]) < 4 * noise)
     assert None in calls  # the close candidates were fitted to the end
